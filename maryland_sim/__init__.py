@@ -1,0 +1,5 @@
+"""Simulated Maryland parallel manipulator rig.
+
+The core (config, kinematics, dynamics, plant, references, runner, metrics, analysis) never
+imports rclpy; the `*_node` modules and `rig` are thin ROS 2 adapters over it.
+"""
