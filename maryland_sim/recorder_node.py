@@ -1,0 +1,282 @@
+"""recorder_node: records the rig's topics into a rosbag2 bag (mcap by default, sqlite3).
+
+    ros2 run maryland_sim recorder_node --ros-args -p output:=results/bags/run1
+    python -m maryland_sim.recorder_node --ros-args -p storage:=sqlite3 \
+        -p "topics:=['/limb1/error', '/limb1/command']"
+
+A thin adapter over `maryland_sim.bagio`: raw (serialized) subscriptions, so no message is ever
+deserialized, written as they come with the node clock's time (sim time under use_sim_time) and
+each type's definition embedded, so `ros2 bag`, the `mcap` tools and `maryland analyze` decode
+them. Every subscription is reliable, keep-last with a depth (`qos_depth`, 1000 by default) that
+covers a second of 1 kHz lockstep traffic should the recorder fall behind.
+
+The bag is closed cleanly (summary and metadata.yaml written) on SIGINT, on SIGTERM, and when the
+context is shut down from elsewhere (e.g. a composed `rig` process). Before closing on a signal
+it takes what is still queued. Every `flush_period` seconds of wall time it makes what it has
+written durable, so even a recorder killed with SIGKILL leaves a bag that `maryland analyze`
+recovers up to that point.
+
+Parameters (read-only once the node runs):
+  output        bag folder to create (default: results/bags/rig_<date>_<time>)
+  storage       mcap | sqlite3 (default: mcap)
+  topics        topics to record; a rig topic by name, any other as 'name:pkg/msg/Type'
+                (default: every topic of the rig, /clock included)
+  qos_depth     keep-last depth of every subscription (default: 1000)
+  flush_period  wall-clock seconds between flushes to disk, 0 = only at close (default: 1.0)
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import threading
+import time
+from datetime import datetime
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, \
+    ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from maryland_sim.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
+    qos_profile
+from maryland_sim.config import ConfigError
+
+DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
+EXIT_BAD_INPUT = 2
+
+
+class RecorderError(ConfigError):
+    """A parameter the recorder cannot work with; the message names it and what is allowed.
+    (A ConfigError, so the `rig` and CLI handlers that report bad configuration take it.)"""
+
+
+def default_output() -> str:
+    return str(Path("results") / "bags" / datetime.now().strftime("rig_%Y%m%d_%H%M%S"))
+
+
+def parse_topics(entries) -> dict[str, str]:
+    """{topic: type} from the `topics` parameter; raises RecorderError naming a bad entry."""
+    if not entries:
+        raise RecorderError("topics: expected at least one topic; the rig's are "
+                            + ", ".join(DEFAULT_TOPICS))
+    out: dict[str, str] = {}
+    for entry in entries:
+        name, _, msgtype = str(entry).partition(":")
+        name, msgtype = name.strip(), msgtype.strip()
+        if not name.startswith("/"):
+            raise RecorderError(f"topics: {entry!r}: expected an absolute topic name like "
+                                f"/limb1/error")
+        if not msgtype:
+            if name not in RIG_TOPIC_TYPES:
+                raise RecorderError(
+                    f"topics: {name} is not a topic of the rig; give its type as "
+                    f"'{name}:pkg/msg/Type', or choose among {', '.join(DEFAULT_TOPICS)}")
+            msgtype = RIG_TOPIC_TYPES[name]
+        if msgtype.count("/") != 2 or "/msg/" not in msgtype:
+            raise RecorderError(f"topics: {entry!r}: expected the type as pkg/msg/Type, "
+                                f"e.g. std_msgs/msg/Float64")
+        if not known_type(msgtype):
+            raise RecorderError(f"topics: {entry!r}: type {msgtype} is unknown to the bag "
+                                f"writer (ROS 2 standard types and maryland_msgs)")
+        if name in out:
+            raise RecorderError(f"topics: {name} is listed twice")
+        out[name] = msgtype
+    return out
+
+
+def message_class(msgtype: str):
+    """The rclpy message class of 'pkg/msg/Type'."""
+    pkg, _, name = msgtype.split("/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.msg"), name)
+    except (ImportError, AttributeError):
+        raise RecorderError(f"topics: type {msgtype} is not importable here (no {pkg}.msg."
+                            f"{name}); is its package built and on the path?") from None
+
+
+class RecorderNode(Node):
+    """Records the configured topics into a bag. Pass parameters as keyword overrides
+    (`RecorderNode(output=..., storage="sqlite3", topics=[...])`) or `parameter_overrides`;
+    call `close()` when done (also done on context shutdown)."""
+
+    def __init__(self, node_name: str = "recorder", *, context=None, parameter_overrides=None,
+                 cli_args=None, namespace=None, **overrides):
+        params = list(parameter_overrides or [])
+        params += [Parameter(k, value=v) for k, v in overrides.items()]
+        super().__init__(node_name, context=context, parameter_overrides=params,
+                         cli_args=cli_args, namespace=namespace)
+        self._lock = threading.Lock()
+        self._bag: BagWriter | None = None
+        self.closed = False
+        self.received = 0
+        self.dropped = 0
+        self.stop_requested = False
+
+        def desc(text: str, **kw) -> ParameterDescriptor:
+            return ParameterDescriptor(description=text, read_only=True, **kw)
+
+        try:
+            self._declare_parameters(desc)
+        except (ParameterException, InvalidParameterTypeException,
+                InvalidParameterValueException) as exc:
+            raise RecorderError(f"parameter: {exc}") from None
+        self._setup()
+
+    def _declare_parameters(self, desc) -> None:
+        self.declare_parameter("output", "", desc(
+            "bag folder to create; empty: results/bags/rig_<date>_<time>"))
+        self.declare_parameter("storage", "mcap", desc(
+            "rosbag2 storage", additional_constraints="one of: " + ", ".join(STORAGES)))
+        self.declare_parameter("topics", DEFAULT_TOPICS, desc(
+            "topics to record: a rig topic by name, any other as 'name:pkg/msg/Type'"))
+        self.declare_parameter("qos_depth", 1000, desc(
+            "keep-last depth of every (reliable) subscription",
+            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+        self.declare_parameter("flush_period", 1.0, desc(
+            "wall-clock seconds between flushes to disk (0: only at close) [s]",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0, step=0.0)]))
+
+    def _setup(self) -> None:
+        storage = self.get_parameter("storage").value
+        if storage not in STORAGES:
+            raise RecorderError(f"storage: {storage!r} is not a storage; expected one of "
+                                f"{', '.join(STORAGES)}")
+        self.topic_types = parse_topics(self.get_parameter("topics").value)
+        depth = int(self.get_parameter("qos_depth").value)
+        flush_period = float(self.get_parameter("flush_period").value)
+        self.output = Path(self.get_parameter("output").value or default_output())
+        if self.output.exists():
+            raise RecorderError(f"output: {self.output} exists already; the recorder creates a "
+                                f"new bag folder")
+        classes = {t: message_class(m) for t, m in self.topic_types.items()}
+
+        self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+        try:
+            self.output.parent.mkdir(parents=True, exist_ok=True)
+            self._bag = BagWriter(self.output, storage).open()
+            for topic, msgtype in self.topic_types.items():
+                self._bag.add_topic(topic, msgtype, [qos_profile(depth)])
+            self._bag.flush()        # the topics are on disk even if we are killed right away
+        except (BagError, OSError) as exc:
+            raise RecorderError(f"output: cannot create the bag {self.output}: {exc}") from None
+        self.storage = storage
+        self.counts = self._bag.counts
+
+        self._subs = []
+        for topic, cls in classes.items():
+            events = SubscriptionEventCallbacks(
+                incompatible_qos=lambda info, t=topic: self.get_logger().warning(
+                    f"{t}: a publisher offers an incompatible QoS (the recorder subscribes "
+                    f"reliable); its messages are not recorded"),
+                use_default_callbacks=False)    # one event per subscription: cheaper waits
+            self._subs.append(self.create_subscription(
+                cls, topic, lambda data, t=topic: self._on_message(t, data), self.qos,
+                raw=True, event_callbacks=events))
+        self._flush_timer = None
+        if flush_period > 0:
+            self._flush_timer = self.create_timer(flush_period, self.flush,
+                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.context.on_shutdown(self.close)
+        self.get_logger().info(f"recording {len(self.topic_types)} topics to {self.output} "
+                               f"({storage})")
+
+    # ----------------------------------------------------------------------------- data
+    def _on_message(self, topic: str, data: bytes) -> None:
+        stamp = self.get_clock().now().nanoseconds
+        with self._lock:
+            if self.closed:
+                self.dropped += 1
+                return
+            self._bag.write(topic, stamp, data)
+            self.received += 1
+
+    def flush(self) -> None:
+        """Make what was written so far durable on disk."""
+        with self._lock:
+            if not self.closed and self._bag is not None:
+                self._bag.flush()
+
+    def drain(self, executor, timeout_sec: float = 2.0) -> int:
+        """Take what is still queued (before closing on a signal); returns how many."""
+        start, deadline, idle = self.received, time.monotonic() + timeout_sec, 0
+        while idle < 3 and time.monotonic() < deadline and self.context.ok():
+            before = self.received
+            executor.spin_once(timeout_sec=0.0)
+            idle = idle + 1 if self.received == before else 0
+        return self.received - start
+
+    def close(self) -> None:
+        """Close the bag (summary, metadata.yaml); idempotent, thread-safe."""
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            bag = self._bag
+        if bag is None:
+            return
+        bag.close()
+        total = sum(bag.counts.values())
+        try:
+            self.get_logger().info(f"closed {self.output}: {total} messages on "
+                                   f"{len(bag.counts)} topics")
+        except Exception:  # noqa: BLE001 - logging may be gone after shutdown
+            pass
+
+    def request_stop(self, *_args) -> None:
+        """Ask the spin loop of main() to stop (what SIGINT and SIGTERM do)."""
+        self.stop_requested = True
+
+
+def _install_stop_handlers(node: RecorderNode) -> None:
+    """SIGINT and SIGTERM set a flag the spin loop checks: a message being written is never
+    cut in two. A second signal interrupts at once (the bag is still closed in `finally`)."""
+
+    def handler(signum, frame):
+        if node.stop_requested:
+            raise KeyboardInterrupt
+        node.request_stop()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def main(args=None) -> int:
+    node = None
+    try:
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            node = RecorderNode()
+            _install_stop_handlers(node)
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            try:
+                while rclpy.ok() and not node.stop_requested:
+                    executor.spin_once(timeout_sec=0.1)
+                if node.stop_requested:
+                    node.drain(executor)
+            finally:
+                node.close()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RecorderError as exc:
+        print(f"recorder_node: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        if node is not None:
+            node.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

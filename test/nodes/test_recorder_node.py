@@ -1,0 +1,229 @@
+"""recorder_node on real DDS (localhost only, a domain per test): in process, and as a process
+stopped with SIGINT / SIGTERM. Every wait is bounded and waits on a condition, not a sleep."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.duration import Duration  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
+from maryland_sim import analysis, bagio  # noqa: E402
+from maryland_sim.recorder_node import RecorderError, RecorderNode  # noqa: E402
+
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                 reliability=ReliabilityPolicy.RELIABLE)
+N = 300
+
+
+def _messages(limb: int, n: int):
+    """(LimbError, LimbCommand) of steps 0..n-1 stamped k*1ms, with a switch at n/2."""
+    out = []
+    for k in range(n):
+        e = LimbError()
+        e.header.stamp.sec, e.header.stamp.nanosec = k // 1000, (k % 1000) * 1_000_000
+        e.header.frame_id = f"limb{limb}"
+        e.step, e.limb = k, limb
+        e.error, e.error_rate = float(np.sin(k * 0.01)) * 1e-3, 0.1
+        e.reference, e.position = 0.2 + k * 1e-4, 0.2
+        c = LimbCommand()
+        c.header = e.header
+        c.step, c.limb = k, limb
+        c.voltage = float(np.clip(k * 0.1, -24.0, 24.0))
+        c.saturated = abs(c.voltage) >= 24.0
+        c.controller_type = "pid" if k < n // 2 else "llfc"
+        c.controller_epoch = 0 if k < n // 2 else 1
+        out.append((e, c))
+    return out
+
+
+def _wait(cond, timeout: float, spin=None, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        if spin is not None:
+            spin()
+        else:
+            time.sleep(0.005)
+
+
+def _check_bag(path, n: int, limbs=(1,)):
+    assert (path / "metadata.yaml").exists()
+    with bagio.open_bag(path) as bag:
+        assert not bag.recovered and bag.warnings == []
+        for i in limbs:
+            assert bag.topics[f"/limb{i}/error"].count == n
+            assert bag.topics[f"/limb{i}/command"].count == n
+    series, info = analysis.load_bag(path, analysis.TopicNames(limbs=tuple(limbs)))
+    for i in limbs:
+        sent = _messages(i, n)
+        assert info.limbs[i].steps == n and info.limbs[i].missing == 0
+        assert series[i].error.tolist() == [e.error for e, _ in sent]
+        assert series[i].voltage.tolist() == [c.voltage for _, c in sent]
+        assert list(series[i].controller) == [c.controller_type for _, c in sent]
+    return series, info
+
+
+@pytest.fixture
+def context(ros_domain_id):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    yield ctx
+    ctx.try_shutdown()
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_records_what_is_published_in_process(tmp_path, context, storage):
+    out = tmp_path / "bag"
+    rec = RecorderNode(context=context, output=str(out), storage=storage,
+                       topics=["/limb1/error", "/limb1/command", "/platform/position"])
+    assert rec.get_parameter("storage").value == storage
+    pub = rclpy.create_node("test_publisher", context=context)
+    pe = pub.create_publisher(LimbError, "/limb1/error", QOS)
+    pc = pub.create_publisher(LimbCommand, "/limb1/command", QOS)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(rec)
+    ex.add_node(pub)
+    spin = lambda: ex.spin_once(timeout_sec=0.01)  # noqa: E731
+    _wait(lambda: pe.get_subscription_count() >= 1 and pc.get_subscription_count() >= 1,
+          10.0, spin, "the recorder's subscriptions to match")
+    msgs = _messages(1, N)
+    for k, (e, c) in enumerate(msgs):
+        pe.publish(e)
+        pc.publish(c)
+        if k % 50 == 49:             # let the recorder keep up, as in lockstep
+            _wait(lambda: rec.received >= 2 * (k + 1), 10.0, spin, "the recorder to catch up")
+    _wait(lambda: rec.received == 2 * N, 10.0, spin, f"{2 * N} messages recorded")
+    assert rec.counts["/limb1/error"] == N and rec.counts["/platform/position"] == 0
+    # an external shutdown closes the bag (on_shutdown), with nothing lost
+    context.try_shutdown()
+    assert rec.closed
+    series, info = _check_bag(out, N)
+    rep = analysis.limb_report(series[1], info.period, 24.0)
+    e = np.array([e.error for e, _ in msgs])
+    assert rep["total"].sse_rad2 == float(np.sum(e * e))
+    assert [s.controller for s, _ in rep["segments"]] == ["pid", "llfc"]
+    if storage == "mcap":                  # and an independent reader decodes the recording
+        from mcap.reader import make_reader
+        from mcap_ros2.decoder import DecoderFactory
+
+        with (out / "bag.mcap").open("rb") as f:
+            got = [d.voltage for _, ch, _, d in make_reader(
+                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                    topics=["/limb1/command"])]
+        assert got == [c.voltage for _, c in msgs]
+
+
+def test_rejects_bad_parameters_with_a_reason(tmp_path, context):
+    with pytest.raises(RecorderError, match="expected one of mcap, sqlite3"):
+        RecorderNode(context=context, output=str(tmp_path / "a"), storage="zip")
+    with pytest.raises(RecorderError, match=r"/bogus is not a topic of the rig.*'/bogus:pkg"):
+        RecorderNode(context=context, output=str(tmp_path / "b"), topics=["/bogus"])
+    with pytest.raises(RecorderError, match="unknown to the bag writer"):
+        RecorderNode(context=context, output=str(tmp_path / "c"), topics=["/x:nope_msgs/msg/X"])
+    (tmp_path / "d").mkdir()
+    with pytest.raises(RecorderError, match="exists already"):
+        RecorderNode(context=context, output=str(tmp_path / "d"))
+    # any standard type can be recorded under its own name
+    rec = RecorderNode(context=context, output=str(tmp_path / "e"),
+                       topics=["/chatter:std_msgs/msg/String"])
+    rec.close()
+    with bagio.open_bag(tmp_path / "e") as bag:
+        assert bag.topics["/chatter"].msgtype == "std_msgs/msg/String"
+
+
+@pytest.mark.parametrize("sig,storage", [(signal.SIGINT, "mcap"), (signal.SIGTERM, "sqlite3")])
+def test_process_closes_the_bag_on_signal(tmp_path, ros_env, ros_domain_id, context, sig,
+                                          storage):
+    out = tmp_path / "bag"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "maryland_sim.recorder_node", "--ros-args", "-p",
+         f"output:={out}", "-p", f"storage:={storage}", "-p",
+         "topics:=['/limb1/error', '/limb1/command', '/limb2/error', '/limb2/command']"],
+        env=ros_env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    try:
+        pub = rclpy.create_node("test_publisher", context=context)
+        pubs = {(i, w): pub.create_publisher(LimbError if w == "error" else LimbCommand,
+                                             f"/limb{i}/{w}", QOS)
+                for i in (1, 2) for w in ("error", "command")}
+        _wait(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 30.0,
+              what="the recorder process to subscribe")
+        for i in (1, 2):
+            for e, c in _messages(i, N):
+                pubs[(i, "error")].publish(e)
+                pubs[(i, "command")].publish(c)
+        for p in pubs.values():
+            assert p.wait_for_all_acked(Duration(seconds=10.0))
+        os.killpg(proc.pid, sig)
+        try:
+            output, _ = proc.communicate(timeout=15.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            output, _ = proc.communicate(timeout=10.0)
+            raise AssertionError(f"recorder did not stop on {sig.name} within 15 s:\n{output}")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10.0)
+    assert proc.returncode == 0, output
+    assert "Traceback" not in output
+    assert f"closed {out}: {4 * N} messages" in output
+    _check_bag(out, N, limbs=(1, 2))
+
+
+def test_process_exits_non_zero_on_bad_parameter(tmp_path, ros_env):
+    proc = subprocess.run(
+        [sys.executable, "-m", "maryland_sim.recorder_node", "--ros-args", "-p",
+         f"output:={tmp_path / 'x'}", "-p", "storage:=tar"],
+        env=ros_env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "storage: 'tar' is not a storage; expected one of mcap, sqlite3" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_sigkilled_recorder_leaves_a_bag_the_analysis_recovers(tmp_path, ros_env, context):
+    out = tmp_path / "bag"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "maryland_sim.recorder_node", "--ros-args", "-p",
+         f"output:={out}", "-p", "flush_period:=0.2", "-p",
+         "topics:=['/limb1/error', '/limb1/command']"],
+        env=ros_env, start_new_session=True, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
+    try:
+        pub = rclpy.create_node("test_publisher", context=context)
+        pe = pub.create_publisher(LimbError, "/limb1/error", QOS)
+        pc = pub.create_publisher(LimbCommand, "/limb1/command", QOS)
+        _wait(lambda: pe.get_subscription_count() >= 1 and pc.get_subscription_count() >= 1,
+              30.0, what="the recorder process to subscribe")
+        for e, c in _messages(1, N):
+            pe.publish(e)
+            pc.publish(c)
+        assert pe.wait_for_all_acked(Duration(seconds=10.0))
+        assert pc.wait_for_all_acked(Duration(seconds=10.0))
+
+        def flushed() -> bool:            # the periodic flush has put everything on disk
+            try:
+                with bagio.open_bag(out) as bag:
+                    return all(bag.topics[t].count == N for t in ("/limb1/error",
+                                                                  "/limb1/command"))
+            except (bagio.BagError, KeyError):
+                return False
+        _wait(flushed, 15.0, what="the recorder to flush")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10.0)
+    assert not (out / "metadata.yaml").exists()
+    series, info = analysis.load_bag(out, analysis.TopicNames(limbs=(1,)))
+    assert info.recovered and any("no summary or footer" in w for w in info.warnings)
+    assert series[1].error.tolist() == [e.error for e, _ in _messages(1, N)]
