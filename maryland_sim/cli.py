@@ -1,0 +1,180 @@
+"""`maryland`: the rig's offline command line (simulate, compare, analyze, tune, demo).
+
+Every subcommand reads the same `config/*.yaml` files as the nodes. Bad input ends with a message
+naming what is wrong and a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from maryland_sim.config import CONFIG_DIR, ConfigError
+
+EXIT_BAD_INPUT = 2
+
+
+def add_config_options(p: argparse.ArgumentParser) -> None:
+    """The options every offline tool shares: where the rig, run and gains come from."""
+    p.add_argument("--rig", type=Path, default=CONFIG_DIR / "rig.yaml",
+                   help="rig parameters (default: %(default)s)")
+    p.add_argument("--run", type=Path, default=CONFIG_DIR / "run.yaml",
+                   help="run description: period, duration, reference, disturbance "
+                        "(default: %(default)s)")
+    p.add_argument("--controllers", type=Path, default=CONFIG_DIR / "controllers.yaml",
+                   help="controller gains and options (default: %(default)s)")
+    p.add_argument("--gains", type=Path, action="append", default=[],
+                   help="gains file laid over --controllers, e.g. one written by `maryland tune` "
+                        "(repeatable)")
+    p.add_argument("--duration", type=float, help="override the run's duration [s]")
+
+
+def load_inputs(args):
+    """(rig, run, controllers config) from the shared options."""
+    import dataclasses
+
+    from maryland_control.gains import load_controllers
+    from maryland_sim.config import load_rig, load_run
+
+    rig = load_rig(args.rig)
+    run = load_run(args.run)
+    if getattr(args, "duration", None) is not None:
+        if not args.duration > 0:
+            raise ConfigError(f"--duration: expected a positive number of seconds, got {args.duration}")
+        run = dataclasses.replace(run, duration=float(args.duration))
+    gains = load_controllers(args.controllers, overlays=args.gains)
+    return rig, run, gains
+
+
+def print_run_summary(result, run) -> None:
+    """Per-limb figures of one run, as a table."""
+    print(f"{'limb':<6}{'controller':<12}{'SSE [rad^2]':>14}{'SSE [deg^2]':>14}{'IAE':>11}"
+          f"{'RMS [rad]':>12}{'max|e| [rad]':>14}{'sum u^2':>12}")
+    for limb in (1, 2, 3):
+        f = result.totals[limb]
+        ctrl = "/".join(dict.fromkeys(result.series[limb].controller)) if result.series else ""
+        print(f"{limb:<6}{ctrl:<12}{f.sse_rad2:>14.5e}{f.sse_deg2:>14.5e}{f.iae:>11.3e}"
+              f"{f.rms:>12.3e}{f.max_abs:>14.3e}{f.effort:>12.4e}")
+    if not result.stable:
+        print(f"UNSTABLE: {result.failure}")
+
+
+# ----------------------------------------------------------------------------------------------
+def cmd_simulate(args) -> int:
+    """One offline closed-loop run; prints SSE per limb."""
+    from maryland_sim.runner import Runner, Switch
+
+    rig, run, gains = load_inputs(args)
+    names = args.controller if len(args.controller) == 3 else args.controller * 3
+    if len(args.controller) not in (1, 3):
+        raise ConfigError("--controller: give one name for all limbs or three (limb 1, 2, 3)")
+    switches = []
+    for spec in args.switch:
+        try:
+            t_s, limb_s, name = spec.split(":")
+            switches.append(Switch(int(round(float(t_s) / run.period)), int(limb_s), name))
+        except ValueError:
+            raise ConfigError(f"--switch {spec!r}: expected TIME:LIMB:CONTROLLER, e.g. 5.0:1:llfc") from None
+    t0 = time.perf_counter()
+    runner = Runner(rig, run, gains)
+    result = runner.run_one(names, switches=switches, disturbance_amplitude=args.disturbance)
+    wall = time.perf_counter() - t0
+    print(f"closed-loop run: {run.duration:g} s at T = {run.period * 1e3:g} ms, "
+          f"controllers {', '.join(names)}, disturbance "
+          f"{run.disturbance.amplitude if args.disturbance is None else args.disturbance:g} N m "
+          f"({wall:.2f} s wall)")
+    print_run_summary(result, run)
+    if args.out:
+        import json
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "simulate.json").write_text(json.dumps({
+            "stable": result.stable, "failure": result.failure,
+            "limbs": {str(l): result.totals[l].as_dict() for l in (1, 2, 3)}}, indent=1))
+        print(f"wrote {args.out / 'simulate.json'}")
+    return 0 if result.stable else 1
+
+
+def cmd_compare(args) -> int:
+    """The paper's comparison: tables, JSON/CSV and plots."""
+    from maryland_sim.comparison import (disturbance_table, nominal_table, plot_comparison,
+                                         run_comparison, write_comparison)
+
+    rig, run, gains = load_inputs(args)
+    t0 = time.perf_counter()
+    cmp = run_comparison(rig, run, gains, controllers=args.controllers_list)
+    wall = time.perf_counter() - t0
+    print(f"{len(cmp.results)} closed-loop runs of {run.duration:g} s in {wall:.1f} s wall\n")
+    print(nominal_table(cmp))
+    print()
+    print(disturbance_table(cmp, limb=args.limb))
+    out = args.out
+    paths = write_comparison(cmp, out)
+    if not args.no_plots:
+        paths += plot_comparison(cmp, out)
+    print("\nwrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """The main job: the paper's run through the rig, SSE table and plots."""
+    from maryland_sim import demo
+    return demo.main_job(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="maryland", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("simulate", help="one offline closed-loop run, SSE per limb")
+    add_config_options(p)
+    p.add_argument("--controller", nargs="+", default=["llfc"],
+                   help="controller for all limbs, or one per limb (pid, fopid, fofp_fopid, llfc)")
+    p.add_argument("--disturbance", type=float, help="limb-1 disturbance amplitude A_d [N m]")
+    p.add_argument("--switch", action="append", default=[], metavar="TIME:LIMB:CONTROLLER",
+                   help="switch a limb's controller at a time, e.g. 15.0:1:llfc (repeatable)")
+    p.add_argument("--out", type=Path, help="folder for simulate.json")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("compare", help="the paper's comparison of the four controllers")
+    add_config_options(p)
+    p.add_argument("--out", type=Path, default=Path("results/compare"), help="output folder")
+    p.add_argument("--limb", type=int, default=1, choices=(1, 2, 3),
+                   help="limb whose SSE the disturbance table shows (default 1)")
+    p.add_argument("--only", dest="controllers_list", nargs="+",
+                   default=["pid", "fopid", "fofp_fopid", "llfc"], help="controllers to compare")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("demo", help="the main job: the paper's run through the rig")
+    add_config_options(p)
+    p.add_argument("--out", type=Path, default=Path("results/demo"), help="output folder")
+    p.add_argument("--controller", default="llfc", help="controller on every limb (default llfc)")
+    p.set_defaults(func=cmd_demo)
+
+    import importlib
+    import importlib.util
+    for module in ("maryland_sim.analysis", "maryland_control.tuning"):
+        if importlib.util.find_spec(module) is not None:
+            importlib.import_module(module).register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    from maryland_sim.kinematics import WorkspaceError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, WorkspaceError) as exc:
+        print(f"maryland {args.command}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"maryland {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,320 @@
+"""The closed-loop runner: the whole rig without DDS, step for step the lockstep sequence.
+
+At step k (t_k = k T) the controller of limb i sees e_i(t_k) = theta_ref,i(t_k) - theta_i(t_k) and
+de_i(t_k) from the state's velocity and the reference rate; its voltage is held over
+[t_k, t_k+1] while the plant integrates (DESIGN.md, "Lockstep"). This is exactly what the ROS 2
+graph does, with the same compiled plant and controller kernels, so the two give the same numbers.
+
+Many independent cases (controllers, gains, disturbances, switch schedules) advance together in
+one compiled loop (`simulate`); a single run is a batch of one. Cases run in parallel over the
+machine's cores.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+from numba import njit, prange
+
+from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate, controller_update,
+                                          gains_vector, kind_code)
+from maryland_control.gains import ControllersConfig
+from maryland_sim.config import Rig, Run, P_VMAX
+from maryland_sim.kinematics import fk_kernel, inverse_kinematics
+from maryland_sim.metrics import Figures, LimbSeries, limb_report
+from maryland_sim.plant import step_kernel
+from maryland_sim.references import check_workspace, joint_reference_run
+
+# Why a case stopped early (fail_code).
+FAIL_NONE, FAIL_NOT_FINITE, FAIL_ERROR_BOUND = 0, 1, 2
+FAIL_REASONS = {
+    FAIL_NOT_FINITE: "the state stopped being finite or the platform could not be assembled",
+    FAIL_ERROR_BOUND: "the tracking error exceeded the run's error bound",
+}
+# Accumulated figures per case and limb (acc[..., ACC_*]), kept when series are not recorded.
+ACC_SSE, ACC_ABS, ACC_TABS, ACC_MAXABS, ACC_EFFORT, ACC_SAT, ACC_COUNT, ACC_SIZE = range(8)
+
+
+@dataclass(frozen=True)
+class Switch:
+    """Switch `limb` (1-3) to `controller` at control step `step` (applied before that step's update).
+
+    `gains` are the new controller's gains; None takes them from the batch's ControllersConfig.
+    """
+
+    step: int
+    limb: int
+    controller: str
+    gains: object = None
+
+
+@dataclass(frozen=True)
+class Case:
+    """One closed-loop run of a batch: a controller per limb, optional switches, a disturbance."""
+
+    controllers: tuple = ("llfc", "llfc", "llfc")
+    gains: ControllersConfig | None = None
+    switches: tuple = ()
+    disturbance_amplitude: float | None = None  # N m; None: the Run's
+    disturbance_frequency: float | None = None  # Hz; None: the Run's
+    disturbance_limb: int | None = None         # 1-3; None: the Run's
+    label: str = ""
+
+
+@dataclass
+class CaseResult:
+    """What one case produced: the series (when recorded), figures per limb, and its fate."""
+
+    case: Case
+    stable: bool
+    failure: str | None                     # "limb 2 at t = 3.141 s: ..." when unstable
+    failure_time: float | None
+    failure_limb: int | None
+    totals: dict[int, Figures]              # per limb, over the steps that ran
+    reports: dict[int, dict] = field(default_factory=dict)   # per limb limb_report (recorded only)
+    series: dict[int, LimbSeries] = field(default_factory=dict)
+    platform: np.ndarray | None = None      # (n, 3) FK of the state at t_k, recorded only
+    platform_reference: np.ndarray | None = None
+
+
+@njit(cache=True, parallel=True)
+def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, x0, e_bound, v_max,
+                 kinds, gains, state, sw_step, sw_kind, sw_gains,
+                 dist_amp, dist_freq, dist_limb, record,
+                 out_e, out_edot, out_u, out_theta, out_kind, out_epoch,
+                 acc, fail_step, fail_limb, fail_code):
+    """Advance every case of the batch through all steps of the run (see module doc)."""
+    n = theta_ref.shape[0]
+    B = kinds.shape[0]
+    W = sw_step.shape[2]
+    for b in prange(B):
+        x = x0.copy()
+        xn = np.empty(9)
+        u = np.zeros(3)
+        kind = kinds[b].copy()
+        g = gains[b].copy()
+        epoch = np.zeros(3, dtype=np.int64)
+        nxt = np.zeros(3, dtype=np.int64)
+        ended = False
+        for k in range(n):
+            t = k * T
+            for i in range(3):
+                # a switch is applied at the step boundary, before this step's update
+                while nxt[i] < W and sw_step[b, i, nxt[i]] == k:
+                    j = nxt[i]
+                    kind[i] = sw_kind[b, i, j]
+                    g[i, :] = sw_gains[b, i, j, :]
+                    controller_activate(kind[i], g[i], state[b, i], True, u[i])
+                    epoch[i] += 1
+                    nxt[i] += 1
+                e = theta_ref[k, i] - x[i]
+                ed = thetadot_ref[k, i] - x[3 + i]
+                if not math.isfinite(e) or abs(e) > e_bound:
+                    fail_step[b] = k
+                    fail_limb[b] = i + 1
+                    fail_code[b] = FAIL_NOT_FINITE if not math.isfinite(e) else FAIL_ERROR_BOUND
+                    ended = True
+                    break
+                ui = controller_update(kind[i], g[i], state[b, i], e, ed, T, v_max)
+                u[i] = ui
+                ae = abs(e)
+                acc[b, i, ACC_SSE] += e * e
+                acc[b, i, ACC_ABS] += ae
+                acc[b, i, ACC_TABS] += t * ae
+                if ae > acc[b, i, ACC_MAXABS]:
+                    acc[b, i, ACC_MAXABS] = ae
+                acc[b, i, ACC_EFFORT] += ui * ui
+                if abs(ui) >= v_max:
+                    acc[b, i, ACC_SAT] += 1.0
+                acc[b, i, ACC_COUNT] += 1.0
+                if record:
+                    out_e[b, k, i] = e
+                    out_edot[b, k, i] = ed
+                    out_u[b, k, i] = ui
+                    out_theta[b, k, i] = x[i]
+                    out_kind[b, k, i] = kind[i]
+                    out_epoch[b, k, i] = epoch[i]
+            if ended:
+                break
+            ok = step_kernel(p, x, u, t, T, substeps, dist_amp[b], dist_freq[b], dist_limb[b], xn)
+            if not ok:
+                fail_step[b] = k + 1
+                fail_limb[b] = 0
+                fail_code[b] = FAIL_NOT_FINITE
+                break
+            x[:] = xn
+        if not ended and fail_code[b] == FAIL_NONE:
+            fail_step[b] = n
+
+
+class Runner:
+    """Plays closed-loop runs of one rig and one run description, one case or many at once."""
+
+    def __init__(self, rig: Rig, run: Run, controllers: ControllersConfig | None = None):
+        check_workspace(rig, run)
+        self.rig, self.run = rig, run
+        self.controllers = controllers if controllers is not None else ControllersConfig()
+        self.p = rig.vector()
+        ref = joint_reference_run(rig, run)
+        n = run.steps
+        self.t = ref["t"][:n]
+        self.theta_ref = np.ascontiguousarray(ref["theta_ref"][:n])
+        self.thetadot_ref = np.ascontiguousarray(ref["thetadot_ref"][:n])
+        self.M_ref = ref["M_ref"][:n]
+        # MODEL.md section 10: at rest at the home pose, zero current
+        self.x0 = np.zeros(9)
+        self.x0[:3] = inverse_kinematics(self.p, np.asarray(rig.home, dtype=float))
+        self.v_max = float(self.p[P_VMAX])
+
+    # ------------------------------------------------------------------------------------
+    def _pack(self, cases: Sequence[Case]):
+        opts = self.controllers.options
+        B, W = len(cases), max([1] + [len(c.switches) for c in cases])
+        names = [n for c in cases for n in c.controllers] + [s.controller for c in cases
+                                                             for s in c.switches]
+        vectors = {}
+
+        def vector(gains):
+            if gains not in vectors:
+                vectors[gains] = gains_vector(gains, opts, self.run.period)
+            return vectors[gains]
+
+        for c in cases:
+            for n in set(names):
+                vector(self._gains_of(c, n))
+            for s in c.switches:
+                if s.gains is not None:
+                    vector(s.gains)
+        G = max(v.size for v in vectors.values())
+        S = max(int(v[G_STATE_SIZE]) for v in vectors.values())
+        kinds = np.zeros((B, 3), np.int64)
+        gains = np.zeros((B, 3, G))
+        state = np.zeros((B, 3, S))
+        sw_step = np.full((B, 3, W), -1, np.int64)
+        sw_kind = np.zeros((B, 3, W), np.int64)
+        sw_gains = np.zeros((B, 3, W, G))
+        for b, c in enumerate(cases):
+            if len(c.controllers) != 3:
+                raise ValueError(f"case {b}: expected one controller per limb (3), got {c.controllers}")
+            for i, name in enumerate(c.controllers):
+                kinds[b, i] = kind_code(name)
+                v = vector(self._gains_of(c, name))
+                gains[b, i, :v.size] = v
+                controller_activate(kinds[b, i], gains[b, i], state[b, i], False, 0.0)
+            per_limb = {1: [], 2: [], 3: []}
+            for s in sorted(c.switches, key=lambda s: s.step):
+                if s.limb not in per_limb:
+                    raise ValueError(f"case {b}: switch limb must be 1, 2 or 3, got {s.limb}")
+                if not 0 < s.step < self.run.steps:
+                    raise ValueError(f"case {b}: switch step must be in 1..{self.run.steps - 1}, "
+                                     f"got {s.step}")
+                per_limb[s.limb].append(s)
+            for limb, sws in per_limb.items():
+                for j, s in enumerate(sws):
+                    sw_step[b, limb - 1, j] = s.step
+                    sw_kind[b, limb - 1, j] = kind_code(s.controller)
+                    src = s.gains if s.gains is not None else self._gains_of(c, s.controller)
+                    v = vector(src)
+                    sw_gains[b, limb - 1, j, :v.size] = v
+        d = self.run.disturbance
+        dist_amp = np.array([d.amplitude if c.disturbance_amplitude is None
+                             else c.disturbance_amplitude for c in cases], float)
+        dist_freq = np.array([d.frequency if c.disturbance_frequency is None
+                              else c.disturbance_frequency for c in cases], float)
+        dist_limb = np.array([d.limb if c.disturbance_limb is None else c.disturbance_limb
+                              for c in cases], np.int64)
+        return kinds, gains, state, sw_step, sw_kind, sw_gains, dist_amp, dist_freq, dist_limb
+
+    def _gains_of(self, case: Case, name: str):
+        cfg = case.gains if case.gains is not None else self.controllers
+        return cfg.gains(name)
+
+    # ------------------------------------------------------------------------------------
+    def simulate(self, cases: Sequence[Case], record: bool = True) -> list[CaseResult]:
+        """Run every case; with `record`, keep the per-step series and per-segment reports."""
+        cases = list(cases)
+        packed = self._pack(cases)
+        B, n = len(cases), self.run.steps
+        shape = (B, n, 3) if record else (1, 1, 3)
+        out_e, out_edot, out_u, out_theta = (np.zeros(shape) for _ in range(4))
+        out_kind = np.zeros(shape, np.int64)
+        out_epoch = np.zeros(shape, np.int64)
+        acc = np.zeros((B, 3, ACC_SIZE))
+        fail_step = np.zeros(B, np.int64)
+        fail_limb = np.zeros(B, np.int64)
+        fail_code = np.zeros(B, np.int64)
+        run = self.run
+        e_bound = math.radians(run.error_bound_deg)
+        kinds, gains, state, sw_step, sw_kind, sw_gains, dist_amp, dist_freq, dist_limb = packed
+        _closed_loop(self.p, run.period, run.substeps, self.theta_ref, self.thetadot_ref, self.x0,
+                     e_bound, self.v_max, kinds, gains, state, sw_step, sw_kind, sw_gains,
+                     dist_amp, dist_freq, dist_limb, record, out_e, out_edot, out_u, out_theta,
+                     out_kind, out_epoch, acc, fail_step, fail_limb, fail_code)
+        return [self._result(b, c, record, out_e, out_edot, out_u, out_theta, out_kind, out_epoch,
+                             acc, fail_step, fail_limb, fail_code) for b, c in enumerate(cases)]
+
+    def _result(self, b, case, record, out_e, out_edot, out_u, out_theta, out_kind, out_epoch,
+                acc, fail_step, fail_limb, fail_code) -> CaseResult:
+        T, n_run = self.run.period, int(fail_step[b])
+        code = int(fail_code[b])
+        stable = code == FAIL_NONE
+        failure = failure_time = failure_limb = None
+        if not stable:
+            failure_time = n_run * T
+            failure_limb = int(fail_limb[b]) or None
+            who = f"limb {failure_limb}" if failure_limb else "the platform"
+            failure = f"{who} at t = {failure_time:.3f} s: {FAIL_REASONS[code]}"
+            if code == FAIL_ERROR_BOUND:
+                failure += f" ({self.run.error_bound_deg:g} deg)"
+        result = CaseResult(case, stable, failure, failure_time, failure_limb, totals={})
+        if record:
+            n = n_run
+            for i in range(3):
+                s = LimbSeries(
+                    step=np.arange(n), t=self.t[:n].copy(), error=out_e[b, :n, i].copy(),
+                    error_rate=out_edot[b, :n, i].copy(), reference=self.theta_ref[:n, i].copy(),
+                    position=out_theta[b, :n, i].copy(), voltage=out_u[b, :n, i].copy(),
+                    saturated=np.abs(out_u[b, :n, i]) >= self.v_max,
+                    controller=np.array(KIND_NAMES)[out_kind[b, :n, i]],
+                    epoch=out_epoch[b, :n, i].copy())
+                result.series[i + 1] = s
+                result.reports[i + 1] = limb_report(s, T, self.v_max)
+                result.totals[i + 1] = result.reports[i + 1]["total"]
+            result.platform = platform_positions(self.p, out_theta[b, :n])
+            result.platform_reference = self.M_ref[:n].copy()
+        else:
+            for i in range(3):
+                a = acc[b, i]
+                cnt = int(a[ACC_COUNT])
+                result.totals[i + 1] = Figures(
+                    sse_rad2=a[ACC_SSE], sse_deg2=a[ACC_SSE] * (180 / math.pi) ** 2,
+                    iae=a[ACC_ABS] * T, itae=a[ACC_TABS] * T,
+                    rms=math.sqrt(a[ACC_SSE] / cnt) if cnt else 0.0,
+                    max_abs=a[ACC_MAXABS], effort=a[ACC_EFFORT], saturated_time=a[ACC_SAT] * T,
+                    steps=cnt)
+        return result
+
+    def run_one(self, controllers: Sequence[str] = ("llfc", "llfc", "llfc"), *,
+                switches: Sequence[Switch] = (), gains: ControllersConfig | None = None,
+                disturbance_amplitude: float | None = None) -> CaseResult:
+        """One recorded run: the convenience form of `simulate` for a single case."""
+        case = Case(tuple(controllers), gains, tuple(switches), disturbance_amplitude)
+        return self.simulate([case], record=True)[0]
+
+
+def platform_positions(p: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Platform centre M (n, 3) [m] by forward kinematics of joint angles theta (n, 3) [rad]."""
+    out = np.full((theta.shape[0], 3), np.nan)
+    _fk_rows(p, np.ascontiguousarray(theta), out)
+    return out
+
+
+@njit(cache=True)
+def _fk_rows(p, theta, out):
+    M = np.empty(3)
+    for k in range(theta.shape[0]):
+        if fk_kernel(p, theta[k], M):
+            out[k, :] = M

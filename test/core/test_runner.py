@@ -1,0 +1,118 @@
+"""The closed-loop runner: deterministic, batch-independent, equal to the node path step for step."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from maryland_control.controllers import make_controller
+from maryland_control.gains import ControllersConfig, PIDGains
+from maryland_sim.config import Rig, Run
+from maryland_sim.plant import Plant
+from maryland_sim.references import joint_reference_run
+from maryland_sim.runner import Case, Runner, Switch
+
+SHORT = dataclasses.replace(Run(), duration=2.0)
+NAMES = ("pid", "fopid", "fofp_fopid", "llfc")
+
+
+@pytest.fixture(scope="module")
+def runner():
+    return Runner(Rig(), SHORT)
+
+
+def test_same_inputs_same_outputs_to_the_bit(runner):
+    a = runner.run_one(("llfc", "pid", "fopid"), disturbance_amplitude=0.5)
+    b = runner.run_one(("llfc", "pid", "fopid"), disturbance_amplitude=0.5)
+    for limb in (1, 2, 3):
+        assert np.array_equal(a.series[limb].error, b.series[limb].error)
+        assert np.array_equal(a.series[limb].voltage, b.series[limb].voltage)
+
+
+def test_a_case_gives_the_same_bits_alone_and_in_a_batch(runner):
+    cases = [Case((n, n, n), disturbance_amplitude=0.1 * k) for k, n in enumerate(NAMES * 2)]
+    batch = runner.simulate(cases, record=True)
+    for case, res in zip(cases[::3], batch[::3]):
+        alone = runner.simulate([case], record=True)[0]
+        for limb in (1, 2, 3):
+            assert np.array_equal(alone.series[limb].error, res.series[limb].error)
+
+
+def test_accumulated_figures_equal_recorded_ones(runner):
+    cases = [Case((n, n, n)) for n in NAMES]
+    rec = runner.simulate(cases, record=True)
+    acc = runner.simulate(cases, record=False)
+    for r, a in zip(rec, acc):
+        for limb in (1, 2, 3):
+            fr, fa = r.totals[limb], a.totals[limb]
+            assert fa.steps == fr.steps == SHORT.steps
+            for key in ("sse_rad2", "iae", "itae", "rms", "max_abs", "effort"):
+                assert getattr(fa, key) == pytest.approx(getattr(fr, key), rel=1e-12)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_runner_equals_the_node_path_step_for_step(runner, name):
+    """Plant + controller classes stepped in Python (what the nodes do) give the runner's bits."""
+    rig, run = Rig(), SHORT
+    cfg = ControllersConfig()
+    plant = Plant(rig, run)
+    plant.reset()
+    ref = joint_reference_run(rig, run)
+    ctrls = [make_controller(name, getattr(cfg, name), cfg.options, run.period, rig.motor.V_max)
+             for _ in range(3)]
+    for c in ctrls:
+        c.activate(None)
+    errors = np.zeros((run.steps, 3))
+    for k in range(run.steps):
+        x = plant.state
+        u = np.zeros(3)
+        for i in range(3):
+            e = ref["theta_ref"][k, i] - x[i]
+            ed = ref["thetadot_ref"][k, i] - x[3 + i]
+            errors[k, i] = e
+            u[i] = ctrls[i].update(k * run.period, run.period, e, ed)
+        plant.step(u)
+    res = runner.run_one((name, name, name))
+    for i in range(3):
+        assert np.array_equal(res.series[i + 1].error, errors[:, i])
+
+
+def test_switch_is_bumpless_and_splits_segments(runner):
+    k = 1000
+    res = runner.run_one(("pid", "pid", "pid"), switches=[Switch(k, 1, "llfc")])
+    s = res.series[1]
+    assert list(s.controller[k - 1:k + 1]) == ["pid", "llfc"]
+    assert s.epoch[k - 1] == 0 and s.epoch[k] == 1
+    assert s.voltage[k] == s.voltage[k - 1]          # first output equals the last command
+    segs = res.reports[1]["segments"]
+    assert [(g.controller, g.start, g.stop) for g, _ in segs] == [("pid", 0, k),
+                                                                  ("llfc", k, SHORT.steps)]
+    total = sum(f.sse_rad2 for _, f in segs)
+    assert total == pytest.approx(res.totals[1].sse_rad2, rel=1e-12)
+    assert set(res.series[2].controller) == {"pid"}
+
+
+def test_unstable_run_is_reported_with_time_and_limb():
+    run = dataclasses.replace(SHORT, error_bound_deg=0.5)
+    res = Runner(Rig(), run).run_one(("pid", "pid", "pid"))
+    assert not res.stable
+    assert res.failure_limb in (1, 2, 3) and 0.0 < res.failure_time < run.duration
+    assert f"limb {res.failure_limb}" in res.failure and "error bound" in res.failure
+    assert np.all(np.isfinite(res.series[1].error))
+
+
+def test_destabilising_gains_stop_the_run_not_nan():
+    wild = dataclasses.replace(ControllersConfig(), pid=PIDGains(kp=0.0, ki=50.0, kd=0.0))
+    res = Runner(Rig(), SHORT, wild).run_one(("pid", "pid", "pid"))
+    assert not res.stable and res.failure
+    for limb in (1, 2, 3):
+        assert np.isfinite(res.totals[limb].sse_rad2)
+
+
+def test_bad_cases_are_rejected(runner):
+    with pytest.raises(ValueError, match="one controller per limb"):
+        runner.simulate([Case(("pid", "pid"))])
+    with pytest.raises(ValueError, match="expected one of"):
+        runner.simulate([Case(("pid", "pid", "lqr"))])
+    with pytest.raises(ValueError, match="switch step"):
+        runner.simulate([Case(("pid",) * 3, switches=(Switch(10 ** 9, 1, "llfc"),))])
