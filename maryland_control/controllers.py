@@ -369,6 +369,11 @@ class Controller:
         return self._s.copy()
 
     @property
+    def saturated(self) -> bool:
+        """Whether the last output was clipped to +/- v_max."""
+        return bool(abs(self._s[S_URAW]) > self.v_max)
+
+    @property
     def last_output(self) -> float:
         """Last saturated output [V] (0 before the first update)."""
         return float(self._s[S_U])

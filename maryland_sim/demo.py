@@ -1,0 +1,102 @@
+"""The main job (`make demo` / `maryland demo`): the paper's run through the whole ROS 2 graph.
+
+Starts the composed `rig` (simulator, trajectory, three controllers, recorder) on the paper's
+30 s run with LLFC on every limb, records it to a rosbag2 bag, analyses the bag into the SSE
+table, JSON/CSV and plots, and checks the bag's SSE against the offline closed-loop runner on the
+same configuration.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def rig_command(args, bag: Path, controller: str) -> list[str]:
+    """The `rig` command line for the inputs of the shared options."""
+    cmd = [sys.executable, "-m", "maryland_sim.rig", "--ros-args", "--log-level", "warn",
+           "--params-file", str(args.rig), "--params-file", str(args.run),
+           "--params-file", str(args.controllers)]
+    for g in args.gains:
+        cmd += ["--params-file", str(g)]
+    cmd += ["-p", f"controller_type:={controller}", "-p", f"output:={bag}"]
+    if args.duration is not None:
+        cmd += ["-p", f"run.duration:={float(args.duration)}"]
+    return cmd
+
+
+def run_rig(cmd: list[str], timeout: float) -> int:
+    """Run the rig in its own process group; Ctrl-C and the time bound stop it cleanly."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True)
+    try:
+        return proc.wait(timeout=timeout)
+    except (KeyboardInterrupt, subprocess.TimeoutExpired):
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        raise
+
+
+def main_job(args) -> int:
+    from maryland_sim import analysis
+    from maryland_sim.cli import load_inputs
+    from maryland_sim.runner import Runner
+
+    rig, run, gains = load_inputs(args)          # a bad config stops here, naming the key
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / "bag"
+    if bag.exists():
+        import shutil
+        shutil.rmtree(bag)
+    ctrl = args.controller
+    print(f"[demo] the rig on the paper's run: {run.duration:g} s at T = {run.period * 1e3:g} ms, "
+          f"{ctrl} on every limb, recording to {bag}", flush=True)
+    t0 = time.perf_counter()
+    code = run_rig(rig_command(args, bag, ctrl), timeout=max(600.0, 60.0 * run.duration))
+    wall = time.perf_counter() - t0
+    if code != 0:
+        print(f"[demo] the rig exited with code {code}", file=sys.stderr)
+        return code
+    print(f"[demo] {run.steps} lockstep steps in {wall:.1f} s wall "
+          f"({run.steps / wall:.0f} steps/s)", flush=True)
+
+    try:
+        result = analysis.analyze_bag(bag, period=run.period, v_max=rig.motor.V_max)
+    except analysis.AnalysisError as exc:
+        print(f"[demo] the recorded bag could not be analysed: {exc}", file=sys.stderr)
+        return 1
+    report = analysis.build_report([result])
+    print(analysis.format_report(report))
+    paths = analysis.write_outputs(report, out)
+    paths += analysis.plot(result, out, v_max=rig.motor.V_max)
+
+    offline = Runner(rig, run, gains).run_one((ctrl, ctrl, ctrl))
+    print("\n[demo] the bag against the offline closed-loop runner (same configuration):")
+    worst = 0.0
+    for limb in (1, 2, 3):
+        a = result.report["limbs"][str(limb)]["total"]["sse_rad2"] if "limbs" in result.report \
+            else None
+        a = float(np.sum(result.series[limb].error ** 2)) if a is None else a
+        b = offline.totals[limb].sse_rad2
+        rel = abs(a - b) / max(abs(b), 1e-300)
+        worst = max(worst, rel)
+        print(f"  limb {limb}: SSE bag {a:.12e} rad^2, offline {b:.12e} rad^2, "
+              f"relative difference {rel:.1e}")
+    print("\n[demo] wrote " + ", ".join(str(p) for p in paths))
+    if worst > 1e-9:
+        print(f"[demo] the graph and the offline runner disagree ({worst:.1e} > 1e-9)",
+              file=sys.stderr)
+        return 1
+    return 0

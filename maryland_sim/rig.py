@@ -1,0 +1,98 @@
+"""rig: the whole graph composed in one process on one executor, for speed.
+
+Runs sim, trajectory, the three limb controllers and (with a non-empty `output` parameter, or
+`record:=true`) the recorder as separate rclpy nodes in one process. They still talk over DDS
+topics exactly as separate processes do; only the process boundary is gone. Parameters given
+with `--ros-args -p` / `--params-file` reach every node that declares them (`controller_type`
+sets all three controllers; `limbN_controller:controller_type:=pid` one of them).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from maryland_sim.config import ConfigError
+from maryland_sim.kinematics import WorkspaceError
+
+
+def build_nodes(record: bool):
+    """Create the rig's nodes (sim first) in the current rclpy context."""
+    from maryland_control.controller_node import ControllerNode
+    from maryland_sim.sim_node import SimNode
+    from maryland_sim.trajectory_node import TrajectoryNode
+
+    from rclpy.parameter import Parameter
+
+    # with a recorder, step 0 waits for its /joint_states subscription too
+    sim_overrides = [Parameter("joint_state_subscribers", value=2)] if record else []
+    nodes = ([SimNode(parameter_overrides=sim_overrides), TrajectoryNode()]
+             + [ControllerNode(limb) for limb in (1, 2, 3)])
+    if record:
+        from maryland_sim.recorder_node import RecorderNode
+        nodes.append(RecorderNode())
+    return nodes
+
+
+def make_executor():
+    """The executor of the composed rig: rclpy's EventsExecutor, driven by `spin_once`.
+
+    It does not rebuild a wait set of every entity for each callback, which is most of a step's
+    cost with the default executor. Its `spin()` busy-loops without running callbacks in this
+    rclpy build, so the rig only ever calls `spin_once`. MARYLAND_EXECUTOR=single selects the
+    SingleThreadedExecutor.
+    """
+    import os
+    if os.environ.get("MARYLAND_EXECUTOR", "events") == "single":
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor()
+
+
+def wants_recording(argv) -> bool:
+    """Record when the ROS arguments set the recorder's `output` or `record:=true`."""
+    return any(a.startswith(("output:=", "recorder:output:=")) or a in ("record:=true",
+                                                                        "record:=True")
+               for a in argv)
+
+
+def main(args=None) -> int:
+    """`ros2 run maryland_sim rig --ros-args --params-file ... -p output:=run.mcap`."""
+    argv = sys.argv if args is None else args
+    code = 0
+    nodes = []
+    try:
+        with rclpy.init(args=args):
+            try:
+                nodes = build_nodes(wants_recording(argv))
+            except (ConfigError, WorkspaceError) as exc:
+                print(f"rig: bad configuration: {exc}", file=sys.stderr)
+                return 2
+            sim = nodes[0]
+            executor = make_executor()
+            for node in nodes:
+                executor.add_node(node)
+            try:
+                while rclpy.ok() and not sim.finished:
+                    executor.spin_once(timeout_sec=0.1)
+                # let the last messages reach the recorder before its bag is closed
+                for _ in range(50):
+                    executor.spin_once(timeout_sec=0.01)
+            finally:
+                for node in nodes:
+                    close = getattr(node, "close", None)
+                    if close is not None:
+                        close()
+            code = sim.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        for node in nodes:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,276 @@
+"""sim_node: integrates the manipulator and its motors, publishes /clock and the joint states.
+
+Lockstep (default, DESIGN.md): at step k it publishes /clock t_k, /joint_states and
+/platform/position for t_k, waits for the three /limb{i}/command stamped k, integrates
+[t_k, t_k+1] with them held, and goes to step k+1. While it waits it re-publishes step k every
+`resend_period` seconds of wall time (the other nodes answer a repeated step from their cache, so
+a message lost to a late discovery costs nothing); after `command_timeout` it stops with an error
+naming the silent limbs. Free-running (`lockstep: false`) steps on a wall-clock timer, holds the
+newest command of each limb, counts late and missing ones, and falls back to 0 V after the timeout.
+
+The node is the only source of /clock; its own timers run on wall time.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PointStamped
+from maryland_msgs.msg import LimbCommand
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from maryland_sim import topics
+from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, flatten
+from maryland_sim.plant import Plant, PlantFailure
+from maryland_sim.ros_interface import (lean_publisher_events, lean_subscription_events,
+                                        CLOCK_QOS, FREE_RUNNING_QOS, LOCKSTEP_QOS,
+                                        build_from_parameters, declare_table, read_table)
+
+#: The node's own parameters beyond rig.* and run.*: (default, metadata) as in config tables.
+SIM_PARAMETERS = {
+    "lockstep": (True, {"description": "step when all three commands of a step are in (true) "
+                                       "or on a wall-clock timer (false)"}),
+    "command_timeout": (5.0, {"description": "lockstep: stop with an error when a step's commands "
+                                             "are not all in after this long; free-running: fall "
+                                             "back to 0 V for a limb silent this long",
+                              "unit": "s", "low": 1e-3, "high": 3600.0}),
+    "resend_period": (0.25, {"description": "lockstep: re-publish the current step after this "
+                                            "long without its commands", "unit": "s",
+                             "low": 1e-3, "high": 3600.0}),
+    "exit_when_done": (True, {"description": "stop the node when the run's duration is reached"}),
+    "wait_for_graph": (True, {"description": "lockstep: publish step 0 only once the joint-state "
+                                             "subscribers and all three command publishers exist"}),
+    "joint_state_subscribers": (1, {"description": "lockstep: subscribers of /joint_states to wait "
+                                                   "for before step 0 (2 with a recorder)",
+                                    "low": 0, "high": 100}),
+}
+
+
+class SimNode(Node):
+    """The simulated rig: plant and motors stepped in lockstep with the controllers."""
+
+    def __init__(self, **kwargs):
+        super().__init__("sim", **kwargs)
+        self.rig_table = flatten(Rig(), "rig")
+        self.run_table = flatten(Run(), "run")
+        declare_table(self, self.rig_table, read_only=True)
+        declare_table(self, self.run_table, read_only=True)
+        declare_table(self, SIM_PARAMETERS, read_only=True)
+        self.rig = build_from_parameters(Rig, read_table(self, self.rig_table), "rig")
+        self.run = build_from_parameters(Run, read_table(self, self.run_table), "run")
+        check_rig(self.rig)
+        check_run(self.run)
+        opts = read_table(self, SIM_PARAMETERS)
+        self.lockstep = bool(opts["lockstep"])
+        self.command_timeout = float(opts["command_timeout"])
+        self.resend_period = float(opts["resend_period"])
+        self.exit_when_done = bool(opts["exit_when_done"])
+        self.wait_for_graph = bool(opts["wait_for_graph"])
+        self.joint_state_subscribers = int(opts["joint_state_subscribers"])
+
+        self.plant = Plant(self.rig, self.run)
+        self.plant.reset()
+        self.period_ns = int(round(self.run.period * 1e9))
+        self.steps = self.run.steps
+        self.k = 0
+        self.finished = False
+        self.exit_code = 0
+        self.failure: str | None = None
+
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS,
+            event_callbacks=lean_publisher_events())
+        qos = LOCKSTEP_QOS if self.lockstep else FREE_RUNNING_QOS
+        self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos,
+            event_callbacks=lean_publisher_events())
+        self.platform_pub = self.create_publisher(PointStamped, topics.PLATFORM_POSITION, qos,
+            event_callbacks=lean_publisher_events())
+        self.command_subs = [
+            self.create_subscription(LimbCommand, topics.limb_command(i),
+                                     lambda msg, i=i: self._on_command(i, msg), qos,
+                                     event_callbacks=lean_subscription_events())
+            for i in topics.LIMBS]
+
+        # per-limb command bookkeeping
+        self.u = np.zeros(3)                     # voltages held over the current step
+        self.have = [False, False, False]        # lockstep: command of step k received
+        self.last_command_wall = [time.monotonic()] * 3
+        self.last_command_step = [-1, -1, -1]
+        self.stats = {"resends": 0, "duplicates": 0, "late": 0, "missing": 0, "fallbacks": 0,
+                      "stale": 0}
+        self.step_wall = time.monotonic()
+        self.last_publish_wall = 0.0
+        self.started = False
+        self.start_wall = time.monotonic()
+        self.wall_time = 0.0
+
+        if self.lockstep:
+            self.watchdog = self.create_timer(min(self.resend_period, 0.05), self._watchdog)
+        else:
+            self.tick = self.create_timer(self.run.period, self._free_running_tick)
+        self.get_logger().info(
+            f"{'lockstep' if self.lockstep else 'free-running'} run of {self.steps} steps at "
+            f"T = {self.run.period * 1e3:g} ms, disturbance {self.run.disturbance.amplitude:g} N m "
+            f"on limb {self.run.disturbance.limb}")
+
+    # -------------------------------------------------------------------------------- output
+    def _publish_state(self) -> None:
+        """Publish /clock, /joint_states and /platform/position for the current step k."""
+        sec, nsec = topics.stamp_of_step(self.k, self.period_ns)
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = sec, nsec
+        self.clock_pub.publish(clock)
+        x = self.plant.state
+        js = JointState()
+        js.header.stamp = clock.clock
+        js.header.frame_id = topics.BASE_FRAME
+        js.name = list(topics.JOINT_NAMES)
+        js.position = x[0:3].tolist()
+        js.velocity = x[3:6].tolist()
+        js.effort = self.plant.joint_torques().tolist()
+        self.joint_pub.publish(js)
+        M = self.plant.platform_position()
+        pt = PointStamped()
+        pt.header = js.header
+        pt.point.x, pt.point.y, pt.point.z = (float(v) for v in M)
+        self.platform_pub.publish(pt)
+        self.last_publish_wall = time.monotonic()
+
+    def _advance(self) -> None:
+        """Integrate [t_k, t_k+1] with the held voltages and move to step k+1."""
+        try:
+            self.plant.step(self.u)
+        except PlantFailure as exc:
+            self._fail(f"the plant failed at step {self.k} (t = {self.k * self.run.period:.3f} s): "
+                       f"{exc}")
+            return
+        self.k += 1
+        if self.k >= self.steps:
+            # steps 0 .. steps-1 were published and answered; the run ends at t = duration
+            self.wall_time = time.monotonic() - self.start_wall
+            self.get_logger().info(
+                f"run complete: {self.steps} steps in {self.wall_time:.2f} s wall "
+                f"({self.steps / max(self.wall_time, 1e-9):.0f} steps/s), {self.stats}")
+            self.finished = True
+            return
+        self.have = [False, False, False]
+        self.step_wall = time.monotonic()
+        self._publish_state()
+
+    def _fail(self, why: str) -> None:
+        self.failure = why
+        self.exit_code = 1
+        self.finished = True
+        self.get_logger().error(why)
+
+    # -------------------------------------------------------------------------------- lockstep
+    def _graph_ready(self) -> bool:
+        if not self.wait_for_graph:
+            return True
+        return (self.joint_pub.get_subscription_count() >= self.joint_state_subscribers
+                and all(s.get_publisher_count() > 0 for s in self.command_subs))
+
+    def _on_command(self, limb: int, msg: LimbCommand) -> None:
+        if self.finished:
+            return
+        i = limb - 1
+        v = msg.voltage
+        if msg.limb not in (0, limb):
+            self._fail(f"/limb{limb}/command carried limb {msg.limb}; expected {limb}")
+            return
+        if not math.isfinite(v):
+            self._fail(f"limb {limb} sent a non-finite voltage ({v}) for step {msg.step}; "
+                       f"it is not applied to the plant")
+            return
+        self.last_command_wall[i] = time.monotonic()
+        if not self.lockstep:
+            if msg.step < self.last_command_step[i]:
+                self.stats["stale"] += 1
+                return
+            self.last_command_step[i] = msg.step
+            self.u[i] = v
+            return
+        if msg.step != self.k or self.have[i]:
+            self.stats["duplicates"] += 1
+            if msg.step > self.k:
+                self._fail(f"limb {limb} answered step {msg.step} while the rig is at step {self.k}")
+            return
+        self.u[i] = v
+        self.have[i] = True
+        if all(self.have):
+            self._advance()
+
+    def _watchdog(self) -> None:
+        if self.finished:
+            return
+        now = time.monotonic()
+        if not self.started:
+            if self._graph_ready():
+                self.started = True
+                self.step_wall = self.start_wall = now
+                self._publish_state()
+            elif now - self.step_wall > self.command_timeout:
+                missing = [str(i) for i, s in zip(topics.LIMBS, self.command_subs)
+                           if s.get_publisher_count() == 0]
+                self._fail("no controller for limb " + ", ".join(missing) if missing else
+                           "nothing subscribes to /joint_states (is trajectory_node running?)")
+            return
+        if now - self.step_wall > self.command_timeout:
+            silent = [str(i + 1) for i in range(3) if not self.have[i]]
+            self._fail(f"no command from limb {', '.join(silent)} for step {self.k} "
+                       f"(t = {self.k * self.run.period:.3f} s) within {self.command_timeout:g} s: "
+                       f"the controller of limb {', '.join(silent)} is dead or silent")
+        elif now - self.last_publish_wall > self.resend_period:
+            self.stats["resends"] += 1
+            self._publish_state()
+
+    # -------------------------------------------------------------------------------- free-running
+    def _free_running_tick(self) -> None:
+        if self.finished:
+            return
+        if not self.started:
+            self.started = True
+            self.start_wall = time.monotonic()
+            self.last_command_wall = [time.monotonic()] * 3
+            self._publish_state()
+            return
+        now = time.monotonic()
+        for i in range(3):
+            if self.last_command_step[i] == self.k:
+                continue
+            if self.last_command_step[i] < 0 or now - self.last_command_wall[i] > self.command_timeout:
+                if self.u[i] != 0.0:
+                    self.stats["fallbacks"] += 1
+                self.u[i] = 0.0
+                self.stats["missing"] += 1
+            else:
+                self.stats["late"] += 1
+        self._advance()
+
+
+def main(args=None) -> int:
+    """`ros2 run maryland_sim sim_node`: run the simulator until the run's end or Ctrl-C."""
+    code = 0
+    try:
+        with rclpy.init(args=args):
+            try:
+                node = SimNode()
+            except ConfigError as exc:
+                print(f"sim_node: bad configuration: {exc}", file=sys.stderr)
+                return 2
+            while rclpy.ok() and not (node.finished and node.exit_when_done):
+                rclpy.spin_once(node, timeout_sec=0.1)
+            code = node.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""trajectory_node: streams the platform reference through inverse kinematics as per-limb errors.
+
+For every /joint_states sample of step k it publishes /limb{i}/error (e = theta_ref - theta,
+its rate, the reference and the measurement, stamped k) and /platform/reference. The reference
+of the whole run is computed once at start-up by the same function the offline runner uses, and
+checked against the workspace, so a reference that leaves the workspace stops the node before
+anything moves. A repeated step is answered from the same table, identically.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PointStamped
+from maryland_msgs.msg import LimbError
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from maryland_sim import topics
+from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, flatten
+from maryland_sim.kinematics import WorkspaceError
+from maryland_sim.references import check_workspace, joint_reference_run
+from maryland_sim.ros_interface import (lean_publisher_events, lean_subscription_events,
+                                        LOCKSTEP_QOS, build_from_parameters, declare_table,
+                                        read_table)
+
+
+class TrajectoryNode(Node):
+    """Reference streamer: joint states in, per-limb tracking errors out."""
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("parameter_overrides", [])
+        kwargs["parameter_overrides"] = [Parameter("use_sim_time", value=True),
+                                         *kwargs["parameter_overrides"]]
+        super().__init__("trajectory", **kwargs)
+        self.rig_table = flatten(Rig(), "rig")
+        self.run_table = flatten(Run(), "run")
+        declare_table(self, self.rig_table, read_only=True)
+        declare_table(self, self.run_table, read_only=True)
+        self.rig = build_from_parameters(Rig, read_table(self, self.rig_table), "rig")
+        self.run = build_from_parameters(Run, read_table(self, self.run_table), "run")
+        check_rig(self.rig)
+        check_run(self.run)
+        check_workspace(self.rig, self.run)
+        ref = joint_reference_run(self.rig, self.run)
+        self.theta_ref = ref["theta_ref"]
+        self.thetadot_ref = ref["thetadot_ref"]
+        self.M_ref = ref["M_ref"]
+        self.period_ns = int(round(self.run.period * 1e9))
+
+        self.error_pubs = [self.create_publisher(LimbError, topics.limb_error(i), LOCKSTEP_QOS,
+                                                 event_callbacks=lean_publisher_events())
+                           for i in topics.LIMBS]
+        self.reference_pub = self.create_publisher(PointStamped, topics.PLATFORM_REFERENCE,
+                                                   LOCKSTEP_QOS,
+            event_callbacks=lean_publisher_events())
+        self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
+                                                  self._on_joint_state, LOCKSTEP_QOS,
+            event_callbacks=lean_subscription_events())
+        self.samples = 0
+        self.get_logger().info(f"reference '{self.run.reference.kind}' over {self.run.duration:g} s "
+                               f"({len(self.theta_ref)} samples)")
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        k = topics.step_of_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec, self.period_ns)
+        if len(msg.position) != 3 or len(msg.velocity) != 3:
+            self.get_logger().error(f"/joint_states step {k}: expected 3 positions and velocities, "
+                                    f"got {len(msg.position)} and {len(msg.velocity)}")
+            return
+        if not 0 <= k < len(self.theta_ref):
+            self.get_logger().warn(f"/joint_states step {k} is outside the reference "
+                                   f"(0..{len(self.theta_ref) - 1}); holding the last sample",
+                                   throttle_duration_sec=5.0)
+            k_ref = min(max(k, 0), len(self.theta_ref) - 1)
+        else:
+            k_ref = k
+        self.samples += 1
+        for i, pub in enumerate(self.error_pubs):
+            theta, thetadot = msg.position[i], msg.velocity[i]
+            ref, ref_rate = float(self.theta_ref[k_ref, i]), float(self.thetadot_ref[k_ref, i])
+            err = LimbError()
+            err.header.stamp = msg.header.stamp
+            err.header.frame_id = f"limb{i + 1}"
+            err.step = k
+            err.limb = i + 1
+            err.error = ref - theta
+            err.error_rate = ref_rate - thetadot
+            err.reference = ref
+            err.reference_rate = ref_rate
+            err.position = theta
+            err.velocity = thetadot
+            pub.publish(err)
+        pt = PointStamped()
+        pt.header.stamp = msg.header.stamp
+        pt.header.frame_id = topics.BASE_FRAME
+        pt.point.x, pt.point.y, pt.point.z = (float(v) for v in self.M_ref[k_ref])
+        self.reference_pub.publish(pt)
+
+
+def main(args=None) -> int:
+    """`ros2 run maryland_sim trajectory_node`."""
+    try:
+        with rclpy.init(args=args):
+            try:
+                node = TrajectoryNode()
+            except (ConfigError, WorkspaceError) as exc:
+                print(f"trajectory_node: bad configuration: {exc}", file=sys.stderr)
+                return 2
+            rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
