@@ -37,11 +37,16 @@ NODE_PARAMETERS = {
                                  "choices": tuple(CONTROLLERS)}),
     "run.period": (Run().period, {"description": "control period T (must match the simulator)",
                                   "unit": "s", "low": 1e-6, "high": 1.0}),
+    "wait_for_subscribers": (1, {"description": "matched subscriptions of the command topic to "
+                                                "wait for before a step is answered (the "
+                                                "simulator re-publishes it); 2 with a recorder",
+                                 "low": 0, "high": 100}),
     "rig.motor.V_max": (Motor().V_max, {"description": "supply voltage: commands saturate at "
                                                        "+/- V_max", "unit": "V",
                                         "low": 1e-3, "high": 1e4}),
 }
-READ_ONLY = ("limb", "run.period", "rig.motor.V_max")
+READ_ONLY = ("limb", "run.period", "rig.motor.V_max", "wait_for_subscribers")
+RUNTIME_SECTIONS = "pid.*, fopid.*, fofp_fopid.*, llfc.*, options.*"
 
 
 class ControllerNode(Node):
@@ -63,6 +68,8 @@ class ControllerNode(Node):
         self.limb = int(values["limb"])
         self.period = float(values["run.period"])
         self.v_max = float(values["rig.motor.V_max"])
+        self.wait_for_subscribers = int(values["wait_for_subscribers"])
+        self.ready = self.wait_for_subscribers == 0
         ctype = values["controller_type"]
         if ctype not in CONTROLLERS:
             raise ConfigError(f"controller_type: {ctype!r} is not a controller; allowed: "
@@ -105,8 +112,34 @@ class ControllerNode(Node):
             elif p.name in self.gain_table:
                 values[p.name] = tuple(p.value) if isinstance(p.value, (list, tuple)) else p.value
             elif p.name in READ_ONLY:
-                raise ConfigError(f"{p.name} is fixed at start-up")
+                raise ConfigError(f"{p.name} is read-only: fixed at start-up (now "
+                                  f"{self.get_parameter(p.name).value!r}); allowed at run time: "
+                                  f"controller_type and the gains ({RUNTIME_SECTIONS})")
         return ctype, from_parameters(values)
+
+    def set_parameters_atomically(self, parameter_list) -> SetParametersResult:
+        """Validate with this node's own reasons first, then let rclpy set the parameters.
+
+        Both parameter services (`set_parameters`, what `ros2 param set` calls, and
+        `set_parameters_atomically`) come here. rclpy checks the descriptors (read-only, type,
+        range) before any on-set callback and its reasons do not say what is allowed (a wrong
+        type reads "expected '3' got '4'"); `_candidate` names the parameter and the allowed
+        values, units and range instead. A request that passes is set by rclpy as usual, its
+        descriptor checks then agreeing.
+        """
+        ours = [p for p in parameter_list
+                if p.name in self.gain_table or p.name in NODE_PARAMETERS]
+        if ours:
+            try:
+                self._candidate(ours)
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return super().set_parameters_atomically(parameter_list)
+
+    def set_parameters(self, parameter_list):
+        """One result per parameter, each set on its own as rclpy does, through the checks of
+        `set_parameters_atomically`."""
+        return [self.set_parameters_atomically([p]) for p in parameter_list]
 
     def _validate(self, params) -> SetParametersResult:
         try:
@@ -122,6 +155,14 @@ class ControllerNode(Node):
         for p in params:
             if p.name == "controller_type":
                 ctype = p.value
+        if (ctype == self.controller_type and getattr(config, ctype) == getattr(self.config, ctype)
+                and config.options == self.config.options):
+            # what runs already: no switch (a gain of another controller, or the running type
+            # set again, must not restart the running one); a queued switch is called off
+            self.pending = None
+            self.config = config
+            self.get_logger().info(f"limb {self.limb}: {ctype} keeps running, no switch")
+            return
         self.pending = (ctype, config)
         self.get_logger().info(f"limb {self.limb}: {ctype} queued for the next step")
 
@@ -132,6 +173,10 @@ class ControllerNode(Node):
             return
         if msg.step < self.last_step:
             return
+        if not self.ready:
+            self.ready = self.command_pub.get_subscription_count() >= self.wait_for_subscribers
+            if not self.ready:
+                return  # the simulator re-publishes this step until it is answered
         if not (math.isfinite(msg.error) and math.isfinite(msg.error_rate)):
             self.get_logger().error(f"limb {self.limb} step {msg.step}: non-finite error "
                                     f"({msg.error}, {msg.error_rate}); not answered")

@@ -208,13 +208,18 @@ class RecorderNode(Node):
             if not self.closed and self._bag is not None:
                 self._bag.flush()
 
-    def drain(self, executor, timeout_sec: float = 2.0) -> int:
-        """Take what is still queued (before closing on a signal); returns how many."""
-        start, deadline, idle = self.received, time.monotonic() + timeout_sec, 0
-        while idle < 3 and time.monotonic() < deadline and self.context.ok():
+    def drain(self, executor, timeout_sec: float = 10.0, quiet_sec: float = 0.3) -> int:
+        """Take what is still queued (before closing on a signal): spin until nothing has
+        arrived for `quiet_sec` or `timeout_sec` has passed; returns how many were taken."""
+        start = self.received
+        now = time.monotonic()
+        deadline, last_arrival = now + timeout_sec, now
+        while now < deadline and now - last_arrival < quiet_sec and self.context.ok():
             before = self.received
-            executor.spin_once(timeout_sec=0.0)
-            idle = idle + 1 if self.received == before else 0
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if self.received != before:
+                last_arrival = now
         return self.received - start
 
     def close(self) -> None:

@@ -26,14 +26,19 @@ def build_nodes(record: bool):
 
     from rclpy.parameter import Parameter
 
-    # with a recorder, step 0 waits for its /joint_states subscription too
-    sim_overrides = [Parameter("joint_state_subscribers", value=2)] if record else []
-    nodes = ([SimNode(parameter_overrides=sim_overrides), TrajectoryNode()]
-             + [ControllerNode(limb) for limb in (1, 2, 3)])
+    # with a recorder, every lockstep publisher waits for its subscription too
+    wait = [Parameter("wait_for_subscribers", value=2)] if record else []
+    sync = [Parameter("sync_every", value=SYNC_EVERY)] if record else []
+    nodes = ([SimNode(parameter_overrides=wait + sync), TrajectoryNode(parameter_overrides=wait)]
+             + [ControllerNode(limb, parameter_overrides=wait) for limb in (1, 2, 3)])
     if record:
         from maryland_sim.recorder_node import RecorderNode
         nodes.append(RecorderNode())
     return nodes
+
+
+#: With a recorder, the simulator lets it catch up every this many steps (its QoS depth is 1000).
+SYNC_EVERY = 250
 
 
 def make_executor():
@@ -78,8 +83,9 @@ def main(args=None) -> int:
                 while rclpy.ok() and not sim.finished:
                     executor.spin_once(timeout_sec=0.1)
                 # let the last messages reach the recorder before its bag is closed
-                for _ in range(50):
-                    executor.spin_once(timeout_sec=0.01)
+                recorder = next((n for n in nodes if hasattr(n, "drain")), None)
+                if recorder is not None:
+                    recorder.drain(executor)
             finally:
                 for node in nodes:
                     close = getattr(node, "close", None)

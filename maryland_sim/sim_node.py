@@ -44,12 +44,16 @@ SIM_PARAMETERS = {
     "resend_period": (0.25, {"description": "lockstep: re-publish the current step after this "
                                             "long without its commands", "unit": "s",
                              "low": 1e-3, "high": 3600.0}),
+    "sync_every": (0, {"description": "lockstep: every this many steps, wait until every "
+                                      "subscriber has received /joint_states before going on, so a "
+                                      "slower recorder never falls more than that far behind "
+                                      "(0: never)", "low": 0, "high": 1000000}),
     "exit_when_done": (True, {"description": "stop the node when the run's duration is reached"}),
     "wait_for_graph": (True, {"description": "lockstep: publish step 0 only once the joint-state "
                                              "subscribers and all three command publishers exist"}),
-    "joint_state_subscribers": (1, {"description": "lockstep: subscribers of /joint_states to wait "
-                                                   "for before step 0 (2 with a recorder)",
-                                    "low": 0, "high": 100}),
+    "wait_for_subscribers": (1, {"description": "lockstep: matched /joint_states subscriptions "
+                                                "to wait for before step 0 (2 with a recorder)",
+                                 "low": 0, "high": 100}),
 }
 
 
@@ -73,7 +77,8 @@ class SimNode(Node):
         self.resend_period = float(opts["resend_period"])
         self.exit_when_done = bool(opts["exit_when_done"])
         self.wait_for_graph = bool(opts["wait_for_graph"])
-        self.joint_state_subscribers = int(opts["joint_state_subscribers"])
+        self.wait_for_subscribers = int(opts["wait_for_subscribers"])
+        self.sync_every = int(opts["sync_every"])
 
         self.plant = Plant(self.rig, self.run)
         self.plant.reset()
@@ -160,8 +165,17 @@ class SimNode(Node):
             self.finished = True
             return
         self.have = [False, False, False]
+        if self.sync_every and self.k % self.sync_every == 0:
+            self.wait_until_received(self.command_timeout)
         self.step_wall = time.monotonic()
         self._publish_state()
+
+    def wait_until_received(self, timeout: float) -> bool:
+        """Block until every subscriber has acknowledged what this node published (bounded)."""
+        from rclpy.duration import Duration
+        bound = Duration(nanoseconds=int(timeout * 1e9))
+        return all(pub.wait_for_all_acked(bound)
+                   for pub in (self.joint_pub, self.platform_pub, self.clock_pub))
 
     def _fail(self, why: str) -> None:
         self.failure = why
@@ -173,7 +187,7 @@ class SimNode(Node):
     def _graph_ready(self) -> bool:
         if not self.wait_for_graph:
             return True
-        return (self.joint_pub.get_subscription_count() >= self.joint_state_subscribers
+        return (self.joint_pub.get_subscription_count() >= self.wait_for_subscribers
                 and all(s.get_publisher_count() > 0 for s in self.command_subs))
 
     def _on_command(self, limb: int, msg: LimbCommand) -> None:
@@ -266,6 +280,8 @@ def main(args=None) -> int:
                 return 2
             while rclpy.ok() and not (node.finished and node.exit_when_done):
                 rclpy.spin_once(node, timeout_sec=0.1)
+            # the last steps must reach a recorder before this participant goes away
+            node.wait_until_received(10.0)
             code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -24,7 +24,7 @@ from maryland_sim import topics
 from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, flatten
 from maryland_sim.kinematics import WorkspaceError
 from maryland_sim.references import check_workspace, joint_reference_run
-from maryland_sim.ros_interface import (lean_publisher_events, lean_subscription_events,
+from maryland_sim.ros_interface import (descriptor, lean_publisher_events, lean_subscription_events,
                                         LOCKSTEP_QOS, build_from_parameters, declare_table,
                                         read_table)
 
@@ -61,6 +61,13 @@ class TrajectoryNode(Node):
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
                                                   self._on_joint_state, LOCKSTEP_QOS,
             event_callbacks=lean_subscription_events())
+        self.declare_parameter("wait_for_subscribers", 1, descriptor(
+            "wait_for_subscribers", 1,
+            {"description": "matched subscriptions of each error topic to wait for before a step "
+                            "is answered (the simulator re-publishes it); 2 with a recorder",
+             "low": 0, "high": 100}, read_only=True))
+        self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
+        self.ready = self.wait_for_subscribers == 0
         self.samples = 0
         self.get_logger().info(f"reference '{self.run.reference.kind}' over {self.run.duration:g} s "
                                f"({len(self.theta_ref)} samples)")
@@ -72,12 +79,17 @@ class TrajectoryNode(Node):
                                     f"got {len(msg.position)} and {len(msg.velocity)}")
             return
         if not 0 <= k < len(self.theta_ref):
-            self.get_logger().warn(f"/joint_states step {k} is outside the reference "
-                                   f"(0..{len(self.theta_ref) - 1}); holding the last sample",
-                                   throttle_duration_sec=5.0)
+            self.get_logger().warning(f"/joint_states step {k} is outside the reference "
+                                      f"(0..{len(self.theta_ref) - 1}); holding the last sample",
+                                      throttle_duration_sec=5.0)
             k_ref = min(max(k, 0), len(self.theta_ref) - 1)
         else:
             k_ref = k
+        if not self.ready:
+            self.ready = all(p.get_subscription_count() >= self.wait_for_subscribers
+                             for p in self.error_pubs)
+            if not self.ready:
+                return  # the simulator re-publishes this step until it is answered
         self.samples += 1
         for i, pub in enumerate(self.error_pubs):
             theta, thetadot = msg.position[i], msg.velocity[i]

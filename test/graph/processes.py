@@ -1,0 +1,104 @@
+"""Helpers of the whole-graph tests: the real executables as separate processes over DDS on this machine.
+
+Each process runs in its own process group, on the test's own ROS_DOMAIN_ID with
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; it is stopped with SIGINT to its group and SIGKILLed
+after a bound. Every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "config"
+PARAM_FILES = ["--params-file", str(CONFIG / "rig.yaml"), "--params-file", str(CONFIG / "run.yaml"),
+               "--params-file", str(CONFIG / "controllers.yaml")]
+
+
+def executable(name: str) -> str:
+    """Path of a console script of the package (as `ros2 run maryland_sim <name>` runs it)."""
+    path = shutil.which(name)
+    if path is None:
+        raise RuntimeError(f"console script {name!r} is not on PATH; run scripts/setup.sh")
+    return path
+
+
+class Graph:
+    """The processes one test started; `stop_all` ends them cleanly."""
+
+    def __init__(self, env: dict, workdir: Path):
+        self.env, self.workdir = env, workdir
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, exe: str, *ros_args: str) -> subprocess.Popen:
+        log = open(self.workdir / f"{name}.log", "w")
+        proc = subprocess.Popen([executable(exe), "--ros-args", *ros_args], env=self.env,
+                                cwd=self.workdir, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        proc.log_path = self.workdir / f"{name}.log"
+        self.procs[name] = proc
+        return proc
+
+    def log(self, name: str) -> str:
+        return self.procs[name].log_path.read_text()
+
+    def wait(self, name: str, timeout: float) -> int:
+        try:
+            return self.procs[name].wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"{name} still running after {timeout} s; its log:\n"
+                                 + self.log(name)[-3000:]) from None
+
+    def stop(self, name: str, sig=signal.SIGINT, bound: float = 10.0) -> int:
+        proc = self.procs[name]
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                pass
+            try:
+                proc.wait(timeout=bound)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=bound)
+        return proc.returncode
+
+    def kill(self, name: str) -> None:
+        self.stop(name, signal.SIGKILL)
+
+    def stop_all(self) -> None:
+        for name in list(self.procs):
+            self.stop(name)
+
+
+def start_separate(graph: Graph, controller: str | tuple, duration: float, bag: Path | None,
+                   extra_sim: tuple = (), storage: str = "mcap") -> None:
+    """sim, trajectory, three controllers (and a recorder) as separate processes."""
+    names = (controller,) * 3 if isinstance(controller, str) else tuple(controller)
+    wait = ["-p", f"wait_for_subscribers:={2 if bag else 1}"]
+    run = ["-p", f"run.duration:={float(duration)}"]
+    if bag is not None:
+        graph.start("recorder", "recorder_node", "-p", f"output:={bag}", "-p",
+                    f"storage:={storage}")
+    for limb, name in zip((1, 2, 3), names):
+        graph.start(f"limb{limb}", "controller_node", *PARAM_FILES, *run, *wait,
+                    "-p", f"limb:={limb}", "-p", f"controller_type:={name}")
+    graph.start("trajectory", "trajectory_node", *PARAM_FILES, *run, *wait)
+    sync = ["-p", "sync_every:=250"] if bag else []
+    graph.start("sim", "sim_node", *PARAM_FILES, *run, *wait, *sync, *extra_sim)
+
+
+def wait_until(predicate, timeout: float, what: str, period: float = 0.02):
+    """Poll `predicate` until true or fail after `timeout` seconds naming `what`."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(period)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")

@@ -1,0 +1,207 @@
+"""The whole graph over real DDS: recorded runs equal the offline runner, live swaps, dead limbs.
+
+These start the package's console scripts (sim_node, trajectory_node, controller_node,
+recorder_node, rig) as separate processes, record real rosbag2 bags and analyse them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sqlite3
+import threading
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+from maryland_control.gains import load_controllers
+from maryland_sim.analysis import load_bag
+from maryland_sim.config import load_rig, load_run
+from maryland_sim.runner import Runner, Switch
+
+from processes import PARAM_FILES, start_separate, wait_until
+
+NAMES = ("pid", "fopid", "fofp_fopid", "llfc")
+DURATION = 1.5
+REL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def offline():
+    run = dataclasses.replace(load_run(), duration=DURATION)
+    return Runner(load_rig(), run, load_controllers())
+
+
+def assert_bag_equals_offline(bag, expected, steps):
+    series, info = load_bag(bag)
+    for limb in (1, 2, 3):
+        s = series[limb]
+        st = info.limbs[limb]
+        assert len(s) == steps, f"limb {limb}: {len(s)} of {steps} steps recorded"
+        assert st.missing == 0 and st.duplicate_errors == 0 and st.duplicate_commands == 0
+        assert np.all(np.isfinite(s.error)) and np.all(np.isfinite(s.voltage))
+        want = expected.totals[limb].sse_rad2
+        got = float(np.sum(s.error ** 2))
+        assert got == pytest.approx(want, rel=REL), f"limb {limb}"
+        np.testing.assert_allclose(s.voltage, expected.series[limb].voltage, rtol=REL, atol=1e-12)
+    return series, info
+
+
+@pytest.mark.parametrize("controller", NAMES)
+def test_separate_processes_record_the_offline_runners_sse(graph, tmp_path, offline, controller):
+    bag = tmp_path / "bag"
+    start_separate(graph, controller, DURATION, bag)
+    assert graph.wait("sim", 180) == 0, graph.log("sim")
+    assert graph.stop("recorder") == 0, graph.log("recorder")
+    expected = offline.run_one((controller,) * 3)
+    assert_bag_equals_offline(bag, expected, offline.run.steps)
+
+
+@pytest.mark.parametrize("controller", NAMES)
+def test_composed_rig_records_the_offline_runners_sse(graph, tmp_path, offline, controller):
+    bag = tmp_path / "bag"
+    graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}",
+                "-p", f"controller_type:={controller}", "-p", f"output:={bag}")
+    assert graph.wait("rig", 120) == 0, graph.log("rig")
+    expected = offline.run_one((controller,) * 3)
+    assert_bag_equals_offline(bag, expected, offline.run.steps)
+
+
+class Observer:
+    """A node in the test process: follows /clock and calls the controllers' parameter services."""
+
+    def __init__(self, domain_id: int):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node("test_observer", context=self.context)
+        self.sim_time = -1.0
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _on_clock(self, msg):
+        self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def _spin(self):
+        while not self._stop and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def set_parameters(self, node_name: str, params, timeout=20.0):
+        from rclpy.parameter_client import AsyncParameterClient
+        client = AsyncParameterClient(self.node, node_name)
+        assert client.wait_for_services(timeout_sec=timeout), f"no parameter services of {node_name}"
+        future = client.set_parameters(params)
+        wait_until(future.done, timeout, f"set_parameters on {node_name}")
+        return future.result().results
+
+    def close(self):
+        self._stop = True
+        self.thread.join(timeout=5)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def observer(ros_domain_id):
+    obs = Observer(ros_domain_id)
+    yield obs
+    obs.close()
+
+
+def test_live_swap_pid_to_llfc_applies_at_one_step(graph, tmp_path, observer):
+    duration = 8.0
+    run = dataclasses.replace(load_run(), duration=duration)
+    bag = tmp_path / "bag"
+    graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={duration}",
+                "-p", "controller_type:=pid", "-p", f"output:={bag}")
+    wait_until(lambda: observer.sim_time >= 0.5, 60, "the rig reaching t = 0.5 s")
+    # a rejected request first: it must change nothing
+    bad = observer.set_parameters("limb1_controller", [Parameter("controller_type", value="lqr")])
+    assert not bad[0].successful and "allowed: pid, fopid, fofp_fopid, llfc" in bad[0].reason
+    good = observer.set_parameters("limb1_controller", [Parameter("controller_type", value="llfc")])
+    assert good[0].successful, good[0].reason
+    switched_after = observer.sim_time
+    assert graph.wait("rig", 120) == 0, graph.log("rig")
+    assert switched_after < duration - 0.5, "the swap landed too late to test"
+
+    series, info = load_bag(bag)
+    s1 = series[1]
+    assert len(s1) == run.steps and info.limbs[1].missing == 0
+    assert np.all(np.isfinite(s1.error)) and np.all(np.isfinite(s1.voltage))
+    switch_steps = np.flatnonzero(np.diff(s1.epoch)) + 1
+    assert len(switch_steps) == 1, f"expected exactly one switch step, got {switch_steps}"
+    k = int(switch_steps[0])
+    assert set(s1.controller[:k]) == {"pid"} and set(s1.controller[k:]) == {"llfc"}
+    assert s1.voltage[k] == s1.voltage[k - 1]                      # bumpless
+    assert set(series[2].controller) == set(series[3].controller) == {"pid"}
+
+    expected = Runner(load_rig(), run, load_controllers()).run_one(
+        ("pid", "pid", "pid"), switches=[Switch(k, 1, "llfc")])
+    from maryland_sim.metrics import limb_report
+    got = limb_report(s1, run.period, 24.0)["segments"]
+    want = expected.reports[1]["segments"]
+    assert [(g.controller, g.start, g.stop) for g, _ in got] == \
+        [(g.controller, g.start, g.stop) for g, _ in want]
+    for (_, fg), (_, fw) in zip(got, want):
+        assert fg.sse_rad2 == pytest.approx(fw.sse_rad2, rel=REL)
+
+
+def test_a_killed_controller_stops_the_simulator_naming_the_limb(graph, tmp_path, observer):
+    bag = tmp_path / "bag"
+    start_separate(graph, "llfc", 60.0, bag, extra_sim=("-p", "command_timeout:=2.0"))
+    wait_until(lambda: observer.sim_time >= 0.3, 90, "the graph reaching t = 0.3 s")
+    graph.kill("limb2")
+    code = graph.wait("sim", 60)
+    assert code != 0
+    log = graph.log("sim")
+    assert "limb 2" in log and "dead or silent" in log, log[-2000:]
+    assert graph.stop("recorder") == 0
+    series, info = load_bag(bag)
+    assert len(series[2]) > 100 and np.all(np.isfinite(series[2].error))
+    assert info.limbs[1].missing == 0
+
+
+def test_recorded_bags_decode_with_independent_readers(graph, tmp_path):
+    from maryland_msgs.msg import LimbCommand, LimbError
+    from rclpy.serialization import deserialize_message
+
+    db_bag, mcap_bag = tmp_path / "sqlite_bag", tmp_path / "mcap_bag"
+    for bag, storage in ((db_bag, "sqlite3"), (mcap_bag, "mcap")):
+        graph.start(f"rig_{storage}", "rig", *PARAM_FILES, "-p", "run.duration:=0.3",
+                    "-p", "controller_type:=fopid", "-p", f"output:={bag}",
+                    "-p", f"storage:={storage}")
+        assert graph.wait(f"rig_{storage}", 120) == 0, graph.log(f"rig_{storage}")
+
+    # sqlite3: the standard library and rclpy's deserializer with the generated classes
+    (db,) = db_bag.glob("*.db3")
+    con = sqlite3.connect(db)
+    topics = {name: (tid, typ) for tid, name, typ in
+              con.execute("SELECT id, name, type FROM topics")}
+    tid, typ = topics["/limb1/command"]
+    assert typ == "maryland_msgs/msg/LimbCommand"
+    rows = con.execute("SELECT data FROM messages WHERE topic_id = ? ORDER BY timestamp",
+                       (tid,)).fetchall()
+    cmds = [deserialize_message(bytes(r[0]), LimbCommand) for r in rows]
+    assert [c.step for c in cmds] == list(range(300))
+    assert {c.controller_type for c in cmds} == {"fopid"}
+    tid, _ = topics["/limb3/error"]
+    (data,) = con.execute("SELECT data FROM messages WHERE topic_id = ? LIMIT 1", (tid,)).fetchone()
+    assert deserialize_message(bytes(data), LimbError).limb == 3
+    con.close()
+
+    # mcap: the mcap package with its ROS 2 decoder, from the definitions embedded in the file
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    (path,) = mcap_bag.glob("*.mcap")
+    steps = []
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=["/limb2/error"]):
+            steps.append(msg.step)
+            assert np.isfinite(msg.error) and msg.limb == 2
+    assert steps == list(range(300))
