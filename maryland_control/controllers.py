@@ -28,9 +28,7 @@ last_command)``.  The gains vector (``GainsClass.vector(options, period)``) and 
 sizes and raise ValueError on a mismatch (numba does not bounds-check: a short vector never gets
 through).  Gains and state rows may be longer than needed (padding in a batched 2-D array).
 
-A cached kernel elsewhere that calls these (a batched runner's loop) should register
-``KERNEL_SOURCES`` with ``fractional.cache_depends_on`` so that numba's on-disk cache, which only
-tracks a function's own file, is refreshed when any of these files change.
+numba's on-disk cache is keyed on every kernel source by `maryland_sim.kernel_cache`.
 """
 
 from __future__ import annotations
@@ -270,12 +268,6 @@ def controller_run(kind, gains, state, e_rad, edot_rad, T, v_max, out):
         out[k] = controller_update(kind, gains, state, e_rad[k], edot_rad[k], T, v_max)
 
 
-# Every source file the kernels above compile from: a cached kernel elsewhere that calls them
-# (e.g. a batched runner) should pass these to `fractional.cache_depends_on`.
-KERNEL_SOURCES = (fr.__file__, fz.__file__, __file__)
-for _d in (controller_reset, controller_activate, controller_update, controller_run):
-    fr.cache_depends_on(_d, *KERNEL_SOURCES)
-del _d
 
 
 # --------------------------------------------------------------------------------------------

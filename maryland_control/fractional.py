@@ -32,9 +32,7 @@ p and p + C, so x_{k-j} sits at p + j and the dot product reads contiguous memor
 
 from __future__ import annotations
 
-import hashlib
 import math
-from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -44,23 +42,6 @@ from numba import njit
 # entry and exit of a branchy function, ~20 ns a call on the development machine).
 KERNEL_OPTIONS = dict(cache=True, _nrt=False)
 
-
-def cache_depends_on(dispatcher, *paths):
-    """Make the on-disk cache of an njit dispatcher stale whenever a file in `paths` changes.
-
-    numba keys a cached function on its own source file only, so a kernel that inlines kernels
-    from other modules (``controller_update`` inlines ``fractional`` and ``fuzzy``; a runner
-    inlines ``controller_update``) would otherwise keep stale machine code after those change.
-    Pass e.g. ``maryland_control.controllers.KERNEL_SOURCES``. Returns the dispatcher.
-    """
-    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
-    if cache_file is None or not hasattr(cache_file, "_source_stamp"):
-        return dispatcher  # caching off, or a numba whose internals differ: nothing to do
-    digest = hashlib.sha1()
-    for p in paths:
-        digest.update(Path(p).read_bytes())
-    cache_file._source_stamp = (cache_file._source_stamp, digest.hexdigest())
-    return dispatcher
 
 METHOD_OUSTALOUP = 0
 METHOD_GL = 1

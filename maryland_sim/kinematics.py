@@ -12,42 +12,13 @@ failures into `WorkspaceError`.
 
 from __future__ import annotations
 
-import hashlib
 import math
-from pathlib import Path
 
 import numpy as np
 from numba import njit
 
+from . import kernel_cache  # noqa: F401  (before any kernel is compiled)
 from .config import P_A, P_B, P_L1, P_L2
-
-# The compiled hot path spans these modules of maryland_sim, each kernel cached by numba
-# (cache=True); `runner` holds cached loops that call the plant kernels.
-KERNEL_MODULES = ("kinematics", "dynamics", "plant", "references", "runner")
-
-
-def _drop_stale_kernel_caches() -> None:
-    """numba's cache does not notice an edit to a kernel in another file that a cached kernel
-    calls or inlines (a documented limitation), so an edit to any module of the hot path drops
-    the cached machine code of all of them.  Runs at import, before anything is compiled."""
-    here = Path(__file__).resolve().parent
-    cache = here / "__pycache__"
-    try:
-        sources = [here / f"{m}.py" for m in KERNEL_MODULES]
-        digest = hashlib.sha1(b"".join(f.read_bytes() for f in sources if f.is_file())).hexdigest()
-        stamp = cache / "kernels.sha1"
-        if stamp.is_file() and stamp.read_text() == digest:
-            return
-        for m in KERNEL_MODULES:
-            for f in cache.glob(f"{m}.*.nb[ic]"):
-                f.unlink(missing_ok=True)
-        cache.mkdir(exist_ok=True)
-        stamp.write_text(digest)
-    except OSError:          # read-only install: numba's own rules apply
-        pass
-
-
-_drop_stale_kernel_caches()
 
 # Limb directions u_i = (cos phi_i, sin phi_i, 0) with phi_i = 0, 120, 240 deg, written exactly so
 # that the three limbs are symmetric to the last bit (cos 120 deg = -1/2, sin 120 deg = sqrt(3)/2).

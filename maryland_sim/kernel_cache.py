@@ -1,0 +1,43 @@
+"""One numba on-disk cache per version of the rig's compiled kernels.
+
+numba keys a cached function on its own source file only, and the hot path inlines kernels
+across modules (the runner's loop inlines the plant and the controllers; the controllers inline
+the fractional operators and the fuzzy inference). So the cache folder is keyed on a hash of
+every kernel source: an edit anywhere gets fresh machine code, never a stale mix. Imported by
+both packages before any kernel is compiled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+_ROOT = Path(__file__).resolve().parent.parent
+KERNEL_FILES = tuple(_ROOT / f for f in (
+    "maryland_sim/config.py", "maryland_sim/kinematics.py", "maryland_sim/dynamics.py",
+    "maryland_sim/plant.py", "maryland_sim/references.py", "maryland_sim/runner.py",
+    "maryland_control/fractional.py", "maryland_control/fuzzy.py",
+    "maryland_control/controllers.py"))
+
+
+def kernel_digest() -> str:
+    """Short hash of every kernel source file."""
+    h = hashlib.sha1()
+    for f in KERNEL_FILES:
+        if f.is_file():
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def configure() -> Path:
+    """Point numba's cache at <base>/<digest>; base is $NUMBA_CACHE_DIR or ~/.cache/maryland_sim."""
+    import numba
+
+    base = Path(os.environ.get("NUMBA_CACHE_DIR") or Path.home() / ".cache" / "maryland_sim")
+    folder = base / kernel_digest()
+    numba.config.CACHE_DIR = str(folder)
+    return folder
+
+
+CACHE_DIR = configure()
