@@ -155,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     import importlib
     import importlib.util
-    for module in ("maryland_sim.analysis", "maryland_control.tuning"):
+    for module in ("maryland_sim.analysis", "maryland_control.tuning", "maryland_sim.param_client"):
         if importlib.util.find_spec(module) is not None:
             importlib.import_module(module).register(sub)
     return parser
