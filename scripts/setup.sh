@@ -72,6 +72,7 @@ msgs_hash=$(hash_of "$repo"/maryland_msgs/CMakeLists.txt "$repo"/maryland_msgs/p
   "$repo"/maryland_msgs/msg/*.msg)
 if ! stage_done msgs "$msgs_hash" || ! "$vpy" -c 'import maryland_msgs.msg' 2>/dev/null; then
   say "building maryland_msgs with colcon"
+  mkdir -p "$repo/.build"
   (
     cd "$repo"
     export AMENT_PREFIX_PATH=$venv CMAKE_PREFIX_PATH=$venv PATH=$venv/bin:$PATH
