@@ -321,34 +321,32 @@ def check_run(run: Run, prefix: str = "run") -> None:
                               f"increasing times starting at 0.0, got {list(ref.waypoint_times)}")
 
 
-def load_rig(path: str | Path | None = None) -> Rig:
-    """Load and check the rig from a YAML file (default `config/rig.yaml`)."""
-    path = CONFIG_DIR / "rig.yaml" if path is None else Path(path)
+def load_section(path: str | Path, key: str, cls, check):
+    """Load the `key` section of a config file into dataclass `cls`, then `check` it.
+
+    Errors name the file and the dotted key."""
     doc = read_yaml(path)
     try:
-        unknown = sorted(set(doc) - {"rig"})
+        unknown = sorted(set(doc) - {key})
         if unknown:
-            raise ConfigError(f"{unknown[0]}: unknown top-level key; expected 'rig'")
-        rig = build(Rig, doc.get("rig"), "rig")
-        check_rig(rig)
+            raise ConfigError(f"{unknown[0]}: unknown top-level key; expected {key!r}")
+        value = build(cls, doc.get(key), key)
+        check(value)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
-    return rig
+    return value
+
+
+def load_rig(path: str | Path | None = None) -> Rig:
+    """Load and check the rig from a YAML file (default `config/rig.yaml`)."""
+    return load_section(CONFIG_DIR / "rig.yaml" if path is None else Path(path), "rig", Rig,
+                        check_rig)
 
 
 def load_run(path: str | Path | None = None) -> Run:
     """Load and check a run description from a YAML file (default `config/run.yaml`)."""
-    path = CONFIG_DIR / "run.yaml" if path is None else Path(path)
-    doc = read_yaml(path)
-    try:
-        unknown = sorted(set(doc) - {"run"})
-        if unknown:
-            raise ConfigError(f"{unknown[0]}: unknown top-level key; expected 'run'")
-        run = build(Run, doc.get("run"), "run")
-        check_run(run)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-    return run
+    return load_section(CONFIG_DIR / "run.yaml" if path is None else Path(path), "run", Run,
+                        check_run)
 
 
 def flatten(obj, prefix: str) -> dict[str, tuple[Any, Mapping]]:

@@ -24,12 +24,6 @@ def limb_command(limb: int) -> str:
     return LIMB_COMMAND.format(limb=limb)
 
 
-def all_topics() -> list[str]:
-    """Every topic of the graph except /clock, in a stable order (what the recorder takes)."""
-    return ([JOINT_STATES, PLATFORM_POSITION, PLATFORM_REFERENCE]
-            + [limb_error(i) for i in LIMBS] + [limb_command(i) for i in LIMBS])
-
-
 def step_of_stamp(sec: int, nanosec: int, period_ns: int) -> int:
     """Control step k of a sim-time stamp t_k = k * period (exact in integer nanoseconds)."""
     return int(round((sec * 1_000_000_000 + nanosec) / period_ns))

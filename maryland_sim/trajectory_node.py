@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 import rclpy
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import LimbError
@@ -26,7 +25,7 @@ from maryland_sim.kinematics import WorkspaceError
 from maryland_sim.references import check_workspace, joint_reference_run
 from maryland_sim.ros_interface import (descriptor, lean_publisher_events, lean_subscription_events,
                                         LOCKSTEP_QOS, build_from_parameters, declare_table,
-                                        read_table)
+                                        read_table, spin_node)
 
 
 class TrajectoryNode(Node):
@@ -122,7 +121,7 @@ def main(args=None) -> int:
             except (ConfigError, WorkspaceError) as exc:
                 print(f"trajectory_node: bad configuration: {exc}", file=sys.stderr)
                 return 2
-            rclpy.spin(node)
+            spin_node(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return 0
