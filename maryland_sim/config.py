@@ -21,7 +21,20 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+def _config_dir() -> Path:
+    """The shipped config/: the source tree's, or the installed package's share folder."""
+    source = Path(__file__).resolve().parent.parent / "config"
+    if (source / "rig.yaml").is_file():
+        return source
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory("maryland_sim")) / "config"
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the prefix layout
+        import sys
+        return Path(sys.prefix) / "share" / "maryland_sim" / "config"
+
+
+CONFIG_DIR = _config_dir()
 
 
 class ConfigError(ValueError):
