@@ -29,7 +29,7 @@ from maryland_control.gains import ControllersConfig, from_parameters, parameter
 from maryland_sim import topics
 from maryland_sim.config import ConfigError, Motor, Run
 from maryland_sim.ros_interface import (LOCKSTEP_QOS, declare_table, lean_publisher_events,
-                                        lean_subscription_events, read_table)
+                                        lean_subscription_events, read_table, spin_node)
 
 NODE_PARAMETERS = {
     "limb": (1, {"description": "the limb this controller drives", "low": 1, "high": 3}),
@@ -227,7 +227,7 @@ def main(args=None) -> int:
             except ConfigError as exc:
                 print(f"controller_node: bad configuration: {exc}", file=sys.stderr)
                 return 2
-            rclpy.spin(node)
+            spin_node(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return 0

@@ -36,6 +36,38 @@ FREE_RUNNING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 
 
 
+def make_executor(context=None):
+    """The executor a node process spins: rclpy's EventsExecutor, driven by `spin_once` only.
+
+    Its `spin()` busy-loops without running callbacks in this rclpy build, so every loop here
+    calls `spin_once`. It takes each message as an event instead of rebuilding a wait set of
+    every entity per callback (the SingleThreadedExecutor's cost, most of a lockstep step).
+    MARYLAND_EXECUTOR=single selects the SingleThreadedExecutor.
+    """
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+    if os.environ.get("MARYLAND_EXECUTOR", "events") == "single":
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def spin_node(node: Node, until=lambda: False, timeout_sec: float = 0.1):
+    """Spin one node on its own executor (`make_executor`) until `until()` or shutdown.
+
+    Not `rclpy.spin_once(node)` in a loop: that adds the node to the global executor and
+    removes it again on every call (a wake-up and a wait-set rebuild per callback).
+    Returns the executor (e.g. for a final drain)."""
+    import rclpy
+
+    executor = make_executor(node.context)
+    executor.add_node(node)
+    while rclpy.ok(context=node.context) and not until():
+        executor.spin_once(timeout_sec=timeout_sec)
+    return executor
+
+
 def lean_publisher_events() -> PublisherEventCallbacks:
     """No QoS event handlers on a 1 kHz endpoint.
 

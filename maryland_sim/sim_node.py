@@ -8,7 +8,22 @@ a message lost to a late discovery costs nothing); after `command_timeout` it st
 naming the silent limbs. Free-running (`lockstep: false`) steps on a wall-clock timer, holds the
 newest command of each limb, counts late and missing ones, and falls back to 0 V after the timeout.
 
-The node is the only source of /clock; its own timers run on wall time.
+Free-running, precisely. Tick k+1 of the timer integrates [t_k, t_k+1] and publishes step k+1.
+For each limb, the command answering step k (stamped k) is
+  * fresh   if it was taken before tick k+1: it is applied over [t_k, t_k+1];
+  * late    if it was taken after tick k+1 (it is then the newest command and held from then on);
+  * missing if it never came during the run;
+so fresh + late + missing = steps for every limb. And each step is integrated with, per limb,
+  * the fresh command, or
+  * held:     the newest older command, if one came within `command_timeout` before the tick, or
+  * fallback: 0 V, if none came within `command_timeout` (or none yet at all);
+so fresh + held + fallback = steps. The counts are `SimNode.command_stats` (a CommandStats) and
+end the final log line. The start is a handshake: step 0 is published once the graph is there
+(as in lockstep), and the ticks start once all three commands of step 0 are in; either wait
+ends after `command_timeout`, the absent limbs then at 0 V. Steps per second count from there.
+
+The node is the only source of /clock; its own timers run on the steady (wall) clock whatever
+`use_sim_time` says, so a `use_sim_time:=true` given to every node cannot stall it.
 """
 
 from __future__ import annotations
@@ -21,6 +36,7 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import LimbCommand
+from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -31,7 +47,8 @@ from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, fla
 from maryland_sim.plant import Plant, PlantFailure
 from maryland_sim.ros_interface import (lean_publisher_events, lean_subscription_events,
                                         CLOCK_QOS, FREE_RUNNING_QOS, LOCKSTEP_QOS,
-                                        build_from_parameters, declare_table, read_table)
+                                        build_from_parameters, declare_table, read_table,
+                                        spin_node)
 
 #: The node's own parameters beyond rig.* and run.*: (default, metadata) as in config tables.
 SIM_PARAMETERS = {
@@ -49,12 +66,58 @@ SIM_PARAMETERS = {
                                       "slower recorder never falls more than that far behind "
                                       "(0: never)", "low": 0, "high": 1000000}),
     "exit_when_done": (True, {"description": "stop the node when the run's duration is reached"}),
-    "wait_for_graph": (True, {"description": "lockstep: publish step 0 only once the joint-state "
-                                             "subscribers and all three command publishers exist"}),
+    "wait_for_graph": (True, {"description": "publish step 0 only once the joint-state "
+                                             "subscribers and all three command publishers exist "
+                                             "(at most command_timeout when free-running)"}),
     "wait_for_subscribers": (1, {"description": "lockstep: matched /joint_states subscriptions "
                                                 "to wait for before step 0 (2 with a recorder)",
                                  "low": 0, "high": 100}),
 }
+
+
+class CommandStats:
+    """Free-running: per limb, how the command of each step came and what was applied (module
+    doc). Every count is a list over limbs 1, 2, 3."""
+
+    def __init__(self):
+        self.steps = 0                  # steps integrated
+        self.fresh = [0, 0, 0]          # command of step k taken before tick k+1
+        self.late = [0, 0, 0]           # ... taken after it
+        self.held = [0, 0, 0]           # step integrated with an older command
+        self.fallback = [0, 0, 0]       # step integrated with 0 V (silent beyond the timeout)
+        self.stale = [0, 0, 0]          # ignored: a repeat, or older than the command held
+        self.ahead = [0, 0, 0]          # ignored: stamped with a step not yet published
+        self.all_fresh = 0              # steps where all three commands were fresh
+        self.overruns = 0               # ticks later than 1.5 periods after the previous one
+
+    @property
+    def missing(self) -> list[int]:
+        """Commands of integrated steps that never came."""
+        return [self.steps - f - l for f, l in zip(self.fresh, self.late)]
+
+    @property
+    def fresh_fraction(self) -> float:
+        """Fraction of (limb, step) pairs with a fresh command."""
+        return sum(self.fresh) / (3 * self.steps) if self.steps else 0.0
+
+    @property
+    def all_fresh_fraction(self) -> float:
+        """Fraction of steps where every limb's command was fresh."""
+        return self.all_fresh / self.steps if self.steps else 0.0
+
+    def as_dict(self) -> dict:
+        return {"steps": self.steps, "fresh": list(self.fresh), "late": list(self.late),
+                "missing": self.missing, "held": list(self.held),
+                "fallback": list(self.fallback), "stale": list(self.stale),
+                "ahead": list(self.ahead), "all_fresh": self.all_fresh,
+                "overruns": self.overruns}
+
+    def summary(self) -> str:
+        return (f"fresh {100 * self.fresh_fraction:.2f} % of limb-steps, all three fresh "
+                f"{100 * self.all_fresh_fraction:.2f} % of steps; per limb 1/2/3: "
+                f"fresh {self.fresh}, late {self.late}, missing {self.missing}, "
+                f"held {self.held}, fallback to 0 V {self.fallback}, stale {self.stale}; "
+                f"timer overruns {self.overruns}")
 
 
 class SimNode(Node):
@@ -107,18 +170,23 @@ class SimNode(Node):
         self.have = [False, False, False]        # lockstep: command of step k received
         self.last_command_wall = [time.monotonic()] * 3
         self.last_command_step = [-1, -1, -1]
-        self.stats = {"resends": 0, "duplicates": 0, "late": 0, "missing": 0, "fallbacks": 0,
-                      "stale": 0}
+        self.stats = {"resends": 0, "duplicates": 0}     # lockstep
+        self.command_stats = CommandStats()                  # free-running
+        self.fresh = [False, False, False]       # free-running: command of step k taken
+        self.last_tick_wall = 0.0
         self.step_wall = time.monotonic()
         self.last_publish_wall = 0.0
         self.started = False
+        self.priming = False                     # free-running: waiting for step 0's commands
         self.start_wall = time.monotonic()
         self.wall_time = 0.0
 
+        wall = RclClock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
-            self.watchdog = self.create_timer(min(self.resend_period, 0.05), self._watchdog)
+            self.watchdog = self.create_timer(min(self.resend_period, 0.05), self._watchdog,
+                                              clock=wall)
         else:
-            self.tick = self.create_timer(self.run.period, self._free_running_tick)
+            self.tick = self.create_timer(self.run.period, self._free_running_tick, clock=wall)
         self.get_logger().info(
             f"{'lockstep' if self.lockstep else 'free-running'} run of {self.steps} steps at "
             f"T = {self.run.period * 1e3:g} ms, disturbance {self.run.disturbance.amplitude:g} N m "
@@ -127,6 +195,12 @@ class SimNode(Node):
     # -------------------------------------------------------------------------------- output
     def _publish_state(self) -> None:
         """Publish /clock, /joint_states and /platform/position for the current step k."""
+        try:
+            M = self.plant.platform_position()
+        except PlantFailure as exc:  # not raised out of a callback: that would end the spin
+            self._fail(f"the plant failed at step {self.k} (t = {self.k * self.run.period:.3f} s): "
+                       f"{exc}")
+            return
         sec, nsec = topics.stamp_of_step(self.k, self.period_ns)
         clock = Clock()
         clock.clock.sec, clock.clock.nanosec = sec, nsec
@@ -140,7 +214,6 @@ class SimNode(Node):
         js.velocity = x[3:6].tolist()
         js.effort = self.plant.joint_torques().tolist()
         self.joint_pub.publish(js)
-        M = self.plant.platform_position()
         pt = PointStamped()
         pt.header = js.header
         pt.point.x, pt.point.y, pt.point.z = (float(v) for v in M)
@@ -161,11 +234,12 @@ class SimNode(Node):
             self.wall_time = time.monotonic() - self.start_wall
             self.get_logger().info(
                 f"run complete: {self.steps} steps in {self.wall_time:.2f} s wall "
-                f"({self.steps / max(self.wall_time, 1e-9):.0f} steps/s), {self.stats}")
+                f"({self.steps / max(self.wall_time, 1e-9):.0f} steps/s), "
+                + (f"{self.stats}" if self.lockstep else self.command_stats.summary()))
             self.finished = True
             return
         self.have = [False, False, False]
-        if self.sync_every and self.k % self.sync_every == 0:
+        if self.lockstep and self.sync_every and self.k % self.sync_every == 0:
             self.wait_until_received(self.command_timeout)
         self.step_wall = time.monotonic()
         self._publish_state()
@@ -202,14 +276,10 @@ class SimNode(Node):
             self._fail(f"limb {limb} sent a non-finite voltage ({v}) for step {msg.step}; "
                        f"it is not applied to the plant")
             return
-        self.last_command_wall[i] = time.monotonic()
         if not self.lockstep:
-            if msg.step < self.last_command_step[i]:
-                self.stats["stale"] += 1
-                return
-            self.last_command_step[i] = msg.step
-            self.u[i] = v
+            self._on_free_running_command(i, msg.step, v)
             return
+        self.last_command_wall[i] = time.monotonic()
         if msg.step != self.k or self.have[i]:
             self.stats["duplicates"] += 1
             if msg.step > self.k:
@@ -245,26 +315,66 @@ class SimNode(Node):
             self._publish_state()
 
     # -------------------------------------------------------------------------------- free-running
+    def _on_free_running_command(self, i: int, step: int, v: float) -> None:
+        stats = self.command_stats
+        if step > self.k:
+            stats.ahead[i] += 1
+            return
+        if step <= self.last_command_step[i]:
+            stats.stale[i] += 1          # a repeat, or older than what is held
+            return
+        if step == self.k:
+            self.fresh[i] = True         # taken before tick k+1
+        else:
+            stats.late[i] += 1           # its step was integrated without it
+        self.last_command_step[i] = step
+        self.last_command_wall[i] = time.monotonic()
+        self.u[i] = v                    # the newest command, held until a newer one
+
     def _free_running_tick(self) -> None:
         if self.finished:
             return
+        now = time.monotonic()
         if not self.started:
-            self.started = True
-            self.start_wall = time.monotonic()
-            self.last_command_wall = [time.monotonic()] * 3
+            ready = self._graph_ready()
+            if not ready and now - self.step_wall <= self.command_timeout:
+                return
+            if not ready:
+                absent = [str(i) for i, s in zip(topics.LIMBS, self.command_subs)
+                          if s.get_publisher_count() == 0]
+                self.get_logger().warning(
+                    "free-running start without a controller for limb " + ", ".join(absent)
+                    + " (0 V until one answers)" if absent else
+                    "free-running start with nothing subscribed to /joint_states")
+            self.started = self.priming = True
+            self.step_wall = now
             self._publish_state()
             return
-        now = time.monotonic()
+        if self.priming:
+            # a start handshake: the ticks count from the first one after step 0 is answered
+            if not all(self.fresh) and now - self.step_wall <= self.command_timeout:
+                if now - self.last_publish_wall > self.resend_period:
+                    self._publish_state()
+                return
+            self.priming = False
+            self.start_wall = self.last_tick_wall = now      # this tick integrates step 0
+        stats = self.command_stats
+        if now - self.last_tick_wall > 1.5 * self.run.period:
+            stats.overruns += 1
+        self.last_tick_wall = now
         for i in range(3):
-            if self.last_command_step[i] == self.k:
-                continue
-            if self.last_command_step[i] < 0 or now - self.last_command_wall[i] > self.command_timeout:
-                if self.u[i] != 0.0:
-                    self.stats["fallbacks"] += 1
-                self.u[i] = 0.0
-                self.stats["missing"] += 1
+            if self.fresh[i]:
+                stats.fresh[i] += 1
+            elif (self.last_command_step[i] >= 0
+                  and now - self.last_command_wall[i] <= self.command_timeout):
+                stats.held[i] += 1
             else:
-                self.stats["late"] += 1
+                stats.fallback[i] += 1
+                self.u[i] = 0.0
+        if all(self.fresh):
+            stats.all_fresh += 1
+        stats.steps += 1
+        self.fresh = [False, False, False]
         self._advance()
 
 
@@ -278,8 +388,7 @@ def main(args=None) -> int:
             except ConfigError as exc:
                 print(f"sim_node: bad configuration: {exc}", file=sys.stderr)
                 return 2
-            while rclpy.ok() and not (node.finished and node.exit_when_done):
-                rclpy.spin_once(node, timeout_sec=0.1)
+            spin_node(node, until=lambda: node.finished and node.exit_when_done)
             # the last steps must reach a recorder before this participant goes away
             node.wait_until_received(10.0)
             code = node.exit_code

@@ -1,0 +1,312 @@
+"""controller_node in process on real DDS (localhost only, a domain per test).
+
+A test node plays the trajectory streamer (publishes /limb1/error) and the simulator (collects
+/limb1/command); every command is compared bit for bit with a reference controller from
+`maryland_control.controllers` fed the same errors. Parameter requests go through the node's
+real parameter service (what `ros2 param set` calls). Every wait is bounded and waits on a
+condition, never on a sleep.
+"""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+
+from maryland_control.controller_node import ControllerNode  # noqa: E402
+from maryland_control.controllers import make_controller  # noqa: E402
+from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
+from maryland_sim import topics  # noqa: E402
+from maryland_sim.ros_interface import LOCKSTEP_QOS  # noqa: E402
+
+PERIOD_NS = 1_000_000
+
+
+def _wait(cond, spin, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        spin()
+
+
+def error_of(k: int) -> tuple[float, float]:
+    """A deterministic error (rad) and rate (rad/s) for step k, large enough to move a PID."""
+    return 0.02 * math.sin(0.03 * k) + 0.005, 0.6 * math.cos(0.03 * k)
+
+
+class Harness:
+    """The controller node under test plus a peer node playing trajectory and simulator."""
+
+    def __init__(self, context, limb=1, controller_type="pid"):
+        self.node = ControllerNode(limb, context=context, parameter_overrides=[
+            Parameter("controller_type", value=controller_type)])
+        self.limb = limb
+        self.peer = rclpy.create_node("test_peer", context=context)
+        self.error_pub = self.peer.create_publisher(LimbError, topics.limb_error(limb),
+                                                    LOCKSTEP_QOS)
+        self.commands: list[LimbCommand] = []
+        self.peer.create_subscription(LimbCommand, topics.limb_command(limb),
+                                      self.commands.append, LOCKSTEP_QOS)
+        self.params = AsyncParameterClient(self.peer, self.node.get_name())
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.peer)
+        _wait(lambda: (self.error_pub.get_subscription_count() >= 1
+                       and self.node.command_pub.get_subscription_count() >= 1
+                       and self.params.services_are_ready()),
+              self.spin, 10.0, "the controller's endpoints and parameter services")
+
+    def spin(self) -> None:
+        self.executor.spin_once(timeout_sec=0.01)
+
+    def publish(self, k: int, e: float, edot: float) -> None:
+        msg = LimbError()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = topics.stamp_of_step(k, PERIOD_NS)
+        msg.header.frame_id = f"limb{self.limb}"
+        msg.step, msg.limb = k, self.limb
+        msg.error, msg.error_rate = e, edot
+        self.error_pub.publish(msg)
+
+    def step(self, k: int, e: float | None = None, edot: float | None = None) -> LimbCommand:
+        """Publish the error of step k and return the command answering it."""
+        if e is None:
+            e, edot = error_of(k)
+        n = len(self.commands)
+        self.publish(k, e, edot)
+        _wait(lambda: len(self.commands) > n, self.spin, 10.0, f"the command of step {k}")
+        assert len(self.commands) == n + 1, "one error, one command"
+        return self.commands[-1]
+
+    def set(self, name: str, value):
+        """Set one parameter through the node's parameter service; returns SetParametersResult."""
+        future = self.params.set_parameters([Parameter(name, value=value)])
+        _wait(future.done, self.spin, 10.0, f"the set_parameters response for {name}")
+        (result,) = future.result().results
+        return result
+
+
+@pytest.fixture
+def context(ros_domain_id):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    yield ctx
+    ctx.try_shutdown()
+
+
+def reference_for(node: ControllerNode, ctype: str, last_command: float | None = None):
+    ref = make_controller(ctype, getattr(node.config, ctype), node.config.options, node.period,
+                          node.v_max)
+    ref.activate(last_command)
+    return ref
+
+
+def expect(cmd: LimbCommand, ref, k: int, ctype: str, epoch: int, limb: int = 1) -> None:
+    e, edot = error_of(k)
+    u = ref.update(k * 1e-3, 1e-3, e, edot)
+    assert cmd.step == k and cmd.limb == limb
+    assert (cmd.header.stamp.sec, cmd.header.stamp.nanosec) == topics.stamp_of_step(k, PERIOD_NS)
+    assert cmd.voltage == u, f"step {k}: {cmd.voltage!r} != reference {u!r}"
+    assert cmd.saturated == ref.saturated
+    assert cmd.controller_type == ctype and cmd.controller_epoch == epoch
+
+
+@pytest.mark.parametrize("ctype", ["pid", "fofp_fopid", "llfc"])
+def test_commands_equal_the_reference_controller(context, ctype):
+    h = Harness(context, controller_type=ctype)
+    ref = reference_for(h.node, ctype)
+    for k in range(150):
+        expect(h.step(k), ref, k, ctype, 0)
+    assert np.array_equal(h.node.controller.state, ref.state)
+
+
+def test_limb_3_node_names_its_topics_and_limb(context):
+    h = Harness(context, limb=3, controller_type="pid")
+    assert h.node.get_name() == "limb3_controller"
+    ref = reference_for(h.node, "pid")
+    for k in range(5):
+        expect(h.step(k), ref, k, "pid", 0, limb=3)
+
+
+def test_repeated_step_is_answered_without_advancing(context):
+    h = Harness(context)
+    ref = reference_for(h.node, "pid")
+    for k in range(20):
+        first = h.step(k)
+        expect(first, ref, k, "pid", 0)
+        if k % 5 == 4:
+            state = h.node.controller.state
+            # a re-published step (even with other numbers) gets the same answer ...
+            again = h.step(k, 0.3, -2.0)
+            assert again.voltage == first.voltage and again.step == k
+            assert again.controller_epoch == first.controller_epoch
+            # ... and the state did not move
+            assert np.array_equal(h.node.controller.state, state)
+    # an older step than the last one is ignored: the next answer is still the reference's
+    h.publish(3, 0.1, 0.1)
+    expect(h.step(20), ref, 20, "pid", 0)
+    assert [c.step for c in h.commands].count(3) == 1
+
+
+def test_non_finite_error_is_not_answered(context):
+    h = Harness(context)
+    ref = reference_for(h.node, "pid")
+    for k in range(10):
+        expect(h.step(k), ref, k, "pid", 0)
+    for k, bad in zip(range(10, 13), [(math.nan, 0.0), (0.0, math.inf), (-math.inf, math.nan)]):
+        # the bad sample of step k, then a good one of the same step: messages on one reliable
+        # topic are taken in order, so the first answer after both is the good one's, and it
+        # equals the reference's only if the bad sample was neither answered nor fed to the
+        # controller
+        n = len(h.commands)
+        h.publish(k, *bad)
+        h.step(k)
+        expect(h.commands[n], ref, k, "pid", 0)
+    for k in range(13, 20):
+        expect(h.step(k), ref, k, "pid", 0)
+    assert [c.step for c in h.commands] == list(range(20))
+    assert all(math.isfinite(c.voltage) for c in h.commands)
+
+
+def test_rejected_requests_change_nothing(context):
+    h = Harness(context, controller_type="pid")
+    node = h.node
+    ref = reference_for(node, "pid")
+    for k in range(30):
+        expect(h.step(k), ref, k, "pid", 0)
+    before = {name: node.get_parameter(name).value
+              for name in ["controller_type", "limb", "llfc.ku", "pid.kp", "pid.ki",
+                           "options.fuzzy.inference"]}
+    config, state = node.config, node.controller.state
+    cases = [
+        # (parameter, value, words the reason must contain)
+        ("controller_type", "mpc", ["controller_type", "'mpc'", "allowed: pid, fopid, "
+                                    "fofp_fopid, llfc"]),
+        ("controller_type", 3, ["controller_type", "allowed: pid, fopid, fofp_fopid, llfc"]),
+        ("llfc.ku", -1.0, ["llfc.ku", "-1.0", "outside the allowed range",
+                           "a float in [0.0, 10000.0] (V)"]),
+        ("llfc.ku", 2.0e4, ["llfc.ku", "20000.0", "a float in [0.0, 10000.0] (V)"]),
+        ("pid.kp", math.nan, ["pid.kp", "a float in [0.0, 10000.0] (V/deg)", "nan"]),
+        ("pid.kp", "big", ["pid.kp", "expected a float in [0.0, 10000.0] (V/deg)", "'big'"]),
+        ("pid.kp", 1, ["pid.kp", "expected a float", "write 1.0, not 1"]),
+        ("fopid.lam", 2.5, ["fopid.lam", "a float in [0.01, 1.99]"]),
+        ("options.fuzzy.inference", "sugeno", ["options.fuzzy.inference",
+                                               "one of 'mamdani', 'product'", "'sugeno'"]),
+        ("options.fractional.omega_low", 5.0e3, ["omega_high", "must exceed"]),
+        ("limb", 2, ["limb is read-only", "now 1", "allowed at run time: controller_type",
+                     "llfc.*"]),
+        ("run.period", 0.002, ["run.period is read-only", "controller_type"]),
+    ]
+    for name, value, words in cases:
+        result = h.set(name, value)
+        assert not result.successful, f"{name} = {value!r} was accepted"
+        for w in words:
+            assert w in result.reason, f"{name} = {value!r}: {w!r} not in {result.reason!r}"
+        assert node.pending is None
+    after = {name: node.get_parameter(name).value for name in before}
+    assert after == before
+    assert node.controller_type == "pid" and node.config == config and node.epoch == 0
+    assert np.array_equal(node.controller.state, state)
+    # the controller continues undisturbed, exactly as the reference
+    for k in range(30, 60):
+        expect(h.step(k), ref, k, "pid", 0)
+    assert node.switch_steps == []
+
+
+def test_switch_of_type_and_of_gain_is_bumpless_at_the_next_step(context):
+    h = Harness(context, controller_type="pid")
+    node = h.node
+    ref = reference_for(node, "pid")
+    last = None
+    for k in range(40):
+        last = h.step(k)
+        expect(last, ref, k, "pid", 0)
+    # a type switch, queued: nothing changes before the next step
+    result = h.set("controller_type", "llfc")
+    assert result.successful, result.reason
+    assert node.controller_type == "pid" and node.pending is not None
+    assert h.step(39, *error_of(39)).voltage == last.voltage   # a repeated step: old answer
+    first = h.step(40)
+    assert first.controller_type == "llfc" and first.controller_epoch == 1
+    assert first.voltage == last.voltage                        # bumpless
+    assert node.switch_steps == [40]
+    ref = reference_for(node, "llfc", last.voltage)
+    expect(first, ref, 40, "llfc", 1)
+    for k in range(41, 80):
+        last = h.step(k)
+        expect(last, ref, k, "llfc", 1)
+    # a gain change of the running controller: the same at the next boundary, epoch + 1
+    result = h.set("llfc.ku", 4.0)
+    assert result.successful, result.reason
+    assert node.config.llfc.ku != 4.0
+    first = h.step(80)
+    assert first.controller_type == "llfc" and first.controller_epoch == 2
+    assert first.voltage == last.voltage
+    assert node.config.llfc.ku == 4.0 and node.switch_steps == [40, 80]
+    ref = reference_for(node, "llfc", last.voltage)
+    expect(first, ref, 80, "llfc", 2)
+    for k in range(81, 120):
+        expect(h.step(k), ref, k, "llfc", 2)
+
+
+def test_gain_and_type_set_together_apply_as_one_switch(context):
+    h = Harness(context, controller_type="pid")
+    node = h.node
+    ref = reference_for(node, "pid")
+    for k in range(10):
+        last = h.step(k)
+        expect(last, ref, k, "pid", 0)
+    # two requests between two steps: a gain of the queued type, then the type itself
+    assert h.set("fopid.kp", 0.3).successful
+    assert h.set("controller_type", "fopid").successful
+    first = h.step(10)
+    assert (first.controller_type, first.controller_epoch, first.voltage) == ("fopid", 1,
+                                                                               last.voltage)
+    assert node.config.fopid.kp == 0.3
+    ref = reference_for(node, "fopid", last.voltage)
+    expect(first, ref, 10, "fopid", 1)
+    for k in range(11, 30):
+        expect(h.step(k), ref, k, "fopid", 1)
+
+
+def test_atomic_request_with_one_bad_value_sets_nothing(context):
+    h = Harness(context, controller_type="pid")
+    node = h.node
+    ref = reference_for(node, "pid")
+    for k in range(10):
+        expect(h.step(k), ref, k, "pid", 0)
+    future = h.params.set_parameters_atomically([Parameter("pid.kp", value=0.3),
+                                                 Parameter("llfc.ku", value=-1.0)])
+    _wait(future.done, h.spin, 10.0, "the set_parameters_atomically response")
+    result = future.result().result
+    assert not result.successful and "llfc.ku" in result.reason
+    assert node.get_parameter("pid.kp").value == 0.15 and node.pending is None
+    for k in range(10, 20):
+        expect(h.step(k), ref, k, "pid", 0)
+
+
+def test_no_switch_when_the_running_controller_is_unchanged(context):
+    """A gain of another controller, or the running type set again, restarts nothing; setting
+    the running type back calls off a queued switch."""
+    h = Harness(context, controller_type="pid")
+    node = h.node
+    ref = reference_for(node, "pid")
+    for k in range(10):
+        expect(h.step(k), ref, k, "pid", 0)
+    assert h.set("fopid.kp", 0.3).successful          # not the running controller
+    assert node.pending is None and node.config.fopid.kp == 0.3
+    assert h.set("controller_type", "pid").successful  # the running one
+    assert node.pending is None
+    assert h.set("controller_type", "llfc").successful
+    assert node.pending is not None
+    assert h.set("controller_type", "pid").successful  # called off
+    assert node.pending is None
+    for k in range(10, 30):
+        expect(h.step(k), ref, k, "pid", 0)
+    assert node.epoch == 0 and node.switch_steps == []

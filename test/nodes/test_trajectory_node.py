@@ -1,0 +1,161 @@
+"""trajectory_node in process on real DDS (localhost only, a domain per test), and its start-up
+refusal of a reference outside the workspace (in process and as a process). Every wait is bounded
+and waits on a condition, never on a sleep."""
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from maryland_msgs.msg import LimbError  # noqa: E402
+from maryland_sim import topics  # noqa: E402
+from maryland_sim.config import Reference, Rig, Run  # noqa: E402
+from maryland_sim.kinematics import WorkspaceError  # noqa: E402
+from maryland_sim.references import joint_reference_run  # noqa: E402
+from maryland_sim.ros_interface import LOCKSTEP_QOS  # noqa: E402
+from maryland_sim.trajectory_node import TrajectoryNode  # noqa: E402
+
+PERIOD_NS = 1_000_000
+DURATION = 0.5
+
+
+def _wait(cond, spin, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        spin()
+
+
+@pytest.fixture
+def context(ros_domain_id):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    yield ctx
+    ctx.try_shutdown()
+
+
+class Harness:
+    """The trajectory node plus a peer playing the simulator and the three controllers."""
+
+    def __init__(self, context, **params):
+        overrides = [Parameter(k, value=v) for k, v in
+                     {"run.duration": DURATION, **params}.items()]
+        self.node = TrajectoryNode(context=context, parameter_overrides=overrides)
+        self.peer = rclpy.create_node("peer", context=context)
+        self.joint_pub = self.peer.create_publisher(JointState, topics.JOINT_STATES,
+                                                    LOCKSTEP_QOS)
+        self.errors = {i: [] for i in topics.LIMBS}
+        for i in topics.LIMBS:
+            self.peer.create_subscription(LimbError, topics.limb_error(i),
+                                          self.errors[i].append, LOCKSTEP_QOS)
+        self.references: list[PointStamped] = []
+        self.peer.create_subscription(PointStamped, topics.PLATFORM_REFERENCE,
+                                      self.references.append, LOCKSTEP_QOS)
+        ex = SingleThreadedExecutor(context=context)
+        ex.add_node(self.node)
+        ex.add_node(self.peer)
+        self.spin = lambda: ex.spin_once(timeout_sec=0.01)
+        _wait(lambda: (self.joint_pub.get_subscription_count() >= 1
+                       and all(p.get_subscription_count() >= 1 for p in self.node.error_pubs)
+                       and self.node.reference_pub.get_subscription_count() >= 1),
+              self.spin, 10.0, "the trajectory node's endpoints")
+
+    def publish(self, k: int, position, velocity) -> None:
+        js = JointState()
+        js.header.stamp.sec, js.header.stamp.nanosec = topics.stamp_of_step(k, PERIOD_NS)
+        js.header.frame_id = topics.BASE_FRAME
+        js.name = list(topics.JOINT_NAMES)
+        js.position, js.velocity = list(position), list(velocity)
+        js.effort = [0.0] * len(position)
+        self.joint_pub.publish(js)
+
+    def wait_for(self, n: int) -> None:
+        _wait(lambda: all(len(e) >= n for e in self.errors.values())
+              and len(self.references) >= n, self.spin, 10.0, f"{n} error samples per limb")
+
+
+def sample(k: int, ref) -> tuple[np.ndarray, np.ndarray]:
+    """A measured state near the reference of step k (as a closed loop would have)."""
+    rng = np.random.default_rng(k)
+    return (ref["theta_ref"][min(k, len(ref["theta_ref"]) - 1)] + rng.normal(0.0, 0.01, 3),
+            rng.normal(0.0, 0.2, 3))
+
+
+@pytest.mark.parametrize("kind", ["paper", "sinusoid"])
+def test_errors_equal_the_reference_minus_the_measurement(context, kind):
+    h = Harness(context, **{"run.reference.kind": kind})
+    run = Run(duration=DURATION, reference=Reference(kind=kind))
+    ref = joint_reference_run(Rig(), run)
+    steps = list(range(0, 500, 3)) + [499, 500]           # the last sample is t = duration
+    sent = {}
+    for k in steps:
+        sent[k] = sample(k, ref)
+        h.publish(k, *sent[k])
+    h.wait_for(len(steps))
+    for i in topics.LIMBS:
+        assert [e.step for e in h.errors[i]] == steps
+        for e in h.errors[i]:
+            k, (theta, thetadot) = e.step, sent[e.step]
+            th, thd = float(theta[i - 1]), float(thetadot[i - 1])
+            r, rd = ref["theta_ref"][k, i - 1], ref["thetadot_ref"][k, i - 1]
+            assert e.limb == i and e.header.frame_id == f"limb{i}"
+            assert (e.header.stamp.sec, e.header.stamp.nanosec) == topics.stamp_of_step(
+                k, PERIOD_NS)
+            assert e.error == r - th and e.error_rate == rd - thd, f"limb {i} step {k}"
+            assert e.reference == r and e.reference_rate == rd
+            assert e.position == th and e.velocity == thd
+    for p, k in zip(h.references, steps):
+        assert (p.point.x, p.point.y, p.point.z) == tuple(ref["M_ref"][k].tolist())
+
+
+def test_repeated_late_and_malformed_samples(context):
+    h = Harness(context)
+    ref = joint_reference_run(Rig(), Run(duration=DURATION))
+    theta, thetadot = sample(10, ref)
+    h.publish(10, theta, thetadot)
+    h.publish(10, theta, thetadot)                      # a re-published step: same answer
+    h.publish(11, theta[:2], thetadot[:2])              # malformed: not answered
+    h.publish(600, theta, thetadot)                     # past the run: the last sample held
+    h.wait_for(3)
+    for i in topics.LIMBS:
+        a, b, c = h.errors[i]
+        assert (a.step, b.step, c.step) == (10, 10, 600)
+        assert (a.error, a.error_rate) == (b.error, b.error_rate)
+        assert c.reference == ref["theta_ref"][-1, i - 1]
+        assert c.error == ref["theta_ref"][-1, i - 1] - float(theta[i - 1])
+    assert h.node.samples == 3
+
+
+@pytest.mark.parametrize("params, limb, t", [
+    ({"run.reference.amplitude": 0.3}, 1, 23.536),
+    ({"run.reference.kind": "hold", "run.reference.offset": [0.0, 0.0, 0.3]}, None, 0.0),
+], ids=["paper-amplitude-too-large", "hold-out-of-reach"])
+def test_a_reference_outside_the_workspace_stops_start_up(context, params, limb, t):
+    overrides = [Parameter(k, value=v) for k, v in {"run.duration": 30.0, **params}.items()]
+    with pytest.raises(WorkspaceError) as info:
+        TrajectoryNode(context=context, parameter_overrides=overrides)
+    err = info.value
+    assert err.limb in (1, 2, 3) and f"limb {err.limb}" in str(err)
+    if limb is not None:
+        assert err.limb == limb
+    assert err.time == pytest.approx(t) and f"t = {t:g} s" in str(err)
+
+
+def test_the_process_refuses_a_bad_reference(ros_env):
+    proc = subprocess.run(
+        [sys.executable, "-m", "maryland_sim.trajectory_node", "--ros-args",
+         "-p", "run.reference.amplitude:=0.3"],
+        env=ros_env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "limb 1" in proc.stderr and "t = 23.536 s" in proc.stderr
+    assert "outside the workspace" in proc.stderr
