@@ -69,8 +69,8 @@ def main_job(args) -> int:
     if code != 0:
         print(f"[demo] the rig exited with code {code}", file=sys.stderr)
         return code
-    print(f"[demo] {run.steps} lockstep steps in {wall:.1f} s wall "
-          f"({run.steps / wall:.0f} steps/s)", flush=True)
+    print(f"[demo] {run.steps} lockstep steps recorded; the rig process ran {wall:.1f} s wall, "
+          f"start-up included", flush=True)
 
     try:
         result = analysis.analyze_bag(bag, period=run.period, v_max=rig.motor.V_max)
