@@ -28,8 +28,9 @@ from maryland_control.controllers import CONTROLLERS, make_controller
 from maryland_control.gains import ControllersConfig, from_parameters, parameter_table
 from maryland_sim import topics
 from maryland_sim.config import ConfigError, Motor, Run
-from maryland_sim.ros_interface import (LOCKSTEP_QOS, declare_table, lean_publisher_events,
-                                        lean_subscription_events, read_table, spin_node)
+from maryland_sim.ros_interface import (LOCKSTEP_PARAMETER, declare_table,
+                                        lean_publisher_events, lean_subscription_events,
+                                        lockstep_qos, read_table, spin_node)
 
 NODE_PARAMETERS = {
     "limb": (1, {"description": "the limb this controller drives", "low": 1, "high": 3}),
@@ -45,7 +46,8 @@ NODE_PARAMETERS = {
                                                        "+/- V_max", "unit": "V",
                                         "low": 1e-3, "high": 1e4}),
 }
-READ_ONLY = ("limb", "run.period", "rig.motor.V_max", "wait_for_subscribers")
+NODE_PARAMETERS.update(LOCKSTEP_PARAMETER)
+READ_ONLY = ("limb", "run.period", "rig.motor.V_max", "wait_for_subscribers", "lockstep")
 RUNTIME_SECTIONS = "pid.*, fopid.*, fofp_fopid.*, llfc.*, options.*"
 
 
@@ -69,6 +71,7 @@ class ControllerNode(Node):
         self.period = float(values["run.period"])
         self.v_max = float(values["rig.motor.V_max"])
         self.wait_for_subscribers = int(values["wait_for_subscribers"])
+        self.lockstep = bool(values["lockstep"])
         self.ready = self.wait_for_subscribers == 0
         ctype = values["controller_type"]
         if ctype not in CONTROLLERS:
@@ -88,10 +91,10 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._queue)
         self.command_pub = self.create_publisher(LimbCommand, topics.limb_command(self.limb),
-                                                 LOCKSTEP_QOS,
+                                                 lockstep_qos(self.lockstep),
                                                  event_callbacks=lean_publisher_events())
         self.error_sub = self.create_subscription(LimbError, topics.limb_error(self.limb),
-                                                  self._on_error, LOCKSTEP_QOS,
+                                                  self._on_error, lockstep_qos(self.lockstep),
                                                   event_callbacks=lean_subscription_events())
         self.get_logger().info(f"limb {self.limb}: {ctype}")
 
@@ -184,10 +187,16 @@ class ControllerNode(Node):
         if self.pending is not None:
             ctype, config = self.pending
             self.pending = None
-            controller = self._make(ctype, config)
-            controller.activate(self.last_command)
-            self.controller.deactivate()
-            self.controller, self.controller_type, self.config = controller, ctype, config
+            if ctype == self.controller_type and config.options == self.config.options:
+                # new gains of the running controller: memories kept, bumpless
+                self.controller.retune(config.gains(ctype), msg.error, msg.error_rate)
+            else:
+                # another controller: starts bumplessly from the last command
+                controller = self._make(ctype, config)
+                controller.activate(self.last_command)
+                self.controller.deactivate()
+                self.controller = controller
+            self.controller_type, self.config = ctype, config
             self.epoch += 1
             self.switch_steps.append(int(msg.step))
             self.get_logger().info(f"limb {self.limb}: switched to {ctype} at step {msg.step}")

@@ -120,7 +120,10 @@ def gains_vector(gains, options: ControllerOptions | None = None,
     fo = options.fractional
     head = np.zeros(G_FIXED)
     head[G_KIND], head[G_PERIOD] = kind, period
-    head[G_DECAY] = math.exp(-period / options.bumpless_tau)
+    # bumpless offset: kept for good by the integrating controllers (it is the charge their
+    # integral would have had, e.g. the voltage holding the platform up); it decays for the
+    # static LLFC, whose own law then takes over
+    head[G_DECAY] = 1.0 if kind != LLFC else math.exp(-period / options.bumpless_tau)
     blocks = []
     pos = G_FIXED
     spos = S_FIXED
@@ -191,6 +194,23 @@ def controller_activate(kind, gains, state, has_last, last_command):
     if has_last:
         state[S_PENDING] = 1.0
         state[S_LAST] = last_command
+
+
+@njit(**KERNEL_OPTIONS)
+def controller_retune(kind, old_gains, new_gains, state, scratch, e_rad, edot_rad, T, v_max):
+    """Switch a running controller to new gains of the same kind, bumplessly, memories kept.
+
+    The next update (with this e_rad, edot_rad) outputs what the old gains would have output
+    for it; the difference between the two laws is carried as the bumpless offset (for good in
+    the integrating controllers, decaying in the LLFC). `scratch` is a work array at least as
+    long as `state` (the kernels do not allocate).
+    """
+    _check(kind, new_gains, state)
+    for j in range(state.size):
+        scratch[j] = state[j]
+    u_old = controller_update(kind, old_gains, scratch[:state.size], e_rad, edot_rad, T, v_max)
+    state[S_PENDING] = 1.0
+    state[S_LAST] = u_old
 
 
 @njit(**KERNEL_OPTIONS)
@@ -328,6 +348,22 @@ class Controller:
         controller_activate(self.KIND, self._g, self._s, last_command is not None,
                             0.0 if last_command is None else last_command)
         self._active = True
+
+    def retune(self, gains, error: float, error_rate: float) -> None:
+        """Take new gains of this controller while it runs, bumplessly and with its memories
+        kept: the next `update(error, error_rate)` [rad, rad/s] outputs what the old gains would
+        have; the options and period stay as configured (see `controller_retune`)."""
+        if isinstance(gains, Mapping):
+            gains = build(self.GAINS, gains, self.name)
+        elif not isinstance(gains, self.GAINS):
+            raise TypeError(f"{self.name}: gains must be {self.GAINS.__name__} or a mapping of its "
+                            f"fields, got {type(gains).__name__}")
+        vec = gains.vector(self.options, self.period)
+        if int(vec[G_STATE_SIZE]) != self._s.size:
+            raise ValueError(f"{self.name}: new gains need another state layout; activate instead")
+        controller_retune(self.KIND, self._g, vec, self._s, np.empty_like(self._s), float(error),
+                          float(error_rate), self.period, self.v_max)
+        self.gains, self._g = gains, vec
 
     def deactivate(self) -> None:
         """Stop; `update` is refused until the next `activate`."""

@@ -19,7 +19,8 @@ from typing import Mapping, Sequence
 import numpy as np
 from numba import njit, prange
 
-from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate, controller_update,
+from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate,
+                                          controller_retune, controller_update,
                                           gains_vector, kind_code)
 from maryland_control.gains import ControllersConfig
 from maryland_sim.config import Rig, Run, P_VMAX
@@ -93,6 +94,7 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, x0, e_bound, v_max,
     for b in prange(B):
         x = x0.copy()
         xn = np.empty(9)
+        scratch = np.empty(state.shape[2])
         u = np.zeros(3)
         kind = kinds[b].copy()
         g = gains[b].copy()
@@ -102,16 +104,22 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, x0, e_bound, v_max,
         for k in range(n):
             t = k * T
             for i in range(3):
-                # a switch is applied at the step boundary, before this step's update
-                while nxt[i] < W and sw_step[b, i, nxt[i]] == k:
-                    j = nxt[i]
-                    kind[i] = sw_kind[b, i, j]
-                    g[i, :] = sw_gains[b, i, j, :]
-                    controller_activate(kind[i], g[i], state[b, i], True, u[i])
-                    epoch[i] += 1
-                    nxt[i] += 1
                 e = theta_ref[k, i] - x[i]
                 ed = thetadot_ref[k, i] - x[3 + i]
+                # a switch is applied at the step boundary, before this step's update: another
+                # controller starts bumplessly from the last command, new gains of the running
+                # one keep its memories
+                while nxt[i] < W and sw_step[b, i, nxt[i]] == k:
+                    j = nxt[i]
+                    if sw_kind[b, i, j] == kind[i]:
+                        controller_retune(kind[i], g[i], sw_gains[b, i, j], state[b, i], scratch,
+                                          e, ed, T, v_max)
+                    else:
+                        kind[i] = sw_kind[b, i, j]
+                        controller_activate(kind[i], sw_gains[b, i, j], state[b, i], True, u[i])
+                    g[i, :] = sw_gains[b, i, j, :]
+                    epoch[i] += 1
+                    nxt[i] += 1
                 if not math.isfinite(e) or abs(e) > e_bound:
                     fail_step[b] = k
                     fail_limb[b] = i + 1

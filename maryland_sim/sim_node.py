@@ -46,7 +46,7 @@ from maryland_sim import topics
 from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, flatten
 from maryland_sim.plant import Plant, PlantFailure
 from maryland_sim.ros_interface import (lean_publisher_events, lean_subscription_events,
-                                        CLOCK_QOS, FREE_RUNNING_QOS, LOCKSTEP_QOS,
+                                        CLOCK_QOS, lockstep_qos,
                                         build_from_parameters, declare_table, read_table,
                                         spin_node)
 
@@ -154,7 +154,7 @@ class SimNode(Node):
 
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS,
             event_callbacks=lean_publisher_events())
-        qos = LOCKSTEP_QOS if self.lockstep else FREE_RUNNING_QOS
+        qos = lockstep_qos(self.lockstep)
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos,
             event_callbacks=lean_publisher_events())
         self.platform_pub = self.create_publisher(PointStamped, topics.PLATFORM_POSITION, qos,

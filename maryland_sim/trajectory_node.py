@@ -23,9 +23,14 @@ from maryland_sim import topics
 from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, flatten
 from maryland_sim.kinematics import WorkspaceError
 from maryland_sim.references import check_workspace, joint_reference_run
-from maryland_sim.ros_interface import (descriptor, lean_publisher_events, lean_subscription_events,
-                                        LOCKSTEP_QOS, build_from_parameters, declare_table,
-                                        read_table, spin_node)
+from maryland_sim.ros_interface import (LOCKSTEP_PARAMETER, build_from_parameters,
+                                        declare_table, lean_publisher_events,
+                                        lean_subscription_events, lockstep_qos, read_table)
+
+WAIT_PARAMETER = {"wait_for_subscribers": (1, {
+    "description": "matched subscriptions of each error topic to wait for before a step is "
+                   "answered (the simulator re-publishes it); 2 with a recorder",
+    "low": 0, "high": 100})}
 
 
 class TrajectoryNode(Node):
@@ -51,20 +56,18 @@ class TrajectoryNode(Node):
         self.M_ref = ref["M_ref"]
         self.period_ns = int(round(self.run.period * 1e9))
 
-        self.error_pubs = [self.create_publisher(LimbError, topics.limb_error(i), LOCKSTEP_QOS,
+        declare_table(self, LOCKSTEP_PARAMETER, read_only=True)
+        qos = lockstep_qos(bool(self.get_parameter("lockstep").value))
+        self.error_pubs = [self.create_publisher(LimbError, topics.limb_error(i), qos,
                                                  event_callbacks=lean_publisher_events())
                            for i in topics.LIMBS]
         self.reference_pub = self.create_publisher(PointStamped, topics.PLATFORM_REFERENCE,
-                                                   LOCKSTEP_QOS,
+                                                   qos,
             event_callbacks=lean_publisher_events())
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
-                                                  self._on_joint_state, LOCKSTEP_QOS,
+                                                  self._on_joint_state, qos,
             event_callbacks=lean_subscription_events())
-        self.declare_parameter("wait_for_subscribers", 1, descriptor(
-            "wait_for_subscribers", 1,
-            {"description": "matched subscriptions of each error topic to wait for before a step "
-                            "is answered (the simulator re-publishes it); 2 with a recorder",
-             "low": 0, "high": 100}, read_only=True))
+        declare_table(self, WAIT_PARAMETER, read_only=True)
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
         self.samples = 0

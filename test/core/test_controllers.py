@@ -1,6 +1,7 @@
 """The four controllers: laws, saturation and anti-windup, bumpless start, kernel/class identity,
 registry and configuration (MODEL.md sections 6 and 10)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -155,7 +156,8 @@ def test_bumpless_switch(name):
     plain = make_controller(name, v_max=1e3)
     new.activate(last)
     plain.activate()
-    decay = math.exp(-T / 0.05)
+    # the integrating controllers keep the offset (their integral's charge); the LLFC's decays
+    decay = math.exp(-T / 0.05) if name == "llfc" else 1.0
     b0 = None
     for k in range(200, 400):
         u = new.update(k * T, T, e[k], ed[k])
@@ -168,7 +170,31 @@ def test_bumpless_switch(name):
         else:
             assert b == pytest.approx(b0 * decay ** (k - 200), rel=1e-12, abs=1e-300)
             assert u == pytest.approx(p + b, abs=1e-12)
-    assert abs(new.state[C.S_OFFSET]) < 2e-2 * abs(b0) + 1e-300   # 0.2 s = 4 tau later
+    if name == "llfc":
+        assert abs(new.state[C.S_OFFSET]) < 2e-2 * abs(b0) + 1e-300   # 0.2 s = 4 tau later
+    else:
+        assert new.state[C.S_OFFSET] == b0
+
+
+@pytest.mark.parametrize("name", ["pid", "fopid", "fofp_fopid", "llfc"])
+def test_retune_keeps_memories_and_is_bumpless(name):
+    """New gains of a running controller: its first output is what the old gains would have
+    given, its memories are not reset, and it then follows the new law plus a fixed offset."""
+    from maryland_control.gains import GAINS_CLASSES
+    e, ed = signals(400, 7)
+    old = make_controller(name, v_max=1e3)
+    twin = make_controller(name, v_max=1e3)         # the old gains, undisturbed
+    run_class(old, e[:200], ed[:200])
+    run_class(twin, e[:200], ed[:200])
+    fields = dataclasses.asdict(GAINS_CLASSES[name]())
+    new_gains = GAINS_CLASSES[name](**{k: v * 1.3 for k, v in fields.items()})
+    memory_before = old.state[C.S_FIXED:].copy()
+    old.retune(new_gains, e[200], ed[200])
+    np.testing.assert_array_equal(old.state[C.S_FIXED:], memory_before)   # not reset
+    u = old.update(200 * T, T, e[200], ed[200])
+    assert u == twin.update(200 * T, T, e[200], ed[200])                   # no bump
+    b = old.state[C.S_OFFSET]
+    assert old.gains == new_gains and b != 0.0
 
 
 def test_plain_activation_has_no_offset_and_clipped_last_command():

@@ -116,3 +116,27 @@ def test_bad_cases_are_rejected(runner):
         runner.simulate([Case(("pid", "pid", "lqr"))])
     with pytest.raises(ValueError, match="switch step"):
         runner.simulate([Case(("pid",) * 3, switches=(Switch(10 ** 9, 1, "llfc"),))])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_new_gains_of_the_running_controller_keep_its_memories(runner, name):
+    """Re-tuning to the same gains mid-run changes nothing at all; to other gains, no jump."""
+    k = 1000
+    plain = runner.run_one((name,) * 3)
+    cfg = ControllersConfig()
+    same = runner.run_one((name,) * 3, switches=[Switch(k, 1, name, cfg.gains(name))])
+    assert np.array_equal(same.series[1].error, plain.series[1].error)
+    assert same.series[1].epoch[k] == 1
+    gains = cfg.gains(name)
+    # the output gains scale; fractional orders and the FOFP pre-compensator stay (changing what
+    # feeds a derivative kicks it, whatever the switch does)
+    kept = ("lam", "mu", "sigma") + (("k1", "k2", "ku") if name == "fofp_fopid" else ())
+    scaled = type(gains)(**{f: v if f in kept else v * 1.2
+                            for f, v in dataclasses.asdict(gains).items()})
+    other = runner.run_one((name,) * 3, switches=[Switch(k, 1, name, scaled)])
+    s, p = other.series[1], plain.series[1]
+    assert s.voltage[k] == p.voltage[k]
+    # no jump: the voltage moves step to step as smoothly as without the change
+    steps_with = np.max(np.abs(np.diff(s.voltage[k - 1:k + 50])))
+    steps_without = np.max(np.abs(np.diff(p.voltage[k - 1:k + 50])))
+    assert steps_with <= steps_without + 0.02      # V per 1 ms step

@@ -241,15 +241,18 @@ def test_switch_of_type_and_of_gain_is_bumpless_at_the_next_step(context):
     for k in range(41, 80):
         last = h.step(k)
         expect(last, ref, k, "llfc", 1)
-    # a gain change of the running controller: the same at the next boundary, epoch + 1
+    # a gain change of the running controller, at the next boundary, epoch + 1: memories kept,
+    # and the first output is what the old gains give for that step (no jump from the change)
     result = h.set("llfc.ku", 4.0)
     assert result.successful, result.reason
     assert node.config.llfc.ku != 4.0
+    old_gains_output = ref.update(80 * 1e-3, 1e-3, *error_of(80))
     first = h.step(80)
     assert first.controller_type == "llfc" and first.controller_epoch == 2
-    assert first.voltage == last.voltage
+    assert first.voltage == old_gains_output
     assert node.config.llfc.ku == 4.0 and node.switch_steps == [40, 80]
-    ref = reference_for(node, "llfc", last.voltage)
+    # the LLFC has no memory but its offset, so a fresh one started from that output is the twin
+    ref = reference_for(node, "llfc", old_gains_output)
     expect(first, ref, 80, "llfc", 2)
     for k in range(81, 120):
         expect(h.step(k), ref, k, "llfc", 2)
