@@ -54,6 +54,10 @@ from maryland_sim.ros_interface import (lean_publisher_events, lean_subscription
 SIM_PARAMETERS = {
     "lockstep": (True, {"description": "step when all three commands of a step are in (true) "
                                        "or on a wall-clock timer (false)"}),
+    "startup_timeout": (60.0, {"description": "how long step 0 waits for the graph (controllers, "
+                                              "trajectory, recorder) to appear before the node "
+                                              "gives up naming what is missing", "unit": "s",
+                               "low": 1e-3, "high": 3600.0}),
     "command_timeout": (5.0, {"description": "lockstep: stop with an error when a step's commands "
                                              "are not all in after this long; free-running: fall "
                                              "back to 0 V for a limb silent this long",
@@ -137,6 +141,7 @@ class SimNode(Node):
         opts = read_table(self, SIM_PARAMETERS)
         self.lockstep = bool(opts["lockstep"])
         self.command_timeout = float(opts["command_timeout"])
+        self.startup_timeout = float(opts["startup_timeout"])
         self.resend_period = float(opts["resend_period"])
         self.exit_when_done = bool(opts["exit_when_done"])
         self.wait_for_graph = bool(opts["wait_for_graph"])
@@ -299,7 +304,7 @@ class SimNode(Node):
                 self.started = True
                 self.step_wall = self.start_wall = now
                 self._publish_state()
-            elif now - self.step_wall > self.command_timeout:
+            elif now - self.step_wall > self.startup_timeout:
                 missing = [str(i) for i, s in zip(topics.LIMBS, self.command_subs)
                            if s.get_publisher_count() == 0]
                 self._fail("no controller for limb " + ", ".join(missing) if missing else
@@ -388,7 +393,7 @@ def main(args=None) -> int:
             except ConfigError as exc:
                 print(f"sim_node: bad configuration: {exc}", file=sys.stderr)
                 return 2
-            spin_node(node, until=lambda: node.finished and node.exit_when_done)
+            spin_node(node, until=lambda: node.finished and (node.exit_when_done or node.exit_code))
             # the last steps must reach a recorder before this participant goes away
             node.wait_until_received(10.0)
             code = node.exit_code

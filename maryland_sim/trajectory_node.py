@@ -25,7 +25,8 @@ from maryland_sim.kinematics import WorkspaceError
 from maryland_sim.references import check_workspace, joint_reference_run
 from maryland_sim.ros_interface import (LOCKSTEP_PARAMETER, build_from_parameters,
                                         declare_table, lean_publisher_events,
-                                        lean_subscription_events, lockstep_qos, read_table)
+                                        lean_subscription_events, lockstep_qos, read_table,
+                                        spin_node)
 
 WAIT_PARAMETER = {"wait_for_subscribers": (1, {
     "description": "matched subscriptions of each error topic to wait for before a step is "

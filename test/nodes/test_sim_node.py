@@ -98,7 +98,7 @@ def spinner(context, *nodes):
 # ------------------------------------------------------------------------------------ lockstep
 def test_without_controllers_start_waits_then_fails_naming_every_limb(context):
     start = time.monotonic()
-    sim = SimNode(context=context, parameter_overrides=sim_params(command_timeout=0.5))
+    sim = SimNode(context=context, parameter_overrides=sim_params(startup_timeout=0.5))
     peer = rclpy.create_node("peer", context=context)
     states = []
     peer.create_subscription(JointState, topics.JOINT_STATES, states.append, LOCKSTEP_QOS)
@@ -114,7 +114,7 @@ def test_without_controllers_start_waits_then_fails_naming_every_limb(context):
                          ids=["limb2-absent", "limb2-silent"])
 def test_a_limb_that_does_not_answer_is_named(context, publish):
     sim = SimNode(context=context, parameter_overrides=sim_params(
-        command_timeout=0.5, resend_period=0.1))
+        command_timeout=0.5, startup_timeout=0.5, resend_period=0.1))
     fake = FakeControllers(context, answer=(1, 3), publish=publish)
     spin = spinner(context, sim, fake.node)
     _wait(lambda: sim.finished, spin, 10.0, "the simulator to give up")
