@@ -6,12 +6,15 @@ Thin on purpose: every value lives in the package's config/*.yaml (ROS 2 paramet
 """
 
 import os
+import time
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 
@@ -20,14 +23,19 @@ def generate_launch_description():
     params = [os.path.join(config, f) for f in ("rig.yaml", "run.yaml", "controllers.yaml")]
     controller_type = LaunchConfiguration("controller_type")
     lockstep = LaunchConfiguration("lockstep")
+    # with a recorder every lockstep publisher waits for it and the simulator lets it catch up
+    wait = PythonExpression(["2 if '", LaunchConfiguration("record"), "' == 'true' else 1"])
+    sync = PythonExpression(["250 if '", LaunchConfiguration("record"), "' == 'true' else 0"])
+    graph = {"lockstep": lockstep, "wait_for_subscribers": wait}
+    sim = Node(package="maryland_sim", executable="sim_node", name="sim",
+               parameters=params + [graph, {"sync_every": sync}])
     nodes = [
-        Node(package="maryland_sim", executable="sim_node", name="sim",
-             parameters=params + [{"lockstep": lockstep}]),
+        sim,
         Node(package="maryland_sim", executable="trajectory_node", name="trajectory",
-             parameters=params),
+             parameters=params + [graph]),
     ] + [
         Node(package="maryland_sim", executable="controller_node", name=f"limb{i}_controller",
-             parameters=params + [{"limb": i, "controller_type": controller_type}])
+             parameters=params + [graph, {"limb": i, "controller_type": controller_type}])
         for i in (1, 2, 3)
     ] + [
         Node(package="maryland_sim", executable="recorder_node", name="recorder",
@@ -40,7 +48,10 @@ def generate_launch_description():
                               description="pid | fopid | fofp_fopid | llfc, on every limb"),
         DeclareLaunchArgument("lockstep", default_value="true"),
         DeclareLaunchArgument("record", default_value="false"),
-        DeclareLaunchArgument("output", default_value="results/bags/rig"),
+        DeclareLaunchArgument("output", default_value=time.strftime("results/bags/rig_%Y%m%d_%H%M%S")),
         DeclareLaunchArgument("storage", default_value="mcap", description="mcap | sqlite3"),
         *nodes,
+        # the run ends when the simulator does (its exit code says how)
+        RegisterEventHandler(OnProcessExit(target_action=sim,
+                                           on_exit=[EmitEvent(event=Shutdown(reason="sim done"))])),
     ])

@@ -41,11 +41,22 @@ def load_inputs(args):
     rig = load_rig(args.rig)
     run = load_run(args.run)
     if getattr(args, "duration", None) is not None:
-        if not args.duration > 0:
-            raise ConfigError(f"--duration: expected a positive number of seconds, got {args.duration}")
+        import math
+        if not (math.isfinite(args.duration) and args.duration > 0):
+            raise ConfigError(f"--duration: expected a positive, finite number of seconds, "
+                              f"got {args.duration}")
         run = dataclasses.replace(run, duration=float(args.duration))
     gains = load_controllers(args.controllers, overlays=args.gains)
     return rig, run, gains
+
+
+def check_controller_names(option: str, names) -> None:
+    """Reject names that are not registered controllers, naming the allowed ones."""
+    from maryland_control.controllers import CONTROLLERS
+    for name in names:
+        if name not in CONTROLLERS:
+            raise ConfigError(f"{option}: {name!r} is not a controller; allowed: "
+                              + ", ".join(CONTROLLERS))
 
 
 def print_run_summary(result, run) -> None:
@@ -70,13 +81,19 @@ def cmd_simulate(args) -> int:
     names = args.controller if len(args.controller) == 3 else args.controller * 3
     if len(args.controller) not in (1, 3):
         raise ConfigError("--controller: give one name for all limbs or three (limb 1, 2, 3)")
+    check_controller_names("--controller", names)
     switches = []
     for spec in args.switch:
         try:
             t_s, limb_s, name = spec.split(":")
-            switches.append(Switch(int(round(float(t_s) / run.period)), int(limb_s), name))
+            step, limb = int(round(float(t_s) / run.period)), int(limb_s)
         except ValueError:
             raise ConfigError(f"--switch {spec!r}: expected TIME:LIMB:CONTROLLER, e.g. 5.0:1:llfc") from None
+        check_controller_names(f"--switch {spec!r}", [name])
+        if limb not in (1, 2, 3) or not 0 < step < run.steps:
+            raise ConfigError(f"--switch {spec!r}: expected a limb 1, 2 or 3 and a time inside the "
+                              f"run, (0, {run.duration:g}) s")
+        switches.append(Switch(step, limb, name))
     t0 = time.perf_counter()
     runner = Runner(rig, run, gains)
     result = runner.run_one(names, switches=switches, disturbance_amplitude=args.disturbance)
@@ -102,6 +119,7 @@ def cmd_compare(args) -> int:
                                          run_comparison, write_comparison)
 
     rig, run, gains = load_inputs(args)
+    check_controller_names("--only", args.controllers_list)
     t0 = time.perf_counter()
     cmp = run_comparison(rig, run, gains, controllers=args.controllers_list)
     wall = time.perf_counter() - t0
@@ -153,11 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="llfc", help="controller on every limb (default llfc)")
     p.set_defaults(func=cmd_demo)
 
-    import importlib
-    import importlib.util
-    for module in ("maryland_sim.analysis", "maryland_control.tuning", "maryland_sim.param_client"):
-        if importlib.util.find_spec(module) is not None:
-            importlib.import_module(module).register(sub)
+    from maryland_control import tuning
+    from maryland_sim import analysis, param_client
+    for module in (analysis, tuning, param_client):
+        module.register(sub)
     return parser
 
 

@@ -15,7 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 
 def rig_command(args, bag: Path, controller: str) -> list[str]:
@@ -86,9 +85,7 @@ def main_job(args) -> int:
     print("\n[demo] the bag against the offline closed-loop runner (same configuration):")
     worst = 0.0
     for limb in (1, 2, 3):
-        a = result.report["limbs"][str(limb)]["total"]["sse_rad2"] if "limbs" in result.report \
-            else None
-        a = float(np.sum(result.series[limb].error ** 2)) if a is None else a
+        a = result.report["limbs"][str(limb)]["total"]["sse_rad2"]
         b = offline.totals[limb].sse_rad2
         rel = abs(a - b) / max(abs(b), 1e-300)
         worst = max(worst, rel)

@@ -193,13 +193,3 @@ def energy(p, theta, thetadot) -> float:
     T = 0.5 * p[P_MPLAT] * Mdot @ Mdot + 0.5 * p[P_I1] * thetadot @ thetadot
     U = p[P_MPLAT] * p[P_G] * M[2] + p[P_GLINK] * np.sum(np.sin(theta))
     return float(T + U)
-
-
-def platform_state(p, theta, thetadot):
-    """(M, Mdot) (3,) each [m], [m/s] of a joint state; raises WorkspaceError if not assemblable."""
-    theta = np.ascontiguousarray(theta, dtype=np.float64)
-    M = forward_kinematics(p, theta)
-    AM, ath = np.empty((3, 3)), np.empty(3)
-    constraint_jacobians(p, M, theta, AM, ath)
-    return M, -np.linalg.solve(AM, ath * np.asarray(thetadot, dtype=np.float64))
-

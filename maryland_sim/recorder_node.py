@@ -111,7 +111,8 @@ class RecorderNode(Node):
 
     def __init__(self, node_name: str = "recorder", *, context=None, parameter_overrides=None,
                  cli_args=None, namespace=None, **overrides):
-        params = list(parameter_overrides or [])
+        # on sim time like every node of the rig: bag receive times are the simulator's clock
+        params = [Parameter("use_sim_time", value=True)] + list(parameter_overrides or [])
         params += [Parameter(k, value=v) for k, v in overrides.items()]
         super().__init__(node_name, context=context, parameter_overrides=params,
                          cli_args=cli_args, namespace=namespace)

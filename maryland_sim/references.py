@@ -2,9 +2,9 @@
 
 `ReferenceTrajectory` gives M_ref(t) [m] with analytic first and second derivatives.  The joint
 references theta_ref = IK(M_ref), thetadot_ref = -A_theta^-1 A_M Mdot_ref come from one compiled
-path kernel that both the per-sample function (`joint_reference_at`, what the trajectory node calls
-at each step) and the whole-run function (`joint_reference_run`, what the offline runner uses) call,
-so the two give bit-identical numbers at the same t_k = k * period.
+path kernel that both the per-sample function (`joint_reference_at`) and the whole-run function
+(`joint_reference_run`, the table the offline runner and the trajectory node both use) call, so
+the two give bit-identical numbers at the same t_k = k * period.
 """
 
 from __future__ import annotations

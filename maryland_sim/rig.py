@@ -12,10 +12,11 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 
 from maryland_sim.config import ConfigError
 from maryland_sim.kinematics import WorkspaceError
+from maryland_sim.ros_interface import make_executor
 
 
 def build_nodes(record: bool):
@@ -39,21 +40,6 @@ def build_nodes(record: bool):
 
 #: With a recorder, the simulator lets it catch up every this many steps (its QoS depth is 1000).
 SYNC_EVERY = 250
-
-
-def make_executor():
-    """The executor of the composed rig: rclpy's EventsExecutor, driven by `spin_once`.
-
-    It does not rebuild a wait set of every entity for each callback, which is most of a step's
-    cost with the default executor. Its `spin()` busy-loops without running callbacks in this
-    rclpy build, so the rig only ever calls `spin_once`. MARYLAND_EXECUTOR=single selects the
-    SingleThreadedExecutor.
-    """
-    import os
-    if os.environ.get("MARYLAND_EXECUTOR", "events") == "single":
-        return SingleThreadedExecutor()
-    from rclpy.experimental import EventsExecutor
-    return EventsExecutor()
 
 
 def wants_recording(argv) -> bool:

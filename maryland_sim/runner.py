@@ -179,23 +179,24 @@ class Runner:
 
     # ------------------------------------------------------------------------------------
     def _pack(self, cases: Sequence[Case]):
-        opts = self.controllers.options
         B, W = len(cases), max([1] + [len(c.switches) for c in cases])
         names = [n for c in cases for n in c.controllers] + [s.controller for c in cases
                                                              for s in c.switches]
         vectors = {}
 
-        def vector(gains):
-            if gains not in vectors:
-                vectors[gains] = gains_vector(gains, opts, self.run.period)
-            return vectors[gains]
+        def vector(gains, case):
+            """Kernel gains vector of `gains` with the case's controller options."""
+            opts = (case.gains if case.gains is not None else self.controllers).options
+            if (gains, opts) not in vectors:
+                vectors[gains, opts] = gains_vector(gains, opts, self.run.period)
+            return vectors[gains, opts]
 
         for c in cases:
             for n in set(names):
-                vector(self._gains_of(c, n))
+                vector(self._gains_of(c, n), c)
             for s in c.switches:
                 if s.gains is not None:
-                    vector(s.gains)
+                    vector(s.gains, c)
         G = max(v.size for v in vectors.values())
         S = max(int(v[G_STATE_SIZE]) for v in vectors.values())
         kinds = np.zeros((B, 3), np.int64)
@@ -209,7 +210,7 @@ class Runner:
                 raise ValueError(f"case {b}: expected one controller per limb (3), got {c.controllers}")
             for i, name in enumerate(c.controllers):
                 kinds[b, i] = kind_code(name)
-                v = vector(self._gains_of(c, name))
+                v = vector(self._gains_of(c, name), c)
                 gains[b, i, :v.size] = v
                 controller_activate(kinds[b, i], gains[b, i], state[b, i], False, 0.0)
             per_limb = {1: [], 2: [], 3: []}
@@ -225,7 +226,7 @@ class Runner:
                     sw_step[b, limb - 1, j] = s.step
                     sw_kind[b, limb - 1, j] = kind_code(s.controller)
                     src = s.gains if s.gains is not None else self._gains_of(c, s.controller)
-                    v = vector(src)
+                    v = vector(src, c)
                     sw_gains[b, limb - 1, j, :v.size] = v
         d = self.run.disturbance
         dist_amp = np.array([d.amplitude if c.disturbance_amplitude is None

@@ -25,10 +25,15 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 _domains = itertools.count((os.getpid() % 10) * 10)
 
 
+#: The default domain of .venv/maryland.env, where a user's own graph may be running.
+USER_DOMAIN = 42
+
+
 @pytest.fixture
 def ros_domain_id() -> int:
-    """A ROS_DOMAIN_ID no other test in this session uses."""
-    return 1 + next(_domains) % 100
+    """A ROS_DOMAIN_ID no other test in this session uses (never the user's default domain)."""
+    domain = 1 + next(_domains) % 100
+    return domain if domain != USER_DOMAIN else 1 + next(_domains) % 100
 
 
 @pytest.fixture

@@ -65,11 +65,8 @@ def test_bag_written_like_ros2_bag_record(tmp_path, storage):
 def test_runner_series_round_trip_through_a_bag(tmp_path):
     """The offline runner's record, written as the graph would record it and analysed, gives
     the runner's own report, bit for bit."""
-    try:
-        from maryland_sim.config import load_rig, load_run
-        from maryland_sim.runner import Runner
-    except ImportError as exc:
-        pytest.skip(f"the offline runner is not importable yet: {exc}")
+    from maryland_sim.config import load_rig, load_run
+    from maryland_sim.runner import Runner
     run = dataclasses.replace(load_run(), duration=0.4)
     result = Runner(load_rig(), run).run_one(("pid", "fopid", "llfc"))
     A.write_series_bag(tmp_path / "bag", result.series, run.period)

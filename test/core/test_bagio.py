@@ -47,8 +47,7 @@ def test_typestore_knows_the_rig_and_matches_the_built_interfaces():
         assert msgtype in STORE.fielddefs, topic
     # the RIHS01 hash embedded in bags is the one rosidl computed for the built package
     built = [d / "LimbError.json" for d in bagio.msg_dirs() if (d / "LimbError.json").exists()]
-    if not built:
-        pytest.skip("maryland_msgs is not built on this machine (no LimbError.json)")
+    assert built, "maryland_msgs is not built (no LimbError.json): run scripts/setup.sh"
     for name, typ in (("LimbError", ERROR_TYPE), ("LimbCommand", COMMAND_TYPE)):
         doc = json.loads((built[0].parent / f"{name}.json").read_text())
         hashes = {h["type_name"]: h["hash_string"] for h in doc["type_hashes"]}

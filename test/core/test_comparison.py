@@ -46,4 +46,4 @@ def test_files_and_plots(comparison, tmp_path):
     pngs = plot_comparison(comparison, tmp_path)
     assert {p.name for p in pngs} == {"tracking.png", "joint_errors.png", "voltages.png",
                                       "sse_vs_disturbance.png"}
-    assert all(p.stat().st_size > 10_000 for p in pngs + paths[:0])
+    assert all(p.stat().st_size > 10_000 for p in pngs)

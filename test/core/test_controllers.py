@@ -97,7 +97,7 @@ def test_llfc_sign_and_lyapunov_property():
         for ed in np.linspace(-2.0, 2.0, 41):
             u = c.update(0.0, T, e, ed)
             if e * ed > 0 and abs(e) > 1e-9:
-                assert np.sign(u) == np.sign(e) == -np.sign(-e)
+                assert np.sign(u) == np.sign(e)   # u opposes x = -e: dL/dt < 0
     assert c.update(0.0, T, 0.0, 0.0) == 0.0
 
 
