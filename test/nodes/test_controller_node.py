@@ -8,7 +8,6 @@ condition, never on a sleep.
 """
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -19,6 +18,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 
+from spinning import wait_until  # noqa: E402
 from maryland_control.controller_node import ControllerNode  # noqa: E402
 from maryland_control.controllers import make_controller  # noqa: E402
 from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
@@ -26,14 +26,6 @@ from maryland_sim import topics  # noqa: E402
 from maryland_sim.ros_interface import LOCKSTEP_QOS  # noqa: E402
 
 PERIOD_NS = 1_000_000
-
-
-def _wait(cond, spin, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        spin()
 
 
 def error_of(k: int) -> tuple[float, float]:
@@ -58,7 +50,7 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.peer)
-        _wait(lambda: (self.error_pub.get_subscription_count() >= 1
+        wait_until(lambda: (self.error_pub.get_subscription_count() >= 1
                        and self.node.command_pub.get_subscription_count() >= 1
                        and self.params.services_are_ready()),
               self.spin, 10.0, "the controller's endpoints and parameter services")
@@ -80,24 +72,16 @@ class Harness:
             e, edot = error_of(k)
         n = len(self.commands)
         self.publish(k, e, edot)
-        _wait(lambda: len(self.commands) > n, self.spin, 10.0, f"the command of step {k}")
+        wait_until(lambda: len(self.commands) > n, self.spin, 10.0, f"the command of step {k}")
         assert len(self.commands) == n + 1, "one error, one command"
         return self.commands[-1]
 
     def set(self, name: str, value):
         """Set one parameter through the node's parameter service; returns SetParametersResult."""
         future = self.params.set_parameters([Parameter(name, value=value)])
-        _wait(future.done, self.spin, 10.0, f"the set_parameters response for {name}")
+        wait_until(future.done, self.spin, 10.0, f"the set_parameters response for {name}")
         (result,) = future.result().results
         return result
-
-
-@pytest.fixture
-def context(ros_domain_id):
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain_id)
-    yield ctx
-    ctx.try_shutdown()
 
 
 def reference_for(node: ControllerNode, ctype: str, last_command: float | None = None):
@@ -286,7 +270,7 @@ def test_atomic_request_with_one_bad_value_sets_nothing(context):
         expect(h.step(k), ref, k, "pid", 0)
     future = h.params.set_parameters_atomically([Parameter("pid.kp", value=0.3),
                                                  Parameter("llfc.ku", value=-1.0)])
-    _wait(future.done, h.spin, 10.0, "the set_parameters_atomically response")
+    wait_until(future.done, h.spin, 10.0, "the set_parameters_atomically response")
     result = future.result().result
     assert not result.successful and "llfc.ku" in result.reason
     assert node.get_parameter("pid.kp").value == 0.15 and node.pending is None

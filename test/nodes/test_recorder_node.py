@@ -74,14 +74,6 @@ def _check_bag(path, n: int, limbs=(1,)):
     return series, info
 
 
-@pytest.fixture
-def context(ros_domain_id):
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain_id)
-    yield ctx
-    ctx.try_shutdown()
-
-
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_records_what_is_published_in_process(tmp_path, context, storage):
     out = tmp_path / "bag"

@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from spinning import wait_until  # noqa: E402
 from maryland_control.controller_node import ControllerNode  # noqa: E402
 from maryland_msgs.msg import LimbCommand  # noqa: E402
 from maryland_sim import topics  # noqa: E402
@@ -31,14 +32,6 @@ from maryland_sim.sim_node import SimNode  # noqa: E402
 from maryland_sim.trajectory_node import TrajectoryNode  # noqa: E402
 
 PERIOD_NS = 1_000_000
-
-
-def _wait(cond, spin, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        spin()
 
 
 def voltage(k: int, limb: int) -> float:
@@ -80,14 +73,6 @@ class FakeControllers:
                 self.pubs[i].publish(cmd)
 
 
-@pytest.fixture
-def context(ros_domain_id):
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain_id)
-    yield ctx
-    ctx.try_shutdown()
-
-
 def spinner(context, *nodes):
     ex = SingleThreadedExecutor(context=context)
     for n in nodes:
@@ -103,7 +88,7 @@ def test_without_controllers_start_waits_then_fails_naming_every_limb(context):
     states = []
     peer.create_subscription(JointState, topics.JOINT_STATES, states.append, LOCKSTEP_QOS)
     spin = spinner(context, sim, peer)
-    _wait(lambda: sim.finished, spin, 10.0, "the simulator to give up")
+    wait_until(lambda: sim.finished, spin, 10.0, "the simulator to give up")
     assert time.monotonic() - start >= 0.5
     assert sim.exit_code == 1 and not sim.started and sim.k == 0
     assert "no controller for limb 1, 2, 3" in sim.failure
@@ -117,7 +102,7 @@ def test_a_limb_that_does_not_answer_is_named(context, publish):
         command_timeout=0.5, startup_timeout=0.5, resend_period=0.1))
     fake = FakeControllers(context, answer=(1, 3), publish=publish)
     spin = spinner(context, sim, fake.node)
-    _wait(lambda: sim.finished, spin, 10.0, "the simulator to give up")
+    wait_until(lambda: sim.finished, spin, 10.0, "the simulator to give up")
     assert sim.exit_code == 1 and sim.k == 0
     assert "limb 2" in sim.failure and "limb 1" not in sim.failure
     assert "limb 3" not in sim.failure
@@ -140,7 +125,7 @@ def test_a_nan_voltage_is_never_applied(context):
     held = {}
     fake.on_state = lambda k: held.setdefault(k, (sim.plant.state, sim.plant.k))
     spin = spinner(context, sim, fake.node)
-    _wait(lambda: sim.finished, spin, 10.0, "the simulator to stop")
+    wait_until(lambda: sim.finished, spin, 10.0, "the simulator to stop")
     assert sim.exit_code == 1
     assert "limb 2" in sim.failure and "non-finite" in sim.failure and "not applied" in sim.failure
     # the plant did not move past the step the NaN was sent for
@@ -164,10 +149,10 @@ def test_joint_states_equal_the_plant_stepped_offline(context, disturbance):
     peer.create_subscription(PointStamped, topics.PLATFORM_POSITION, platform.append,
                              LOCKSTEP_QOS)
     spin = spinner(context, sim, fake.node, peer)
-    _wait(lambda: peer.count_publishers(topics.CLOCK) >= 1
+    wait_until(lambda: peer.count_publishers(topics.CLOCK) >= 1
           and sim.platform_pub.get_subscription_count() >= 1, spin, 10.0, "the peer to match")
-    _wait(lambda: sim.finished, spin, 30.0, "the run to complete")
-    _wait(lambda: len(platform) >= n, spin, 10.0, "every platform position")
+    wait_until(lambda: sim.finished, spin, 30.0, "the run to complete")
+    wait_until(lambda: len(platform) >= n, spin, 10.0, "every platform position")
     assert sim.exit_code == 0 and sim.failure is None and sim.k == n
     assert sorted(fake.states) == list(range(n))
 
@@ -234,7 +219,7 @@ def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context):
     ex = EventsExecutor(context=context)
     for n in [sim, trajectory, *controllers, fake]:
         ex.add_node(n)
-    _wait(lambda: sim.finished, lambda: ex.spin_once(timeout_sec=0.05), 30.0,
+    wait_until(lambda: sim.finished, lambda: ex.spin_once(timeout_sec=0.05), 30.0,
           "the free-running run to end")
 
     steps = int(round(duration / period))
@@ -286,7 +271,7 @@ def test_a_plant_failure_stops_the_run_with_an_error(context, where):
 
         sim.plant.platform_position = platform_position
     spin = spinner(context, sim, fake.node)
-    _wait(lambda: sim.finished, spin, 30.0, "the plant to fail")
+    wait_until(lambda: sim.finished, spin, 30.0, "the plant to fail")
     assert sim.exit_code == 1 and 0 < sim.k < sim.steps
     assert sim.failure.startswith(f"the plant failed at step {sim.k}")
     assert "cannot be assembled" in sim.failure

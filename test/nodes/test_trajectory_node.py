@@ -4,7 +4,6 @@ and waits on a condition, never on a sleep."""
 
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from spinning import wait_until  # noqa: E402
 from maryland_msgs.msg import LimbError  # noqa: E402
 from maryland_sim import topics  # noqa: E402
 from maryland_sim.config import Reference, Rig, Run  # noqa: E402
@@ -26,22 +26,6 @@ from maryland_sim.trajectory_node import TrajectoryNode  # noqa: E402
 
 PERIOD_NS = 1_000_000
 DURATION = 0.5
-
-
-def _wait(cond, spin, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        spin()
-
-
-@pytest.fixture
-def context(ros_domain_id):
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain_id)
-    yield ctx
-    ctx.try_shutdown()
 
 
 class Harness:
@@ -65,7 +49,7 @@ class Harness:
         ex.add_node(self.node)
         ex.add_node(self.peer)
         self.spin = lambda: ex.spin_once(timeout_sec=0.01)
-        _wait(lambda: (self.joint_pub.get_subscription_count() >= 1
+        wait_until(lambda: (self.joint_pub.get_subscription_count() >= 1
                        and all(p.get_subscription_count() >= 1 for p in self.node.error_pubs)
                        and self.node.reference_pub.get_subscription_count() >= 1),
               self.spin, 10.0, "the trajectory node's endpoints")
@@ -80,7 +64,7 @@ class Harness:
         self.joint_pub.publish(js)
 
     def wait_for(self, n: int) -> None:
-        _wait(lambda: all(len(e) >= n for e in self.errors.values())
+        wait_until(lambda: all(len(e) >= n for e in self.errors.values())
               and len(self.references) >= n, self.spin, 10.0, f"{n} error samples per limb")
 
 

@@ -1,0 +1,14 @@
+"""Fixtures of the in-process node tests: a fresh rclpy context on the test's own domain."""
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+
+@pytest.fixture
+def context(ros_domain_id):
+    """An initialised rclpy Context, localhost-only on a domain no other test uses."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    yield ctx
+    ctx.try_shutdown()
