@@ -38,6 +38,7 @@
         omega_high: 1000.0     # [default] Oustaloup band upper edge, rad/s
         order: 5               # [default] Oustaloup N: 2N+1 zero/pole pairs
         gl_memory: 1000        # [default] Grunwald-Letnikov short memory, samples
+        discretisation: tustin # [default] Oustaloup sections: tustin | matched (pole-zero)
       fuzzy:
         inference: mamdani     # [default] mamdani (min, min, max, centroid) | product
         grid_points: 1001      # [default] centroid grid over y in [-10, 10]

@@ -131,7 +131,7 @@ def gains_vector(gains, options: ControllerOptions | None = None,
     def add_op(slot, r):
         nonlocal pos, spos
         blk = fr.operator_block(r, period, fo.method, fo.omega_low, fo.omega_high, fo.order,
-                                fo.gl_memory)
+                                fo.gl_memory, fo.discretisation)
         blk[fr.OP_STATE] = spos
         head[slot] = pos
         blocks.append(blk)

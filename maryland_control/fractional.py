@@ -6,8 +6,9 @@ Two approximations of the fractional derivative (r > 0) or integral (r < 0) of a
   ``D^r ~ omega_high^r * prod_{k=-N..N} (s + w'_k) / (s + w_k)`` with
   ``w'_k = wb (wh/wb)^((k + N + (1 - r)/2) / (2N + 1))`` (zeros) and
   ``w_k  = wb (wh/wb)^((k + N + (1 + r)/2) / (2N + 1))`` (poles).  Each first-order section is
-  discretised by Tustin (no pre-warping) at the period T and the sections run as a **cascade**:
-  one high-order transfer function would put its poles within ~1e-6 of z = 1 and diverge.
+  discretised at the period T, by Tustin (no pre-warping) [default] or by matched pole-zero
+  mapping (z = e^{-wT}, DC gain kept), and the sections run as a **cascade**: one high-order
+  transfer function would put its poles within ~1e-6 of z = 1 and diverge.
 * **Grunwald-Letnikov** with short memory: ``D^r x_k = T^-r sum_{j=0..L} w_j x_{k-j}``,
   ``w_0 = 1``, ``w_j = w_{j-1} (1 - (r + 1) / j)``; samples before the start count as zero.
   r = 1 is the backward difference, r = -1 the rectangle integral including the current sample.
@@ -77,20 +78,35 @@ def oustaloup_zeros_poles(r: float, omega_low: float = 1e-3, omega_high: float =
     return zeros, poles, omega_high ** r
 
 
+DISCRETISATIONS = ("tustin", "matched")
+
+
 def oustaloup_block(r: float, period: float, omega_low: float = 1e-3, omega_high: float = 1e3,
-                    order: int = 5) -> np.ndarray:
-    """Block of the Tustin-discretised Oustaloup cascade (layout in the module docstring)."""
+                    order: int = 5, discretisation: str = "tustin") -> np.ndarray:
+    """Block of the discretised Oustaloup cascade (layout in the module docstring).
+
+    discretisation: 'tustin' (bilinear, no pre-warping) or 'matched' (each section's zero and
+    pole mapped by z = e^{-wT}, its DC gain w'/w kept)."""
     _check_period(period)
     zeros, poles, gain = oustaloup_zeros_poles(r, omega_low, omega_high, order)
     m = zeros.size
-    c = 2.0 / period
-    den = c + poles
     blk = np.zeros(OP_COEF + 3 * m)
     blk[OP_METHOD], blk[OP_LEN], blk[OP_N], blk[OP_GAIN] = METHOD_OUSTALOUP, blk.size, m, gain
     blk[OP_STATE_LEN] = 2 * m
-    blk[OP_COEF + 0::3] = (c + zeros) / den   # b0
-    blk[OP_COEF + 1::3] = (zeros - c) / den   # b1
-    blk[OP_COEF + 2::3] = (poles - c) / den   # a1 (section pole at z = -a1)
+    if discretisation == "tustin":
+        c = 2.0 / period
+        den = c + poles
+        b0, b1, a1 = (c + zeros) / den, (zeros - c) / den, (poles - c) / den
+    elif discretisation == "matched":
+        zq, pq = np.exp(-zeros * period), np.exp(-poles * period)
+        k = (zeros / poles) * (1.0 - pq) / (1.0 - zq)
+        b0, b1, a1 = k, -k * zq, -pq
+    else:
+        raise ValueError(f"unknown discretisation {discretisation!r}; expected one of "
+                         + ", ".join(DISCRETISATIONS))
+    blk[OP_COEF + 0::3] = b0
+    blk[OP_COEF + 1::3] = b1
+    blk[OP_COEF + 2::3] = a1                  # section pole at z = -a1
     return blk
 
 
@@ -118,10 +134,11 @@ def gl_block(r: float, period: float, memory: int = 1000) -> np.ndarray:
 
 
 def operator_block(r: float, period: float, method: str = "oustaloup", omega_low: float = 1e-3,
-                   omega_high: float = 1e3, order: int = 5, gl_memory: int = 1000) -> np.ndarray:
+                   omega_high: float = 1e3, order: int = 5, gl_memory: int = 1000,
+                   discretisation: str = "tustin") -> np.ndarray:
     """Block of D^r by `method` ('oustaloup' or 'grunwald_letnikov')."""
     if method == "oustaloup":
-        return oustaloup_block(r, period, omega_low, omega_high, order)
+        return oustaloup_block(r, period, omega_low, omega_high, order, discretisation)
     if method == "grunwald_letnikov":
         return gl_block(r, period, gl_memory)
     raise ValueError(f"unknown fractional method {method!r}; expected one of {', '.join(METHODS)}")
@@ -263,14 +280,15 @@ class _Operator:
 
 
 class OustaloupOperator(_Operator):
-    """D^r by Oustaloup's approximation in [omega_low, omega_high] rad/s, order N, Tustin at T.
+    """D^r by Oustaloup's approximation in [omega_low, omega_high] rad/s, order N, at period T.
 
     r: order (r < 0 integrates), period: T [s]. The output has the unit of x times s^-r.
     """
 
     def __init__(self, r: float, period: float, omega_low: float = 1e-3, omega_high: float = 1e3,
-                 order: int = 5):
-        super().__init__(oustaloup_block(r, period, omega_low, omega_high, order), period)
+                 order: int = 5, discretisation: str = "tustin"):
+        super().__init__(oustaloup_block(r, period, omega_low, omega_high, order, discretisation),
+                         period)
         self.r = float(r)
         self.zeros, self.poles, self.gain = oustaloup_zeros_poles(r, omega_low, omega_high, order)
 

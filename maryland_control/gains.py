@@ -113,6 +113,8 @@ class FractionalOptions:
         "Oustaloup order N (2N+1 zero/pole pairs)", "", 1, 50))
     gl_memory: int = field(default=1000, metadata=spec(
         "Grunwald-Letnikov short memory: past samples kept", "samples", 1, 1000000))
+    discretisation: str = field(default="tustin", metadata=spec(
+        "how each Oustaloup section is discretised at the period", choices=("tustin", "matched")))
 
 
 @dataclass(frozen=True)

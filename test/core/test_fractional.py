@@ -84,6 +84,23 @@ def test_oustaloup_frequency_response_in_band(r):
     assert np.abs(phase).max() < 6.0 * abs(r)
 
 
+@pytest.mark.parametrize("r", [0.5, -0.5, 0.726])
+def test_matched_discretisation_in_band_and_against_the_continuous_sections(r):
+    """Matched pole-zero sections: the same in-band accuracy against (j w)^r at low frequency,
+    and each section's DC gain and pole equal the continuous ones exactly."""
+    op = OustaloupOperator(r, T, discretisation="matched")
+    low = BAND[BAND <= 10.0]
+    h = op.frequency_response(low)
+    ideal = (1j * low) ** r
+    assert np.abs(20 * np.log10(np.abs(h) / np.abs(ideal))).max() < 0.1
+    assert np.abs(np.degrees(np.angle(h / ideal))).max() < 6.0 * abs(r)
+    np.testing.assert_allclose(op.discrete_poles, np.exp(-op.poles * T), rtol=1e-12)
+    dc = op.frequency_response(np.array([0.0]))[0]
+    assert dc.real == pytest.approx(op.gain * np.prod(op.zeros / op.poles), rel=1e-9)
+    with pytest.raises(ValueError, match="tustin, matched"):
+        OustaloupOperator(r, T, discretisation="euler")
+
+
 def test_oustaloup_zeros_poles_formula():
     zeros, poles, gain = fr.oustaloup_zeros_poles(0.5, 1e-3, 1e3, 5)
     k = np.arange(-5, 6)
