@@ -169,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_options(p)
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="output folder")
     p.add_argument("--controller", default="llfc", help="controller on every limb (default llfc)")
+    p.add_argument("--domain", type=int, choices=range(0, 102), metavar="0..101",
+                   help="ROS_DOMAIN_ID of the demo's graph (default: one of its own, 60..99)")
     p.set_defaults(func=cmd_demo)
 
     from maryland_control import tuning

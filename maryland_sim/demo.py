@@ -30,10 +30,20 @@ def rig_command(args, bag: Path, controller: str) -> list[str]:
     return cmd
 
 
-def run_rig(cmd: list[str], timeout: float) -> int:
+def demo_domain(requested: int | None) -> int:
+    """The DDS domain of the demo's graph: `requested`, or one of its own (60..99, never the
+    env file's default 42), so it cannot mix with a graph already running on the user's domain."""
+    if requested is not None:
+        return requested
+    domain = 60 + os.getpid() % 40
+    return domain if domain != 42 else 43
+
+
+def run_rig(cmd: list[str], timeout: float, domain: int) -> int:
     """Run the rig in its own process group; Ctrl-C and the time bound stop it cleanly."""
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["ROS_DOMAIN_ID"] = str(domain)
     proc = subprocess.Popen(cmd, env=env, start_new_session=True)
     try:
         return proc.wait(timeout=timeout)
@@ -60,10 +70,12 @@ def main_job(args) -> int:
         import shutil
         shutil.rmtree(bag)
     ctrl = args.controller
+    domain = demo_domain(args.domain)
     print(f"[demo] the rig on the paper's run: {run.duration:g} s at T = {run.period * 1e3:g} ms, "
-          f"{ctrl} on every limb, recording to {bag}", flush=True)
+          f"{ctrl} on every limb, recording to {bag} (ROS_DOMAIN_ID {domain})", flush=True)
     t0 = time.perf_counter()
-    code = run_rig(rig_command(args, bag, ctrl), timeout=max(600.0, 60.0 * run.duration))
+    code = run_rig(rig_command(args, bag, ctrl), timeout=max(600.0, 60.0 * run.duration),
+                   domain=domain)
     wall = time.perf_counter() - t0
     if code != 0:
         print(f"[demo] the rig exited with code {code}", file=sys.stderr)
