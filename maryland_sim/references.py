@@ -190,16 +190,17 @@ def _unit(v):
 
 
 def check_workspace(rig: Rig, run: Run, min_det_unit: float = MIN_DET_AM_UNIT,
-                    min_atheta_unit: float = MIN_ATHETA_UNIT) -> dict:
+                    min_atheta_unit: float = MIN_ATHETA_UNIT, ref: dict | None = None) -> dict:
     """Refuse a run before it starts if its reference leaves the workspace or comes near a
     singularity.
 
     Raises WorkspaceError naming the time and the limb.  Otherwise returns the smallest
     dimensionless measures met along the reference: dict(min_det_AM_unit, t_det, min_Atheta_unit,
-    t_Atheta) (see `kinematics.singularity_kernel`).
+    t_Atheta) (see `kinematics.singularity_kernel`). `ref`: the run's `joint_reference_run`, when
+    the caller has it already.
     """
     p = rig.vector()
-    ref = joint_reference_run(rig, run)
+    ref = joint_reference_run(rig, run) if ref is None else ref
     t = ref["t"]
     meas = np.empty((t.shape[0], 2))
     singularity_kernel(p, ref["M_ref"], ref["theta_ref"], meas)

@@ -162,11 +162,11 @@ class Runner:
     """Plays closed-loop runs of one rig and one run description, one case or many at once."""
 
     def __init__(self, rig: Rig, run: Run, controllers: ControllersConfig | None = None):
-        check_workspace(rig, run)
+        ref = joint_reference_run(rig, run)
+        check_workspace(rig, run, ref=ref)
         self.rig, self.run = rig, run
         self.controllers = controllers if controllers is not None else ControllersConfig()
         self.p = rig.vector()
-        ref = joint_reference_run(rig, run)
         n = run.steps
         self.t = ref["t"][:n]
         self.theta_ref = np.ascontiguousarray(ref["theta_ref"][:n])

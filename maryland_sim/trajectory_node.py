@@ -50,8 +50,8 @@ class TrajectoryNode(Node):
         self.run = build_from_parameters(Run, read_table(self, self.run_table), "run")
         check_rig(self.rig)
         check_run(self.run)
-        check_workspace(self.rig, self.run)
         ref = joint_reference_run(self.rig, self.run)
+        check_workspace(self.rig, self.run, ref=ref)
         self.theta_ref = ref["theta_ref"]
         self.thetadot_ref = ref["thetadot_ref"]
         self.M_ref = ref["M_ref"]
