@@ -11,7 +11,8 @@ recorder was killed (read as far as they go, with a warning). For each limb i it
 closed-loop runner reports with, so equal runs give equal numbers by construction.
 
 Step bookkeeping per limb: a step recorded twice keeps its first message (in bag order) and is
-counted as a duplicate; a step in [0, last step] with neither an error nor a command is missing;
+counted as a duplicate; an identical repeat (the lockstep simulator re-publishes a step it waits
+on, and the nodes answer it identically) is a note, a repeat with other content a warning; a step in [0, last step] with neither an error nor a command is missing;
 errors without a command (and vice versa) are counted and left out of the figures, which cover
 the steps that have both. The period T comes from the stamps (t_k = k T) unless given, and
 t_k = k * T exactly as the runner computes it (stamps that stray from it are reported).
@@ -97,8 +98,10 @@ class LimbStats:
     last_step: int | None = None
     missing: int = 0                   # steps in [0, last] with neither error nor command
     missing_ranges: list = field(default_factory=list)   # [[first, last], ...] (at most 20)
-    duplicate_errors: int = 0
+    duplicate_errors: int = 0          # messages that repeat a step (the first one counts)
     duplicate_commands: int = 0
+    conflicting_errors: int = 0        # ... of them with content unlike the first of the step
+    conflicting_commands: int = 0
     errors_without_command: int = 0
     commands_without_error: int = 0
     stamp_mismatches: int = 0          # command stamped unlike the error of its step
@@ -112,7 +115,8 @@ class BagInfo:
     storage: str
     files: list
     recovered: bool
-    warnings: list
+    warnings: list                     # what makes the figures doubtful (gaps, conflicts, ...)
+    notes: list                        # what is normal but worth knowing (identical repeats)
     topics: dict                       # {name: {"type": ..., "count": ...}}
     message_count: int
     period: float
@@ -132,8 +136,31 @@ class BagAnalysis:
 
 # ------------------------------------------------------------------------------------ load
 def _first_occurrences(steps: np.ndarray):
-    """(unique sorted steps, index of each one's first message in bag order)."""
-    return np.unique(steps, return_index=True)
+    """(unique sorted steps, index of each one's first message in bag order, and for every
+    message the index of the first message of its step)."""
+    unique, first, inverse = np.unique(steps, return_index=True, return_inverse=True)
+    return unique, first, first[inverse]
+
+
+def _conflicting_repeats(columns: dict[str, np.ndarray], first_of_step: np.ndarray) -> int:
+    """How many messages repeat a step with content unlike the first message of that step.
+
+    A lockstep simulator re-publishes a step it has no commands for, and the nodes answer it
+    identically, so identical repeats are expected; a repeat that differs means two sources
+    (or a bug) wrote the same step.
+    """
+    repeat = np.arange(first_of_step.size) != first_of_step
+    if not repeat.any():
+        return 0
+    idx, ref = np.nonzero(repeat)[0], first_of_step[repeat]
+    differs = np.zeros(idx.size, dtype=bool)
+    for values in columns.values():
+        a, b = values[idx], values[ref]
+        same = a == b
+        if a.dtype.kind == "f":
+            same |= np.isnan(a) & np.isnan(b)
+        differs |= ~same
+    return int(np.count_nonzero(differs))
 
 
 def _ranges(sorted_steps: np.ndarray, limit: int = 20) -> tuple[int, list]:
@@ -179,6 +206,7 @@ def load_bag(path: str | Path, topics: TopicNames = TopicNames(), *, period: flo
 
 def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     warnings = list(bag.warnings)
+    notes: list[str] = []
     if not bag.topics or bag.message_count == 0:
         what = "no topics" if not bag.topics else f"topics but no messages: {bag_summary(bag)}"
         raise AnalysisError(f"{path}: the bag is empty ({what})")
@@ -222,10 +250,12 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     for i in topics.limbs:
         ec, cc = cols[topics.error_topic(i)], cols[topics.command_topic(i)]
         st = LimbStats(errors=int(ec["step"].size), commands=int(cc["step"].size))
-        e_steps, e_first = _first_occurrences(ec["step"].astype(np.int64))
-        c_steps, c_first = _first_occurrences(cc["step"].astype(np.int64))
+        e_steps, e_first, e_owner = _first_occurrences(ec["step"].astype(np.int64))
+        c_steps, c_first, c_owner = _first_occurrences(cc["step"].astype(np.int64))
         st.duplicate_errors = st.errors - int(e_steps.size)
         st.duplicate_commands = st.commands - int(c_steps.size)
+        st.conflicting_errors = _conflicting_repeats(ec, e_owner)
+        st.conflicting_commands = _conflicting_repeats(cc, c_owner)
         both, ie, ic = np.intersect1d(e_steps, c_steps, assume_unique=True, return_indices=True)
         st.steps = int(both.size)
         st.errors_without_command = int(e_steps.size - both.size)
@@ -243,10 +273,16 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
         if st.missing:
             warnings.append(f"{name}: {st.missing} missing step(s) (no error and no command): "
                             f"{_fmt_ranges(st.missing_ranges)}")
-        if st.duplicate_errors or st.duplicate_commands:
+        if st.conflicting_errors or st.conflicting_commands:
             warnings.append(f"{name}: duplicated steps: {st.duplicate_errors} error and "
-                            f"{st.duplicate_commands} command message(s) repeat a step; the "
-                            f"first of each was kept")
+                            f"{st.duplicate_commands} command message(s) repeat a step, "
+                            f"{st.conflicting_errors} and {st.conflicting_commands} of them "
+                            f"unlike the first message of their step (two publishers on one "
+                            f"topic?); the first of each was kept")
+        elif st.duplicate_errors or st.duplicate_commands:
+            notes.append(f"{name}: {st.duplicate_errors} error and {st.duplicate_commands} "
+                         f"command message(s) repeat a step identically (the lockstep "
+                         f"simulator re-publishes a step it waits on); counted once")
         if st.errors_without_command:
             lone = np.setdiff1d(e_steps, both, assume_unique=True)
             warnings.append(f"{name}: {st.errors_without_command} error(s) without a command "
@@ -316,7 +352,7 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
         plat[key] = (_stamp_ns(pc)[order] / 1e9,
                      np.column_stack([pc["point.x"], pc["point.y"], pc["point.z"]])[order])
     info = BagInfo(path=str(path), storage=bag.storage, files=[str(f) for f in bag.files],
-                   recovered=bag.recovered, warnings=warnings,
+                   recovered=bag.recovered, warnings=warnings, notes=notes,
                    topics={m.name: {"type": m.msgtype, "count": m.count}
                            for m in sorted(bag.topics.values(), key=lambda m: m.name)},
                    message_count=bag.message_count, period=T, period_source=source,
@@ -417,7 +453,7 @@ def analyze_bag(path: str | Path, topics: TopicNames = TopicNames(), *,
     entry = {
         "path": info.path, "name": Path(info.path).name, "storage": info.storage,
         "files": info.files, "recovered": info.recovered, "warnings": info.warnings,
-        "period": info.period, "period_source": info.period_source, "v_max": v_max,
+        "notes": info.notes, "period": info.period, "period_source": info.period_source, "v_max": v_max,
         "message_count": info.message_count, "topics": info.topics,
         "limbs": {str(i): limb_entry(series[i], info.limbs[i], info.period, v_max)
                   for i in series},
@@ -484,6 +520,7 @@ def format_bag(entry: dict) -> str:
             f"{', RECOVERED' if entry['recovered'] else ''})")
     lines = [head]
     lines += [f"  warning: {w}" for w in entry["warnings"]]
+    lines += [f"  note: {n}" for n in entry.get("notes", ())]
     widths = [max(len(h), 11) for _, h, _ in TABLE_COLUMNS]
     hdr = f"  {'limb':<5}{'segment':<30}" + "".join(f"{h:>{w + 1}}" for (_, h, _), w in
                                                    zip(TABLE_COLUMNS, widths))

@@ -118,12 +118,14 @@ def test_missing_duplicated_and_unpaired_steps(tmp_path):
     s1 = info.limbs[1]
     assert (s1.missing, s1.missing_ranges, s1.duplicate_errors, s1.duplicate_commands) == \
         (10, [[100, 109]], 2, 1)
+    assert (s1.conflicting_errors, s1.conflicting_commands) == (2, 0)   # the command: identical
     assert info.limbs[2].errors_without_command == 1 and info.limbs[2].steps == n - 1
     assert info.limbs[3].commands_without_error == 1 and info.limbs[3].steps == n - 1
     assert info.limbs[2].missing == 0 and info.limbs[3].missing == 0
     text = " | ".join(info.warnings)
     assert "limb 1: 10 missing step(s)" in text and "100-109" in text
-    assert "limb 1: duplicated steps: 2 error and 1 command" in text
+    assert "limb 1: duplicated steps: 2 error and 1 command message(s) repeat a step, " \
+        "2 and 0 of them unlike the first" in text
     assert "limb 2: 1 error(s) without a command (e.g. step 50)" in text
     assert "limb 3: 1 command(s) without an error (e.g. step 60)" in text
     keep1 = np.array([k for k in range(n) if k not in gap])
@@ -132,6 +134,31 @@ def test_missing_duplicated_and_unpaired_steps(tmp_path):
         float(np.sum(series[1].error[keep1] ** 2))       # first copies kept, each step once
     keep2 = np.array([k for k in range(n) if k != 50])
     assert float(np.sum(got[2].error ** 2)) == float(np.sum(series[2].error[keep2] ** 2))
+
+
+def test_identical_repeats_of_a_resent_step_are_a_note_not_a_warning(tmp_path, capsys):
+    """A lockstep resend: step 0 and step 7 published again, answered again identically (and
+    a NaN repeated is still identical). Counted once, noted, no warning, figures unchanged."""
+    n = 60
+    series = synthetic_series(n, seed=4, limbs=(1, 2, 3))
+    series[2].error[3] = np.nan
+    rows = _rows(series)
+    again = [r for r in rows if r[2].step in (0, 7) or (r[0] == "/limb2/error" and r[2].step == 3)]
+    rows += again
+    _write_raw(tmp_path / "bag", "mcap", rows)
+    got, info = A.load_bag(tmp_path / "bag")
+    s1 = info.limbs[1]
+    assert (s1.duplicate_errors, s1.duplicate_commands) == (2, 2)
+    assert (s1.conflicting_errors, s1.conflicting_commands) == (0, 0)
+    assert info.limbs[2].duplicate_errors == 3 and info.limbs[2].conflicting_errors == 0
+    assert not [w for w in info.warnings if "duplicated" in w]
+    assert any("limb 1: 2 error and 2 command message(s) repeat a step identically" in note
+               for note in info.notes)
+    assert np.array_equal(got[1].step, np.arange(n))
+    assert float(np.sum(got[1].error ** 2)) == float(np.sum(series[1].error ** 2))
+    assert A.main([str(tmp_path / "bag"), "--out", str(tmp_path / "out"), "--no-plots",
+                   "--strict"]) != 0                         # the NaN warns; the repeats do not
+    assert "note: limb 1: 2 error and 2 command" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("storage", bagio.STORAGES)

@@ -40,7 +40,10 @@ def assert_bag_equals_offline(bag, expected, steps):
         s = series[limb]
         st = info.limbs[limb]
         assert len(s) == steps, f"limb {limb}: {len(s)} of {steps} steps recorded"
-        assert st.missing == 0 and st.duplicate_errors == 0 and st.duplicate_commands == 0
+        # identical repeats are the lockstep resend at work (a step re-published while the
+        # simulator waits on it); a repeat with other content would be a fault
+        assert st.missing == 0 and st.conflicting_errors == 0 and st.conflicting_commands == 0
+        assert not info.warnings, info.warnings
         assert np.all(np.isfinite(s.error)) and np.all(np.isfinite(s.voltage))
         want = expected.totals[limb].sse_rad2
         got = float(np.sum(s.error ** 2))
