@@ -17,10 +17,11 @@ published once the whole graph is matched, to the last step; start-up is not cou
   (3) free-running (`lockstep:=false`, a wall-clock tick every 1 ms) in the composed rig, for
       `--free-duration` s, `--free-repeat` times each: the share of limb-steps whose command was
       fresh (the command answering step k was taken before tick k+1; see maryland_sim.sim_node),
-      target >= 99 %. Variants, the cheapest means first: the rig as it is (EventsExecutor, the
-      sim's rcl timer); the SingleThreadedExecutor; the tick driven from the spin loop by
-      deadlines instead of an rcl timer (this script's --child-loop, the rig's nodes composed the
-      same way); and the rig under SCHED_FIFO (`chrt -f 20`, where permitted).
+      target >= 99 % (the median of the runs). `--variants` picks them (default events,fifo):
+      `events`, the rig as it is (EventsExecutor, the sim's rcl timer); `single`, the
+      SingleThreadedExecutor; `loop`, the tick driven from the spin loop by deadlines instead of
+      an rcl timer (this script's --child-loop, the rig's nodes composed the same way); `fifo`,
+      the rig under SCHED_FIFO (`chrt -f 20`, where permitted).
 
 It prints each figure beside its baseline from the same run: the composed rig against the
 separate processes (ratio) and every lockstep figure against real time (1,000 steps/s). Every
@@ -55,6 +56,11 @@ FRESH = re.compile(r"fresh ([\d.]+) % of limb-steps, all three fresh ([\d.]+) % 
                    r"per limb 1/2/3: fresh \[([\d, ]+)\], late \[([\d, ]+)\], "
                    r"missing \[([\d, ]+)\], held \[([\d, ]+)\], fallback to 0 V \[([\d, ]+)\]"
                    r".*timer overruns (\d+)")
+
+FREE_VARIANTS = {"events": "rig as it is (EventsExecutor, rcl timer)",
+                 "single": "SingleThreadedExecutor",
+                 "loop": "EventsExecutor, tick from the spin loop",
+                 "fifo": "rig as it is under SCHED_FIFO (chrt -f 20)"}
 
 _domains = iter(range(150 + os.getpid() % 50, 233))
 
@@ -264,6 +270,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="runs per configuration (best kept)")
     ap.add_argument("--free-repeat", type=int, default=3, help="free-running runs per variant")
     ap.add_argument("--only", choices=("lockstep", "free"), default=None)
+    ap.add_argument("--variants", default="events,fifo",
+                    help="free-running variants, comma-separated, from: "
+                         + ", ".join(f"{k} ({v})" for k, v in FREE_VARIANTS.items()))
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--child-loop":
         return child_loop(argv[1:])
@@ -295,12 +304,9 @@ def main(argv=None) -> int:
             print(f"  composed rig against the real-time target (1,000 steps/s): "
                   f"{c.rate / REAL_TIME:.2f} x ({'met' if c.rate >= REAL_TIME else 'NOT met'})")
         if args.only in (None, "free"):
-            variants = [("events", "rig as it is (EventsExecutor, rcl timer)"),
-                        ("single", "SingleThreadedExecutor"),
-                        ("loop", "EventsExecutor, tick from the spin loop"),
-                        ("fifo", "rig as it is under SCHED_FIFO (chrt -f 20)")]
-            if not fifo_permitted():
-                variants = variants[:-1]
+            variants = [(v, FREE_VARIANTS[v]) for v in args.variants.split(",")]
+            if "fifo" in args.variants and not fifo_permitted():
+                variants = [(v, label) for v, label in variants if v != "fifo"]
                 print("  (SCHED_FIFO not permitted here: that variant is left out)")
             for variant, label in variants:
                 fresh = []

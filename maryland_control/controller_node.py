@@ -90,6 +90,8 @@ class ControllerNode(Node):
 
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._queue)
+        self.command_msg = LimbCommand(limb=self.limb)
+        self.command_msg.header.frame_id = f"limb{self.limb}"
         self.command_pub = self.create_publisher(LimbCommand, topics.limb_command(self.limb),
                                                  lockstep_qos(self.lockstep),
                                                  event_callbacks=lean_publisher_events())
@@ -202,10 +204,9 @@ class ControllerNode(Node):
             self.get_logger().info(f"limb {self.limb}: switched to {ctype} at step {msg.step}")
         t = msg.step * self.period
         u = self.controller.update(t, self.period, msg.error, msg.error_rate)
-        out = LimbCommand()
-        out.header = msg.header
+        out = self.command_msg          # refilled every step: a publish serializes at once
+        out.header.stamp = msg.header.stamp
         out.step = msg.step
-        out.limb = self.limb
         out.voltage = float(u)
         out.saturated = bool(self.controller.saturated)
         out.controller_type = self.controller_type

@@ -2,9 +2,11 @@
 
 Runs sim, trajectory, the three limb controllers and (with a non-empty `output` parameter, or
 `record:=true`) the recorder as separate rclpy nodes in one process. They still talk over DDS
-topics exactly as separate processes do; only the process boundary is gone. Parameters given
-with `--ros-args -p` / `--params-file` reach every node that declares them (`controller_type`
-sets all three controllers; `limbN_controller:controller_type:=pid` one of them).
+topics exactly as separate processes do; only the process boundary is gone, and with it the
+per-node /clock subscriptions: one subscription sets every composed node's sim time
+(`ros_interface.share_clock_subscription`). Parameters given with `--ros-args -p` /
+`--params-file` reach every node that declares them (`controller_type` sets all three
+controllers; `limbN_controller:controller_type:=pid` one of them).
 """
 
 from __future__ import annotations
@@ -16,11 +18,11 @@ from rclpy.executors import ExternalShutdownException
 
 from maryland_sim.config import ConfigError
 from maryland_sim.kinematics import WorkspaceError
-from maryland_sim.ros_interface import make_executor
+from maryland_sim.ros_interface import make_executor, share_clock_subscription, spin_until
 
 
-def build_nodes(record: bool):
-    """Create the rig's nodes (sim first) in the current rclpy context."""
+def build_nodes(record: bool, context=None):
+    """Create the rig's nodes (sim first) in `context` (default: the global one)."""
     from maryland_control.controller_node import ControllerNode
     from maryland_sim.sim_node import SimNode
     from maryland_sim.trajectory_node import TrajectoryNode
@@ -30,11 +32,14 @@ def build_nodes(record: bool):
     # with a recorder, every lockstep publisher waits for its subscription too
     wait = [Parameter("wait_for_subscribers", value=2)] if record else []
     sync = [Parameter("sync_every", value=SYNC_EVERY)] if record else []
-    nodes = ([SimNode(parameter_overrides=wait + sync), TrajectoryNode(parameter_overrides=wait)]
-             + [ControllerNode(limb, parameter_overrides=wait) for limb in (1, 2, 3)])
+    nodes = ([SimNode(context=context, parameter_overrides=wait + sync),
+              TrajectoryNode(context=context, parameter_overrides=wait)]
+             + [ControllerNode(limb, context=context, parameter_overrides=wait)
+                for limb in (1, 2, 3)])
     if record:
         from maryland_sim.recorder_node import RecorderNode
-        nodes.append(RecorderNode())
+        nodes.append(RecorderNode(context=context))
+    share_clock_subscription(nodes)
     return nodes
 
 
@@ -66,8 +71,7 @@ def main(args=None) -> int:
             for node in nodes:
                 executor.add_node(node)
             try:
-                while rclpy.ok() and not sim.finished:
-                    executor.spin_once(timeout_sec=0.1)
+                spin_until(executor, lambda: sim.finished)
                 # let the last messages reach the recorder before its bag is closed
                 recorder = next((n for n in nodes if hasattr(n, "drain")), None)
                 if recorder is not None:

@@ -9,7 +9,7 @@ sides cannot disagree on what a value means or allows.
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
@@ -17,7 +17,9 @@ from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
+from maryland_sim import topics
 from maryland_sim.config import ConfigError, build, unflatten
 
 #: The lockstep topics: every message matters, none may be dropped (depth covers a few seconds
@@ -64,19 +66,64 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
-def spin_node(node: Node, until=lambda: False, timeout_sec: float = 0.1):
+def spin_until(executor, until=lambda: False, context=None, poll_sec: float = 0.05) -> None:
+    """Run `executor`'s callbacks until `until()` is true or the context shuts down.
+
+    The events are taken inside rclpy's C++ loop (`spin_until_future_complete` on a future
+    nothing completes, `poll_sec` at a time) rather than one `spin_once` call per event: at
+    1 kHz with a dozen events a step, that Python round trip per event is a tenth of a core.
+    `until()` is checked every `poll_sec`."""
+    import rclpy
+
+    never = executor.create_future()
+    while rclpy.ok(context=context) and not until():
+        executor.spin_until_future_complete(never, timeout_sec=poll_sec)
+
+
+def spin_node(node: Node, until=lambda: False):
     """Spin one node on its own executor (`make_executor`) until `until()` or shutdown.
 
     Not `rclpy.spin_once(node)` in a loop: that adds the node to the global executor and
     removes it again on every call (a wake-up and a wait-set rebuild per callback).
     Returns the executor (e.g. for a final drain)."""
-    import rclpy
-
     executor = make_executor(node.context)
     executor.add_node(node)
-    while rclpy.ok(context=node.context) and not until():
-        executor.spin_once(timeout_sec=timeout_sec)
+    spin_until(executor, until, node.context)
     return executor
+
+
+def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
+    """Drive the sim-time clocks of nodes composed in one process from one /clock subscription.
+
+    Every rclpy node on sim time subscribes to /clock for itself; composed, that is one executor
+    event per node for the same message every step. This replaces those subscriptions by one
+    (on the first node on sim time) that sets the time of every one of those nodes' clocks, as
+    their own would have. `use_sim_time` stays what it was, and setting it later still works:
+    false hands the node back to the system clock, true subscribes it again for itself.
+    Returns the shared subscription (None if no node is on sim time).
+    """
+    from rclpy.time import Time
+    from rosgraph_msgs.msg import Clock
+
+    on_sim_time = [n for n in nodes if n.get_parameter("use_sim_time").value]
+    if not on_sim_time:
+        return None
+    clocks = [n.get_clock() for n in on_sim_time]
+
+    def set_time(msg: Clock) -> None:
+        t = Time.from_msg(msg.clock)
+        for clock in clocks:
+            clock.set_ros_time_override(t)
+
+    for node in on_sim_time:
+        for sub in list(node.subscriptions):
+            if sub.topic_name == topics.CLOCK:
+                node.destroy_subscription(sub)
+    # the QoS rclpy's TimeSource subscribes with, so it matches any /clock publisher
+    return on_sim_time[0].create_subscription(
+        Clock, topics.CLOCK, set_time,
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+        event_callbacks=lean_subscription_events())
 
 
 def lean_publisher_events() -> PublisherEventCallbacks:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from array import array
 
 import numpy as np
 import rclpy
@@ -164,6 +165,11 @@ class SimNode(Node):
             event_callbacks=lean_publisher_events())
         self.platform_pub = self.create_publisher(PointStamped, topics.PLATFORM_POSITION, qos,
             event_callbacks=lean_publisher_events())
+        self.clock_msg = Clock()
+        self.joint_msg = JointState(name=list(topics.JOINT_NAMES))
+        self.joint_msg.header.frame_id = topics.BASE_FRAME
+        self.platform_msg = PointStamped()
+        self.platform_msg.header.frame_id = topics.BASE_FRAME
         self.command_subs = [
             self.create_subscription(LimbCommand, topics.limb_command(i),
                                      lambda msg, i=i: self._on_command(i, msg), qos,
@@ -199,7 +205,10 @@ class SimNode(Node):
 
     # -------------------------------------------------------------------------------- output
     def _publish_state(self) -> None:
-        """Publish /clock, /joint_states and /platform/position for the current step k."""
+        """Publish /clock, /joint_states and /platform/position for the current step k.
+
+        The three messages are built once and refilled here (a publish serializes at once);
+        /platform/position goes out only while something subscribes to it."""
         try:
             M = self.plant.platform_position()
         except PlantFailure as exc:  # not raised out of a callback: that would end the spin
@@ -207,22 +216,21 @@ class SimNode(Node):
                        f"{exc}")
             return
         sec, nsec = topics.stamp_of_step(self.k, self.period_ns)
-        clock = Clock()
-        clock.clock.sec, clock.clock.nanosec = sec, nsec
-        self.clock_pub.publish(clock)
+        stamp = self.clock_msg.clock
+        stamp.sec, stamp.nanosec = sec, nsec
+        self.clock_pub.publish(self.clock_msg)
         x = self.plant.state
-        js = JointState()
-        js.header.stamp = clock.clock
-        js.header.frame_id = topics.BASE_FRAME
-        js.name = list(topics.JOINT_NAMES)
-        js.position = x[0:3].tolist()
-        js.velocity = x[3:6].tolist()
-        js.effort = self.plant.joint_torques().tolist()
+        js = self.joint_msg
+        js.header.stamp = stamp
+        js.position = array("d", x[0:3])
+        js.velocity = array("d", x[3:6])
+        js.effort = array("d", self.plant.joint_torques())
         self.joint_pub.publish(js)
-        pt = PointStamped()
-        pt.header = js.header
-        pt.point.x, pt.point.y, pt.point.z = (float(v) for v in M)
-        self.platform_pub.publish(pt)
+        if self.platform_pub.get_subscription_count():
+            pt = self.platform_msg
+            pt.header.stamp = stamp
+            pt.point.x, pt.point.y, pt.point.z = (float(v) for v in M)
+            self.platform_pub.publish(pt)
         self.last_publish_wall = time.monotonic()
 
     def _advance(self) -> None:

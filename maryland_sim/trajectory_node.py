@@ -1,7 +1,8 @@
 """trajectory_node: streams the platform reference through inverse kinematics as per-limb errors.
 
 For every /joint_states sample of step k it publishes /limb{i}/error (e = theta_ref - theta,
-its rate, the reference and the measurement, stamped k) and /platform/reference. The reference
+its rate, the reference and the measurement, stamped k) and, while something subscribes to it,
+/platform/reference. The reference
 of the whole run is computed once at start-up by the same function the offline runner uses, and
 checked against the workspace, so a reference that leaves the workspace stops the node before
 anything moves. A repeated step is answered from the same table, identically.
@@ -65,6 +66,12 @@ class TrajectoryNode(Node):
         self.reference_pub = self.create_publisher(PointStamped, topics.PLATFORM_REFERENCE,
                                                    qos,
             event_callbacks=lean_publisher_events())
+        # built once, refilled every step (a publish serializes at once)
+        self.error_msgs = [LimbError(limb=i) for i in topics.LIMBS]
+        for i, err in zip(topics.LIMBS, self.error_msgs):
+            err.header.frame_id = f"limb{i}"
+        self.reference_msg = PointStamped()
+        self.reference_msg.header.frame_id = topics.BASE_FRAME
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
                                                   self._on_joint_state, qos,
             event_callbacks=lean_subscription_events())
@@ -94,14 +101,12 @@ class TrajectoryNode(Node):
             if not self.ready:
                 return  # the simulator re-publishes this step until it is answered
         self.samples += 1
-        for i, pub in enumerate(self.error_pubs):
+        stamp = msg.header.stamp
+        for i, (pub, err) in enumerate(zip(self.error_pubs, self.error_msgs)):
             theta, thetadot = msg.position[i], msg.velocity[i]
             ref, ref_rate = float(self.theta_ref[k_ref, i]), float(self.thetadot_ref[k_ref, i])
-            err = LimbError()
-            err.header.stamp = msg.header.stamp
-            err.header.frame_id = f"limb{i + 1}"
+            err.header.stamp = stamp
             err.step = k
-            err.limb = i + 1
             err.error = ref - theta
             err.error_rate = ref_rate - thetadot
             err.reference = ref
@@ -109,11 +114,11 @@ class TrajectoryNode(Node):
             err.position = theta
             err.velocity = thetadot
             pub.publish(err)
-        pt = PointStamped()
-        pt.header.stamp = msg.header.stamp
-        pt.header.frame_id = topics.BASE_FRAME
-        pt.point.x, pt.point.y, pt.point.z = (float(v) for v in self.M_ref[k_ref])
-        self.reference_pub.publish(pt)
+        if self.reference_pub.get_subscription_count():
+            pt = self.reference_msg
+            pt.header.stamp = stamp
+            pt.point.x, pt.point.y, pt.point.z = (float(v) for v in self.M_ref[k_ref])
+            self.reference_pub.publish(pt)
 
 
 def main(args=None) -> int:

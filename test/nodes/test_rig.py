@@ -1,0 +1,95 @@
+"""The composed rig in-process: one /clock subscription sets every composed node's sim time."""
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from maryland_sim import topics  # noqa: E402
+from maryland_sim.rig import build_nodes  # noqa: E402
+from maryland_sim.ros_interface import make_executor, spin_until  # noqa: E402
+
+from spinning import wait_until  # noqa: E402
+
+STEPS = 120
+PERIOD_NS = 1_000_000
+
+
+@pytest.fixture
+def rig_context(ros_domain_id):
+    """A context whose global arguments shorten the run to STEPS steps of 1 ms."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id,
+               args=["--ros-args", "-p", f"run.duration:={STEPS / 1000.0}"])
+    yield ctx
+    ctx.try_shutdown()
+
+
+def clock_subscriptions(nodes):
+    return [(n.get_name(), s) for n in nodes for s in n.subscriptions
+            if s.topic_name == topics.CLOCK]
+
+
+def sim_time_ns(node) -> int:
+    return node.get_clock().now().nanoseconds
+
+
+def test_one_clock_subscription_drives_every_composed_nodes_sim_time(rig_context):
+    nodes = build_nodes(record=False, context=rig_context)
+    sim, others = nodes[0], nodes[1:]
+    assert [n.get_name() for n in others] == ["trajectory", "limb1_controller",
+                                              "limb2_controller", "limb3_controller"]
+    subs = clock_subscriptions(nodes)
+    assert len(subs) == 1, subs          # not one per node on sim time
+    for node in others:
+        assert node.get_parameter("use_sim_time").value is True
+        assert node.get_clock().ros_time_is_active
+    executor = make_executor(rig_context)
+    for node in nodes:
+        executor.add_node(node)
+    spin_until(executor, lambda: sim.finished, rig_context)
+    assert sim.exit_code == 0 and sim.k == STEPS
+    # the last /clock the simulator sent is step STEPS - 1; every composed node is there
+    last = (STEPS - 1) * PERIOD_NS
+    for node in others:
+        assert sim_time_ns(node) == last, node.get_name()
+
+    # use_sim_time still works per node: off hands it to the system clock, on brings it back
+    ctrl = others[1]
+    ctrl.set_parameters([rclpy.parameter.Parameter("use_sim_time", value=False)])
+    assert not ctrl.get_clock().ros_time_is_active
+    assert sim_time_ns(ctrl) > 10**18      # system time, ns since 1970
+    ctrl.set_parameters([rclpy.parameter.Parameter("use_sim_time", value=True)])
+    assert ctrl.get_clock().ros_time_is_active and sim_time_ns(ctrl) == last
+    assert len(clock_subscriptions(nodes)) == 2    # it subscribed again for itself
+    executor.shutdown()
+    for node in nodes:
+        node.destroy_node()
+
+
+def test_composed_nodes_follow_clock_messages_step_by_step(rig_context):
+    """Each /clock sample reaches all composed clocks before the next one is sent."""
+    nodes = build_nodes(record=False, context=rig_context)
+    sim, others = nodes[0], nodes[1:]
+    seen = []
+    traj = nodes[1]
+    original = traj._on_joint_state
+
+    def on_joint_state(msg):
+        # the trajectory node answers step k: the clocks say t_k by then
+        k = topics.step_of_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec, PERIOD_NS)
+        seen.append((k, [sim_time_ns(n) for n in others]))
+        original(msg)
+
+    traj.joint_sub.callback = on_joint_state
+    executor = make_executor(rig_context)
+    for node in nodes:
+        executor.add_node(node)
+    wait_until(lambda: sim.finished, lambda: executor.spin_once(timeout_sec=0.05), 60.0,
+               "the run to end")
+    assert sim.exit_code == 0
+    assert [k for k, _ in seen][:3] == [0, 1, 2] and len(seen) >= STEPS
+    for k, times in seen:
+        assert times == [k * PERIOD_NS] * len(others), k
+    executor.shutdown()
+    for node in nodes:
+        node.destroy_node()
