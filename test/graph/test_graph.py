@@ -72,6 +72,15 @@ def test_composed_rig_records_the_offline_runners_sse(graph, tmp_path, offline, 
     assert_bag_equals_offline(bag, expected, offline.run.steps)
 
 
+def assert_steps_in_order(steps, payloads, n):
+    """Steps 0..n-1 in order, each once, or repeated with the very same bytes: the lockstep
+    simulator re-publishes a step it still waits on, and the nodes answer it identically."""
+    first = {}
+    for k, data in zip(steps, payloads):
+        assert first.setdefault(k, data) == data, f"step {k} recorded twice with other content"
+    assert list(dict.fromkeys(steps)) == list(range(n))
+
+
 class Observer:
     """A node in the test process: follows /clock and calls the controllers' parameter services."""
 
@@ -117,7 +126,9 @@ def observer(ros_domain_id):
 
 
 def test_live_swap_pid_to_llfc_applies_at_one_step(graph, tmp_path, observer):
-    duration = 8.0
+    # long enough in sim time that the two requests land well before the end at any speed the
+    # rig runs (about 2,000 steps/s recording here, so about 10 s of wall time)
+    duration = 20.0
     run = dataclasses.replace(load_run(), duration=duration)
     bag = tmp_path / "bag"
     graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={duration}",
@@ -190,7 +201,7 @@ def test_recorded_bags_decode_with_independent_readers(graph, tmp_path):
     rows = con.execute("SELECT data FROM messages WHERE topic_id = ? ORDER BY timestamp",
                        (tid,)).fetchall()
     cmds = [deserialize_message(bytes(r[0]), LimbCommand) for r in rows]
-    assert [c.step for c in cmds] == list(range(300))
+    assert_steps_in_order([c.step for c in cmds], [bytes(r[0]) for r in rows], 300)
     assert {c.controller_type for c in cmds} == {"fopid"}
     tid, _ = topics["/limb3/error"]
     (data,) = con.execute("SELECT data FROM messages WHERE topic_id = ? LIMIT 1", (tid,)).fetchone()
@@ -201,10 +212,11 @@ def test_recorded_bags_decode_with_independent_readers(graph, tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     (path,) = mcap_bag.glob("*.mcap")
-    steps = []
+    steps, payloads = [], []
     with open(path, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        for _, channel, _, msg in reader.iter_decoded_messages(topics=["/limb2/error"]):
+        for _, channel, raw, msg in reader.iter_decoded_messages(topics=["/limb2/error"]):
             steps.append(msg.step)
+            payloads.append(raw.data)
             assert np.isfinite(msg.error) and msg.limb == 2
-    assert steps == list(range(300))
+    assert_steps_in_order(steps, payloads, 300)
