@@ -23,6 +23,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
 from maryland_control.controllers import CONTROLLERS, make_controller
 from maryland_control.gains import ControllersConfig, from_parameters, parameter_table
@@ -30,7 +31,7 @@ from maryland_sim import topics
 from maryland_sim.config import ConfigError, Motor, Run
 from maryland_sim.ros_interface import (LOCKSTEP_PARAMETER, declare_table,
                                         lean_publisher_events, lean_subscription_events,
-                                        lockstep_qos, read_table, spin_node)
+                                        lockstep_qos, read_table, spin_node, StopSignal)
 
 NODE_PARAMETERS = {
     "limb": (1, {"description": "the limb this controller drives", "low": 1, "high": 3}),
@@ -230,14 +231,15 @@ def main(args=None) -> int:
     """`ros2 run maryland_sim controller_node --ros-args -p limb:=1` (node limb1_controller)."""
     argv = sys.argv if args is None else args
     try:
-        with rclpy.init(args=args):
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            stop = StopSignal().install()
             try:
                 limb = limb_from_arguments(argv)
                 node = ControllerNode(limb if limb in topics.LIMBS else None)
             except ConfigError as exc:
                 print(f"controller_node: bad configuration: {exc}", file=sys.stderr)
                 return 2
-            spin_node(node)
+            spin_node(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return 0

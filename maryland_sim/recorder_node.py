@@ -28,7 +28,6 @@ Parameters (read-only once the node runs):
 from __future__ import annotations
 
 import importlib
-import signal
 import sys
 import threading
 import time
@@ -50,6 +49,7 @@ from rclpy.signals import SignalHandlerOptions
 from maryland_sim.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
     qos_profile
 from maryland_sim.config import ConfigError
+from maryland_sim.ros_interface import StopSignal, spin_until
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 EXIT_BAD_INPUT = 2
@@ -116,12 +116,12 @@ class RecorderNode(Node):
         params += [Parameter(k, value=v) for k, v in overrides.items()]
         super().__init__(node_name, context=context, parameter_overrides=params,
                          cli_args=cli_args, namespace=namespace)
+        self.label = self.get_name()       # for the last words, when the node may be gone
         self._lock = threading.Lock()
         self._bag: BagWriter | None = None
         self.closed = False
         self.received = 0
         self.dropped = 0
-        self.stop_requested = False
 
         def desc(text: str, **kw) -> ParameterDescriptor:
             return ParameterDescriptor(description=text, read_only=True, **kw)
@@ -234,42 +234,30 @@ class RecorderNode(Node):
             return
         bag.close()
         total = sum(bag.counts.values())
+        text = f"closed {self.output}: {total} messages on {len(bag.counts)} topics"
+        if not self.context.ok():
+            # after Ctrl-C the context is gone, and with it /rosout: say it on stderr only
+            print(f"[{self.label}] {text}", file=sys.stderr)
+            return
         try:
-            self.get_logger().info(f"closed {self.output}: {total} messages on "
-                                   f"{len(bag.counts)} topics")
+            self.get_logger().info(text)
         except Exception:  # noqa: BLE001 - logging may be gone after shutdown
             pass
 
-    def request_stop(self, *_args) -> None:
-        """Ask the spin loop of main() to stop (what SIGINT and SIGTERM do)."""
-        self.stop_requested = True
-
-
-def _install_stop_handlers(node: RecorderNode) -> None:
-    """SIGINT and SIGTERM set a flag the spin loop checks: a message being written is never
-    cut in two. A second signal interrupts at once (the bag is still closed in `finally`)."""
-
-    def handler(signum, frame):
-        if node.stop_requested:
-            raise KeyboardInterrupt
-        node.request_stop()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-
 
 def main(args=None) -> int:
+    """`ros2 run maryland_sim recorder_node --ros-args -p output:=BAG`: record until SIGINT or
+    SIGTERM, take what is still queued, close the bag."""
     node = None
     try:
         with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            stop = StopSignal().install()
             node = RecorderNode()
-            _install_stop_handlers(node)
             executor = SingleThreadedExecutor()
             executor.add_node(node)
             try:
-                while rclpy.ok() and not node.stop_requested:
-                    executor.spin_once(timeout_sec=0.1)
-                if node.stop_requested:
+                spin_until(executor, stop)
+                if stop:
                     node.drain(executor)
             finally:
                 node.close()

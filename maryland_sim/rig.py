@@ -15,10 +15,12 @@ import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 
 from maryland_sim.config import ConfigError
 from maryland_sim.kinematics import WorkspaceError
-from maryland_sim.ros_interface import make_executor, share_clock_subscription, spin_until
+from maryland_sim.ros_interface import (make_executor, share_clock_subscription, spin_until,
+                                        StopSignal)
 
 
 def build_nodes(record: bool, context=None):
@@ -60,7 +62,8 @@ def main(args=None) -> int:
     code = 0
     nodes = []
     try:
-        with rclpy.init(args=args):
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            stop = StopSignal().install()
             try:
                 nodes = build_nodes(wants_recording(argv))
             except (ConfigError, WorkspaceError) as exc:
@@ -71,7 +74,9 @@ def main(args=None) -> int:
             for node in nodes:
                 executor.add_node(node)
             try:
-                spin_until(executor, lambda: sim.finished)
+                spin_until(executor, stop, sim.run_over)
+                if stop:
+                    sim.interrupt()
                 # let the last messages reach the recorder before its bag is closed
                 recorder = next((n for n in nodes if hasattr(n, "drain")), None)
                 if recorder is not None:

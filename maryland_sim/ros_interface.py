@@ -9,6 +9,7 @@ sides cannot disagree on what a value means or allows.
 from __future__ import annotations
 
 import math
+import signal
 from typing import Any, Mapping, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -66,29 +67,81 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
-def spin_until(executor, until=lambda: False, context=None, poll_sec: float = 0.05) -> None:
-    """Run `executor`'s callbacks until `until()` is true or the context shuts down.
+class Latch:
+    """A condition a spin loop waits on (`spin_until`). `set()` (from a callback or a signal
+    handler) ends the executor's current wait at once: rclpy's C++ loop does not look at a
+    timeout while events keep coming, so polling alone would not see it until the graph
+    falls quiet."""
 
-    The events are taken inside rclpy's C++ loop (`spin_until_future_complete` on a future
-    nothing completes, `poll_sec` at a time) rather than one `spin_once` call per event: at
-    1 kHz with a dozen events a step, that Python round trip per event is a tenth of a core.
-    `until()` is checked every `poll_sec`."""
+    def __init__(self):
+        self.is_set = False
+        self._wakers: list = []
+
+    def set(self) -> None:
+        if self.is_set:
+            return
+        self.is_set = True
+        for wake in list(self._wakers):
+            wake()
+
+    def __bool__(self) -> bool:
+        return self.is_set
+
+
+class StopSignal(Latch):
+    """SIGINT and SIGTERM as a request to stop, which the spin loop takes between events.
+
+    rclpy's own handler shuts the context down at once, under whatever callback is running: its
+    publishes then fail and the executor logs them as fatal. A program that runs with
+    `rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)` and installs this right
+    after instead leaves its spin loop, closes what it holds (a bag) and shuts down in order,
+    also when the signal comes while its nodes are still being made. A second signal
+    interrupts at once (KeyboardInterrupt)."""
+
+    def install(self) -> "StopSignal":
+        signal.signal(signal.SIGINT, self._on_signal)
+        signal.signal(signal.SIGTERM, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, frame) -> None:
+        if self.is_set:
+            raise KeyboardInterrupt
+        self.set()
+
+
+def spin_until(executor, *latches: Latch, context=None, poll_sec: float = 0.1) -> None:
+    """Run `executor`'s callbacks until one of `latches` is set or the context shuts down.
+
+    The events are taken inside rclpy's C++ loop (`spin_until_future_complete`) rather than one
+    `spin_once` call per event: at 1 kHz with a dozen events a step, that Python round trip per
+    event is a tenth of a core. A latch's `set()` completes the future it spins on."""
     import rclpy
 
-    never = executor.create_future()
-    while rclpy.ok(context=context) and not until():
-        executor.spin_until_future_complete(never, timeout_sec=poll_sec)
+    wake = executor.create_future()
+
+    def on_set() -> None:
+        if not wake.done():
+            wake.set_result(None)
+
+    for latch in latches:
+        latch._wakers.append(on_set)
+    try:
+        while rclpy.ok(context=context) and not any(latches):
+            executor.spin_until_future_complete(wake, timeout_sec=poll_sec)
+    finally:
+        for latch in latches:
+            latch._wakers.remove(on_set)
 
 
-def spin_node(node: Node, until=lambda: False):
-    """Spin one node on its own executor (`make_executor`) until `until()` or shutdown.
+def spin_node(node: Node, *latches: Latch):
+    """Spin one node on its own executor (`make_executor`) until a latch is set or shutdown.
 
     Not `rclpy.spin_once(node)` in a loop: that adds the node to the global executor and
     removes it again on every call (a wake-up and a wait-set rebuild per callback).
     Returns the executor (e.g. for a final drain)."""
     executor = make_executor(node.context)
     executor.add_node(node)
-    spin_until(executor, until, node.context)
+    spin_until(executor, *latches, context=node.context)
     return executor
 
 

@@ -40,6 +40,7 @@ from maryland_msgs.msg import LimbCommand
 from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -49,7 +50,7 @@ from maryland_sim.plant import Plant, PlantFailure
 from maryland_sim.ros_interface import (lean_publisher_events, lean_subscription_events,
                                         CLOCK_QOS, lockstep_qos,
                                         build_from_parameters, declare_table, read_table,
-                                        spin_node)
+                                        Latch, spin_node, spin_until, StopSignal)
 
 #: The node's own parameters beyond rig.* and run.*: (default, metadata) as in config tables.
 SIM_PARAMETERS = {
@@ -155,6 +156,7 @@ class SimNode(Node):
         self.steps = self.run.steps
         self.k = 0
         self.finished = False
+        self.run_over = Latch()                  # set when the run completes or fails
         self.exit_code = 0
         self.failure: str | None = None
 
@@ -250,6 +252,7 @@ class SimNode(Node):
                 f"({self.steps / max(self.wall_time, 1e-9):.0f} steps/s), "
                 + (f"{self.stats}" if self.lockstep else self.command_stats.summary()))
             self.finished = True
+            self.run_over.set()
             return
         self.have = [False, False, False]
         if self.lockstep and self.sync_every and self.k % self.sync_every == 0:
@@ -264,10 +267,19 @@ class SimNode(Node):
         return all(pub.wait_for_all_acked(bound)
                    for pub in (self.joint_pub, self.platform_pub, self.clock_pub))
 
+    def interrupt(self) -> None:
+        """Stop stepping at once (Ctrl-C): the run ends at the current step, not as a failure."""
+        if self.finished:
+            return
+        self.finished = True
+        self.run_over.set()
+        self.get_logger().info(f"interrupted at step {self.k} (t = {self.k * self.run.period:.3f} s)")
+
     def _fail(self, why: str) -> None:
         self.failure = why
         self.exit_code = 1
         self.finished = True
+        self.run_over.set()
         self.get_logger().error(why)
 
     # -------------------------------------------------------------------------------- lockstep
@@ -395,15 +407,21 @@ def main(args=None) -> int:
     """`ros2 run maryland_sim sim_node`: run the simulator until the run's end or Ctrl-C."""
     code = 0
     try:
-        with rclpy.init(args=args):
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            stop = StopSignal().install()
             try:
                 node = SimNode()
             except ConfigError as exc:
                 print(f"sim_node: bad configuration: {exc}", file=sys.stderr)
                 return 2
-            spin_node(node, until=lambda: node.finished and (node.exit_when_done or node.exit_code))
-            # the last steps must reach a recorder before this participant goes away
-            node.wait_until_received(10.0)
+            executor = spin_node(node, stop, node.run_over)
+            if stop:
+                node.interrupt()
+            if not (stop or node.exit_when_done or node.exit_code):
+                spin_until(executor, stop, context=node.context)  # stays up until Ctrl-C
+            if not stop:
+                # the last steps must reach a recorder before this participant goes away
+                node.wait_until_received(10.0)
             code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -18,6 +18,7 @@ from maryland_msgs.msg import LimbError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from maryland_sim import topics
@@ -27,7 +28,7 @@ from maryland_sim.references import check_workspace, joint_reference_run
 from maryland_sim.ros_interface import (LOCKSTEP_PARAMETER, build_from_parameters,
                                         declare_table, lean_publisher_events,
                                         lean_subscription_events, lockstep_qos, read_table,
-                                        spin_node)
+                                        spin_node, StopSignal)
 
 WAIT_PARAMETER = {"wait_for_subscribers": (1, {
     "description": "matched subscriptions of each error topic to wait for before a step is "
@@ -124,13 +125,14 @@ class TrajectoryNode(Node):
 def main(args=None) -> int:
     """`ros2 run maryland_sim trajectory_node`."""
     try:
-        with rclpy.init(args=args):
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            stop = StopSignal().install()
             try:
                 node = TrajectoryNode()
             except (ConfigError, WorkspaceError) as exc:
                 print(f"trajectory_node: bad configuration: {exc}", file=sys.stderr)
                 return 2
-            spin_node(node)
+            spin_node(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return 0

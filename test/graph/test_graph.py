@@ -7,8 +7,10 @@ recorder_node, rig) as separate processes, record real rosbag2 bags and analyse 
 from __future__ import annotations
 
 import dataclasses
+import signal
 import sqlite3
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -178,6 +180,33 @@ def test_a_killed_controller_stops_the_simulator_naming_the_limb(graph, tmp_path
     series, info = load_bag(bag)
     assert len(series[2]) > 100 and np.all(np.isfinite(series[2].error))
     assert info.limbs[1].missing == 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_mid_run_stops_the_rig_at_a_step_with_its_bag_closed(graph, tmp_path, observer,
+                                                                      sig):
+    """Ctrl-C (or SIGTERM from a launcher) while the rig records: it stops stepping, takes
+    what is queued, closes the bag and exits 0, quickly; the bag is whole up to that step."""
+    bag = tmp_path / "bag"
+    graph.start("rig", "rig", *PARAM_FILES, "-p", "run.duration:=60.0",
+                "-p", "controller_type:=fopid", "-p", f"output:={bag}")
+    wait_until(lambda: observer.sim_time >= 0.5, 60, "the rig reaching t = 0.5 s")
+    start = time.monotonic()
+    assert graph.stop("rig", sig, bound=20.0) == 0, graph.log("rig")
+    assert time.monotonic() - start < 10.0, "the rig took long to stop"
+    log = graph.log("rig")
+    assert "interrupted at step" in log and "closed" in log, log[-2000:]
+    assert "FATAL" not in log and "Traceback" not in log, log[-3000:]
+    assert (bag / "metadata.yaml").is_file()
+    series, info = load_bag(bag)
+    assert not info.recovered
+    # the step it stopped at may have its errors but not yet its commands: nothing else is odd
+    assert all("without a command" in w for w in info.warnings), info.warnings
+    stopped_at = int(log.split("interrupted at step ")[1].split()[0])
+    for limb in (1, 2, 3):
+        # every step up to the one it stopped at, the last perhaps without its command
+        assert info.limbs[limb].missing == 0
+        assert stopped_at - 1 <= len(series[limb]) <= stopped_at + 1
 
 
 def test_recorded_bags_decode_with_independent_readers(graph, tmp_path):

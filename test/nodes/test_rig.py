@@ -1,5 +1,9 @@
 """The composed rig in-process: one /clock subscription sets every composed node's sim time."""
 
+import os
+import signal
+import time
+
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -46,7 +50,7 @@ def test_one_clock_subscription_drives_every_composed_nodes_sim_time(rig_context
     executor = make_executor(rig_context)
     for node in nodes:
         executor.add_node(node)
-    spin_until(executor, lambda: sim.finished, rig_context)
+    spin_until(executor, sim.run_over, context=rig_context)
     assert sim.exit_code == 0 and sim.k == STEPS
     # the last /clock the simulator sent is step STEPS - 1; every composed node is there
     last = (STEPS - 1) * PERIOD_NS
@@ -93,3 +97,20 @@ def test_composed_nodes_follow_clock_messages_step_by_step(rig_context):
     executor.shutdown()
     for node in nodes:
         node.destroy_node()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_first_signal_asks_to_stop_and_a_second_interrupts(sig):
+    from maryland_sim.ros_interface import StopSignal
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        stop = StopSignal().install()
+        assert not stop
+        os.kill(os.getpid(), sig)
+        assert stop                           # asked, nothing raised under a callback
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), sig)
+            time.sleep(1.0)                    # the handler runs before this returns
+    finally:
+        for s_, handler in saved.items():
+            signal.signal(s_, handler)
