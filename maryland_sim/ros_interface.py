@@ -117,17 +117,19 @@ def spin_until(executor, *latches: Latch, context=None, poll_sec: float = 0.1) -
     event is a tenth of a core. A latch's `set()` completes the future it spins on."""
     import rclpy
 
-    wake = executor.create_future()
+    wake = [executor.create_future()]   # a new one per wait: each wait adds a done-callback
 
     def on_set() -> None:
-        if not wake.done():
-            wake.set_result(None)
+        if not wake[0].done():
+            wake[0].set_result(None)
 
     for latch in latches:
         latch._wakers.append(on_set)
     try:
         while rclpy.ok(context=context) and not any(latches):
-            executor.spin_until_future_complete(wake, timeout_sec=poll_sec)
+            executor.spin_until_future_complete(wake[0], timeout_sec=poll_sec)
+            if not wake[0].done():
+                wake[0] = executor.create_future()
     finally:
         for latch in latches:
             latch._wakers.remove(on_set)
