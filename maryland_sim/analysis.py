@@ -32,7 +32,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from maryland_sim import topics as rig_topics
-from maryland_sim.bagio import BagError, bag_summary, decode_columns, open_bag
+from maryland_sim.bagio import BagError, RawTopic, bag_summary, decode_columns, open_bag
 from maryland_sim.metrics import FIGURES, RAD2DEG, LimbSeries, limb_report
 
 ERROR_TYPE = "maryland_msgs/msg/LimbError"
@@ -142,25 +142,16 @@ def _first_occurrences(steps: np.ndarray):
     return unique, first, first[inverse]
 
 
-def _conflicting_repeats(columns: dict[str, np.ndarray], first_of_step: np.ndarray) -> int:
-    """How many messages repeat a step with content unlike the first message of that step.
+def _conflicting_repeats(raw, first_of_step: np.ndarray) -> int:
+    """How many messages repeat a step with bytes unlike the first message of that step.
 
     A lockstep simulator re-publishes a step it has no commands for, and the nodes answer it
-    identically, so identical repeats are expected; a repeat that differs means two sources
-    (or a bug) wrote the same step.
+    identically (the same serialized bytes), so identical repeats are expected; a repeat that
+    differs in any field means two sources (or a bug) wrote the same step.
     """
-    repeat = np.arange(first_of_step.size) != first_of_step
-    if not repeat.any():
-        return 0
-    idx, ref = np.nonzero(repeat)[0], first_of_step[repeat]
-    differs = np.zeros(idx.size, dtype=bool)
-    for values in columns.values():
-        a, b = values[idx], values[ref]
-        same = a == b
-        if a.dtype.kind == "f":
-            same |= np.isnan(a) & np.isnan(b)
-        differs |= ~same
-    return int(np.count_nonzero(differs))
+    repeats = np.nonzero(np.arange(first_of_step.size) != first_of_step)[0]
+    message = raw.message if isinstance(raw, RawTopic) else raw.__getitem__
+    return sum(message(int(i)) != message(int(first_of_step[i])) for i in repeats)
 
 
 def _ranges(sorted_steps: np.ndarray, limit: int = 20) -> tuple[int, list]:
@@ -254,8 +245,8 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
         c_steps, c_first, c_owner = _first_occurrences(cc["step"].astype(np.int64))
         st.duplicate_errors = st.errors - int(e_steps.size)
         st.duplicate_commands = st.commands - int(c_steps.size)
-        st.conflicting_errors = _conflicting_repeats(ec, e_owner)
-        st.conflicting_commands = _conflicting_repeats(cc, c_owner)
+        st.conflicting_errors = _conflicting_repeats(raw[topics.error_topic(i)], e_owner)
+        st.conflicting_commands = _conflicting_repeats(raw[topics.command_topic(i)], c_owner)
         both, ie, ic = np.intersect1d(e_steps, c_steps, assume_unique=True, return_indices=True)
         st.steps = int(both.size)
         st.errors_without_command = int(e_steps.size - both.size)
@@ -572,8 +563,8 @@ def report_json(report: dict) -> str:
     return json.dumps(_clean(report), indent=1, allow_nan=False)
 
 
-CSV_STEP_COLUMNS = ("missing", "duplicate_errors", "duplicate_commands",
-                    "errors_without_command", "commands_without_error")
+CSV_STEP_COLUMNS = ("missing", "duplicate_errors", "duplicate_commands", "conflicting_errors",
+                    "conflicting_commands", "errors_without_command", "commands_without_error")
 
 
 def write_outputs(report: dict, out_dir: str | Path) -> list[Path]:
@@ -601,7 +592,8 @@ def write_outputs(report: dict, out_dir: str | Path) -> list[Path]:
                 for s in segs:
                     w.writerow([name, i, f"segment {s['epoch']}", s["controller"], s["epoch"],
                                 s["start_step"], s["stop_step"], s["t_start"], s["t_end"],
-                                *[s["figures"][k] for k in FIGURES], *[""] * 5])
+                                *[s["figures"][k] for k in FIGURES],
+                                *[""] * len(CSV_STEP_COLUMNS)])
     if "comparison" in report:
         cmp = report["comparison"]
         p = out / "comparison.csv"

@@ -275,6 +275,14 @@ class RawTopic:
             groups.append((rows, np.frombuffer(buf, dtype=np.uint8).reshape(-1, length)))
         return cls(ts, groups)
 
+    def message(self, index: int) -> bytes:
+        """Message `index` (in bag order) as bytes."""
+        for rows, mat in self.groups:
+            j = int(np.searchsorted(rows, index))
+            if j < rows.size and rows[j] == index:
+                return mat[j].tobytes()
+        raise IndexError(f"message {index} of {len(self)}")
+
     def messages(self) -> list[bytes]:
         """The messages as bytes, in bag order."""
         out: list = [b""] * len(self)

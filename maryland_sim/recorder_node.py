@@ -236,7 +236,7 @@ class RecorderNode(Node):
         total = sum(bag.counts.values())
         text = f"closed {self.output}: {total} messages on {len(bag.counts)} topics"
         if not self.context.ok():
-            # after Ctrl-C the context is gone, and with it /rosout: say it on stderr only
+            # closed by the context's shutdown (or after it): /rosout is gone, say it on stderr
             print(f"[{self.label}] {text}", file=sys.stderr)
             return
         try:

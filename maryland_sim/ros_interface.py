@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import signal
+import threading
 from typing import Any, Mapping, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -51,12 +52,13 @@ def lockstep_qos(lockstep: bool) -> QoSProfile:
 
 
 def make_executor(context=None):
-    """The executor a node process spins: rclpy's EventsExecutor, driven by `spin_once` only.
+    """The executor a node process spins: rclpy's EventsExecutor.
 
-    Its `spin()` busy-loops without running callbacks in this rclpy build, so every loop here
-    calls `spin_once`. It takes each message as an event instead of rebuilding a wait set of
-    every entity per callback (the SingleThreadedExecutor's cost, most of a lockstep step).
-    MARYLAND_EXECUTOR=single selects the SingleThreadedExecutor.
+    It takes each message as an event instead of rebuilding a wait set of every entity per
+    callback (the SingleThreadedExecutor's cost, most of a lockstep step). Its plain `spin()`
+    busy-loops without running callbacks in this rclpy build; `spin_once` and
+    `spin_until_future_complete` (what `spin_until` uses) work. MARYLAND_EXECUTOR=single
+    selects the SingleThreadedExecutor.
     """
     import os
 
@@ -96,17 +98,33 @@ class StopSignal(Latch):
     `rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)` and installs this right
     after instead leaves its spin loop, closes what it holds (a bag) and shuts down in order,
     also when the signal comes while its nodes are still being made. A second signal
-    interrupts at once (KeyboardInterrupt)."""
+    interrupts at once (KeyboardInterrupt).
+
+    The handler runs between any two bytecodes of the main thread, perhaps while that thread
+    holds a lock of rclpy's futures or executor, so it takes none itself: it only sets an
+    Event, and a helper thread wakes the spin loop."""
+
+    def __init__(self):
+        super().__init__()
+        self._signalled = threading.Event()
 
     def install(self) -> "StopSignal":
+        threading.Thread(target=self._wake_on_signal, name="stop-signal", daemon=True).start()
         signal.signal(signal.SIGINT, self._on_signal)
         signal.signal(signal.SIGTERM, self._on_signal)
         return self
 
     def _on_signal(self, signum, frame) -> None:
-        if self.is_set:
+        if self._signalled.is_set():
             raise KeyboardInterrupt
+        self._signalled.set()
+
+    def _wake_on_signal(self) -> None:
+        self._signalled.wait()
         self.set()
+
+    def __bool__(self) -> bool:
+        return self._signalled.is_set()
 
 
 def spin_until(executor, *latches: Latch, context=None, poll_sec: float = 0.1) -> None:

@@ -161,6 +161,27 @@ def test_identical_repeats_of_a_resent_step_are_a_note_not_a_warning(tmp_path, c
     assert "note: limb 1: 2 error and 2 command" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("field", ["velocity", "reference_rate"])
+def test_a_repeat_differing_in_any_field_is_a_conflict(tmp_path, field):
+    """Even in a field the figures do not use: the copies are compared byte for byte."""
+    series = synthetic_series(30, seed=6, limbs=(1, 2, 3))
+    rows = _rows(series)
+    first = next(r for r in rows if r[0] == "/limb3/error" and r[2].step == 9)
+    rows.append((first[0], first[1], dataclasses.replace(first[2], **{field: 99.0})))
+    _write_raw(tmp_path / "bag", "sqlite3", rows)
+    _, info = A.load_bag(tmp_path / "bag")
+    s3 = info.limbs[3]
+    assert (s3.duplicate_errors, s3.conflicting_errors) == (1, 1)
+    assert any("limb 3: duplicated steps: 1 error and 0 command message(s) repeat a step, "
+               "1 and 0 of them unlike the first" in w for w in info.warnings)
+    A.write_outputs(A.analyze(tmp_path / "bag"), tmp_path / "out")
+    with open(tmp_path / "out" / "figures.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    (limb3,) = [r for r in rows if r["limb"] == "3" and r["segment"] == "all"]
+    assert limb3["conflicting_errors"] == "1" and limb3["duplicate_errors"] == "1"
+    assert all(None not in r for r in rows)        # every row as wide as the header
+
+
 @pytest.mark.parametrize("storage", bagio.STORAGES)
 def test_killed_recorder_bag_is_analysed_with_a_warning(tmp_path, storage, capsys):
     path = tmp_path / "killed"

@@ -91,7 +91,8 @@ def test_composed_nodes_follow_clock_messages_step_by_step(rig_context):
     wait_until(lambda: sim.finished, lambda: executor.spin_once(timeout_sec=0.05), 60.0,
                "the run to end")
     assert sim.exit_code == 0
-    assert [k for k, _ in seen][:3] == [0, 1, 2] and len(seen) >= STEPS
+    # (a step may come twice: re-published while the simulator waited on it)
+    assert list(dict.fromkeys(k for k, _ in seen)) == list(range(STEPS))
     for k, times in seen:
         assert times == [k * PERIOD_NS] * len(others), k
     executor.shutdown()
