@@ -40,5 +40,5 @@ recorder:
   ros__parameters:
     output: ""                # bag folder; empty: results/bags/rig_<date>_<time>
     storage: mcap             # mcap | sqlite3
-    qos_depth: 1000
+    qos_depth: 100000         # messages per topic it may fall behind before one is lost
     flush_period: 1.0         # s

@@ -7,8 +7,10 @@
 A thin adapter over `maryland_sim.bagio`: raw (serialized) subscriptions, so no message is ever
 deserialized, written as they come with the node clock's time (sim time under use_sim_time) and
 each type's definition embedded, so `ros2 bag`, the `mcap` tools and `maryland analyze` decode
-them. Every subscription is reliable, keep-last with a depth (`qos_depth`, 1000 by default) that
-covers a second of 1 kHz lockstep traffic should the recorder fall behind.
+them. Every subscription is reliable, keep-last with a depth (`qos_depth`, 100000 by default):
+DDS acknowledges a sample once it is in that history, not once this node has written it, so the
+depth is what a recorder that falls behind may owe (100 s of 1 kHz lockstep traffic) before a
+sample is lost. The history grows only as far as it is used.
 
 The bag is closed cleanly (summary and metadata.yaml written) on SIGINT, on SIGTERM, and when the
 context is shut down from elsewhere (e.g. a composed `rig` process). Before closing on a signal
@@ -21,7 +23,7 @@ Parameters (read-only once the node runs):
   storage       mcap | sqlite3 (default: mcap)
   topics        topics to record; a rig topic by name, any other as 'name:pkg/msg/Type'
                 (default: every topic of the rig, /clock included)
-  qos_depth     keep-last depth of every subscription (default: 1000)
+  qos_depth     keep-last depth of every subscription (default: 100000)
   flush_period  wall-clock seconds between flushes to disk, 0 = only at close (default: 1.0)
 """
 
@@ -40,7 +42,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, \
     ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -49,7 +51,7 @@ from rclpy.signals import SignalHandlerOptions
 from maryland_sim.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
     qos_profile
 from maryland_sim.config import ConfigError
-from maryland_sim.ros_interface import StopSignal, spin_until
+from maryland_sim.ros_interface import StopSignal, make_executor, spin_until
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 EXIT_BAD_INPUT = 2
@@ -140,9 +142,10 @@ class RecorderNode(Node):
             "rosbag2 storage", additional_constraints="one of: " + ", ".join(STORAGES)))
         self.declare_parameter("topics", DEFAULT_TOPICS, desc(
             "topics to record: a rig topic by name, any other as 'name:pkg/msg/Type'"))
-        self.declare_parameter("qos_depth", 1000, desc(
-            "keep-last depth of every (reliable) subscription",
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+        self.declare_parameter("qos_depth", 100000, desc(
+            "keep-last depth of every (reliable) subscription: how many messages per topic the "
+            "recorder may fall behind before one is lost",
+            integer_range=[IntegerRange(from_value=1, to_value=10000000, step=1)]))
         self.declare_parameter("flush_period", 1.0, desc(
             "wall-clock seconds between flushes to disk (0: only at close) [s]",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0, step=0.0)]))
@@ -253,7 +256,7 @@ def main(args=None) -> int:
         with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
             stop = StopSignal().install()
             node = RecorderNode()
-            executor = SingleThreadedExecutor()
+            executor = make_executor()
             executor.add_node(node)
             try:
                 spin_until(executor, stop)
