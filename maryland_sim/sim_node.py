@@ -47,10 +47,10 @@ from sensor_msgs.msg import JointState
 from maryland_sim import topics
 from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, flatten
 from maryland_sim.plant import Plant, PlantFailure
-from maryland_sim.ros_interface import (lean_publisher_events, lean_subscription_events,
-                                        CLOCK_QOS, lockstep_qos,
-                                        build_from_parameters, declare_table, read_table,
-                                        Latch, spin_node, spin_until, StopSignal)
+from maryland_sim.ros_interface import (CLOCK_QOS, Latch, StopSignal, build_from_parameters,
+                                        declare_table, lean_publisher_events,
+                                        lean_subscription_events, lockstep_qos, read_table,
+                                        spin_node, spin_until)
 
 #: The node's own parameters beyond rig.* and run.*: (default, metadata) as in config tables.
 SIM_PARAMETERS = {
@@ -155,8 +155,7 @@ class SimNode(Node):
         self.period_ns = int(round(self.run.period * 1e9))
         self.steps = self.run.steps
         self.k = 0
-        self.finished = False
-        self.run_over = Latch()                  # set when the run completes or fails
+        self.run_over = Latch()                  # set when the run completes, fails or stops
         self.exit_code = 0
         self.failure: str | None = None
 
@@ -205,6 +204,11 @@ class SimNode(Node):
             f"T = {self.run.period * 1e3:g} ms, disturbance {self.run.disturbance.amplitude:g} N m "
             f"on limb {self.run.disturbance.limb}")
 
+    @property
+    def finished(self) -> bool:
+        """The run is over (completed, failed or interrupted): no step is taken any more."""
+        return self.run_over.is_set
+
     # -------------------------------------------------------------------------------- output
     def _publish_state(self) -> None:
         """Publish /clock, /joint_states and /platform/position for the current step k.
@@ -251,7 +255,6 @@ class SimNode(Node):
                 f"run complete: {self.steps} steps in {self.wall_time:.2f} s wall "
                 f"({self.steps / max(self.wall_time, 1e-9):.0f} steps/s), "
                 + (f"{self.stats}" if self.lockstep else self.command_stats.summary()))
-            self.finished = True
             self.run_over.set()
             return
         self.have = [False, False, False]
@@ -271,14 +274,13 @@ class SimNode(Node):
         """Stop stepping at once (Ctrl-C): the run ends at the current step, not as a failure."""
         if self.finished:
             return
-        self.finished = True
         self.run_over.set()
-        self.get_logger().info(f"interrupted at step {self.k} (t = {self.k * self.run.period:.3f} s)")
+        self.get_logger().info(f"interrupted at step {self.k} "
+                               f"(t = {self.k * self.run.period:.3f} s)")
 
     def _fail(self, why: str) -> None:
         self.failure = why
         self.exit_code = 1
-        self.finished = True
         self.run_over.set()
         self.get_logger().error(why)
 
