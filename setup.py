@@ -6,14 +6,14 @@ them in a ROS 2 workspace; in the project venv pip also puts them on PATH.
 
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "maryland_sim"
 
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["maryland_sim", "maryland_control"],
+    packages=find_packages(include=["maryland_sim", "maryland_sim.*", "maryland_control"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -31,12 +31,12 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "sim_node = maryland_sim.sim_node:main",
-            "trajectory_node = maryland_sim.trajectory_node:main",
+            "sim_node = maryland_sim.nodes.sim_node:main",
+            "trajectory_node = maryland_sim.nodes.trajectory_node:main",
             "controller_node = maryland_control.controller_node:main",
-            "recorder_node = maryland_sim.recorder_node:main",
-            "rig = maryland_sim.rig:main",
-            "maryland = maryland_sim.cli:main",
+            "recorder_node = maryland_sim.nodes.recorder_node:main",
+            "rig = maryland_sim.nodes.rig:main",
+            "maryland = maryland_sim.cli.main:main",
         ],
     },
 )

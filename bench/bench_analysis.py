@@ -4,7 +4,7 @@ Makes a synthetic 30 s recording at 1 kHz the way the recorder writes it (BagWri
 /limb{1,2,3}/error and /command, /joint_states, /platform/position and /platform/reference, one
 message per topic per step. Then, on the six topics the analysis needs:
   - baseline: AnyReader over the bag and typestore.deserialize_cdr for each message;
-  - ours: maryland_sim.analysis.load_bag (open, read, decode, align by step);
+  - ours: maryland_sim.bags.analysis.load_bag (open, read, decode, align by step);
 and prints messages per second of both and their ratio, plus the wall time of the full analysis
 of the recording (`maryland analyze BAG --out DIR`: tables, JSON/CSV and plots).
 
@@ -25,8 +25,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from maryland_sim import analysis as A  # noqa: E402
-from maryland_sim.bagio import BagWriter, rig_typestore  # noqa: E402
+from maryland_sim.bags import analysis as A  # noqa: E402
+from maryland_sim.bags.bagio import BagWriter, rig_typestore  # noqa: E402
 
 DURATION, RATE = 30.0, 1000
 N = int(DURATION * RATE)
@@ -148,13 +148,13 @@ def main() -> int:
         t_np = time.perf_counter() - t0
         # as a user runs it: a fresh process (imports included)
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "maryland_sim.analysis", str(bag), "--out",
+        proc = subprocess.run([sys.executable, "-m", "maryland_sim.bags.analysis", str(bag), "--out",
                                str(Path(tmp) / "cli")], capture_output=True, text=True,
                               cwd=Path(__file__).resolve().parent.parent)
         t_cli = time.perf_counter() - t0
         assert proc.returncode == 0, proc.stderr
         print(f"full analysis of the 30 s recording (tables, JSON/CSV, 5 plots): {t_cli:.2f} s "
-              f"wall as a fresh `python -m maryland_sim.analysis` process; in process "
+              f"wall as a fresh `python -m maryland_sim.bags.analysis` process; in process "
               f"{min(walls):.2f} s, without plots {t_np:.2f} s (target < 3 s): "
               f"{'met' if t_cli < 3.0 else 'MISSED'}")
     return 0

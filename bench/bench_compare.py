@@ -14,10 +14,10 @@ import numpy as np
 
 from maryland_control.controllers import make_controller
 from maryland_control.gains import load_controllers
-from maryland_sim.comparison import run_comparison
-from maryland_sim.config import load_rig, load_run
-from maryland_sim.plant import Plant
-from maryland_sim.references import joint_reference_run
+from maryland_sim.studies.comparison import run_comparison
+from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.model.plant import Plant
+from maryland_sim.model.references import joint_reference_run
 
 BASELINE_SPAN = 3.0  # s of sim time per controller for the baseline
 

@@ -16,7 +16,7 @@ published once the whole graph is matched, to the last step; start-up is not cou
       20 ms writer heartbeat of config/fastdds_profile.xml);
   (3) free-running (`lockstep:=false`, a wall-clock tick every 1 ms) in the composed rig, for
       `--free-duration` s, `--free-repeat` times each: the share of limb-steps whose command was
-      fresh (the command answering step k was taken before tick k+1; see maryland_sim.sim_node),
+      fresh (the command answering step k was taken before tick k+1; see maryland_sim.nodes.sim_node),
       target >= 99 % (the median of the runs). `--variants` picks them (default events,fifo):
       `events`, the rig as it is (EventsExecutor, the sim's rcl timer); `single`, the
       SingleThreadedExecutor; `loop`, the tick driven from the spin loop by deadlines instead of
@@ -49,7 +49,7 @@ PARAMS = [str(CONFIG / f) for f in ("rig.yaml", "run.yaml", "controllers.yaml")]
 REAL_TIME = 1000.0                      # steps/s at T = 1 ms
 FRESH_TARGET = 0.99
 sys.path.insert(0, str(REPO))
-from maryland_sim.rig import SYNC_EVERY  # noqa: E402  (what `rig` uses with a recorder)
+from maryland_sim.nodes.rig import SYNC_EVERY  # noqa: E402  (what `rig` uses with a recorder)
 
 DONE = re.compile(r"run complete: (\d+) steps in ([\d.]+) s wall \((\d+) steps/s\)")
 FRESH = re.compile(r"fresh ([\d.]+) % of limb-steps, all three fresh ([\d.]+) % of steps; "
@@ -157,7 +157,7 @@ def composed(duration: float, record: bool, tmp: Path, extra=(), env_extra=None)
     if record:
         args.append(f"output:={tmp / 'bag_rig'}")
     try:
-        sim = group.start("rig", module("maryland_sim.rig") + ros_args(*args),
+        sim = group.start("rig", module("maryland_sim.nodes.rig") + ros_args(*args),
                           ros_env(**(env_extra or {})))
         return wait_done(group, sim, "rig", bound=120.0 + 20.0 * duration)
     finally:
@@ -173,14 +173,14 @@ def separate(duration: float, record: bool, tmp: Path, env_extra=None) -> Result
     wait = ["wait_for_subscribers:=2"] if record else []
     try:
         if record:
-            group.start("recorder", module("maryland_sim.recorder_node")
+            group.start("recorder", module("maryland_sim.nodes.recorder_node")
                         + ros_args(f"output:={tmp / 'bag_separate'}", files=False), env)
         for i in (1, 2, 3):
             group.start(f"limb{i}", module("maryland_control.controller_node")
                         + ros_args(f"limb:={i}", *wait), env)
-        group.start("trajectory", module("maryland_sim.trajectory_node")
+        group.start("trajectory", module("maryland_sim.nodes.trajectory_node")
                     + ros_args(f"run.duration:={duration}", *wait), env)
-        sim = group.start("sim", module("maryland_sim.sim_node") + ros_args(
+        sim = group.start("sim", module("maryland_sim.nodes.sim_node") + ros_args(
             f"run.duration:={duration}", *wait,
             *([f"sync_every:={SYNC_EVERY}"] if record else [])), env)
         return wait_done(group, sim, "sim", bound=120.0 + 20.0 * duration)
@@ -195,7 +195,7 @@ def free_running(duration: float, tmp: Path, variant: str) -> tuple[Result, dict
     if variant == "loop":
         argv = [sys.executable, str(Path(__file__).resolve()), "--child-loop"] + ros_args(*extra)
     else:
-        argv = module("maryland_sim.rig") + ros_args(*extra)
+        argv = module("maryland_sim.nodes.rig") + ros_args(*extra)
         if variant == "fifo":
             argv = ["chrt", "-f", "20"] + argv
     env = ros_env(MARYLAND_EXECUTOR="single" if variant == "single" else "events")
@@ -221,8 +221,8 @@ def child_loop(argv: list[str]) -> int:
     period late moves the deadlines on (as an rcl timer does) and counts as an overrun."""
     import rclpy
 
-    from maryland_sim.rig import build_nodes
-    from maryland_sim.ros_interface import make_executor
+    from maryland_sim.nodes.rig import build_nodes
+    from maryland_sim.ros.spinning import make_executor
 
     with rclpy.init(args=argv):
         nodes = build_nodes(record=False)

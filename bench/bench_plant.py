@@ -30,13 +30,13 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from maryland_sim.config import (P_A, P_B, P_BM, P_BTHETA, P_G, P_GLINK, P_I1, P_KB,  # noqa: E402
+from maryland_sim.base.config import (P_A, P_B, P_BM, P_BTHETA, P_G, P_GLINK, P_I1, P_KB,  # noqa: E402
                                  P_KT, P_L, P_L1, P_L2, P_MPLAT, P_N, P_R, P_VMAX, load_rig,
                                  load_run)
-from maryland_sim.dynamics import static_torques  # noqa: E402
-from maryland_sim.plant import (STATE_SIZE, derivative_kernel,  # noqa: E402
+from maryland_sim.model.dynamics import static_torques  # noqa: E402
+from maryland_sim.model.plant import (STATE_SIZE, derivative_kernel,  # noqa: E402
                                 step_batch_parallel_kernel, step_batch_serial_kernel, step_kernel)
-from maryland_sim.references import joint_reference_run  # noqa: E402
+from maryland_sim.model.references import joint_reference_run  # noqa: E402
 
 KP, KI, KD = 0.15, 0.05, 0.04          # paper PID gains, volts per degree (MODEL.md 6)
 DEG = 180.0 / math.pi

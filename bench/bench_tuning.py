@@ -42,10 +42,10 @@ def main(argv=None) -> int:
     from pymoo.core.problem import ElementwiseProblem
 
     from maryland_control.gains import load_controllers
-    from maryland_control.tuning import (Backend, EvalSpec, candidate_config, decision_space,
+    from maryland_sim.studies.tuning import (Backend, EvalSpec, candidate_config, decision_space,
                                          load_tuning, make_problem, tune)
-    from maryland_sim.config import load_rig, load_run
-    from maryland_sim.runner import Case, Runner
+    from maryland_sim.base.config import load_rig, load_run
+    from maryland_sim.loop.runner import Case, Runner
 
     rig, run = load_rig(), load_run()
     if args.duration:

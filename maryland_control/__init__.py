@@ -6,7 +6,7 @@ ros2_control-style classes, `gains` the typed configuration (`config/controllers
 `fractional` the D^r operators and `fuzzy` the inference surfaces.
 """
 
-from maryland_sim import kernel_cache  # noqa: F401  (before any kernel is compiled)
+from maryland_sim.base import kernel_cache  # noqa: F401  (before any kernel is compiled)
 
 from .controllers import (CONTROLLERS, FOFP_FOPID, FOPID, KIND_NAMES, LLFC, PID, Controller,
                           FOFPFOPIDController, FOPIDController, LLFCController, PIDController,

@@ -27,11 +27,11 @@ from rclpy.signals import SignalHandlerOptions
 
 from maryland_control.controllers import CONTROLLERS, make_controller
 from maryland_control.gains import ControllersConfig, from_parameters, parameter_table
-from maryland_sim import topics
-from maryland_sim.config import ConfigError, Motor, Run
-from maryland_sim.ros_interface import (LOCKSTEP_PARAMETER, declare_table,
-                                        lean_publisher_events, lean_subscription_events,
-                                        lockstep_qos, read_table, spin_node, StopSignal)
+from maryland_sim.base import topics
+from maryland_sim.base.config import ConfigError, Motor, Run
+from maryland_sim.ros.parameters import declare_table, read_table
+from maryland_sim.ros.qos import LOCKSTEP_PARAMETER, lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.ros.spinning import StopSignal, spin_node
 
 NODE_PARAMETERS = {
     "limb": (1, {"description": "the limb this controller drives", "low": 1, "high": 3}),

@@ -23,12 +23,12 @@ clear of subnormals).  ``activate(None)`` is a plain start with no offset.
 
 Kernels (numba, fastmath off): ``controller_update(kind, gains, state, e_rad, edot_rad, T, v_max)``,
 ``controller_reset(kind, gains, state)``, ``controller_activate(kind, gains, state, has_last,
-last_command)``.  The gains vector (``GainsClass.vector(options, period)``) and the state vector
+last_command)``.  The gains vector (``gains_vector(gains, options, period)``) and the state vector
 (``state_size(kind, options)`` floats) have the layouts below; the kernels check kind, period and
 sizes and raise ValueError on a mismatch (numba does not bounds-check: a short vector never gets
 through).  Gains and state rows may be longer than needed (padding in a batched 2-D array).
 
-numba's on-disk cache is keyed on every kernel source by `maryland_sim.kernel_cache`.
+numba's on-disk cache is keyed on every kernel source by `maryland_sim.base.kernel_cache`.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from typing import Mapping
 import numpy as np
 from numba import njit
 
-from maryland_sim.config import build
+from maryland_sim.base.config import build
 
 from . import fractional as fr
 from . import fuzzy as fz
@@ -332,7 +332,7 @@ class Controller:
         if not (isinstance(v_max, (int, float)) and math.isfinite(v_max) and v_max > 0.0):
             raise ValueError(f"{self.name}: v_max must be a positive number of volts, "
                              f"got {v_max!r}")
-        vec = gains.vector(options, period)
+        vec = gains_vector(gains, options, period)
         self.gains, self.options = gains, options
         self.period, self.v_max = float(period), float(v_max)
         self._g = vec
@@ -358,7 +358,7 @@ class Controller:
         elif not isinstance(gains, self.GAINS):
             raise TypeError(f"{self.name}: gains must be {self.GAINS.__name__} or a mapping of its "
                             f"fields, got {type(gains).__name__}")
-        vec = gains.vector(self.options, self.period)
+        vec = gains_vector(gains, self.options, self.period)
         if int(vec[G_STATE_SIZE]) != self._s.size:
             raise ValueError(f"{self.name}: new gains need another state layout; activate instead")
         controller_retune(self.KIND, self._g, vec, self._s, np.empty_like(self._s), float(error),

@@ -21,7 +21,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 import yaml
 
-from maryland_sim.config import CONFIG_DIR, ConfigError, build, flatten, read_yaml, spec, unflatten
+from maryland_sim.base.config import CONFIG_DIR, ConfigError, build, flatten, read_yaml, spec, unflatten
 
 GAIN_MAX = 1.0e4       # validity bound of any gain
 ORDER_LOW, ORDER_HIGH = 0.01, 1.99   # fractional orders lam, mu, sigma: in (0, 2)
@@ -37,18 +37,13 @@ def _order(default: float, description: str):
 
 
 class _Gains:
-    """Shared behaviour of the gains dataclasses."""
+    """Shared behaviour of the gains dataclasses: the registry name of their controller.
+
+    The flat kernel vector of a gains object is `controllers.gains_vector(gains, options,
+    period)`; the gains themselves know nothing of the kernels.
+    """
 
     NAME = ""
-
-    def vector(self, options: "ControllerOptions | None" = None,
-               period: float = 1e-3) -> np.ndarray:
-        """The flat float64 vector `controller_update` takes (layout: `controllers.G_*`).
-
-        It embeds the fractional-operator coefficients (for `period` [s]) and the fuzzy grid.
-        """
-        from .controllers import gains_vector
-        return gains_vector(self, options, period)
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 from ruamel.yaml import YAML
 
-from maryland_sim.analysis import COMMAND_TYPE, ERROR_TYPE, series_messages
-from maryland_sim.bagio import rig_typestore
-from maryland_sim.metrics import LimbSeries
+from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, series_messages
+from maryland_sim.bags.bagio import rig_typestore
+from maryland_sim.loop.metrics import LimbSeries
 
 REPO = Path(__file__).resolve().parents[2]
 PERIOD = 1e-3
@@ -66,7 +66,7 @@ def ros2_bag_record_style(path: Path, series: dict[int, LimbSeries], storage: st
     publishers, receive-time (wall clock) timestamps, and topics the analysis does not need."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from maryland_sim.bagio import qos_profile
+    from maryland_sim.bags.bagio import qos_profile
 
     store = rig_typestore()
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
@@ -121,8 +121,8 @@ KILLED_WRITER = textwrap.dedent("""
     sys.path.insert(0, {repo!r})
     sys.path.insert(0, {here!r})
     from bag_helpers import synthetic_series
-    from maryland_sim.analysis import COMMAND_TYPE, ERROR_TYPE, series_messages
-    from maryland_sim.bagio import BagWriter, rig_typestore
+    from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, series_messages
+    from maryland_sim.bags.bagio import BagWriter, rig_typestore
     out, storage, n_flushed, n_more = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     store = rig_typestore()
     series = synthetic_series(n_flushed + n_more, seed=5)

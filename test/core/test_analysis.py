@@ -1,4 +1,4 @@
-"""maryland_sim.analysis: exact figures from bags of every origin, step bookkeeping, bad input."""
+"""maryland_sim.bags.analysis: exact figures from bags of every origin, step bookkeeping, bad input."""
 
 import csv
 import dataclasses
@@ -9,9 +9,9 @@ import pytest
 from bag_helpers import PERIOD, PERIOD_NS, ros2_bag_record_style, run_killed_writer, \
     synthetic_series
 
-from maryland_sim import analysis as A
-from maryland_sim import bagio
-from maryland_sim.metrics import limb_report
+from maryland_sim.bags import analysis as A
+from maryland_sim.bags import bagio
+from maryland_sim.loop.metrics import limb_report
 
 STORE = bagio.rig_typestore()
 T = STORE.types
@@ -65,8 +65,8 @@ def test_bag_written_like_ros2_bag_record(tmp_path, storage):
 def test_runner_series_round_trip_through_a_bag(tmp_path):
     """The offline runner's record, written as the graph would record it and analysed, gives
     the runner's own report, bit for bit."""
-    from maryland_sim.config import load_rig, load_run
-    from maryland_sim.runner import Runner
+    from maryland_sim.base.config import load_rig, load_run
+    from maryland_sim.loop.runner import Runner
     run = dataclasses.replace(load_run(), duration=0.4)
     result = Runner(load_rig(), run).run_one(("pid", "fopid", "llfc"))
     A.write_series_bag(tmp_path / "bag", result.series, run.period)

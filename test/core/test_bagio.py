@@ -1,4 +1,4 @@
-"""maryland_sim.bagio: typestore, BagWriter, reading (also of killed writers), fast decoding."""
+"""maryland_sim.bags.bagio: typestore, BagWriter, reading (also of killed writers), fast decoding."""
 
 import json
 import sqlite3
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from bag_helpers import PERIOD_NS, REPO, run_killed_writer, synthetic_series
 
-from maryland_sim import bagio
-from maryland_sim.analysis import COMMAND_TYPE, ERROR_TYPE, POINT_TYPE, series_messages
+from maryland_sim.bags import bagio
+from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, POINT_TYPE, series_messages
 
 STORE = bagio.rig_typestore()
 T = STORE.types

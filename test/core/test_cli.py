@@ -2,7 +2,7 @@
 
 import pytest
 
-from maryland_sim.cli import main
+from maryland_sim.cli.main import main
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -6,9 +6,9 @@ import json
 import pytest
 
 from maryland_control.gains import ControllersConfig, PIDGains
-from maryland_sim.comparison import (disturbance_table, nominal_table, plot_comparison,
+from maryland_sim.studies.comparison import (disturbance_table, nominal_table, plot_comparison,
                                      run_comparison, write_comparison)
-from maryland_sim.config import Rig, Run
+from maryland_sim.base.config import Rig, Run
 
 SHORT = dataclasses.replace(Run(), duration=1.5)
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from maryland_sim.config import (CONFIG_DIR, ConfigError, Rig, Run, flatten, load_rig, load_run,
+from maryland_sim.base.config import (CONFIG_DIR, ConfigError, Rig, Run, flatten, load_rig, load_run,
                                  unflatten, build)
 
 

@@ -17,7 +17,7 @@ from maryland_control.fuzzy import llfc_surface, precompensator_surface
 from maryland_control.gains import (ControllerOptions, ControllersConfig, FractionalOptions,
                                     FuzzyOptions, LLFCGains, PIDGains, from_parameters,
                                     gains_yaml, load_controllers, parameter_table)
-from maryland_sim.config import ConfigError
+from maryland_sim.base.config import ConfigError
 
 T = 1e-3
 D = 180.0 / math.pi
@@ -388,8 +388,8 @@ def test_gains_yaml_round_trip(tmp_path):
 
 
 def test_gains_vector_embeds_period_and_options():
-    g = LLFCGains().vector(PRODUCT, period=2e-3)
+    g = C.gains_vector(LLFCGains(), PRODUCT, period=2e-3)
     assert g[C.G_PERIOD] == 2e-3 and g[C.G_DECAY] == pytest.approx(math.exp(-2e-3 / 0.05))
     assert g[C.G_K1] == 0.654 and g[C.G_KU] == 2.546
     with pytest.raises(ValueError):
-        PIDGains().vector(None, period=0.0)
+        C.gains_vector(PIDGains(), None, period=0.0)

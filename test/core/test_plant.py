@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from maryland_sim.config import P_G, P_GLINK, P_I1, P_KT, P_N, P_R, P_VMAX, Rig, Run
-from maryland_sim.kinematics import forward_kinematics, inverse_kinematics
-from maryland_sim.plant import (PARALLEL_MIN_BATCH, Plant, PlantFailure, derivative_kernel,
+from maryland_sim.base.config import P_G, P_GLINK, P_I1, P_KT, P_N, P_R, P_VMAX, Rig, Run
+from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics
+from maryland_sim.model.plant import (PARALLEL_MIN_BATCH, Plant, PlantFailure, derivative_kernel,
                                 saturate_voltage, step_batch_kernel, step_kernel)
 
 RIG = Rig()
@@ -179,7 +179,7 @@ def test_plant_reset_at_home_and_time():
 
 
 def test_plant_holds_with_static_current():
-    from maryland_sim.dynamics import static_torques
+    from maryland_sim.model.dynamics import static_torques
     tau = static_torques(P, np.array(RIG.home))
     plant = Plant(RIG, RUN)
     i0 = tau / (P[P_N] * P[P_KT])

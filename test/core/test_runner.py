@@ -7,10 +7,10 @@ import pytest
 
 from maryland_control.controllers import make_controller
 from maryland_control.gains import ControllersConfig, PIDGains
-from maryland_sim.config import Rig, Run
-from maryland_sim.plant import Plant
-from maryland_sim.references import joint_reference_run
-from maryland_sim.runner import Case, Runner, Switch
+from maryland_sim.base.config import Rig, Run
+from maryland_sim.model.plant import Plant
+from maryland_sim.model.references import joint_reference_run
+from maryland_sim.loop.runner import Case, Runner, Switch
 
 SHORT = dataclasses.replace(Run(), duration=2.0)
 NAMES = ("pid", "fopid", "fofp_fopid", "llfc")

@@ -10,11 +10,11 @@ import pytest
 import yaml
 
 from maryland_control.gains import ControllersConfig, LLFCGains, load_controllers
-from maryland_control.tuning import (CONTROLLERS, EvalSpec, Objective, TuningError, build_tuning,
+from maryland_sim.studies.tuning import (CONTROLLERS, EvalSpec, Objective, TuningError, build_tuning,
                                      choose_point, decision_space, evaluate_chunk,
                                      fair_comparison, load_tuning, pareto_mask, tune,
                                      write_outputs)
-from maryland_sim.config import ConfigError, load_rig, load_run
+from maryland_sim.base.config import ConfigError, load_rig, load_run
 
 SEED = 7
 
@@ -79,7 +79,7 @@ def test_gains_file_loads_as_it_is(tuned, tmp_path):
 
 
 def test_objectives_equal_runner_figures(tuned, inputs):
-    from maryland_sim.runner import Case, Runner
+    from maryland_sim.loop.runner import Case, Runner
 
     r, _ = tuned
     rig, run, base = inputs
@@ -211,7 +211,7 @@ def test_bad_tuning_input_names_the_key(doc, message):
 
 
 def test_bad_input_on_the_command_line(tmp_path, capsys):
-    from maryland_sim.cli import main
+    from maryland_sim.cli.main import main
 
     with pytest.raises(SystemExit) as exc:
         main(["tune", "--controller", "lqr"])
@@ -229,7 +229,7 @@ def test_bad_input_on_the_command_line(tmp_path, capsys):
 
 
 def test_cli_tunes_with_one_command(tmp_path, capsys):
-    from maryland_sim.cli import main
+    from maryland_sim.cli.main import main
 
     out = tmp_path / "llfc"
     code = main(["tune", "--controller", "llfc", "--duration", "1.0", "--population", "6",
@@ -263,7 +263,7 @@ def test_fair_comparison_tunes_all_four_then_compares(inputs, tmp_path):
 def test_termination_by_evaluations_or_wall_time(inputs, settings):
     import argparse
 
-    from maryland_control.tuning import settings_from_args
+    from maryland_sim.cli.tune import settings_from_args
 
     by_evals = tune(*inputs, "llfc", settings.replace(generations=0, evaluations=16),
                     printer=None)

@@ -2,7 +2,7 @@
 
 import json
 
-from maryland_sim.cli import main
+from maryland_sim.cli.main import main
 
 
 def test_demo_records_analyses_and_matches_the_offline_runner(tmp_path, ros_domain_id, capsys):

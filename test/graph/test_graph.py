@@ -19,9 +19,9 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from maryland_control.gains import load_controllers
-from maryland_sim.analysis import load_bag
-from maryland_sim.config import load_rig, load_run
-from maryland_sim.runner import Runner, Switch
+from maryland_sim.bags.analysis import load_bag
+from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.loop.runner import Runner, Switch
 
 from processes import PARAM_FILES, start_separate, wait_until
 
@@ -158,7 +158,7 @@ def test_live_swap_pid_to_llfc_applies_at_one_step(graph, tmp_path, observer):
 
     expected = Runner(load_rig(), run, load_controllers()).run_one(
         ("pid", "pid", "pid"), switches=[Switch(k, 1, "llfc")])
-    from maryland_sim.metrics import limb_report
+    from maryland_sim.loop.metrics import limb_report
     got = limb_report(s1, run.period, 24.0)["segments"]
     want = expected.reports[1]["segments"]
     assert [(g.controller, g.start, g.stop) for g, _ in got] == \

@@ -22,8 +22,8 @@ from spinning import wait_until  # noqa: E402
 from maryland_control.controller_node import ControllerNode  # noqa: E402
 from maryland_control.controllers import make_controller  # noqa: E402
 from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
-from maryland_sim import topics  # noqa: E402
-from maryland_sim.ros_interface import LOCKSTEP_QOS  # noqa: E402
+from maryland_sim.base import topics  # noqa: E402
+from maryland_sim.ros.qos import LOCKSTEP_QOS# noqa: E402
 
 PERIOD_NS = 1_000_000
 

@@ -6,9 +6,9 @@ import pytest
 import yaml
 
 from maryland_control.controller_node import ControllerNode
-from maryland_sim.recorder_node import RecorderNode
-from maryland_sim.sim_node import SimNode
-from maryland_sim.trajectory_node import TrajectoryNode
+from maryland_sim.nodes.recorder_node import RecorderNode
+from maryland_sim.nodes.sim_node import SimNode
+from maryland_sim.nodes.trajectory_node import TrajectoryNode
 
 NODES_YAML = Path(__file__).resolve().parents[2] / "config" / "nodes.yaml"
 CONFIG = NODES_YAML.parent

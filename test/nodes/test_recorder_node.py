@@ -17,8 +17,9 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
-from maryland_sim import analysis, bagio  # noqa: E402
-from maryland_sim.recorder_node import RecorderError, RecorderNode  # noqa: E402
+from maryland_sim.bags import analysis
+from maryland_sim.bags import bagio  # noqa: E402
+from maryland_sim.nodes.recorder_node import RecorderError, RecorderNode  # noqa: E402
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE)
@@ -139,7 +140,7 @@ def test_process_closes_the_bag_on_signal(tmp_path, ros_env, ros_domain_id, cont
                                           storage):
     out = tmp_path / "bag"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "maryland_sim.recorder_node", "--ros-args", "-p",
+        [sys.executable, "-m", "maryland_sim.nodes.recorder_node", "--ros-args", "-p",
          f"output:={out}", "-p", f"storage:={storage}", "-p",
          "topics:=['/limb1/error', '/limb1/command', '/limb2/error', '/limb2/command']"],
         env=ros_env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -176,7 +177,7 @@ def test_process_closes_the_bag_on_signal(tmp_path, ros_env, ros_domain_id, cont
 
 def test_process_exits_non_zero_on_bad_parameter(tmp_path, ros_env):
     proc = subprocess.run(
-        [sys.executable, "-m", "maryland_sim.recorder_node", "--ros-args", "-p",
+        [sys.executable, "-m", "maryland_sim.nodes.recorder_node", "--ros-args", "-p",
          f"output:={tmp_path / 'x'}", "-p", "storage:=tar"],
         env=ros_env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
@@ -187,7 +188,7 @@ def test_process_exits_non_zero_on_bad_parameter(tmp_path, ros_env):
 def test_sigkilled_recorder_leaves_a_bag_the_analysis_recovers(tmp_path, ros_env, context):
     out = tmp_path / "bag"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "maryland_sim.recorder_node", "--ros-args", "-p",
+        [sys.executable, "-m", "maryland_sim.nodes.recorder_node", "--ros-args", "-p",
          f"output:={out}", "-p", "flush_period:=0.2", "-p",
          "topics:=['/limb1/error', '/limb1/command']"],
         env=ros_env, start_new_session=True, stdout=subprocess.DEVNULL,

@@ -8,9 +8,9 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from maryland_sim import topics  # noqa: E402
-from maryland_sim.rig import build_nodes  # noqa: E402
-from maryland_sim.ros_interface import make_executor, spin_until  # noqa: E402
+from maryland_sim.base import topics  # noqa: E402
+from maryland_sim.nodes.rig import build_nodes  # noqa: E402
+from maryland_sim.ros.spinning import make_executor, spin_until# noqa: E402
 
 from spinning import wait_until  # noqa: E402
 
@@ -102,7 +102,7 @@ def test_composed_nodes_follow_clock_messages_step_by_step(rig_context):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_first_signal_asks_to_stop_and_a_second_interrupts(sig):
-    from maryland_sim.ros_interface import StopSignal
+    from maryland_sim.ros.spinning import StopSignal
     saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         stop = StopSignal().install()

@@ -24,12 +24,12 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from spinning import wait_until  # noqa: E402
 from maryland_control.controller_node import ControllerNode  # noqa: E402
 from maryland_msgs.msg import LimbCommand  # noqa: E402
-from maryland_sim import topics  # noqa: E402
-from maryland_sim.config import Rig, Run, Disturbance  # noqa: E402
-from maryland_sim.plant import Plant, PlantFailure  # noqa: E402
-from maryland_sim.ros_interface import CLOCK_QOS, LOCKSTEP_QOS  # noqa: E402
-from maryland_sim.sim_node import SimNode  # noqa: E402
-from maryland_sim.trajectory_node import TrajectoryNode  # noqa: E402
+from maryland_sim.base import topics  # noqa: E402
+from maryland_sim.base.config import Rig, Run, Disturbance  # noqa: E402
+from maryland_sim.model.plant import Plant, PlantFailure  # noqa: E402
+from maryland_sim.ros.qos import CLOCK_QOS, LOCKSTEP_QOS# noqa: E402
+from maryland_sim.nodes.sim_node import SimNode  # noqa: E402
+from maryland_sim.nodes.trajectory_node import TrajectoryNode  # noqa: E402
 
 PERIOD_NS = 1_000_000
 

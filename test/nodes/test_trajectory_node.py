@@ -17,12 +17,12 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from spinning import wait_until  # noqa: E402
 from maryland_msgs.msg import LimbError  # noqa: E402
-from maryland_sim import topics  # noqa: E402
-from maryland_sim.config import Reference, Rig, Run  # noqa: E402
-from maryland_sim.kinematics import WorkspaceError  # noqa: E402
-from maryland_sim.references import joint_reference_run  # noqa: E402
-from maryland_sim.ros_interface import LOCKSTEP_QOS  # noqa: E402
-from maryland_sim.trajectory_node import TrajectoryNode  # noqa: E402
+from maryland_sim.base import topics  # noqa: E402
+from maryland_sim.base.config import Reference, Rig, Run  # noqa: E402
+from maryland_sim.model.kinematics import WorkspaceError  # noqa: E402
+from maryland_sim.model.references import joint_reference_run  # noqa: E402
+from maryland_sim.ros.qos import LOCKSTEP_QOS# noqa: E402
+from maryland_sim.nodes.trajectory_node import TrajectoryNode  # noqa: E402
 
 PERIOD_NS = 1_000_000
 DURATION = 0.5
@@ -137,7 +137,7 @@ def test_a_reference_outside_the_workspace_stops_start_up(context, params, limb,
 
 def test_the_process_refuses_a_bad_reference(ros_env):
     proc = subprocess.run(
-        [sys.executable, "-m", "maryland_sim.trajectory_node", "--ros-args",
+        [sys.executable, "-m", "maryland_sim.nodes.trajectory_node", "--ros-args",
          "-p", "run.reference.amplitude:=0.3"],
         env=ros_env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr

@@ -14,8 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .config import Reference, Rig, Run
-from .kinematics import (WorkspaceError, constraint_jacobians, joint_reference_sample,
+from maryland_sim.base.config import Reference, Rig, Run
+from maryland_sim.model.kinematics import (WorkspaceError, constraint_jacobians, joint_reference_sample,
                          singularity_kernel, workspace_error_at)
 
 KIND_PAPER, KIND_HOLD, KIND_SINUSOID, KIND_WAYPOINTS = 0, 1, 2, 3

@@ -18,9 +18,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .config import P_BM, P_KB, P_KT, P_L, P_N, P_R, P_VMAX, Rig, Run
-from .dynamics import WORK_ROWS, forward_dynamics_ws
-from .kinematics import fk_kernel, inverse_kinematics
+from maryland_sim.base.config import P_BM, P_KB, P_KT, P_L, P_N, P_R, P_VMAX, Rig, Run
+from maryland_sim.model.dynamics import WORK_ROWS, forward_dynamics_ws
+from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
 
 STATE_SIZE = 9
 # step status codes (see `step_status`)

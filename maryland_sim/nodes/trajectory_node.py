@@ -21,14 +21,13 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
-from maryland_sim import topics
-from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, flatten
-from maryland_sim.kinematics import WorkspaceError
-from maryland_sim.references import check_workspace, joint_reference_run
-from maryland_sim.ros_interface import (LOCKSTEP_PARAMETER, build_from_parameters,
-                                        declare_table, lean_publisher_events,
-                                        lean_subscription_events, lockstep_qos, read_table,
-                                        spin_node, StopSignal)
+from maryland_sim.base import topics
+from maryland_sim.base.config import ConfigError, Rig, Run, check_rig, check_run, flatten
+from maryland_sim.model.kinematics import WorkspaceError
+from maryland_sim.model.references import check_workspace, joint_reference_run
+from maryland_sim.ros.parameters import build_from_parameters, declare_table, read_table
+from maryland_sim.ros.qos import LOCKSTEP_PARAMETER, lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.ros.spinning import StopSignal, spin_node
 
 WAIT_PARAMETER = {"wait_for_subscribers": (1, {
     "description": "matched subscriptions of each error topic to wait for before a step is "

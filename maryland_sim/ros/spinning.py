@@ -1,54 +1,22 @@
-"""What every node of the rig shares on the ROS side: QoS profiles and typed parameters.
+"""How the rig's processes spin: the executor, stop latches and signals, the shared /clock.
 
-Config dataclasses (maryland_sim.config, maryland_control.gains) are declared as ROS parameters,
-one per field, with descriptors built from the fields' metadata (description, unit, range,
-choices), and read back through the same validating `build()` the offline tools use: the two
-sides cannot disagree on what a value means or allows.
+The exit conditions of every spin loop are latches (`Latch`, `StopSignal`) whose `set()` wakes
+the executor at once; `share_clock_subscription` drives the sim time of nodes composed in one
+process from one /clock subscription.
 """
 
 from __future__ import annotations
 
-import math
 import signal
 import threading
-from typing import Any, Mapping, Sequence
+from typing import Sequence
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
-from rclpy.exceptions import InvalidParameterTypeException, ParameterException
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
-from maryland_sim import topics
-from maryland_sim.config import ConfigError, build, unflatten
-
-#: The lockstep topics: every message matters, none may be dropped (depth covers a few seconds
-#: of 1 kHz traffic if a subscriber falls behind).
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
-#: /clock, as ROS 2 publishes it (reliable, shallow): only the newest time matters.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-#: Free-running mode: the newest sample is what counts.
-FREE_RUNNING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                              reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.VOLATILE)
-
-#: The `lockstep` parameter every node of the graph declares (the simulator's decides the mode;
-#: the others pick their QoS by it: after a stall a free-running node answers the newest sample,
-#: not a backlog).
-LOCKSTEP_PARAMETER = {"lockstep": (True, {"description": "lockstep (true) or free-running "
-                                                      "(false) graph"})}
-
-
-def lockstep_qos(lockstep: bool) -> QoSProfile:
-    """The QoS of the per-step topics in either mode."""
-    return LOCKSTEP_QOS if lockstep else FREE_RUNNING_QOS
-
+from maryland_sim.base import topics
+from maryland_sim.ros.qos import lean_subscription_events
 
 
 def make_executor(context=None):
@@ -197,88 +165,3 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
         Clock, topics.CLOCK, set_time,
         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
         event_callbacks=lean_subscription_events())
-
-
-def lean_publisher_events() -> PublisherEventCallbacks:
-    """No QoS event handlers on a 1 kHz endpoint.
-
-    rclpy's default handlers (incompatible QoS or type warnings) add an entity to every wait of
-    the executor; on the lockstep topics, where all endpoints are the rig's own with the QoS
-    above, they cost a third of a composed rig's step for no information.
-    """
-    return PublisherEventCallbacks(use_default_callbacks=False)
-
-
-def lean_subscription_events() -> SubscriptionEventCallbacks:
-    """The subscription counterpart of `lean_publisher_events`."""
-    return SubscriptionEventCallbacks(use_default_callbacks=False)
-
-
-def descriptor(name: str, value: Any, meta: Mapping, read_only: bool = False) -> ParameterDescriptor:
-    """A ParameterDescriptor from a config field's metadata."""
-    text = meta.get("description", "")
-    if meta.get("unit"):
-        text += f" [{meta['unit']}]"
-    d = ParameterDescriptor(name=name, description=text, read_only=read_only)
-    lo, hi = meta.get("low"), meta.get("high")
-    if isinstance(value, bool):
-        d.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(value, float):
-        d.type = ParameterType.PARAMETER_DOUBLE
-        if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
-                                                         step=0.0)]
-    elif isinstance(value, int):
-        d.type = ParameterType.PARAMETER_INTEGER
-        if lo is not None and hi is not None:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-    elif isinstance(value, str):
-        d.type = ParameterType.PARAMETER_STRING
-        if meta.get("choices"):
-            d.additional_constraints = "one of: " + ", ".join(meta["choices"])
-    elif isinstance(value, (list, tuple)):
-        d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-    return d
-
-
-def declare_table(node: Node, table: Mapping[str, tuple[Any, Mapping]],
-                  read_only: bool = False) -> None:
-    """Declare one parameter per entry of {dotted name: (default, metadata)}.
-
-    A value of the wrong type from a parameter file stops the node here with a ConfigError
-    naming the parameter and the expected type.
-    """
-    for name, (default, meta) in table.items():
-        value = list(default) if isinstance(default, tuple) else default
-        try:
-            node.declare_parameter(name, value, descriptor(name, value, meta, read_only))
-        except (InvalidParameterTypeException, ParameterException) as exc:
-            raise ConfigError(f"parameter {name}: {exc}; expected "
-                              f"{type(value).__name__} like {value!r}") from None
-
-
-def read_table(node: Node, table: Mapping[str, tuple[Any, Mapping]]) -> dict:
-    """{dotted name: current value} of the declared parameters of a table."""
-    out = {}
-    for name in table:
-        v = node.get_parameter(name).value
-        out[name] = tuple(v) if isinstance(v, (list, tuple)) or type(v).__name__ == "array" else v
-    return out
-
-
-def build_from_parameters(cls, values: Mapping[str, Any], prefix: str):
-    """Validate dotted parameter values into config dataclass `cls` (raises ConfigError)."""
-    nested = unflatten(values, prefix) if prefix else _nest(values)
-    return build(cls, nested, prefix or cls.__name__)
-
-
-def _nest(values: Mapping[str, Any]) -> dict:
-    nested: dict = {}
-    for key, value in values.items():
-        parts = key.split(".")
-        d = nested
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = list(value) if isinstance(value, tuple) else value
-    return nested
-

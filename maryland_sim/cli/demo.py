@@ -19,7 +19,7 @@ from pathlib import Path
 
 def rig_command(args, bag: Path, controller: str) -> list[str]:
     """The `rig` command line for the inputs of the shared options."""
-    cmd = [sys.executable, "-m", "maryland_sim.rig", "--ros-args", "--log-level", "warn",
+    cmd = [sys.executable, "-m", "maryland_sim.nodes.rig", "--ros-args", "--log-level", "warn",
            "--params-file", str(args.rig), "--params-file", str(args.run),
            "--params-file", str(args.controllers)]
     for g in args.gains:
@@ -58,9 +58,9 @@ def run_rig(cmd: list[str], timeout: float, domain: int) -> int:
 
 
 def main_job(args) -> int:
-    from maryland_sim import analysis
-    from maryland_sim.cli import load_inputs
-    from maryland_sim.runner import Runner
+    from maryland_sim.bags import analysis
+    from maryland_sim.cli.inputs import load_inputs
+    from maryland_sim.loop.runner import Runner
 
     rig, run, gains = load_inputs(args)          # a bad config stops here, naming the key
     out: Path = args.out

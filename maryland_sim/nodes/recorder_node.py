@@ -1,10 +1,10 @@
 """recorder_node: records the rig's topics into a rosbag2 bag (mcap by default, sqlite3).
 
     ros2 run maryland_sim recorder_node --ros-args -p output:=results/bags/run1
-    python -m maryland_sim.recorder_node --ros-args -p storage:=sqlite3 \
+    python -m maryland_sim.nodes.recorder_node --ros-args -p storage:=sqlite3 \
         -p "topics:=['/limb1/error', '/limb1/command']"
 
-A thin adapter over `maryland_sim.bagio`: raw (serialized) subscriptions, so no message is ever
+A thin adapter over `maryland_sim.bags.bagio`: raw (serialized) subscriptions, so no message is ever
 deserialized, written as they come with the node clock's time (sim time under use_sim_time) and
 each type's definition embedded, so `ros2 bag`, the `mcap` tools and `maryland analyze` decode
 them. Every subscription is reliable, keep-last with a depth (`qos_depth`, 100000 by default):
@@ -48,10 +48,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from maryland_sim.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
+from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
     qos_profile
-from maryland_sim.config import ConfigError
-from maryland_sim.ros_interface import StopSignal, make_executor, spin_until
+from maryland_sim.base.config import ConfigError
+from maryland_sim.ros.spinning import StopSignal, make_executor, spin_until
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 EXIT_BAD_INPUT = 2

@@ -23,7 +23,7 @@ import yaml
 
 def _config_dir() -> Path:
     """The shipped config/: the source tree's, or the installed package's share folder."""
-    source = Path(__file__).resolve().parent.parent / "config"
+    source = Path(__file__).resolve().parents[2] / "config"
     if (source / "rig.yaml").is_file():
         return source
     try:

@@ -44,13 +44,12 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from maryland_sim import topics
-from maryland_sim.config import ConfigError, Rig, Run, check_rig, check_run, flatten
-from maryland_sim.plant import Plant, PlantFailure
-from maryland_sim.ros_interface import (CLOCK_QOS, Latch, StopSignal, build_from_parameters,
-                                        declare_table, lean_publisher_events,
-                                        lean_subscription_events, lockstep_qos, read_table,
-                                        spin_node, spin_until)
+from maryland_sim.base import topics
+from maryland_sim.base.config import ConfigError, Rig, Run, check_rig, check_run, flatten
+from maryland_sim.model.plant import Plant, PlantFailure
+from maryland_sim.ros.parameters import build_from_parameters, declare_table, read_table
+from maryland_sim.ros.qos import CLOCK_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.ros.spinning import Latch, StopSignal, spin_node, spin_until
 
 #: The node's own parameters beyond rig.* and run.*: (default, metadata) as in config tables.
 SIM_PARAMETERS = {

@@ -13,10 +13,11 @@ import hashlib
 import os
 from pathlib import Path
 
-_ROOT = Path(__file__).resolve().parent.parent
+_ROOT = Path(__file__).resolve().parents[2]
 KERNEL_FILES = tuple(_ROOT / f for f in (
-    "maryland_sim/config.py", "maryland_sim/kinematics.py", "maryland_sim/dynamics.py",
-    "maryland_sim/plant.py", "maryland_sim/references.py", "maryland_sim/runner.py",
+    "maryland_sim/base/config.py", "maryland_sim/model/kinematics.py",
+    "maryland_sim/model/dynamics.py", "maryland_sim/model/plant.py",
+    "maryland_sim/model/references.py", "maryland_sim/loop/runner.py",
     "maryland_control/fractional.py", "maryland_control/fuzzy.py",
     "maryland_control/controllers.py"))
 

@@ -20,8 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .config import P_BTHETA, P_G, P_GLINK, P_I1, P_MPLAT
-from .kinematics import (constraint_jacobians, constraint_values, fk_cs, forward_kinematics,
+from maryland_sim.base.config import P_BTHETA, P_G, P_GLINK, P_I1, P_MPLAT
+from maryland_sim.model.kinematics import (constraint_jacobians, constraint_values, fk_cs, forward_kinematics,
                          gamma_cs, gamma_kernel, inverse_kinematics, jacobians_cs)
 
 # Rows of the (WORK_ROWS, 3) scratch array of `forward_dynamics_ws`.

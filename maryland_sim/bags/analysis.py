@@ -2,7 +2,7 @@
 controller segment, tables, JSON/CSV and plots (no rclpy).
 
     maryland analyze BAG [BAG ...] --out DIR [--no-plots] [--json]
-    python -m maryland_sim.analysis BAG [BAG ...]
+    python -m maryland_sim.bags.analysis BAG [BAG ...]
 
 It reads bags from this rig's recorder, from `ros2 bag record` (mcap or sqlite3), and bags whose
 recorder was killed (read as far as they go, with a warning). For each limb i it aligns
@@ -31,9 +31,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from maryland_sim import topics as rig_topics
-from maryland_sim.bagio import BagError, RawTopic, bag_summary, decode_columns, open_bag
-from maryland_sim.metrics import FIGURES, RAD2DEG, LimbSeries, limb_report
+from maryland_sim.base import topics as rig_topics
+from maryland_sim.bags.bagio import BagError, RawTopic, bag_summary, decode_columns, open_bag
+from maryland_sim.loop.metrics import FIGURES, RAD2DEG, LimbSeries, limb_report
 
 ERROR_TYPE = "maryland_msgs/msg/LimbError"
 COMMAND_TYPE = "maryland_msgs/msg/LimbCommand"
@@ -355,7 +355,7 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
 def series_messages(series: LimbSeries, limb: int, period_ns: int, store=None):
     """(stamp_ns, LimbError, LimbCommand) rosbags message objects of each step of a series,
     as the rig publishes them (stamp k*T, frame_id 'limb<i>')."""
-    from maryland_sim.bagio import rig_typestore
+    from maryland_sim.bags.bagio import rig_typestore
 
     store = store if store is not None else rig_typestore()
     types = store.types
@@ -383,7 +383,7 @@ def write_series_bag(path: str | Path, series: dict[int, LimbSeries], period: fl
     """Write per-limb series (e.g. an offline runner's result) as a bag of the rig's error and
     command topics, stamped k*T, as the graph would have recorded them; `platform` may hold
     {"position"|"reference": xyz array (n, 3)} indexed like the steps of limb 1."""
-    from maryland_sim.bagio import BagWriter, rig_typestore
+    from maryland_sim.bags.bagio import BagWriter, rig_typestore
 
     store = rig_typestore()
     period_ns = round(period * 1e9)
@@ -638,7 +638,7 @@ def _line(ax, t, y, *args, **kw):
 
 
 def _shade(ax, series: LimbSeries, label: bool = False) -> None:
-    from maryland_sim.metrics import controller_segments
+    from maryland_sim.loop.metrics import controller_segments
 
     for seg in controller_segments(list(series.controller), list(series.epoch)):
         t0, t1 = series.t[seg.start], series.t[seg.stop - 1]
@@ -770,7 +770,7 @@ def run(args) -> int:
     try:
         v_max = args.v_max
         if v_max is None and args.rig is not None:
-            from maryland_sim.config import ConfigError, load_rig
+            from maryland_sim.base.config import ConfigError, load_rig
             try:
                 v_max = load_rig(args.rig).motor.V_max
             except ConfigError as exc:
@@ -819,7 +819,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def main(argv: Iterable[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m maryland_sim.analysis", description=DESCRIPTION)
+    p = argparse.ArgumentParser(prog="python -m maryland_sim.bags.analysis", description=DESCRIPTION)
     add_arguments(p)
     args = p.parse_args(None if argv is None else list(argv))
     args.prog_name = "maryland analyze"

@@ -4,7 +4,7 @@ Runs sim, trajectory, the three limb controllers and (with a non-empty `output` 
 `record:=true`) the recorder as separate rclpy nodes in one process. They still talk over DDS
 topics exactly as separate processes do; only the process boundary is gone, and with it the
 per-node /clock subscriptions: one subscription sets every composed node's sim time
-(`ros_interface.share_clock_subscription`). Parameters given with `--ros-args -p` /
+(`ros.spinning.share_clock_subscription`). Parameters given with `--ros-args -p` /
 `--params-file` reach every node that declares them (`controller_type` sets all three
 controllers; `limbN_controller:controller_type:=pid` one of them).
 """
@@ -17,17 +17,16 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from maryland_sim.config import ConfigError
-from maryland_sim.kinematics import WorkspaceError
-from maryland_sim.ros_interface import (make_executor, share_clock_subscription, spin_until,
-                                        StopSignal)
+from maryland_sim.base.config import ConfigError
+from maryland_sim.model.kinematics import WorkspaceError
+from maryland_sim.ros.spinning import StopSignal, make_executor, share_clock_subscription, spin_until
 
 
 def build_nodes(record: bool, context=None):
     """Create the rig's nodes (sim first) in `context` (default: the global one)."""
     from maryland_control.controller_node import ControllerNode
-    from maryland_sim.sim_node import SimNode
-    from maryland_sim.trajectory_node import TrajectoryNode
+    from maryland_sim.nodes.sim_node import SimNode
+    from maryland_sim.nodes.trajectory_node import TrajectoryNode
 
     from rclpy.parameter import Parameter
 
@@ -39,7 +38,7 @@ def build_nodes(record: bool, context=None):
              + [ControllerNode(limb, context=context, parameter_overrides=wait)
                 for limb in (1, 2, 3)])
     if record:
-        from maryland_sim.recorder_node import RecorderNode
+        from maryland_sim.nodes.recorder_node import RecorderNode
         nodes.append(RecorderNode(context=context))
     share_clock_subscription(nodes)
     return nodes

@@ -38,9 +38,9 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
-from maryland_sim import topics as rig_topics
+from maryland_sim.base import topics as rig_topics
 
-#: Types of the rig's topics (DESIGN.md; names from maryland_sim.topics).
+#: Types of the rig's topics (DESIGN.md; names from maryland_sim.base.topics).
 RIG_TOPIC_TYPES: dict[str, str] = {
     rig_topics.CLOCK: "rosgraph_msgs/msg/Clock",
     rig_topics.JOINT_STATES: "sensor_msgs/msg/JointState",
@@ -64,7 +64,7 @@ class BagError(Exception):
 
 
 # ------------------------------------------------------------------------------------ types
-REPO_MSG = Path(__file__).resolve().parent.parent / "maryland_msgs" / "msg"
+REPO_MSG = Path(__file__).resolve().parents[2] / "maryland_msgs" / "msg"
 
 
 def msg_dirs() -> list[Path]:

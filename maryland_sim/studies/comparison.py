@@ -16,8 +16,8 @@ from typing import Sequence
 import numpy as np
 
 from maryland_control.gains import ControllersConfig
-from maryland_sim.config import Rig, Run
-from maryland_sim.runner import Case, CaseResult, Runner
+from maryland_sim.base.config import Rig, Run
+from maryland_sim.loop.runner import Case, CaseResult, Runner
 
 CONTROLLER_ORDER = ("pid", "fopid", "fofp_fopid", "llfc")
 LABELS = {"pid": "PID", "fopid": "FOPID", "fofp_fopid": "FOFP-FOPID", "llfc": "LLFC"}

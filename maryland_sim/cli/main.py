@@ -11,53 +11,9 @@ import sys
 import time
 from pathlib import Path
 
-from maryland_sim.config import CONFIG_DIR, ConfigError
-
-EXIT_BAD_INPUT = 2
-
-
-def add_config_options(p: argparse.ArgumentParser) -> None:
-    """The options every offline tool shares: where the rig, run and gains come from."""
-    p.add_argument("--rig", type=Path, default=CONFIG_DIR / "rig.yaml",
-                   help="rig parameters (default: %(default)s)")
-    p.add_argument("--run", type=Path, default=CONFIG_DIR / "run.yaml",
-                   help="run description: period, duration, reference, disturbance "
-                        "(default: %(default)s)")
-    p.add_argument("--controllers", type=Path, default=CONFIG_DIR / "controllers.yaml",
-                   help="controller gains and options (default: %(default)s)")
-    p.add_argument("--gains", type=Path, action="append", default=[],
-                   help="gains file laid over --controllers, e.g. one written by `maryland tune` "
-                        "(repeatable)")
-    p.add_argument("--duration", type=float, help="override the run's duration [s]")
-
-
-def load_inputs(args):
-    """(rig, run, controllers config) from the shared options."""
-    import dataclasses
-
-    from maryland_control.gains import load_controllers
-    from maryland_sim.config import load_rig, load_run
-
-    rig = load_rig(args.rig)
-    run = load_run(args.run)
-    if getattr(args, "duration", None) is not None:
-        import math
-        if not (math.isfinite(args.duration) and args.duration > 0):
-            raise ConfigError(f"--duration: expected a positive, finite number of seconds, "
-                              f"got {args.duration}")
-        run = dataclasses.replace(run, duration=float(args.duration))
-    gains = load_controllers(args.controllers, overlays=args.gains)
-    return rig, run, gains
-
-
-def check_controller_names(option: str, names) -> None:
-    """Reject names that are not registered controllers, naming the allowed ones."""
-    from maryland_control.controllers import CONTROLLERS
-    for name in names:
-        if name not in CONTROLLERS:
-            raise ConfigError(f"{option}: {name!r} is not a controller; allowed: "
-                              + ", ".join(CONTROLLERS))
-
+from maryland_sim.base.config import ConfigError
+from maryland_sim.cli.inputs import (EXIT_BAD_INPUT, add_config_options, check_controller_names,
+                                     load_inputs)
 
 def print_run_summary(result, run) -> None:
     """Per-limb figures of one run, as a table."""
@@ -75,7 +31,7 @@ def print_run_summary(result, run) -> None:
 # ----------------------------------------------------------------------------------------------
 def cmd_simulate(args) -> int:
     """One offline closed-loop run; prints SSE per limb."""
-    from maryland_sim.runner import Runner, Switch
+    from maryland_sim.loop.runner import Runner, Switch
 
     rig, run, gains = load_inputs(args)
     names = args.controller if len(args.controller) == 3 else args.controller * 3
@@ -115,7 +71,7 @@ def cmd_simulate(args) -> int:
 
 def cmd_compare(args) -> int:
     """The paper's comparison: tables, JSON/CSV and plots."""
-    from maryland_sim.comparison import (disturbance_table, nominal_table, plot_comparison,
+    from maryland_sim.studies.comparison import (disturbance_table, nominal_table, plot_comparison,
                                          run_comparison, write_comparison)
 
     rig, run, gains = load_inputs(args)
@@ -137,7 +93,7 @@ def cmd_compare(args) -> int:
 
 def cmd_demo(args) -> int:
     """The main job: the paper's run through the rig, SSE table and plots."""
-    from maryland_sim import demo
+    from maryland_sim.cli import demo
     return demo.main_job(args)
 
 
@@ -173,15 +129,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID of the demo's graph (default: one of its own, 60..99)")
     p.set_defaults(func=cmd_demo)
 
-    from maryland_control import tuning
-    from maryland_sim import analysis, param_client
-    for module in (analysis, tuning, param_client):
+    from maryland_sim.bags import analysis
+    from maryland_sim.cli import param, tune
+    for module in (analysis, tune, param):
         module.register(sub)
     return parser
 
 
 def main(argv=None) -> int:
-    from maryland_sim.kinematics import WorkspaceError
+    from maryland_sim.model.kinematics import WorkspaceError
 
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -23,11 +23,11 @@ from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_a
                                           controller_retune, controller_update,
                                           gains_vector, kind_code)
 from maryland_control.gains import ControllersConfig
-from maryland_sim.config import Rig, Run, P_VMAX
-from maryland_sim.kinematics import fk_kernel, inverse_kinematics
-from maryland_sim.metrics import Figures, LimbSeries, limb_report
-from maryland_sim.plant import step_kernel
-from maryland_sim.references import check_workspace, joint_reference_run
+from maryland_sim.base.config import Rig, Run, P_VMAX
+from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
+from maryland_sim.loop.metrics import Figures, LimbSeries, limb_report
+from maryland_sim.model.plant import step_kernel
+from maryland_sim.model.references import check_workspace, joint_reference_run
 
 # Why a case stopped early (fail_code).
 FAIL_NONE, FAIL_NOT_FINITE, FAIL_ERROR_BOUND = 0, 1, 2

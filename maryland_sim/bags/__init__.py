@@ -1,0 +1,1 @@
+"""Bags layer: rosbag2 reading and writing, and the offline analysis of recordings (no rclpy)."""

@@ -1,0 +1,1 @@
+"""The `maryland` command line, on top of every other layer (`main` is the entry point)."""

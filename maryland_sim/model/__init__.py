@@ -1,0 +1,1 @@
+"""Model layer: kinematics, dynamics, PMDC motors and the plant, reference trajectories (no rclpy)."""

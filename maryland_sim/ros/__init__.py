@@ -1,0 +1,1 @@
+"""The rig's rclpy glue, shared by every node: QoS, parameters, spinning and signals."""

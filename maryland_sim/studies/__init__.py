@@ -1,0 +1,1 @@
+"""Studies layer: the paper's comparison and NSGA-II tuning, on the batched runner (no rclpy)."""
