@@ -21,8 +21,14 @@ os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(REPO / "config" / "fa
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 # Domain ids 1..100 are handed out in turn; the start depends on the process id so that two
-# suites running at once on one machine are unlikely to collide.
-_domains = itertools.count((os.getpid() % 10) * 10)
+# suites running at once on one machine are unlikely to collide. MARYLAND_TEST_DOMAINS=LOW-HIGH
+# confines a suite to its own range (two checkouts tested side by side on one machine).
+_range = os.environ.get("MARYLAND_TEST_DOMAINS", "")
+if _range:
+    _low, _high = (int(v) for v in _range.split("-"))
+    _domains = itertools.cycle(range(_low - 1, _high))
+else:
+    _domains = itertools.count((os.getpid() % 10) * 10)
 
 
 #: The default domain of .venv/maryland.env, where a user's own graph may be running.
