@@ -1,11 +1,12 @@
 # The two commands of the README. Each runs the set-up first (seconds when nothing changed).
 #   make demo   the main job: the paper's run through the whole rig, SSE table and plots
 #   make test   the test suite (what CI runs)
+#   make lint   ruff and a type check of the core (mypy)
 VENV ?= .venv
 ENV := . $(VENV)/maryland.env
 OUT ?= results/demo
 
-.PHONY: setup demo test bench
+.PHONY: setup demo test lint bench
 
 setup:
 	@bash scripts/setup.sh
@@ -15,6 +16,9 @@ demo: setup
 
 test: setup
 	@$(ENV) && python -m pytest test -q -p no:cacheprovider
+
+lint: setup
+	@$(ENV) && python -m ruff check --quiet . && python -m mypy --no-error-summary
 
 bench: setup
 	@$(ENV) && for b in bench/bench_*.py; do echo "== $$b"; python $$b || exit 1; done
