@@ -8,6 +8,7 @@ for a few seconds of sim time and scaled to 44 cases x 30 s.
     python bench/bench_compare.py
 """
 
+import sys
 import time
 
 import numpy as np
@@ -43,7 +44,10 @@ def baseline_seconds_per_case(rig, run, gains, name):
     return (time.perf_counter() - t0) / (n * run.period)
 
 
-def main():
+TARGET_WALL = 30.0  # s: the whole comparison must take at most this long
+
+
+def main() -> int:
     rig, run, gains = load_rig(), load_run(), load_controllers()
     names = ("pid", "fopid", "fofp_fopid", "llfc")
     # warm up the compiled kernels (compile time is not what this measures)
@@ -60,12 +64,17 @@ def main():
     baseline = per_sim_s * run.duration * cases
     print(f"paper comparison: {cases} runs x {run.duration:g} s at T = {run.period * 1e3:g} ms "
           f"(numba compile excluded)")
-    print(f"  batched runner         : {batched:8.2f} s wall  (target <= 30 s: "
-          f"{'met' if batched <= 30 else 'NOT met'})")
+    print(f"  batched runner         : {batched:8.2f} s wall  (target <= {TARGET_WALL:g} s: "
+          f"{'met' if batched <= TARGET_WALL else 'NOT met'})")
     print(f"  per-step Python loop   : {baseline:8.2f} s wall  (measured on {BASELINE_SPAN:g} s per "
           f"controller, scaled to {cases} x {run.duration:g} s)")
     print(f"  ratio                  : {baseline / batched:8.1f} x")
+    if batched > TARGET_WALL:
+        print(f"bench_compare: target missed: {batched:.1f} s > {TARGET_WALL:g} s",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

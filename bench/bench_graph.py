@@ -282,6 +282,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as d:
         tmp = Path(d)
         rates: dict[str, Result] = {}
+        missed: list[str] = []
         if args.only in (None, "lockstep"):
             runs = [("composed rig", lambda d: composed(args.duration, False, d)),
                     ("composed rig + recorder", lambda d: composed(args.duration, True, d)),
@@ -303,6 +304,8 @@ def main(argv=None) -> int:
             c = rates["composed rig"]
             print(f"  composed rig against the real-time target (1,000 steps/s): "
                   f"{c.rate / REAL_TIME:.2f} x ({'met' if c.rate >= REAL_TIME else 'NOT met'})")
+            if c.rate < REAL_TIME:
+                missed.append(f"lockstep composed rig {c.rate:.0f} steps/s < {REAL_TIME:.0f}")
         if args.only in (None, "free"):
             variants = [(v, FREE_VARIANTS[v]) for v in args.variants.split(",")]
             if "fifo" in args.variants and not fifo_permitted():
@@ -324,8 +327,13 @@ def main(argv=None) -> int:
                 print(f"  => {label}: median fresh {med:.2f} % (min {fresh[0]:.2f}, max "
                       f"{fresh[-1]:.2f}) against the 99 % target: "
                       f"{'met' if med >= 100 * FRESH_TARGET else 'NOT met'}")
+                if med < 100 * FRESH_TARGET:
+                    missed.append(f"free-running {label}: median fresh {med:.2f} % < "
+                                  f"{100 * FRESH_TARGET:g} %")
     print(f"load average {load()} at the end")
-    return 0
+    for m in missed:
+        print(f"bench_graph: target missed: {m}", file=sys.stderr)
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":

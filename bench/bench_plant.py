@@ -4,8 +4,10 @@
 
 Prints simulated seconds per wall second for
   (a) the plant alone under a constant voltage (the static holding voltage at home),
-  (b) the plant in closed loop with an inline numba PID (the paper's gains on errors in degrees,
-      references from `joint_reference_run`),
+  (b) the plant in closed loop with the shipped PID kernel (`controller_update`, the paper's
+      gains on errors in degrees, references from `joint_reference_run`),
+  (c) the same closed loop through the shipped batched runner (`Runner.simulate`, not
+      recorded), what the comparison and the tuner run,
 each beside a baseline measured in the same run: scipy.integrate.solve_ivp (RK45, rtol 1e-8)
 restarted every control period on a plain numpy derivative, over a shorter span and scaled; and
 the batched kernel with B = 50 and 200 cases at once (case-seconds per wall second), serial and on
@@ -33,6 +35,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from maryland_sim.base.config import (P_A, P_B, P_BM, P_BTHETA, P_G, P_GLINK, P_I1, P_KB,  # noqa: E402
                                  P_KT, P_L, P_L1, P_L2, P_MPLAT, P_N, P_R, P_VMAX, load_rig,
                                  load_run)
+from maryland_control.controllers import (controller_activate, controller_update,  # noqa: E402
+                                          kernel_inputs)
+from maryland_control.gains import ControllersConfig, PIDGains  # noqa: E402
+from maryland_sim.loop.runner import Case, Runner  # noqa: E402
 from maryland_sim.model.dynamics import static_torques  # noqa: E402
 from maryland_sim.model.plant import (STATE_SIZE, derivative_kernel,  # noqa: E402
                                 step_batch_parallel_kernel, step_batch_serial_kernel, step_kernel)
@@ -55,23 +61,24 @@ def run_constant(p, x, u, T, substeps, steps):
 
 
 @njit
-def run_pid(p, x, theta_ref, thetadot_ref, T, substeps, steps, kp, ki, kd, dist_amp, dist_freq,
-            dist_limb, current_out):
-    """Closed loop with a decentralised PID on errors in degrees (MODEL.md 6, 10).
+def run_pid(p, x, theta_ref, thetadot_ref, T, substeps, steps, kind, gains, state, dist_amp,
+            dist_freq, dist_limb, current_out):
+    """Closed loop with the shipped decentralised PID kernel (MODEL.md 6, 10).
 
-    Returns (periods completed, SSE (3,) [rad^2]); current_out (steps, 3) records the current."""
-    integ = np.zeros(3)
+    `kind`, `gains` come from `kernel_inputs("pid", ...)`; `state` is (3, state size), one row per
+    limb. Returns (periods completed, SSE (3,) [rad^2]); current_out (steps, 3) records the
+    current."""
     u = np.empty(3)
     sse = np.zeros(3)
     v_max = p[P_VMAX]
+    for j in range(3):
+        controller_activate(kind, gains, state[j], False, 0.0)
     for k in range(steps):
         for j in range(3):
             e = theta_ref[k, j] - x[j]
             sse[j] += e * e
-            e_deg = e * 180.0 / math.pi
-            ed_deg = (thetadot_ref[k, j] - x[3 + j]) * 180.0 / math.pi
-            integ[j] += e_deg * T
-            u[j] = min(v_max, max(-v_max, kp * e_deg + ki * integ[j] + kd * ed_deg))
+            u[j] = controller_update(kind, gains, state[j], e, thetadot_ref[k, j] - x[3 + j], T,
+                                     v_max)
         if not step_kernel(p, x, u, k * T, T, substeps, dist_amp, dist_freq, dist_limb, x):
             return k, sse
         for j in range(3):
@@ -146,7 +153,10 @@ def timed(fn, repeat=3):
     return best, out
 
 
-def main() -> None:
+TARGET_RATE = 200.0   # simulated seconds per wall second, single closed-loop run
+
+
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--baseline-span", type=float, default=1.0,
                     help="simulated seconds for the scipy baselines (scaled to per-second rates)")
@@ -177,16 +187,23 @@ def main() -> None:
     print(f"baseline derivative vs kernel: max relative difference "
           f"{np.max(np.abs(dk - dn) / np.maximum(np.abs(dk), 1e-12)):.1e}")
 
+    pid_gains = PIDGains(kp=KP, ki=KI, kd=KD)
+    kind, gvec, s0 = kernel_inputs("pid", pid_gains, None, T)
+
+    def pid_state():
+        return np.zeros((3, s0.size))
+
     # warm up
     run_constant(p, x0.copy(), u_hold, T, sub, 2)
     cur = np.zeros((steps, 3))
-    run_pid(p, x0.copy(), th_ref, thd_ref, T, sub, 2, KP, KI, KD, 0.0, 0.5, 1, cur)
+    run_pid(p, x0.copy(), th_ref, thd_ref, T, sub, 2, kind, gvec, pid_state(), 0.0, 0.5, 1, cur)
 
     # accuracy of 2 sub-steps
     cur16 = np.zeros((steps, 3))
-    n2, sse2 = run_pid(p, x0.copy(), th_ref, thd_ref, T, sub, steps, KP, KI, KD, 0.0, 0.5, 1, cur)
-    n16, sse16 = run_pid(p, x0.copy(), th_ref, thd_ref, T, 16, steps, KP, KI, KD, 0.0, 0.5, 1,
-                         cur16)
+    n2, sse2 = run_pid(p, x0.copy(), th_ref, thd_ref, T, sub, steps, kind, gvec, pid_state(),
+                       0.0, 0.5, 1, cur)
+    n16, sse16 = run_pid(p, x0.copy(), th_ref, thd_ref, T, 16, steps, kind, gvec, pid_state(),
+                         0.0, 0.5, 1, cur16)
     assert n2 == n16 == steps, "the closed-loop run failed"
     rel_sse = np.max(np.abs(sse2 - sse16) / sse16)
     rel_cur = np.max(np.abs(cur - cur16)) / np.max(np.abs(cur16))
@@ -201,12 +218,20 @@ def main() -> None:
     t_sa, _ = timed(lambda: scipy_run(p, x0, T, n_base, lambda k, x: u_hold), repeat=1)
     rate_a, base_a = duration / t_a, args.baseline_span / t_sa
 
-    # (b) plant + inline PID
-    t_b, _ = timed(lambda: run_pid(p, x0.copy(), th_ref, thd_ref, T, sub, steps, KP, KI, KD,
-                                   0.0, 0.5, 1, cur))
+    # (b) plant + the shipped PID kernel
+    t_b, _ = timed(lambda: run_pid(p, x0.copy(), th_ref, thd_ref, T, sub, steps, kind, gvec,
+                                   pid_state(), 0.0, 0.5, 1, cur))
+    # (c) the shipped batched runner, one PID case, figures only
+    runner = Runner(rig, run, ControllersConfig(pid=pid_gains))
+    case = Case(("pid", "pid", "pid"))
+    runner.simulate([case], record=False)                      # warm up
+    t_c, (res_c,) = timed(lambda: runner.simulate([case], record=False))
+    assert res_c.stable, res_c.failure
+    rate_c = duration / t_c
     integ = np.zeros(3)
 
     def py_pid(k, x):
+        # the baseline's controller: the same law in numpy (it is the integrator under test)
         e = (th_ref[k] - x[:3]) * DEG
         integ[:] += e * T
         return KP * e + KI * integ + KD * (thd_ref[k] - x[3:6]) * DEG
@@ -218,9 +243,12 @@ def main() -> None:
           f"each period, numpy derivative, {args.baseline_span:g} s span scaled):")
     print(f"  (a) plant, constant voltage : {rate_a:10.1f} x real time   baseline "
           f"{base_a:7.3f} x   ratio {rate_a / base_a:8.0f}   ({t_a * 1e3:.1f} ms per 30 s run)")
-    print(f"  (b) plant + inline PID      : {rate_b:10.1f} x real time   baseline "
+    print(f"  (b) plant + shipped PID     : {rate_b:10.1f} x real time   baseline "
           f"{base_b:7.3f} x   ratio {rate_b / base_b:8.0f}   ({t_b * 1e3:.1f} ms per 30 s run)")
-    print(f"  target >= 200 x real time: {'met' if min(rate_a, rate_b) >= 200 else 'NOT met'}")
+    print(f"  (c) Runner.simulate, PID    : {rate_c:10.1f} x real time   baseline "
+          f"{base_b:7.3f} x   ratio {rate_c / base_b:8.0f}   ({t_c * 1e3:.1f} ms per 30 s run)")
+    slowest = min(rate_a, rate_b, rate_c)
+    print(f"  target >= {TARGET_RATE:g} x real time: {'met' if slowest >= TARGET_RATE else 'NOT met'}")
 
     # batched: B independent closed-loop PID cases (e.g. a tuner's population), disturbance
     # amplitude swept over the paper's 0.1 .. 1.0 N m on limb 1
@@ -258,7 +286,12 @@ def main() -> None:
         print(f"  B = {B:3d}: serial {results['serial']:8.0f}   prange {results['prange']:8.0f}   "
               f"(x{results['prange'] / results['serial']:.2f} from threads; single njit run "
               f"{rate_b:.0f})")
+    if slowest < TARGET_RATE:
+        print(f"bench_plant: target missed: {slowest:.0f} x real time < {TARGET_RATE:g} x",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -26,7 +26,13 @@ def test_tables_name_unstable_runs_and_show_numbers_for_stable_ones(comparison):
     llfc = comparison.results[("llfc", 0.0)]
     assert llfc.stable and f"{llfc.totals[2].sse_rad2:.4e}" in nominal
     dist = disturbance_table(comparison)
-    assert dist.count("\n") >= 4 and "1.0" in dist
+    rows = {line.split()[0]: line.split()[1:] for line in dist.splitlines()
+            if line[:1].isdigit()}
+    assert set(rows) == {"0.0", "0.5", "1.0"}
+    for amplitude, cells in rows.items():
+        expected = [f"{comparison.sse(c, float(amplitude), 1):.4e}"
+                    for c in ("fopid", "fofp_fopid", "llfc")]
+        assert cells == ["unstable"] + expected, (amplitude, cells)
     assert comparison.sse("pid", 0.5, 1) is None
 
 
@@ -37,7 +43,7 @@ def test_a_limb1_disturbance_moves_limb1_most(comparison):
 
 
 def test_files_and_plots(comparison, tmp_path):
-    paths = write_comparison(comparison, tmp_path)
+    write_comparison(comparison, tmp_path)
     rows = json.loads((tmp_path / "comparison.json").read_text())["rows"]
     assert len(rows) == 4 * 3 * 3
     pid = [r for r in rows if r["controller"] == "pid"]
