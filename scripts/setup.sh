@@ -56,7 +56,8 @@ pyinc=$("$vpy" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
 npinc=$("$vpy" -c 'import numpy; print(numpy.get_include())')
 if ! stage_done cmake-paths "$pyinc:$npinc"; then
   say "repointing exported CMake files to $pyinc and $npinc"
-  grep -rlZ --include='*.cmake' '/opt/python/cp311-cp311' "$venv/share" 2>/dev/null |
+  # (nothing left to repoint is fine: a requirements change re-runs this stage on fixed files)
+  { grep -rlZ --include='*.cmake' '/opt/python/cp311-cp311' "$venv/share" 2>/dev/null || true; } |
     xargs -0 -r sed -i \
       -e "s#/opt/python/cp311-cp311/include/python3.11#$pyinc#g" \
       -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$npinc#g"
@@ -95,6 +96,20 @@ if ! stage_done package "$pkg_hash" || ! "$vpy" -c 'import maryland_sim' 2>/dev/
   "$vpy" -m pip install --quiet --no-deps --no-build-isolation -e "$repo"
   mark_done package "$pkg_hash"
 fi
+
+# 5b. the ament index entry of the editable install, so `ros2 run maryland_sim <exe>`,
+# `ros2 pkg executables maryland_sim` and `ros2 launch maryland_sim rig.launch.py` find it in
+# the venv as they would in a colcon workspace: the package marker, share/maryland_sim (links
+# to this tree's package.xml, config/ and launch/) and lib/maryland_sim (links to the console
+# scripts pip put in bin/)
+index=$venv/share/ament_index/resource_index/packages
+mkdir -p "$index" "$venv/share/maryland_sim" "$venv/lib/maryland_sim"
+: >"$index/maryland_sim"
+for item in package.xml config launch; do ln -sfn "$repo/$item" "$venv/share/maryland_sim/$item"; done
+for exe in $(sed -n 's/^ *"\([a-z_]*\) = maryland_[a-z_.]*:main",*$/\1/p' "$repo/setup.py"); do
+  [ -x "$venv/bin/$exe" ] || { echo "[setup] console script $exe is missing from $venv/bin" >&2; exit 1; }
+  ln -sfn "$venv/bin/$exe" "$venv/lib/maryland_sim/$exe"
+done
 
 # 6. the environment file every project command sources ---------------------------------
 env_file=$venv/maryland.env
