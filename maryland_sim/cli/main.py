@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from maryland_sim.base.config import ConfigError
+from maryland_sim.base.config import CONFIG_DIR, ConfigError
 from maryland_sim.cli.inputs import (EXIT_BAD_INPUT, add_config_options, check_controller_names,
                                      load_inputs)
 
@@ -91,6 +91,23 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_animate(args) -> int:
+    """A recorded run as a GIF (or MP4) of the manipulator moving."""
+    from maryland_sim.bags.analysis import AnalysisError
+    from maryland_sim.bags.animation import animate_bag
+    from maryland_sim.base.config import load_rig
+
+    rig = load_rig(args.rig)
+    out = args.out or Path(args.bag).with_suffix("").parent / "run.gif"
+    t0 = time.perf_counter()
+    try:
+        path = animate_bag(args.bag, out, rig, fps=args.fps, speed=args.speed)
+    except AnalysisError as exc:
+        raise ConfigError(str(exc)) from None
+    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s wall)")
+    return 0
+
+
 def cmd_demo(args) -> int:
     """The main job: the paper's run through the rig, SSE table and plots."""
     from maryland_sim.cli import demo
@@ -120,6 +137,18 @@ def build_parser() -> argparse.ArgumentParser:
                    default=["pid", "fopid", "fofp_fopid", "llfc"], help="controllers to compare")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("animate", help="a recorded run as a GIF (or MP4) of the manipulator")
+    p.add_argument("bag", metavar="BAG", help="rosbag2 bag folder, or a .mcap/.db3 file")
+    p.add_argument("--out", type=Path,
+                   help="output file, .gif or .mp4 (MP4 needs ffmpeg; default: run.gif beside "
+                        "the bag)")
+    p.add_argument("--rig", type=Path, default=CONFIG_DIR / "rig.yaml",
+                   help="the recorded rig's geometry (default: %(default)s)")
+    p.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10)")
+    p.add_argument("--speed", type=float, default=2.0,
+                   help="sim seconds per second of animation (default 2: twice real time)")
+    p.set_defaults(func=cmd_animate)
 
     p = sub.add_parser("demo", help="the main job: the paper's run through the rig")
     add_config_options(p)

@@ -349,6 +349,25 @@ def passive_angles(p, M, theta):
     return theta2, theta3
 
 
+def rig_points(p, M, theta) -> dict[str, np.ndarray]:
+    """The rig's joint positions [m] in the base frame, for pictures (markers, animations).
+
+    For platform centre M (3,) and actuated angles theta (3,) [rad]: ``U`` (3, 3) the actuated
+    joints on the base, ``V`` (3, 3) the elbows (input link ends), ``W`` (3, 3) the platform
+    joints, one row per limb, and ``M`` (3,). Consistent poses (M = FK(theta)) close every rod:
+    |W_i - V_i| = l2.
+    """
+    M = np.asarray(M, dtype=np.float64)
+    theta = np.asarray(theta, dtype=np.float64)
+    a, b, l1 = p[P_A], p[P_B], p[P_L1]
+    u = np.stack([np.array(COS_PHI), np.array(SIN_PHI), np.zeros(3)], axis=1)   # (3, 3) rows u_i
+    z = np.array([0.0, 0.0, 1.0])
+    U = a * u
+    V = (a + l1 * np.cos(theta))[:, None] * u + (l1 * np.sin(theta))[:, None] * z
+    W = M[None, :] + b * u
+    return {"U": U, "V": V, "W": W, "M": M.copy()}
+
+
 def joint_reference(p, M_ref, Mdot_ref, t=None):
     """Joint references for a platform path: theta_ref = IK(M_ref), thetadot_ref =
     -A_theta^-1 A_M Mdot_ref, each (n,3) [rad], [rad/s], from M_ref, Mdot_ref (n,3) [m], [m/s].

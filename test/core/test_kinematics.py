@@ -220,3 +220,15 @@ def test_joint_reference_names_failing_sample():
         joint_reference(P, M, np.zeros_like(M), t=t)
     assert exc.value.index == 3 and exc.value.time == 1.5
     assert "t = 1.5 s (sample 3)" in str(exc.value) and f"limb {exc.value.limb}" in str(exc.value)
+
+
+def test_rig_points_close_every_rod_and_sit_on_the_base():
+    from maryland_sim.model.kinematics import rig_points
+    M = np.array([0.01, -0.02, 0.31])
+    theta = inverse_kinematics(P, M)
+    pts = rig_points(P, M, theta)
+    g = RIG.geometry
+    assert np.allclose(np.linalg.norm(pts["W"] - pts["V"], axis=1), g.l2, atol=1e-12)
+    assert np.allclose(np.linalg.norm(pts["V"] - pts["U"], axis=1), g.l1, atol=1e-12)
+    assert np.allclose(pts["U"][:, 2], 0.0) and np.allclose(np.linalg.norm(pts["U"], axis=1), g.a)
+    assert np.allclose(np.linalg.norm(pts["W"] - M, axis=1), g.b)

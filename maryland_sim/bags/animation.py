@@ -1,0 +1,155 @@
+"""A recorded run as a moving picture of the manipulator (GIF, or MP4 where ffmpeg exists).
+
+`animate_bag` rebuilds the joint angles of every recorded step from a bag (`load_bag`: the
+positions and references the limb error topics carry), places the rig's joints with
+`kinematics.rig_points` (platform centre by forward kinematics) and draws, frame by frame, the
+base, the three limbs, the platform and the path of its centre against the reference path, beside
+the platform coordinates over time. Geometry comes from the rig configuration (the bag holds
+angles, not lengths).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from maryland_sim.bags.analysis import AnalysisError, load_bag
+from maryland_sim.base.config import Rig
+from maryland_sim.loop.runner import platform_positions
+from maryland_sim.model.kinematics import rig_points
+
+#: Defaults: the paper's 30 s run as a 15 s animation of 150 frames.
+DEFAULT_FPS = 10.0
+DEFAULT_SPEED = 2.0
+MAX_FRAMES = 2000
+FORMATS = ("gif", "mp4")
+
+
+@dataclass(frozen=True)
+class Motion:
+    """The recorded motion at the frames to draw: times [s], angles and platform positions."""
+
+    t: np.ndarray               # (f,) s
+    theta: np.ndarray           # (f, 3) rad
+    M: np.ndarray               # (f, 3) m, FK of theta
+    M_ref: np.ndarray           # (f, 3) m, FK of the reference angles
+    path: np.ndarray            # (n, 3) m, the platform centre at every recorded step
+    path_ref: np.ndarray        # (n, 3) m
+    t_all: np.ndarray           # (n,) s
+    controllers: tuple          # the controllers each limb ran, in order
+
+
+def frame_steps(n: int, period: float, fps: float, speed: float,
+                max_frames: int = MAX_FRAMES) -> np.ndarray:
+    """Indices of the recorded steps to draw: one frame every speed / fps seconds of sim time."""
+    if not (math.isfinite(fps) and fps > 0):
+        raise AnalysisError(f"--fps: expected a positive number of frames per second, got {fps}")
+    if not (math.isfinite(speed) and speed > 0):
+        raise AnalysisError(f"--speed: expected a positive factor of real time, got {speed}")
+    every = speed / (fps * period)               # recorded steps per frame
+    count = int(math.floor((n - 1) / every)) + 1 if n else 0
+    if count > max_frames:
+        raise AnalysisError(f"{count} frames at {fps:g} fps and speed {speed:g}: more than "
+                            f"{max_frames}; lower --fps or raise --speed")
+    return np.minimum(np.round(np.arange(count) * every).astype(np.int64), n - 1)
+
+
+def recorded_motion(bag: str | Path, rig: Rig, fps: float = DEFAULT_FPS,
+                    speed: float = DEFAULT_SPEED) -> Motion:
+    """The motion of a bag at the frames an animation at `fps` and `speed` x real time draws."""
+    series, info = load_bag(bag)
+    missing = [i for i in (1, 2, 3) if i not in series or len(series[i]) == 0]
+    if missing:
+        raise AnalysisError(f"{bag}: no recorded steps of limb {', '.join(map(str, missing))}: "
+                            "an animation needs the error topics of all three limbs")
+    n = min(len(series[i]) for i in (1, 2, 3))
+    theta = np.stack([series[i].position[:n] for i in (1, 2, 3)], axis=1)
+    theta_ref = np.stack([series[i].reference[:n] for i in (1, 2, 3)], axis=1)
+    p = rig.vector()
+    path, path_ref = platform_positions(p, theta), platform_positions(p, theta_ref)
+    k = frame_steps(n, info.period, fps, speed)
+    controllers = tuple("/".join(dict.fromkeys(str(c) for c in series[i].controller[:n]))
+                        for i in (1, 2, 3))
+    return Motion(series[1].t[k], theta[k], path[k], path_ref[k], path, path_ref,
+                  series[1].t[:n], controllers)
+
+
+def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT_FPS,
+                speed: float = DEFAULT_SPEED) -> Path:
+    """Write the animation of a recorded run to `out` (.gif, or .mp4 where ffmpeg exists)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import animation
+
+    out = Path(out)
+    fmt = out.suffix.lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise AnalysisError(f"{out}: expected a .gif or .mp4 file name")
+    if fmt == "mp4" and not animation.FFMpegWriter.isAvailable():
+        raise AnalysisError(f"{out}: writing MP4 needs ffmpeg on PATH (apt-get install ffmpeg); "
+                            "a .gif needs nothing more")
+    motion = recorded_motion(bag, rig, fps, speed)
+    if len(motion.t) == 0:
+        raise AnalysisError(f"{bag}: the bag holds no complete step to draw")
+    p = rig.vector()
+
+    fig = plt.figure(figsize=(9.6, 4.8), dpi=80)
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    axc = fig.add_subplot(1, 2, 2)
+    reach = rig.geometry.a + rig.geometry.l1
+    ax.set_xlim(-reach, reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_zlim(0.0, rig.home[2] + 0.1)
+    ax.view_init(elev=18.0, azim=-20.0)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.plot(*motion.path_ref.T, color="0.6", lw=1.0, ls="--", label="reference path")
+    trace, = ax.plot([], [], [], color="tab:purple", lw=1.5, label="platform centre")
+    base = rig_points(p, motion.M[0], motion.theta[0])["U"]
+    ax.plot(*np.vstack([base, base[:1]]).T, color="k", lw=2.0)
+    links = [ax.plot([], [], [], color="tab:blue", lw=3.0)[0] for _ in range(3)]
+    rods = [ax.plot([], [], [], color="tab:olive", lw=1.5)[0] for _ in range(3)]
+    platform, = ax.plot([], [], [], color="tab:green", lw=2.5)
+    ax.legend(loc="upper left", fontsize=7)
+    title = ax.set_title("")
+    for j, name in enumerate("xyz"):
+        axc.plot(motion.t_all, motion.path_ref[:, j] - rig.home[j], color=f"C{j}", ls="--",
+                 lw=0.8)
+        axc.plot(motion.t_all, motion.path[:, j] - rig.home[j], color=f"C{j}", lw=1.2,
+                 label=f"M{name} - M0{name}")
+    cursor = axc.axvline(motion.t[0], color="k", lw=0.8)
+    axc.set_xlabel("t [s]")
+    axc.set_ylabel("platform offset from home [m] (dashed: reference)")
+    axc.legend(loc="upper right", fontsize=7)
+    fig.suptitle("controllers per limb: " + ", ".join(motion.controllers), fontsize=9)
+    fig.tight_layout()
+    start = int(np.searchsorted(motion.t_all, motion.t[0]))
+
+    def draw(f: int):
+        pts = rig_points(p, motion.M[f], motion.theta[f])
+        for i in range(3):
+            links[i].set_data_3d(*np.vstack([pts["U"][i], pts["V"][i]]).T)
+            rods[i].set_data_3d(*np.vstack([pts["V"][i], pts["W"][i]]).T)
+        platform.set_data_3d(*np.vstack([pts["W"], pts["W"][:1]]).T)
+        upto = int(np.searchsorted(motion.t_all, motion.t[f], side="right"))
+        trace.set_data_3d(*motion.path[start:upto].T)
+        cursor.set_xdata([motion.t[f], motion.t[f]])
+        title.set_text(f"t = {motion.t[f]:6.2f} s")
+        return [*links, *rods, platform, trace, cursor, title]
+
+    writer = (animation.PillowWriter(fps=fps) if fmt == "gif"
+              else animation.FFMpegWriter(fps=fps))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    anim = animation.FuncAnimation(fig, draw, frames=len(motion.t), blit=False)
+    try:
+        anim.save(str(out), writer=writer)
+    except OSError as exc:
+        raise AnalysisError(f"{out}: cannot write: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    return out
