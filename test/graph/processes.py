@@ -36,10 +36,14 @@ class Graph:
         self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, exe: str, *ros_args: str) -> subprocess.Popen:
+        """Start a console script of the package with ROS arguments."""
+        return self.start_command(name, [executable(exe), "--ros-args", *ros_args])
+
+    def start_command(self, name: str, argv: list) -> subprocess.Popen:
+        """Start any command (e.g. `python -m ...`) as one of the graph's processes."""
         log = open(self.workdir / f"{name}.log", "w")
-        proc = subprocess.Popen([executable(exe), "--ros-args", *ros_args], env=self.env,
-                                cwd=self.workdir, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
+        proc = subprocess.Popen(argv, env=self.env, cwd=self.workdir, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)
         proc.log_path = self.workdir / f"{name}.log"
         self.procs[name] = proc
         return proc

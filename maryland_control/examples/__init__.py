@@ -1,0 +1,1 @@
+"""Examples of controllers from outside the rig: what a user's own node must do to drive a limb."""
