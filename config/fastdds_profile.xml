@@ -5,11 +5,28 @@
        announcement period;
      - reliable writers send a heartbeat every 20 ms instead of 3 s: readers acknowledge when a
        heartbeat asks, and the simulator's `sync_every` (which keeps a recorder in step) waits
-       for those acknowledgements. -->
+       for those acknowledgements;
+     - DDS listens on loopback only: the UDPv4 transport is restricted to 127.0.0.1, so every
+       socket a participant receives on is bound there. With ROS_AUTOMATIC_DISCOVERY_RANGE=
+       LOCALHOST, rmw_fastrtps adds shared memory and a UDPv4 transport of its own, whose
+       sockets only send (to the 127.0.0.1 peers): test/graph/test_loopback.py lists them. -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>maryland_udp_loopback</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList>
+          <address>127.0.0.1</address>
+        </interfaceWhiteList>
+      </transport_descriptor>
+    </transport_descriptors>
     <participant profile_name="maryland_participant" is_default_profile="true">
       <rtps>
+        <userTransports>
+          <transport_id>maryland_udp_loopback</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
           <discovery_config>
             <initialAnnouncements>
