@@ -9,6 +9,7 @@ PLATFORM_POSITION = "/platform/position"
 PLATFORM_REFERENCE = "/platform/reference"
 LIMB_ERROR = "/limb{limb}/error"
 LIMB_COMMAND = "/limb{limb}/command"
+RIG_MARKERS = "/rig/markers"
 LIMBS = (1, 2, 3)
 JOINT_NAMES = ("theta11", "theta12", "theta13")
 BASE_FRAME = "base"

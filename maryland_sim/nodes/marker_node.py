@@ -1,0 +1,156 @@
+"""marker_node: a picture of the rig for RViz and Foxglove, as visualization_msgs/MarkerArray.
+
+From /joint_states (and, when it is published, the platform reference) it draws, in the frame
+`base` (the rig's base frame: z up, origin at the base centre, metres): the base triangle, the
+three input links, the parallelogram rods, the joints, the platform and its centre, and the
+reference position of the centre. It publishes `rig/markers` once every `publish_period`
+seconds of sim time (default 1/30 s), stamped in sim time, so a live graph in RViz (fixed frame
+`base`) or a recorded mcap in Foxglove (display frame `base`) shows the manipulator moving.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration as DurationMsg
+from geometry_msgs.msg import Point, PointStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from maryland_sim.base import topics
+from maryland_sim.base.config import ConfigError, Rig, check_rig, flatten
+from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, rig_points
+from maryland_sim.ros.parameters import build_from_parameters, declare_table, read_table
+from maryland_sim.ros.qos import lean_subscription_events
+from maryland_sim.ros.spinning import StopSignal, spin_node
+
+#: The picture is a view: joint states are taken best-effort, so a slow viewer never holds the
+#: lockstep simulator (which waits for its reliable readers' acknowledgements); the pictures
+#: themselves go out reliably, so a recorder gets every one.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+MARKER_PARAMETERS = {
+    "publish_period": (1.0 / 30.0, {"description": "sim time between two pictures", "unit": "s",
+                                    "low": 1e-4, "high": 10.0}),
+}
+#: (r, g, b, a) of each part.
+COLOURS = {"base": (0.2, 0.2, 0.2, 1.0), "links": (0.12, 0.47, 0.71, 1.0),
+           "rods": (0.74, 0.74, 0.13, 1.0), "joints": (0.1, 0.1, 0.1, 1.0),
+           "platform": (0.17, 0.63, 0.17, 1.0), "centre": (0.58, 0.4, 0.74, 1.0),
+           "reference": (0.6, 0.6, 0.6, 0.6)}
+
+
+def _colour(part: str) -> ColorRGBA:
+    r, g, b, a = COLOURS[part]
+    return ColorRGBA(r=r, g=g, b=b, a=a)
+
+
+def _points(rows) -> list[Point]:
+    return [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in rows]
+
+
+def rig_markers(pts: dict, reference, stamp, frame: str = topics.BASE_FRAME) -> MarkerArray:
+    """The MarkerArray of one pose: `pts` from `kinematics.rig_points`, `reference` (3,) or None."""
+    U, V, W, M = pts["U"], pts["V"], pts["W"], pts["M"]
+    markers = []
+
+    def add(ns: str, kind: int, part: str, points=(), scale=(0.006, 0.006, 0.006), pose=None):
+        m = Marker(ns=ns, id=0, type=kind, action=Marker.ADD, lifetime=DurationMsg())
+        m.header.stamp, m.header.frame_id = stamp, frame
+        m.pose.orientation.w = 1.0
+        if pose is not None:
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in pose)
+        m.scale.x, m.scale.y, m.scale.z = scale
+        m.color = _colour(part)
+        m.points = _points(points)
+        markers.append(m)
+
+    add("base", Marker.LINE_STRIP, "base", [*U, U[0]], scale=(0.008, 0.0, 0.0))
+    add("links", Marker.LINE_LIST, "links", [q for i in range(3) for q in (U[i], V[i])],
+        scale=(0.012, 0.0, 0.0))
+    add("rods", Marker.LINE_LIST, "rods", [q for i in range(3) for q in (V[i], W[i])],
+        scale=(0.005, 0.0, 0.0))
+    add("joints", Marker.SPHERE_LIST, "joints", [*U, *V, *W], scale=(0.014, 0.014, 0.014))
+    add("platform", Marker.LINE_STRIP, "platform", [*W, W[0]], scale=(0.01, 0.0, 0.0))
+    add("centre", Marker.SPHERE, "centre", scale=(0.018, 0.018, 0.018), pose=M)
+    if reference is not None:
+        add("reference", Marker.SPHERE, "reference", scale=(0.022, 0.022, 0.022), pose=reference)
+    return MarkerArray(markers=markers)
+
+
+class MarkerNode(Node):
+    """Joint states in, a picture of the rig out (`rig/markers`), every publish_period of sim time."""
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("parameter_overrides", [])
+        kwargs["parameter_overrides"] = [Parameter("use_sim_time", value=True),
+                                         *kwargs["parameter_overrides"]]
+        super().__init__("markers", **kwargs)
+        self.rig_table = flatten(Rig(), "rig")
+        declare_table(self, self.rig_table, read_only=True)
+        declare_table(self, MARKER_PARAMETERS, read_only=True)
+        self.rig = build_from_parameters(Rig, read_table(self, self.rig_table), "rig")
+        check_rig(self.rig)
+        self.p = self.rig.vector()
+        self.period_ns = int(round(self.get_parameter("publish_period").value * 1e9))
+        self.next_ns = 0
+        self.reference = None
+        self.samples = 0              # joint states taken
+        self.pictures = 0             # marker arrays published
+        self.pub = self.create_publisher(MarkerArray, topics.RIG_MARKERS, MARKER_QOS)
+        self.joint_sub = self.create_subscription(
+            JointState, topics.JOINT_STATES, self._on_joint_state, STATE_QOS,
+            event_callbacks=lean_subscription_events())
+        self.reference_sub = self.create_subscription(
+            PointStamped, topics.PLATFORM_REFERENCE, self._on_reference, STATE_QOS,
+            event_callbacks=lean_subscription_events())
+
+    def _on_reference(self, msg: PointStamped) -> None:
+        self.reference = (msg.point.x, msg.point.y, msg.point.z)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        self.samples += 1
+        t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if t_ns < self.next_ns or len(msg.position) != 3:
+            return
+        self.next_ns = t_ns + self.period_ns
+        theta = np.asarray(msg.position, dtype=float)
+        try:
+            M = forward_kinematics(self.p, theta)
+        except WorkspaceError:
+            return                    # no picture of a rig that cannot be assembled
+        self.pub.publish(rig_markers(rig_points(self.p, M, theta), self.reference,
+                                     msg.header.stamp))
+        self.pictures += 1
+
+
+def main(args=None) -> int:
+    """`ros2 run maryland_sim marker_node` beside a running rig."""
+    try:
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            stop = StopSignal().install()
+            try:
+                node = MarkerNode()
+            except ConfigError as exc:
+                print(f"marker_node: bad configuration: {exc}", file=sys.stderr)
+                return 2
+            spin_node(node, stop)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""marker_node in process on real DDS: the picture of the rig it publishes for RViz and Foxglove."""
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+
+from spinning import wait_until  # noqa: E402
+from maryland_sim.base import topics  # noqa: E402
+from maryland_sim.base.config import Rig  # noqa: E402
+from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics  # noqa: E402
+from maryland_sim.nodes.marker_node import MARKER_QOS, MarkerNode  # noqa: E402
+from maryland_sim.ros.qos import LOCKSTEP_QOS  # noqa: E402
+
+P = Rig().vector()
+
+
+def joint_state(t_ns: int, theta) -> JointState:
+    js = JointState(name=list(topics.JOINT_NAMES))
+    js.header.stamp.sec, js.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    js.header.frame_id = topics.BASE_FRAME
+    js.position, js.velocity, js.effort = list(theta), [0.0] * 3, [0.0] * 3
+    return js
+
+
+def test_markers_draw_the_pose_once_per_publish_period(context):
+    node = MarkerNode(context=context)
+    peer = rclpy.create_node("peer", context=context)
+    pub = peer.create_publisher(JointState, topics.JOINT_STATES, LOCKSTEP_QOS)
+    got: list[MarkerArray] = []
+    peer.create_subscription(MarkerArray, topics.RIG_MARKERS, got.append, MARKER_QOS)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    ex.add_node(peer)
+    spin = lambda: ex.spin_once(timeout_sec=0.01)   # noqa: E731
+    wait_until(lambda: pub.get_subscription_count() >= 1 and node.pub.get_subscription_count() >= 1,
+               spin, 10.0, "the marker node's endpoints")
+    theta = inverse_kinematics(P, np.array([0.01, 0.0, 0.3]))
+    # 0, 10 and 20 ms fall in one 1/30 s period: one picture; 40 ms starts the next (the node
+    # takes joint states best-effort, newest only: each is sent once the last one was taken)
+    for n, t_ms in enumerate((0, 10, 20, 40), start=1):
+        pub.publish(joint_state(t_ms * 1_000_000, theta))
+        wait_until(lambda: node.samples >= n, spin, 10.0, f"joint state {n}")
+    wait_until(lambda: len(got) >= 2, spin, 10.0, "two pictures")
+    for _ in range(20):
+        spin()
+    assert len(got) == 2 and node.pictures == 2
+    first = {m.ns: m for m in got[0].markers}
+    assert set(first) == {"base", "links", "rods", "joints", "platform", "centre"}
+    assert all(m.header.frame_id == topics.BASE_FRAME for m in first.values())
+    assert got[1].markers[0].header.stamp.nanosec == 40_000_000
+    rods = np.array([[p.x, p.y, p.z] for p in first["rods"].points]).reshape(3, 2, 3)
+    assert np.allclose(np.linalg.norm(rods[:, 1] - rods[:, 0], axis=1), Rig().geometry.l2)
+    centre = first["centre"].pose.position
+    assert np.allclose([centre.x, centre.y, centre.z], forward_kinematics(P, theta))
+    assert first["links"].type == Marker.LINE_LIST and len(first["links"].points) == 6
