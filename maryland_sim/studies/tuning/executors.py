@@ -1,0 +1,116 @@
+"""Where evaluations run: one `concurrent.futures.Executor` whichever the place.
+
+- this process: `InlineExecutor`, which runs each task as it is submitted;
+- local worker processes: `ProcessPoolExecutor` (spawned, as numba's OpenMP threads do not
+  survive a fork), each worker keeping its own Runner;
+- a dask.distributed cluster: `distributed.Client(address).get_executor()`.
+
+`open_workers` picks one and says how many tasks to give it at once (`slots`, the chunks a
+population is split into) and how many numba threads each task should use, so that the cores
+are shared out and not oversubscribed. A study that runs whole searches as tasks can submit
+them to the same executor.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from maryland_sim.base.config import ConfigError
+
+
+class InlineExecutor(Executor):
+    """Runs each submitted call at once, in this thread; its exception lands in the Future."""
+
+    def submit(self, fn: Callable, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:   # noqa: BLE001 - handed over to the caller via the Future
+            future.set_exception(exc)
+        return future
+
+
+@dataclass
+class Workers:
+    """An executor with what a caller needs to feed it: the number of tasks it runs at once
+    (`slots`) and the numba threads each task should use (`threads`, 0: numba's default)."""
+
+    executor: Executor
+    slots: int
+    threads: int
+    description: str
+    _close: Callable[[], None] | None = field(default=None, repr=False)   # None: shutdown()
+
+    @property
+    def inline(self) -> bool:
+        """True when tasks run in this process (nothing is pickled)."""
+        return isinstance(self.executor, InlineExecutor)
+
+    def close(self) -> None:
+        """Shut the executor down: drop queued tasks, wait for running ones (and close the
+        dask client, if this opened it)."""
+        if self._close is None:
+            self.executor.shutdown(wait=True)
+        else:
+            self._close()
+
+    def __enter__(self) -> "Workers":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def open_workers(workers: int = 1, dask: Any = None) -> Workers:
+    """The executor for `workers` and `dask`: dask (a scheduler address or a
+    `distributed.Client`; `workers` > 1 then sets the number of chunks, default one per dask
+    thread), else `workers` local processes (> 1), else this process."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers: expected a positive number of processes, got {workers!r}")
+    if dask is not None:
+        return _dask_workers(dask, workers if workers > 1 else None)
+    if workers > 1:
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        pool = ProcessPoolExecutor(max_workers=workers,
+                                   mp_context=multiprocessing.get_context("spawn"))
+        return Workers(pool, workers, threads,
+                       f"{workers} local worker processes x {threads} thread(s), "
+                       f"one batch per worker",
+                       lambda: pool.shutdown(wait=True, cancel_futures=True))
+    return Workers(InlineExecutor(), 1, 0,
+                   "in this process (one batch, cases in parallel over the cores)")
+
+
+def _dask_workers(dask: Any, chunks: int | None) -> Workers:
+    from distributed import Client
+
+    own = not isinstance(dask, Client)
+    if own:
+        try:
+            client = Client(dask, timeout="10s")
+        except (OSError, ValueError) as exc:   # unreachable, or not an address
+            raise ConfigError(f"--dask {dask}: cannot connect to the dask scheduler: {exc}"
+                              ) from None
+    else:
+        client = dask
+    nthreads = sum(client.nthreads().values())
+    if nthreads < 1:
+        if own:
+            client.close()
+        raise ConfigError(f"--dask {client.scheduler.address}: the dask cluster has no workers")
+    slots = int(chunks) if chunks else nthreads
+    # pure=False: a task is a computation to run, not a value to deduplicate by its arguments
+    executor = client.get_executor(pure=False)
+
+    def close() -> None:
+        executor.shutdown(wait=True)
+        if own:
+            client.close()
+
+    return Workers(executor, slots, 1,
+                   f"dask cluster {client.scheduler.address} "
+                   f"({len(client.nthreads())} workers), {slots} batches per generation", close)
