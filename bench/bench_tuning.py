@@ -1,13 +1,16 @@
-"""Benchmark of the NSGA-II tuning (issue 6).
+"""Benchmark of the NSGA-II tuning (issue 6), on the shipped code: the tuning package's
+`GainsProblem` and `evaluate` over the shipped runner and controller kernels.
 
 1. Evaluations per second on the full run (30 s by default): the batched problem (the whole
    population in one `Runner.simulate`, cases in parallel over the cores) against pymoo's
    `ElementwiseProblem` calling the single-run simulator (`Runner.simulate([case])`) once per
    candidate, both in this run. The elementwise baseline uses a smaller population (it is slow);
    the figure compared is evaluations per second, which does not depend on the population.
+   The ratio is printed; it has no target.
 2. The speed target: the LLFC tuned with population 50 for 50 generations on the full run in
-   under 2 minutes. By default it is extrapolated from 2 generations (said so in the output);
-   `--full` runs all 50.
+   under 2 minutes. By default (quick mode) it is extrapolated from 2 generations, said so in
+   the output, and the extrapolation is checked against the same 120 s; `--full` runs all 50
+   and checks the measured wall time. A miss exits 1.
 
 Usage: python bench/bench_tuning.py [--full] [--workers N] [--duration S] [--population P]
 """
@@ -42,8 +45,8 @@ def main(argv=None) -> int:
     from pymoo.core.problem import ElementwiseProblem
 
     from maryland_control.gains import load_controllers
-    from maryland_sim.studies.tuning import (Backend, EvalSpec, candidate_config, decision_space,
-                                         load_tuning, make_problem, tune)
+    from maryland_sim.studies.tuning import (EvalSpec, GainsProblem, candidate_config,
+                                             decision_space, evaluate, load_tuning, tune)
     from maryland_sim.base.config import load_rig, load_run
     from maryland_sim.loop.runner import Case, Runner
 
@@ -65,8 +68,7 @@ def main(argv=None) -> int:
 
     # warm-up: compile / load the numba cache, build the Runner, outside the clock
     t = time.perf_counter()
-    backend = Backend(spec)
-    backend.evaluate(X[:2])
+    evaluate(spec, X[:2])
     print(f"warm-up (Runner build + JIT/cache load): {time.perf_counter() - t:.2f} s")
 
     # --- batched problem -----------------------------------------------------------------
@@ -75,7 +77,7 @@ def main(argv=None) -> int:
     def stable_of(F):
         return np.all(F <= spec.penalty_bounds(), axis=1)
 
-    problem = make_problem(backend, xl, xu)
+    problem = GainsProblem(spec, xl, xu)
     t = time.perf_counter()
     Fb = problem.evaluate(X)
     dt_b = time.perf_counter() - t
@@ -128,27 +130,35 @@ def main(argv=None) -> int:
         t, c = time.perf_counter(), _cpu()
         r = tune(rig, run, base, "llfc", s, workers=args.workers, printer=None)
         wall, cpu = time.perf_counter() - t, _cpu() - c
+        met = wall < TARGET_S
         print(f"target: LLFC, population {P} x {G} generations ({r.evaluations} evaluations, "
               f"{r.unstable} unstable) on the {run.duration:g} s run: {wall:.1f} s wall "
               f"(measured, {r.backend}); target < {TARGET_S:.0f} s: "
-              f"{'MET' if wall < TARGET_S else 'MISSED'}")
+              f"{'MET' if met else 'MISSED'}")
         _cpu_note(cpu, wall)
         print(f"chosen point: {r.chosen_gains} -> {r.chosen_objectives}")
     else:
+        # Unstable candidates stop early, and the first generations hold more of them than the
+        # later ones, so extrapolating by evaluations underestimates. The checked figure
+        # extrapolates by the closed-loop steps simulated, taking every remaining evaluation to
+        # run the full length: an upper estimate.
         g0 = 2
         s = settings.replace(population=P, generations=g0, evaluations=0, wall_time=0.0)
         t, c = time.perf_counter(), _cpu()
         r = tune(rig, run, base, "llfc", s, workers=args.workers, printer=None)
         wall, cpu = time.perf_counter() - t, _cpu() - c
-        est = wall * total_evals / r.evaluations
+        by_evals = wall * total_evals / r.evaluations
+        per_run = wall / r.simulated_runs
+        upper = wall + per_run * (total_evals - r.evaluations)
+        met = upper < TARGET_S
         print(f"target: LLFC, population {P} x {G} generations on the {run.duration:g} s run: "
-              f"EXTRAPOLATED from {g0} generations ({r.evaluations} evaluations in {wall:.1f} s, "
-              f"{r.backend}) -> ~{est:.0f} s for {total_evals} evaluations; target < "
-              f"{TARGET_S:.0f} s: {'MET' if est < TARGET_S else 'MISSED'} (run with --full to "
-              f"measure; later generations hold fewer unstable, early-stopping candidates, so "
-              f"this underestimates)")
+              f"EXTRAPOLATED from {g0} generations ({r.evaluations} evaluations, "
+              f"{r.simulated_runs:.1f} full runs' worth of steps, in {wall:.1f} s, {r.backend}): "
+              f"~{by_evals:.0f} s by evaluations, <= ~{upper:.0f} s taking every later "
+              f"evaluation as a full run; target < {TARGET_S:.0f} s on the upper estimate: "
+              f"{'MET' if met else 'MISSED'} (run with --full to measure)")
         _cpu_note(cpu, wall, total_evals / r.evaluations)
-    return 0
+    return 0 if met else 1
 
 
 def _cpu() -> float:

@@ -1,4 +1,4 @@
-"""NSGA-II tuning (issue 6): seeded, small budgets, short runs."""
+"""NSGA-II tuning (issues 6 and 9): seeded, small budgets, short runs."""
 
 import csv
 import dataclasses
@@ -10,10 +10,10 @@ import pytest
 import yaml
 
 from maryland_control.gains import ControllersConfig, LLFCGains, load_controllers
-from maryland_sim.studies.tuning import (CONTROLLERS, EvalSpec, Objective, TuningError, build_tuning,
-                                     choose_point, decision_space, evaluate_chunk,
-                                     fair_comparison, load_tuning, pareto_mask, tune,
-                                     write_outputs)
+from maryland_sim.studies.tuning import (CONTROLLERS, EvalSpec, Objective, TuningError,
+                                         build_tuning, choose_point, decision_space, evaluate,
+                                         evaluate_chunk, fair_comparison, load_tuning,
+                                         open_workers, pareto_mask, tune, write_outputs)
 from maryland_sim.base.config import ConfigError, load_rig, load_run
 
 SEED = 7
@@ -110,14 +110,56 @@ def test_same_front_with_two_worker_processes(tuned, inputs, settings):
 
 
 def test_same_front_on_a_dask_cluster(tuned, inputs, settings):
-    distributed = pytest.importorskip("distributed")
+    distributed = pytest.importorskip("distributed", reason="dask.distributed is not installed")
     r, _ = tuned
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   host="127.0.0.1", dashboard_address=None) as cluster:
         d = tune(*inputs, "llfc", settings, dask=cluster.scheduler_address, printer=None)
-    assert "dask cluster" in d.backend
+    assert "dask cluster" in d.backend and "2 batches per generation" in d.backend
     assert np.array_equal(d.X, r.X) and np.array_equal(d.F, r.F)
     assert np.array_equal(d.archive_F, r.archive_F)
+
+
+def test_a_bug_stops_the_search_at_once(inputs, settings):
+    """A TypeError inside the runner is a bug, not an unstable candidate: it propagates from the
+    first generation, in this process and from a worker process alike."""
+    rig, run, _ = inputs
+    broken = dataclasses.replace(ControllersConfig(), options="not a ControllerOptions")
+    spec = EvalSpec(rig, run, broken, "llfc", ("k1", "k2", "ku"), settings.objectives)
+    with pytest.raises(TypeError, match="options must be a ControllerOptions"):
+        evaluate_chunk(spec, np.array([[0.654, 0.075, 2.546]]))
+    for workers in (1, 2):
+        with pytest.raises(TypeError, match="options must be a ControllerOptions"):
+            tune(rig, run, broken, "llfc", settings.replace(generations=50), workers=workers,
+                 printer=None)
+
+
+def test_gains_outside_their_validity_range_raise(inputs, settings):
+    rig, run, base = inputs
+    spec = EvalSpec(rig, run, base, "llfc", ("k1", "k2", "ku"), settings.objectives)
+    with pytest.raises(ConfigError, match=r"llfc\.ku: -1\.0 is outside the allowed range"):
+        evaluate_chunk(spec, np.array([[0.5, 0.5, 2.0], [0.5, 0.5, -1.0]]))
+    with pytest.raises(ConfigError, match=r"llfc\.k2: expected a float in \[0\.0, 10000\.0\]"):
+        evaluate_chunk(spec, np.array([[0.5, np.nan, 2.0]]))
+
+
+def test_chunked_evaluation_equals_one_batch(inputs, settings):
+    rig, run, base = inputs
+    spec = EvalSpec(rig, run, base, "llfc", ("k1", "k2", "ku"), settings.objectives)
+    X = np.random.default_rng(1).random((5, 3)) * [1.0, 1.0, 5.0]
+    one = evaluate(spec, X)
+    with open_workers(1) as w:
+        three = evaluate(spec, X, w.executor, chunks=3)
+    assert np.array_equal(one.F, three.F) and np.array_equal(one.stable, three.stable)
+    assert one.failures == three.failures
+
+
+def test_bad_workers_or_dask_address_is_a_clear_error():
+    with pytest.raises(ConfigError, match="--workers: expected a positive number"):
+        open_workers(0)
+    pytest.importorskip("distributed", reason="dask.distributed is not installed")
+    with pytest.raises(ConfigError, match="--dask nowhere: cannot connect to the dask scheduler"):
+        open_workers(dask="nowhere")
 
 
 def test_unstable_candidates_are_penalised_and_counted(inputs, settings):
@@ -165,6 +207,17 @@ def test_choose_point_nearest_normalised_ideal():
     assert choose_point(np.array([[1.0, 5.0]])) == 0
     assert pareto_mask(np.array([[1.0, 1.0], [2.0, 2.0], [0.5, 3.0]])).tolist() == [True, False,
                                                                                       True]
+
+
+def test_pareto_mask_is_the_non_dominated_set():
+    """Row i is kept iff no row is <= it everywhere and < it somewhere; ties and repeats stay."""
+    rng = np.random.default_rng(4)
+    F = rng.integers(0, 6, size=(60, 3)).astype(float)   # coarse values: many ties and repeats
+    F[7] = F[3]
+    expected = [not np.any(np.all(F <= f, axis=1) & np.any(F < f, axis=1)) for f in F]
+    assert pareto_mask(F).tolist() == expected
+    assert pareto_mask(np.array([[1.0, 2.0], [1.0, 2.0]])).tolist() == [True, True]
+    assert pareto_mask(np.empty((0, 2))).tolist() == []
 
 
 def test_objective_parsing_and_bounds():

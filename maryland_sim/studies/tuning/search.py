@@ -50,6 +50,7 @@ class GainsProblem(Problem):
         self.archive_F: list = []
         self.archive_stable: list = []
         self.n_unstable = 0
+        self.simulated_runs = 0.0   # full runs' worth of closed-loop steps (unstable ones stop early)
         self.last_unstable = 0
         self.last_failures: list = []
 
@@ -61,6 +62,7 @@ class GainsProblem(Problem):
         self.archive_stable.append(ev.stable.copy())
         self.last_unstable = int(np.count_nonzero(~ev.stable))
         self.n_unstable += self.last_unstable
+        self.simulated_runs += float(np.sum(ev.completed))
         self.last_failures = [f for f in ev.failures if f]
         out["F"] = ev.F
 
@@ -188,6 +190,7 @@ class TuningResult:
     archive_F: np.ndarray
     archive_stable: np.ndarray
     progress: list = field(default_factory=list)
+    simulated_runs: float = 0.0   # full runs' worth of closed-loop steps simulated
 
     @property
     def chosen_objectives(self) -> dict:
@@ -257,4 +260,4 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
                         front.chosen, candidate_gains(base, controller, names, x_chosen),
                         candidate_config(base, controller, names, x_chosen), settings, rig, run,
                         n_eval, len(progress.records), int(problem.n_unstable), wall,
-                        pool.description, aX, aF, aS, progress.records)
+                        pool.description, aX, aF, aS, progress.records, problem.simulated_runs)
