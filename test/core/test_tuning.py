@@ -157,6 +157,10 @@ def test_chunked_evaluation_equals_one_batch(inputs, settings):
 def test_bad_workers_or_dask_address_is_a_clear_error():
     with pytest.raises(ConfigError, match="--workers: expected a positive number"):
         open_workers(0)
+    with pytest.raises(ConfigError, match="threads: expected a non-negative number"):
+        open_workers(1, threads=-1)
+    with open_workers(1, threads=1) as w:
+        assert w.threads == 1 and w.slots == 1 and "1 thread(s)" in w.description
     pytest.importorskip("distributed", reason="dask.distributed is not installed")
     with pytest.raises(ConfigError, match="--dask nowhere: cannot connect to the dask scheduler"):
         open_workers(dask="nowhere")

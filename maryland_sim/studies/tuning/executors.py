@@ -23,13 +23,14 @@ from maryland_sim.base.config import ConfigError
 
 
 class InlineExecutor(Executor):
-    """Runs each submitted call at once, in this thread; its exception lands in the Future."""
+    """Runs each submitted call at once, in this thread; its exception lands in the Future (a
+    KeyboardInterrupt goes straight up)."""
 
     def submit(self, fn: Callable, /, *args, **kwargs) -> Future:
         future: Future = Future()
         try:
             future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:   # noqa: BLE001 - handed over to the caller via the Future
+        except Exception as exc:   # noqa: BLE001 - raised again by future.result()
             future.set_exception(exc)
         return future
 
@@ -44,11 +45,6 @@ class Workers:
     threads: int
     description: str
     _close: Callable[[], None] | None = field(default=None, repr=False)   # None: shutdown()
-
-    @property
-    def inline(self) -> bool:
-        """True when tasks run in this process (nothing is pickled)."""
-        return isinstance(self.executor, InlineExecutor)
 
     def close(self) -> None:
         """Shut the executor down: drop queued tasks, wait for running ones (and close the
@@ -65,27 +61,36 @@ class Workers:
         self.close()
 
 
-def open_workers(workers: int = 1, dask: Any = None) -> Workers:
+def open_workers(workers: int = 1, dask: Any = None, threads: int = 0) -> Workers:
     """The executor for `workers` and `dask`: dask (a scheduler address or a
     `distributed.Client`; `workers` > 1 then sets the number of chunks, default one per dask
-    thread), else `workers` local processes (> 1), else this process."""
+    thread), else `workers` local processes (> 1), else this process.
+
+    `threads` sets the numba threads per task; 0 takes the place's default: numba's own in this
+    process, the cores shared out over local processes, 1 per dask thread. (A search that runs
+    as a task inside a worker passes the worker's share here.)
+    """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"--workers: expected a positive number of processes, got {workers!r}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        raise ConfigError(f"threads: expected a non-negative number of numba threads, "
+                          f"got {threads!r}")
     if dask is not None:
-        return _dask_workers(dask, workers if workers > 1 else None)
+        return _dask_workers(dask, workers if workers > 1 else None, threads or 1)
     if workers > 1:
-        threads = max(1, (os.cpu_count() or 1) // workers)
+        threads = threads or max(1, (os.cpu_count() or 1) // workers)
         pool = ProcessPoolExecutor(max_workers=workers,
                                    mp_context=multiprocessing.get_context("spawn"))
         return Workers(pool, workers, threads,
                        f"{workers} local worker processes x {threads} thread(s), "
                        f"one batch per worker",
                        lambda: pool.shutdown(wait=True, cancel_futures=True))
-    return Workers(InlineExecutor(), 1, 0,
-                   "in this process (one batch, cases in parallel over the cores)")
+    where = f"{threads} thread(s)" if threads else "the cores"
+    return Workers(InlineExecutor(), 1, threads,
+                   f"in this process (one batch, cases in parallel over {where})")
 
 
-def _dask_workers(dask: Any, chunks: int | None) -> Workers:
+def _dask_workers(dask: Any, chunks: int | None, threads: int) -> Workers:
     from distributed import Client
 
     own = not isinstance(dask, Client)
@@ -111,6 +116,6 @@ def _dask_workers(dask: Any, chunks: int | None) -> Workers:
         if own:
             client.close()
 
-    return Workers(executor, slots, 1,
+    return Workers(executor, slots, threads,
                    f"dask cluster {client.scheduler.address} "
                    f"({len(client.nthreads())} workers), {slots} batches per generation", close)

@@ -18,6 +18,7 @@ from typing import Any, Callable
 import numpy as np
 from pymoo.core.callback import Callback
 from pymoo.core.problem import Problem
+from pymoo.optimize import minimize
 
 from maryland_control.gains import ControllersConfig
 from maryland_sim.base.config import ConfigError, Rig, Run
@@ -213,8 +214,6 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
     dask it sets the number of chunks). `printer` gets one progress line per generation, each
     starting with `prefix` (None: silent).
     """
-    from pymoo.optimize import minimize
-
     base = ControllersConfig() if base is None else base
     settings = load_tuning() if settings is None else settings
     names, xl, xu = decision_space(settings, controller)
