@@ -261,6 +261,7 @@ def test_every_controller_has_default_bounds():
     ({"objectives": ["sse_rad2:1", "sse_rad2:1"]}, r"tuning\.objectives: objective .* twice"),
     ({"populaton": 10}, r"tuning\.populaton: unknown key"),
     ({"population": 1}, r"tuning\.population"),
+    ([1, 2], r"tuning: expected a mapping of tuning settings, got \[1, 2\]"),
 ])
 def test_bad_tuning_input_names_the_key(doc, message):
     with pytest.raises(ConfigError, match=message):
