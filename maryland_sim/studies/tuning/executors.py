@@ -1,0 +1,121 @@
+"""Where evaluations run: one `concurrent.futures.Executor` whichever the place.
+
+- this process: `InlineExecutor`, which runs each task as it is submitted;
+- local worker processes: `ProcessPoolExecutor` (spawned, as numba's OpenMP threads do not
+  survive a fork), each worker keeping its own Runner;
+- a dask.distributed cluster: `distributed.Client(address).get_executor()`.
+
+`open_workers` picks one and says how many tasks to give it at once (`slots`, the chunks a
+population is split into) and how many numba threads each task should use, so that the cores
+are shared out and not oversubscribed. A study that runs whole searches as tasks can submit
+them to the same executor.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from maryland_sim.base.config import ConfigError
+
+
+class InlineExecutor(Executor):
+    """Runs each submitted call at once, in this thread; its exception lands in the Future (a
+    KeyboardInterrupt goes straight up)."""
+
+    def submit(self, fn: Callable, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as exc:   # noqa: BLE001 - raised again by future.result()
+            future.set_exception(exc)
+        return future
+
+
+@dataclass
+class Workers:
+    """An executor with what a caller needs to feed it: the number of tasks it runs at once
+    (`slots`) and the numba threads each task should use (`threads`, 0: numba's default)."""
+
+    executor: Executor
+    slots: int
+    threads: int
+    description: str
+    _close: Callable[[], None] | None = field(default=None, repr=False)   # None: shutdown()
+
+    def close(self) -> None:
+        """Shut the executor down: drop queued tasks, wait for running ones (and close the
+        dask client, if this opened it)."""
+        if self._close is None:
+            self.executor.shutdown(wait=True)
+        else:
+            self._close()
+
+    def __enter__(self) -> "Workers":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def open_workers(workers: int = 1, dask: Any = None, threads: int = 0) -> Workers:
+    """The executor for `workers` and `dask`: dask (a scheduler address or a
+    `distributed.Client`; `workers` > 1 then sets the number of chunks, default one per dask
+    thread), else `workers` local processes (> 1), else this process.
+
+    `threads` sets the numba threads per task; 0 takes the place's default: numba's own in this
+    process, the cores shared out over local processes, 1 per dask thread. (A search that runs
+    as a task inside a worker passes the worker's share here.)
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers: expected a positive number of processes, got {workers!r}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        raise ConfigError(f"threads: expected a non-negative number of numba threads, "
+                          f"got {threads!r}")
+    if dask is not None:
+        return _dask_workers(dask, workers if workers > 1 else None, threads or 1)
+    if workers > 1:
+        threads = threads or max(1, (os.cpu_count() or 1) // workers)
+        pool = ProcessPoolExecutor(max_workers=workers,
+                                   mp_context=multiprocessing.get_context("spawn"))
+        return Workers(pool, workers, threads,
+                       f"{workers} local worker processes x {threads} thread(s), "
+                       f"one batch per worker",
+                       lambda: pool.shutdown(wait=True, cancel_futures=True))
+    where = f"{threads} thread(s)" if threads else "the cores"
+    return Workers(InlineExecutor(), 1, threads,
+                   f"in this process (one batch, cases in parallel over {where})")
+
+
+def _dask_workers(dask: Any, chunks: int | None, threads: int) -> Workers:
+    from distributed import Client
+
+    own = not isinstance(dask, Client)
+    if own:
+        try:
+            client = Client(dask, timeout="10s")
+        except (OSError, ValueError) as exc:   # unreachable, or not an address
+            raise ConfigError(f"--dask {dask}: cannot connect to the dask scheduler: {exc}"
+                              ) from None
+    else:
+        client = dask
+    nthreads = sum(client.nthreads().values())
+    if nthreads < 1:
+        if own:
+            client.close()
+        raise ConfigError(f"--dask {client.scheduler.address}: the dask cluster has no workers")
+    slots = int(chunks) if chunks else nthreads
+    # pure=False: a task is a computation to run, not a value to deduplicate by its arguments
+    executor = client.get_executor(pure=False)
+
+    def close() -> None:
+        executor.shutdown(wait=True)
+        if own:
+            client.close()
+
+    return Workers(executor, slots, threads,
+                   f"dask cluster {client.scheduler.address} "
+                   f"({len(client.nthreads())} workers), {slots} batches per generation", close)
