@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from maryland_sim.base.config import Reference, Rig, Run
+from maryland_sim.base.memory import check_fits
 from maryland_sim.model.kinematics import (WorkspaceError, constraint_jacobians, joint_reference_sample,
                          singularity_kernel, workspace_error_at)
 
@@ -177,10 +178,24 @@ def sample_times(run: Run) -> np.ndarray:
     return np.arange(run.steps + 1, dtype=np.float64) * run.period
 
 
+#: Floats per sample of the reference table: t, and M, its two rates, theta and its rate (3 each).
+TABLE_FLOATS_PER_SAMPLE = 16
+
+
+def check_table_size(run: Run, available: int | None = None) -> None:
+    """Refuse a run whose reference table would not fit in memory (ConfigError naming why)."""
+    n = run.steps + 1
+    check_fits(n * TABLE_FLOATS_PER_SAMPLE * 8, "the reference table",
+               f"run.duration {run.duration:g} s at run.period {run.period:g} s: {n:.4g} samples",
+               available)
+
+
 def joint_reference_run(rig: Rig, run: Run) -> dict:
     """The whole run's references at t_k = k * period, k = 0 .. run.steps:
     dict(t (n,), M_ref, Mdot_ref, Mddot_ref, theta_ref, thetadot_ref (n,3)).
-    Raises WorkspaceError naming the first time and limb outside the workspace."""
+    Raises WorkspaceError naming the first time and limb outside the workspace, and ConfigError
+    when the table would not fit in memory (`check_table_size`)."""
+    check_table_size(run)
     return _path(rig.vector(), ReferenceTrajectory(rig, run.reference), sample_times(run))
 
 

@@ -168,3 +168,19 @@ def test_check_workspace_rejects_crossing_a_direct_singularity():
     with pytest.raises(WorkspaceError, match="direct singularity") as exc:
         check_workspace(RIG, run)
     assert exc.value.limb in (1, 2, 3) and "t = 0 s" in str(exc.value)
+
+
+def test_a_reference_table_beyond_the_machine_is_refused_naming_the_run():
+    import dataclasses
+
+    from maryland_sim.base.config import ConfigError
+    from maryland_sim.model.references import check_table_size
+
+    long = dataclasses.replace(Run(), duration=1e5)     # 1e8 steps at 1 ms: 12.8 GB
+    with pytest.raises(ConfigError) as err:
+        check_table_size(long, available=8 * 2**30)
+    assert str(err.value) == (
+        "run.duration 100000 s at run.period 0.001 s: 1e+08 samples: the reference table needs "
+        "11.9 GiB, more than the 4 GiB this machine can give it (half of the 8 GiB available); "
+        "shorten run.duration or lengthen run.period")
+    check_table_size(Run(), available=8 * 2**30)        # the paper's 30 s run: 3.8 MB
