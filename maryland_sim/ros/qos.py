@@ -10,8 +10,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
-#: /clock, as ROS 2 publishes it (reliable, shallow): only the newest time matters.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: /clock: reliable, as ROS 2 publishes it, with the lockstep depth: a reliable keep-last writer
+#: drops a sample a slow reader has not acknowledged once its history is full, so a recorder
+#: that falls behind (up to `sync_every` steps) must find every tick still there. The rclpy time
+#: sources take it best-effort and keep only the newest.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 #: Free-running mode: the newest sample is what counts.

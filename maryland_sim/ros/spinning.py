@@ -158,7 +158,8 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
 
     for node in on_sim_time:
         for sub in list(node.subscriptions):
-            if sub.topic_name == topics.CLOCK:
+            # the TimeSource's own; a raw subscription (the recorder's) records /clock
+            if sub.topic_name == topics.CLOCK and not sub.raw:
                 node.destroy_subscription(sub)
     # the QoS rclpy's TimeSource subscribes with, so it matches any /clock publisher
     return on_sim_time[0].create_subscription(
