@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import shutil
 import subprocess
+from importlib.metadata import entry_points
 
 import pytest
 
@@ -21,8 +22,9 @@ from maryland_sim.loop.runner import Runner
 pytestmark = pytest.mark.skipif(shutil.which("ros2") is None,
                                 reason="the ros2 command line is not on PATH")
 
-EXECUTABLES = {"sim_node", "trajectory_node", "controller_node", "recorder_node", "rig",
-               "maryland"}
+#: The package's console scripts, as pip installed them.
+EXECUTABLES = {ep.name for ep in entry_points(group="console_scripts")
+               if ep.value.startswith(("maryland_sim.", "maryland_control."))}
 
 
 def ros2(env, *args, timeout=120.0) -> subprocess.CompletedProcess:
@@ -34,6 +36,8 @@ def test_the_package_is_in_the_ament_index(ros_env):
     done = ros2(ros_env, "pkg", "executables", "maryland_sim")
     assert done.returncode == 0, done.stderr
     listed = {line.split()[1] for line in done.stdout.splitlines() if line.strip()}
+    assert {"sim_node", "trajectory_node", "controller_node", "recorder_node", "rig",
+            "maryland"} <= EXECUTABLES
     assert listed == EXECUTABLES
     prefix = ros2(ros_env, "pkg", "prefix", "--share", "maryland_sim")
     assert prefix.returncode == 0, prefix.stderr
