@@ -15,59 +15,58 @@ error is never fed to the controller nor answered: the simulator then stops nami
 from __future__ import annotations
 
 import math
+import re
 import sys
 
-import rclpy
 from maryland_msgs.msg import LimbCommand, LimbError
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 
-from maryland_control.controllers import CONTROLLERS, make_controller
+from maryland_control.controllers import make_controller
 from maryland_control.gains import ControllersConfig, from_parameters, parameter_table
 from maryland_sim.base import topics
-from maryland_sim.base.config import ConfigError, Motor, Run
-from maryland_sim.ros.parameters import declare_table, read_table
-from maryland_sim.ros.qos import LOCKSTEP_PARAMETER, lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.base.config import ConfigError, Rig, Run, check_value, flatten
+from maryland_sim.base.node_config import ControllerNodeOptions
+from maryland_sim.ros.parameters import (NODE_KWARGS, TypeReasons, adopt_schema, check_params_files,
+                                         read_table, ros_init, unmatched_sections)
+from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
-NODE_PARAMETERS = {
-    "limb": (1, {"description": "the limb this controller drives", "low": 1, "high": 3}),
-    "controller_type": ("llfc", {"description": "controller in use",
-                                 "choices": tuple(CONTROLLERS)}),
-    "run.period": (Run().period, {"description": "control period T (must match the simulator)",
-                                  "unit": "s", "low": 1e-6, "high": 1.0}),
-    "wait_for_subscribers": (1, {"description": "matched subscriptions of the command topic to "
-                                                "wait for before a step is answered (the "
-                                                "simulator re-publishes it); 2 with a recorder",
-                                 "low": 0, "high": 100}),
-    "rig.motor.V_max": (Motor().V_max, {"description": "supply voltage: commands saturate at "
-                                                       "+/- V_max", "unit": "V",
-                                        "low": 1e-3, "high": 1e4}),
-}
-NODE_PARAMETERS.update(LOCKSTEP_PARAMETER)
+#: Fixed at start-up; controller_type and the gains change at run time.
 READ_ONLY = ("limb", "run.period", "rig.motor.V_max", "wait_for_subscribers", "lockstep")
 RUNTIME_SECTIONS = "pid.*, fopid.*, fofp_fopid.*, llfc.*, options.*"
+#: The controller's share of the rig and the run (the same declarations the simulator uses).
+SHARED = ("run.period", "rig.motor.V_max")
+
+
+def node_table() -> dict:
+    """{name: (default, metadata)} of every parameter a controller node declares."""
+    shared = {**flatten(Rig(), "rig"), **flatten(Run(), "run")}
+    return {**flatten(ControllerNodeOptions(), ""), **{k: shared[k] for k in SHARED},
+            **parameter_table()}
 
 
 class ControllerNode(Node):
     """A decentralised per-limb controller: its limb's error in, its motor voltage out."""
 
-    def __init__(self, limb: int | None = None, **kwargs):
+    def __init__(self, limb: int | None = None, node_name: str | None = None, *, defaults=None,
+                 **kwargs):
+        """`limb`: the limb's default (a given limb:= wins) and, without `node_name`, the name
+        limb{limb}_controller; a `-r __node:=` remap wins over both names. Without either, the
+        node is /limb_controller; a node named limbN_controller defaults to limb N."""
         overrides = list(kwargs.pop("parameter_overrides", []))
         overrides.insert(0, Parameter("use_sim_time", value=True))
-        if limb is not None:
-            overrides.append(Parameter("limb", value=int(limb)))
-        name = kwargs.pop("node_name", None) or (f"limb{limb}_controller" if limb else
-                                                 "limb_controller")
-        super().__init__(name, parameter_overrides=overrides, **kwargs)
-        for key, (default, meta) in NODE_PARAMETERS.items():
-            declare_table(self, {key: (default, meta)}, read_only=key in READ_ONLY)
+        name = node_name or (f"limb{limb}_controller" if limb else "limb_controller")
+        super().__init__(name, parameter_overrides=overrides, **NODE_KWARGS, **kwargs)
+        self.table = node_table()
+        named = re.fullmatch(r"limb([123])_controller", self.get_name())
+        defaults = dict(defaults or {})
+        defaults.setdefault("limb", int(limb) if limb else int(named[1]) if named else 1)
+        given = adopt_schema(self, self.table, read_only=READ_ONLY, defaults=defaults)
         self.gain_table = parameter_table()
-        declare_table(self, self.gain_table)
-        values = read_table(self, NODE_PARAMETERS)
+        values = read_table(self, self.table)
         self.limb = int(values["limb"])
         self.period = float(values["run.period"])
         self.v_max = float(values["rig.motor.V_max"])
@@ -75,9 +74,6 @@ class ControllerNode(Node):
         self.lockstep = bool(values["lockstep"])
         self.ready = self.wait_for_subscribers == 0
         ctype = values["controller_type"]
-        if ctype not in CONTROLLERS:
-            raise ConfigError(f"controller_type: {ctype!r} is not a controller; allowed: "
-                              + ", ".join(CONTROLLERS))
         self.config: ControllersConfig = from_parameters(read_table(self, self.gain_table))
         self.controller_type = ctype
         self.controller = self._make(ctype, self.config)
@@ -89,6 +85,7 @@ class ControllerNode(Node):
         self.last_msg: LimbCommand | None = None
         self.switch_steps: list[int] = []
 
+        self.type_reasons = TypeReasons(self, self.table)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._queue)
         self.command_msg = LimbCommand(limb=self.limb)
@@ -99,53 +96,33 @@ class ControllerNode(Node):
         self.error_sub = self.create_subscription(LimbError, topics.limb_error(self.limb),
                                                   self._on_error, lockstep_qos(self.lockstep),
                                                   event_callbacks=lean_subscription_events())
+        if "limb" not in given and not limb and not named:
+            self.get_logger().warning(
+                f"no limb given: {self.get_fully_qualified_name()} drives limb {self.limb} "
+                f"(/limb{self.limb}/error -> /limb{self.limb}/command); give one with "
+                f"--ros-args -r __node:=limbN_controller -p limb:=N")
         self.get_logger().info(f"limb {self.limb}: {ctype}")
 
     def _make(self, ctype: str, config: ControllersConfig):
         return make_controller(ctype, getattr(config, ctype), config.options, self.period, self.v_max)
 
     # -------------------------------------------------------------------------- parameters
+    # rclpy checks a request against the descriptors (read-only, type, range) before it calls
+    # the on-set callback, so the callback sees well-typed in-range values and checks what a
+    # descriptor cannot say: the controller_type choices, string choices of the options, and
+    # the cross-field checks of the gains (omega_low < omega_high). The post-set callback
+    # queues what was set, for the next step boundary.
     def _candidate(self, params) -> tuple[str, ControllersConfig]:
         """The (type, config) the node would run after `params`; raises ConfigError if invalid."""
         ctype = self.pending[0] if self.pending else self.controller_type
         values = read_table(self, self.gain_table)
         for p in params:
             if p.name == "controller_type":
-                if p.type_ != Parameter.Type.STRING or p.value not in CONTROLLERS:
-                    raise ConfigError(f"controller_type: {p.value!r} is not a controller; "
-                                      f"allowed: {', '.join(CONTROLLERS)}")
-                ctype = p.value
+                ctype = check_value("controller_type", p.value, "str",
+                                    self.table["controller_type"][1])
             elif p.name in self.gain_table:
                 values[p.name] = tuple(p.value) if isinstance(p.value, (list, tuple)) else p.value
-            elif p.name in READ_ONLY:
-                raise ConfigError(f"{p.name} is read-only: fixed at start-up (now "
-                                  f"{self.get_parameter(p.name).value!r}); allowed at run time: "
-                                  f"controller_type and the gains ({RUNTIME_SECTIONS})")
         return ctype, from_parameters(values)
-
-    def set_parameters_atomically(self, parameter_list) -> SetParametersResult:
-        """Validate with this node's own reasons first, then let rclpy set the parameters.
-
-        Both parameter services (`set_parameters`, what `ros2 param set` calls, and
-        `set_parameters_atomically`) come here. rclpy checks the descriptors (read-only, type,
-        range) before any on-set callback and its reasons do not say what is allowed (a wrong
-        type reads "expected '3' got '4'"); `_candidate` names the parameter and the allowed
-        values, units and range instead. A request that passes is set by rclpy as usual, its
-        descriptor checks then agreeing.
-        """
-        ours = [p for p in parameter_list
-                if p.name in self.gain_table or p.name in NODE_PARAMETERS]
-        if ours:
-            try:
-                self._candidate(ours)
-            except ConfigError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        return super().set_parameters_atomically(parameter_list)
-
-    def set_parameters(self, parameter_list):
-        """One result per parameter, each set on its own as rclpy does, through the checks of
-        `set_parameters_atomically`."""
-        return [self.set_parameters_atomically([p]) for p in parameter_list]
 
     def _validate(self, params) -> SetParametersResult:
         try:
@@ -216,30 +193,24 @@ class ControllerNode(Node):
         self.last_step, self.last_command, self.last_msg = msg.step, float(u), out
 
 
-def limb_from_arguments(argv) -> int | None:
-    """The limb of a `-p limb:=N` in ROS arguments, so the node is named limbN_controller."""
-    for a in argv:
-        if a.startswith("limb:="):
-            try:
-                return int(a.split(":=", 1)[1])
-            except ValueError:
-                return None
-    return None
-
-
 def main(args=None) -> int:
-    """`ros2 run maryland_sim controller_node --ros-args -p limb:=1` (node limb1_controller)."""
+    """`ros2 run maryland_sim controller_node --ros-args -r __node:=limb1_controller -p limb:=1`.
+
+    The node's name comes from the remap (default /limb_controller); a node named
+    limbN_controller drives limb N unless limb:= says otherwise. Bad input ends with one line
+    and exit 2."""
     argv = sys.argv if args is None else args
     try:
-        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+        files = check_params_files(argv)
+        with ros_init(argv):
             stop = StopSignal().install()
-            try:
-                limb = limb_from_arguments(argv)
-                node = ControllerNode(limb if limb in topics.LIMBS else None)
-            except ConfigError as exc:
-                print(f"controller_node: bad configuration: {exc}", file=sys.stderr)
-                return 2
+            node = ControllerNode()
+            for warning in unmatched_sections(files, [node]):
+                node.get_logger().warning(warning)
             spin_node(node, stop)
+    except ConfigError as exc:
+        print(f"controller_node: bad configuration: {exc}", file=sys.stderr)
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return 0

@@ -1,167 +1,33 @@
-"""Typed gains and options of the four controllers, loaded from `config/controllers.yaml`.
+"""Gains and options of the four controllers: loading `config/controllers.yaml` and the tables
+the controller node declares.
 
 Units: every controller works on the joint error in **degrees** (MODEL.md section 6) and outputs
-volts, so a proportional gain is in V/deg, an integral gain in V/(deg s), and so on.  Ranges in
-the metadata are *validity* ranges (what the kernels accept); tuning bounds live elsewhere.
+volts, so a proportional gain is in V/deg, an integral gain in V/(deg s), and so on. The
+dataclasses (one declaration per gain, with its unit and validity range) are in
+`maryland_sim.base.controller_config`, re-exported here.
 
 The ROS controller node declares one parameter per entry of `parameter_table()` (``pid.kp``,
 ``llfc.ku``, ``options.fuzzy.inference``, ...) and rebuilds the configuration from their values
 with `from_parameters()`, which validates exactly as the YAML loader does.  A file that sets only
 some sections or keys (e.g. a tuned ``llfc: {k1: .., k2: .., ku: ..}``) loads, the rest being the
-defaults below.
+defaults.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-import numpy as np
 import yaml
 
-from maryland_sim.base.config import CONFIG_DIR, ConfigError, build, flatten, read_yaml, spec, unflatten
-
-GAIN_MAX = 1.0e4       # validity bound of any gain
-ORDER_LOW, ORDER_HIGH = 0.01, 1.99   # fractional orders lam, mu, sigma: in (0, 2)
-
-
-def _g(default: float, description: str, unit: str, high: float = GAIN_MAX):
-    return field(default=default, metadata=spec(description, unit, 0.0, high))
-
-
-def _order(default: float, description: str):
-    return field(default=default, metadata=spec(description + ", in (0, 2)", "", ORDER_LOW,
-                                                ORDER_HIGH))
-
-
-class _Gains:
-    """Shared behaviour of the gains dataclasses: the registry name of their controller.
-
-    The flat kernel vector of a gains object is `controllers.gains_vector(gains, options,
-    period)`; the gains themselves know nothing of the kernels.
-    """
-
-    NAME = ""
-
-
-@dataclass(frozen=True)
-class PIDGains(_Gains):
-    """PID: u = kp e + ki int e dt + kd de/dt (e in deg, u in V) [paper]."""
-
-    kp: float = _g(0.15, "proportional gain Kp", "V/deg")
-    ki: float = _g(0.05, "integral gain KI", "V/(deg*s)")
-    kd: float = _g(0.04, "derivative gain KD", "V*s/deg")
-    NAME = "pid"
-
-
-@dataclass(frozen=True)
-class FOPIDGains(_Gains):
-    """FOPID (PI^lam D^mu): u = kp e + ki D^-lam e + kd D^mu e [paper; kp default]."""
-
-    kp: float = _g(0.15, "proportional gain Kp", "V/deg")
-    ki: float = _g(0.8114, "fractional integral gain KI", "V/(deg*s^lam)")
-    kd: float = _g(0.0502, "fractional derivative gain KD", "V*s^mu/deg")
-    lam: float = _order(0.5, "integral order lambda")
-    mu: float = _order(0.5, "derivative order mu")
-    NAME = "fopid"
-
-
-@dataclass(frozen=True)
-class FOFPFOPIDGains(_Gains):
-    """FOFP-FOPID: E = k1 e, DE = k2 D^sigma e, e* = e + ku F(E, DE), then FOPID on e* [paper]."""
-
-    k1: float = _g(0.538, "pre-compensator error scaling K1", "1/deg")
-    k2: float = _g(0.156, "pre-compensator fractional-rate scaling K2", "s^sigma/deg")
-    sigma: float = _order(0.486, "pre-compensator derivative order sigma")
-    ku: float = _g(3.537, "pre-compensator output scaling Ku", "deg")
-    lam: float = _order(0.236, "integral order lambda")
-    mu: float = _order(0.726, "derivative order mu")
-    kp: float = _g(0.223, "proportional gain Kp", "V/deg")
-    ki: float = _g(0.6385, "fractional integral gain KI", "V/(deg*s^lam)")
-    kd: float = _g(0.0429, "fractional derivative gain KD", "V*s^mu/deg")
-    NAME = "fofp_fopid"
-
-
-@dataclass(frozen=True)
-class LLFCGains(_Gains):
-    """LLFC: u = ku F_LL(k1 x, k2 dx/dt), x = theta - theta_ref = -e in deg [paper]."""
-
-    k1: float = _g(0.654, "position-error scaling K1", "1/deg")
-    k2: float = _g(0.075, "rate-error scaling K2", "s/deg")
-    ku: float = _g(2.546, "output scaling Ku", "V")
-    NAME = "llfc"
-
-
-@dataclass(frozen=True)
-class FractionalOptions:
-    """How D^r is approximated (MODEL.md section 6) [default]."""
-
-    method: str = field(default="oustaloup", metadata=spec(
-        "approximation of D^r", choices=("oustaloup", "grunwald_letnikov")))
-    omega_low: float = field(default=1.0e-3, metadata=spec(
-        "Oustaloup band, lower edge omega_b", "rad/s", 1e-9, 1e9))
-    omega_high: float = field(default=1.0e3, metadata=spec(
-        "Oustaloup band, upper edge omega_h", "rad/s", 1e-9, 1e9))
-    order: int = field(default=5, metadata=spec(
-        "Oustaloup order N (2N+1 zero/pole pairs)", "", 1, 50))
-    gl_memory: int = field(default=1000, metadata=spec(
-        "Grunwald-Letnikov short memory: past samples kept", "samples", 1, 1000000))
-    discretisation: str = field(default="tustin", metadata=spec(
-        "how each Oustaloup section is discretised at the period", choices=("tustin", "matched")))
-
-
-@dataclass(frozen=True)
-class FuzzyOptions:
-    """Fuzzy inference of the LLFC and the FOFP pre-compensator [default]."""
-
-    inference: str = field(default="mamdani", metadata=spec(
-        "mamdani (min/min/max, grid centroid) or product (product, weighted average)",
-        choices=("mamdani", "product")))
-    grid_points: int = field(default=1001, metadata=spec(
-        "points of the uniform centroid grid over y in [-10, 10] (Mamdani)", "", 11, 100001))
-
-
-@dataclass(frozen=True)
-class ControllerOptions:
-    """Options shared by all controllers."""
-
-    fractional: FractionalOptions = field(default_factory=FractionalOptions)
-    fuzzy: FuzzyOptions = field(default_factory=FuzzyOptions)
-    bumpless_tau: float = field(default=0.05, metadata=spec(
-        "time constant of the decaying bumpless-transfer offset", "s", 1e-6, 1e3))
-
-
-@dataclass(frozen=True)
-class ControllersConfig:
-    """Gains of every controller plus the shared options."""
-
-    pid: PIDGains = field(default_factory=PIDGains)
-    fopid: FOPIDGains = field(default_factory=FOPIDGains)
-    fofp_fopid: FOFPFOPIDGains = field(default_factory=FOFPFOPIDGains)
-    llfc: LLFCGains = field(default_factory=LLFCGains)
-    options: ControllerOptions = field(default_factory=ControllerOptions)
-
-    def gains(self, name: str):
-        """The gains dataclass of controller `name` ('pid', 'fopid', 'fofp_fopid', 'llfc')."""
-        if name not in GAINS_CLASSES:
-            raise ValueError(f"unknown controller {name!r}; expected one of "
-                             + ", ".join(GAINS_CLASSES))
-        return getattr(self, name)
-
-
-GAINS_CLASSES = {"pid": PIDGains, "fopid": FOPIDGains, "fofp_fopid": FOFPFOPIDGains,
-                 "llfc": LLFCGains}
-SECTIONS = tuple(f.name for f in dataclasses.fields(ControllersConfig))
-
-
-def check_options(options: ControllerOptions, prefix: str = "options") -> None:
-    """Cross-field checks the single-field ranges cannot express."""
-    fr = options.fractional
-    if not fr.omega_low < fr.omega_high:
-        raise ConfigError(f"{prefix}.fractional.omega_high: {fr.omega_high} rad/s must exceed "
-                          f"omega_low = {fr.omega_low} rad/s")
+from maryland_sim.base.config import CONFIG_DIR, build_controllers, read_parameters
+from maryland_sim.base.controller_config import (GAIN_MAX, GAINS_CLASSES, ORDER_HIGH,  # noqa: F401
+                                                 ORDER_LOW, SECTIONS, ControllerOptions,
+                                                 ControllersConfig, FOFPFOPIDGains, FOPIDGains,
+                                                 FractionalOptions, FuzzyOptions, LLFCGains,
+                                                 PIDGains, check_options)
+from maryland_sim.base.schema import ConfigError, build, flatten
 
 
 def build_config(doc: Mapping[str, Any] | None) -> ControllersConfig:
@@ -171,10 +37,8 @@ def build_config(doc: Mapping[str, Any] | None) -> ControllersConfig:
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown top-level key; expected one of "
                           + ", ".join(SECTIONS))
-    kwargs = {}
-    for f in dataclasses.fields(ControllersConfig):
-        if f.name in doc:
-            kwargs[f.name] = build(f.default_factory, doc[f.name], f.name)
+    kwargs = {name: build(dataclasses.fields(ControllersConfig)[i].default_factory, doc[name], name)
+              for i, name in enumerate(SECTIONS) if name in doc}
     cfg = ControllersConfig(**kwargs)
     check_options(cfg.options)
     return cfg
@@ -185,24 +49,23 @@ def load_controllers(path: str | Path | None = None, overlays: Iterable[str | Pa
     """Load gains and options from a YAML file (default `config/controllers.yaml`).
 
     `overlays`: further files (e.g. tuned gains) applied on top in order, each key overriding
-    the same key before it; every file is validated on its own, so errors name the file.
-    ROS 2 parameter files and plain mappings are accepted. Top-level keys named in `ignore`
-    (other parameters of a node sharing the file) are skipped; any other unknown key is an error.
+    the same key before it; every file is checked on its own (`read_parameters`: any parameter
+    of the rig may sit beside the gains, an unknown one is an error), so errors name the file.
+    Names in `ignore` are dropped before the check.
     """
     path = CONFIG_DIR / "controllers.yaml" if path is None else Path(path)
     paths = [path] + [Path(p) for p in (overlays or ())]
     merged: dict = {}
     for p in paths:
-        doc = read_yaml(p)
-        for key in ignore:
-            doc.pop(key, None)
+        flat = {k: v for k, v in read_parameters(p, ignore=tuple(ignore)).items()
+                if k.split(".")[0] in SECTIONS}
         try:
-            build_config(doc)
+            build_controllers(flat)
         except ConfigError as exc:
             raise ConfigError(f"{p}: {exc}") from None
-        _merge(merged, doc)
+        merged.update(flat)
     try:
-        return build_config(merged)
+        return build_controllers(merged)
     except ConfigError as exc:  # a cross-field check failing only on the combination
         raise ConfigError(f"{' + '.join(map(str, paths))}: {exc}") from None
 
@@ -224,20 +87,9 @@ def from_parameters(values: Mapping[str, Any],
     inside a section, a wrong type or an out-of-range value raises ConfigError naming it.
     """
     base = ControllersConfig() if base is None else base
-    doc = {}
-    for name in SECTIONS:
-        nested = dataclasses.asdict(getattr(base, name))
-        _merge(nested, unflatten(values, name))
-        doc[name] = nested
-    return build_config(doc)
-
-
-def _merge(into: dict, other: Mapping) -> None:
-    for k, v in other.items():
-        if isinstance(v, Mapping) and isinstance(into.get(k), dict):
-            _merge(into[k], v)
-        else:
-            into[k] = dict(v) if isinstance(v, Mapping) else v
+    flat = {k: v for k, (v, _) in parameter_table(base).items()}
+    flat.update({k: v for k, v in values.items() if k.split(".")[0] in SECTIONS})
+    return build_controllers(flat)
 
 
 def gains_yaml(sections: Mapping[str, Any], header: str = "") -> str:

@@ -1,13 +1,15 @@
-"""Typed configuration of the rig, loaded from `config/*.yaml`.
+"""Typed configuration of the rig, loaded from `config/*.yaml`, and the check of a whole file.
 
 The YAML files are ROS 2 parameter files (``/**: ros__parameters: ...``) so that the nodes load
 them with ``--ros-args --params-file`` and the offline tools read the very same values.  Nested
-mappings become dotted parameter names (``rig.geometry.a``).  A plain mapping without the
-``/**``/``ros__parameters`` wrapper is accepted too.
+mappings become dotted parameter names (``rig.geometry.a``).
 
-Every field carries its unit, a description and an allowed range in its metadata: the loader
-uses them to reject bad input with a message naming the key, and the nodes use them to build
-parameter descriptors, so both speak from one source.
+Every field carries its unit, a description and an allowed range in its metadata (the engine is
+`maryland_sim.base.schema`): the loader uses them to reject bad input with a message naming the
+key, and the nodes use them to build parameter descriptors, so both speak from one source.
+`check_parameters` knows every parameter of the rig (rig, run, gains, each node's own): the
+offline loaders and every node run a file through it, so they reject the same files with the
+same words, an unknown key (``m_pp``) or section (``rigg``) included.
 """
 
 from __future__ import annotations
@@ -16,10 +18,17 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import numpy as np
-import yaml
+
+from maryland_sim.base.controller_config import (SECTIONS as CONTROLLER_SECTIONS,
+                                                 ControllersConfig, check_options)
+from maryland_sim.base.node_config import OPTION_FIELDS
+from maryland_sim.base.schema import (ConfigError, build, check_value, deep_merge,  # noqa: F401
+                                      dotted, field_type, flatten, merged_parameters, number,
+                                      read_document,
+                                      read_parameter_file, show, spec, unflatten, vector)
 
 def _config_dir() -> Path:
     """The shipped config/: the source tree's, or the installed package's share folder."""
@@ -37,18 +46,7 @@ def _config_dir() -> Path:
 CONFIG_DIR = _config_dir()
 
 
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or non-physical."""
-
-
-def spec(description: str, unit: str = "", low: float | None = None, high: float | None = None,
-         choices: tuple = ()) -> dict:
-    """Field metadata: what a value means, its unit and what is allowed."""
-    return {"description": description, "unit": unit, "low": low, "high": high, "choices": choices}
-
-
-def _f(default: float, description: str, unit: str = "", low=None, high=None):
-    return field(default=default, metadata=spec(description, unit, low, high))
+_f = number   # a float field with its unit and range
 
 
 # --------------------------------------------------------------------------------------------
@@ -97,8 +95,8 @@ class Rig:
     gravity: float = _f(9.81, "gravitational acceleration along -z", "m/s^2", 0.0, 100.0)
     joint_friction: float = _f(0.0, "extra viscous friction b_theta at each actuated joint",
                                "N*m*s/rad", 0.0, 1e3)
-    home: tuple = field(default=(0.0, 0.0, 0.30),
-                        metadata=spec("home pose M0 of the platform centre (x, y, z)", "m"))
+    home: tuple = vector((0.0, 0.0, 0.30), "home pose M0 of the platform centre (x, y, z)", "m",
+                         -10.0, 10.0)
 
     def vector(self) -> np.ndarray:
         """The flat float64 parameter vector the compiled kernels take (indices `P_*` below)."""
@@ -148,22 +146,22 @@ class Reference:
         "reference shape", choices=("paper", "hold", "sinusoid", "waypoints")))
     amplitude: float = _f(0.04, "paper: amplitude A of each move", "m", 0.0, 10.0)
     segment_duration: float = _f(10.0, "paper: duration T_s of each move", "s", 1e-3, 1e6)
-    offset: tuple = field(default=(0.0, 0.0, 0.0),
-                          metadata=spec("hold: offset from home (x, y, z)", "m"))
-    sine_amplitude: tuple = field(default=(0.02, 0.0, 0.0),
-                                  metadata=spec("sinusoid: amplitude per axis (x, y, z)", "m"))
-    sine_frequency: tuple = field(default=(0.2, 0.2, 0.2),
-                                  metadata=spec("sinusoid: frequency per axis", "Hz"))
-    sine_phase: tuple = field(default=(0.0, 0.0, 0.0),
-                              metadata=spec("sinusoid: phase per axis", "rad"))
-    waypoint_times: tuple = field(default=(0.0, 5.0, 10.0),
-                                  metadata=spec("waypoints: times, increasing, first 0", "s"))
-    waypoint_x: tuple = field(default=(0.0, 0.03, 0.0),
-                              metadata=spec("waypoints: x offsets from home", "m"))
-    waypoint_y: tuple = field(default=(0.0, 0.0, 0.0),
-                              metadata=spec("waypoints: y offsets from home", "m"))
-    waypoint_z: tuple = field(default=(0.0, 0.02, 0.0),
-                              metadata=spec("waypoints: z offsets from home", "m"))
+    offset: tuple = vector((0.0, 0.0, 0.0), "hold: offset from home (x, y, z)", "m", -10.0, 10.0)
+    sine_amplitude: tuple = vector((0.02, 0.0, 0.0), "sinusoid: amplitude per axis (x, y, z)",
+                                   "m", -10.0, 10.0)
+    # a reference above 100 Hz is no motion the rig can follow (and near Nyquist at T = 1 ms)
+    sine_frequency: tuple = vector((0.2, 0.2, 0.2), "sinusoid: frequency per axis (x, y, z)",
+                                   "Hz", 0.0, 100.0)
+    sine_phase: tuple = vector((0.0, 0.0, 0.0), "sinusoid: phase per axis (x, y, z)", "rad",
+                               -2 * math.pi, 2 * math.pi)
+    waypoint_times: tuple = vector((0.0, 5.0, 10.0), "waypoints: times, increasing, first 0",
+                                   "s", 0.0, 1e6, length=None, min_length=2)
+    waypoint_x: tuple = vector((0.0, 0.03, 0.0), "waypoints: x offsets from home, one per time",
+                               "m", -10.0, 10.0, length=None, min_length=2)
+    waypoint_y: tuple = vector((0.0, 0.0, 0.0), "waypoints: y offsets from home, one per time",
+                               "m", -10.0, 10.0, length=None, min_length=2)
+    waypoint_z: tuple = vector((0.0, 0.02, 0.0), "waypoints: z offsets from home, one per time",
+                               "m", -10.0, 10.0, length=None, min_length=2)
 
 
 @dataclass(frozen=True)
@@ -185,116 +183,8 @@ class Run:
 
 
 # --------------------------------------------------------------------------------------------
-# Loading and validation
+# Cross-field checks
 # --------------------------------------------------------------------------------------------
-def unwrap_ros_parameters(doc: Any, source: str) -> dict:
-    """Return the parameter mapping of a ROS 2 parameter file, or the plain mapping itself.
-
-    Parameters of every node section (``/**``, ``node_name``) are merged in file order.
-    """
-    if doc is None:
-        return {}
-    if not isinstance(doc, Mapping):
-        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(doc).__name__}")
-    sections = [v for v in doc.values() if isinstance(v, Mapping) and "ros__parameters" in v]
-    if not sections:
-        return dict(doc)
-    merged: dict = {}
-    for section in sections:
-        _deep_merge(merged, section["ros__parameters"] or {})
-    return merged
-
-
-def _deep_merge(into: dict, other: Mapping) -> None:
-    for k, v in other.items():
-        if isinstance(v, Mapping) and isinstance(into.get(k), dict):
-            _deep_merge(into[k], v)
-        else:
-            into[k] = dict(v) if isinstance(v, Mapping) else v
-
-
-def read_yaml(path: str | Path) -> dict:
-    """Read a config file (ROS 2 parameter file or plain mapping) into a nested dict."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
-    return unwrap_ros_parameters(doc, str(path))
-
-
-def _describe_allowed(meta: Mapping, ftype: str) -> str:
-    if meta.get("choices"):
-        return "one of " + ", ".join(repr(c) for c in meta["choices"])
-    lo, hi = meta.get("low"), meta.get("high")
-    rng = f" in [{lo}, {hi}]" if lo is not None and hi is not None else ""
-    return f"a {ftype}{rng}" + (f" ({meta['unit']})" if meta.get("unit") else "")
-
-
-def _check_scalar(key: str, value: Any, ftype: str, meta: Mapping) -> Any:
-    allowed = _describe_allowed(meta, ftype)
-    if ftype == "float":
-        if isinstance(value, bool) or not isinstance(value, float):
-            hint = f" (write {float(value)!r}, not {value!r})" if isinstance(value, int) and not isinstance(value, bool) else ""
-            raise ConfigError(f"{key}: expected {allowed}, got {value!r}{hint}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{key}: expected {allowed}, got {value!r}")
-    elif ftype == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected {allowed}, got {value!r}")
-    elif ftype == "str":
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected {allowed}, got {value!r}")
-        if meta.get("choices") and value not in meta["choices"]:
-            raise ConfigError(f"{key}: expected {allowed}, got {value!r}")
-        return value
-    elif ftype == "bool":
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true or false, got {value!r}")
-        return value
-    lo, hi = meta.get("low"), meta.get("high")
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ConfigError(f"{key}: {value!r} is outside the allowed range; expected {allowed}")
-    return value
-
-
-def _field_type(f: dataclasses.Field) -> str:
-    t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
-    return t
-
-
-def build(cls, mapping: Mapping | None, prefix: str):
-    """Build dataclass `cls` from `mapping`, rejecting unknown keys and bad values by full key."""
-    mapping = {} if mapping is None else mapping
-    if not isinstance(mapping, Mapping):
-        raise ConfigError(f"{prefix}: expected a mapping of {cls.__name__} fields, got {mapping!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(mapping) - set(fields))
-    if unknown:
-        raise ConfigError(f"{prefix}.{unknown[0]}: unknown key; allowed keys of {prefix} are "
-                          + ", ".join(fields))
-    kwargs = {}
-    for name, f in fields.items():
-        if name not in mapping:
-            continue
-        key, value, ftype = f"{prefix}.{name}", mapping[name], _field_type(f)
-        if f.default_factory is not dataclasses.MISSING and dataclasses.is_dataclass(f.default_factory):
-            kwargs[name] = build(f.default_factory, value, key)
-        elif ftype == "tuple":
-            default = f.default
-            if not isinstance(value, (list, tuple)) or not all(
-                    isinstance(x, float) and not isinstance(x, bool) and math.isfinite(x) for x in value):
-                raise ConfigError(f"{key}: expected a list of floats, e.g. {list(default)!r}, got {value!r}")
-            if len(default) == 3 and "waypoint" not in name and len(value) != 3:
-                raise ConfigError(f"{key}: expected 3 floats (x, y, z), got {len(value)}")
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = _check_scalar(key, value, ftype, f.metadata)
-    return cls(**kwargs)
-
-
 def check_rig(rig: Rig, prefix: str = "rig") -> None:
     """Reject a rig that cannot be assembled at its home pose."""
     g = rig.geometry
@@ -334,59 +224,130 @@ def check_run(run: Run, prefix: str = "run") -> None:
                               f"increasing times starting at 0.0, got {list(ref.waypoint_times)}")
 
 
-def load_section(path: str | Path, key: str, cls, check):
-    """Load the `key` section of a config file into dataclass `cls`, then `check` it.
+# --------------------------------------------------------------------------------------------
+# Every parameter of the rig, and the one check of a parameter file
+# --------------------------------------------------------------------------------------------
+#: Sections of the rig's parameter files: dotted prefix -> (dataclass, cross-field check).
+SECTIONS = {"rig": (Rig, check_rig), "run": (Run, check_run),
+            **{name: (f.default_factory, None)
+               for name, f in ((f.name, f) for f in dataclasses.fields(ControllersConfig))}}
+#: Parameters every rclpy node has (ROS's own, not the rig's): never reported as unknown.
+ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
+ROS_PREFIXES = ("qos_overrides.",)
 
-    Errors name the file and the dotted key."""
-    doc = read_yaml(path)
+
+def is_ros_parameter(name: str) -> bool:
+    return name in ROS_PARAMETERS or name.startswith(ROS_PREFIXES)
+
+
+def known_names() -> str:
+    return (", ".join(SECTIONS) + " (sections) or a node parameter ("
+            + ", ".join(OPTION_FIELDS) + ")")
+
+
+def check_parameters(values: Mapping[str, Any]) -> None:
+    """Reject unknown names and values their field does not allow, among dotted parameters of the
+    rig ({"rig.masses.m_p": 0.5, "lockstep": True, ...}); ROS's own parameters pass.
+
+    Field checks only: the cross-field checks need a whole section (`build_section`)."""
+    ours = {k: v for k, v in values.items() if not is_ros_parameter(k)}
+    nested = unflatten(ours)
+    for top, value in nested.items():
+        if top in SECTIONS:
+            build(SECTIONS[top][0], value, top)
+        elif top in OPTION_FIELDS:
+            f = OPTION_FIELDS[top]
+            if isinstance(value, dict):
+                raise ConfigError(f"{top}.{next(iter(value))}: unknown key; {top} is a node "
+                                  f"parameter, not a section")
+            check_value(top, value, field_type(f), f.metadata)
+        else:
+            raise ConfigError(f"{top}: unknown top-level key; expected one of {known_names()}")
+
+
+def build_section(values: Mapping[str, Any], prefix: str):
+    """The checked dataclass of section `prefix` ('rig', 'run', 'pid', 'options', ...) from dotted
+    values, the missing fields at their defaults, its cross-field check run."""
+    cls, check = SECTIONS[prefix]
+    obj = build(cls, unflatten(values, prefix), prefix)
+    if check is not None:
+        check(obj)
+    return obj
+
+
+def build_controllers(values: Mapping[str, Any]) -> ControllersConfig:
+    """ControllersConfig from dotted values (pid.kp, options.fuzzy.inference, ...)."""
+    cfg = ControllersConfig(**{name: build_section(values, name) for name in CONTROLLER_SECTIONS})
+    check_options(cfg.options)
+    return cfg
+
+
+def read_parameters(path: str | Path, ignore: Iterable[str] = ()) -> dict:
+    """{dotted name: value} of a parameter file, every node section merged in file order (what
+    a node that every section matched would get), checked by `check_parameters`; errors name the
+    file. Names in `ignore` are dropped first."""
+    flat = {k: v for k, v in merged_parameters(read_parameter_file(path)).items()
+            if k not in ignore}
     try:
-        unknown = sorted(set(doc) - {key})
-        if unknown:
-            raise ConfigError(f"{unknown[0]}: unknown top-level key; expected {key!r}")
-        value = build(cls, doc.get(key), key)
-        check(value)
+        check_parameters(flat)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
-    return value
+    return flat
+
+
+def check_parameter_files(paths: Iterable[str | Path]) -> dict:
+    """What a node does with its --params-file inputs, before rcl reads them: each file read and
+    checked on its own (errors name it), then the merged values' sections built with their
+    cross-field checks (errors name the files). Returns the merged {dotted name: value}."""
+    paths = [Path(p) for p in paths]
+    merged: dict = {}
+    for p in paths:
+        flat = read_parameters(p)
+        try:
+            for prefix in SECTIONS:
+                if any(k.startswith(prefix + ".") for k in flat):
+                    build_section(flat, prefix)
+            if any(k.startswith("options.") for k in flat):
+                build_controllers(flat)
+        except ConfigError as exc:
+            raise ConfigError(f"{p}: {exc}") from None
+        merged.update(flat)
+    try:
+        for prefix in ("rig", "run"):
+            build_section(merged, prefix)
+        build_controllers(merged)
+    except ConfigError as exc:  # a cross-field check failing only on the combination
+        raise ConfigError(f"{' + '.join(map(str, paths))}: {exc}") from None
+    return merged
+
+
+def read_yaml(path: str | Path) -> dict:
+    """A settings file the nodes never read (tuning) as a nested dict: a ROS 2 parameter file
+    (layout checked as rcl does, sections merged) or a plain mapping; no check of the names."""
+    doc = read_document(path)
+    if isinstance(doc, dict) and not any(isinstance(v, dict) and "ros__parameters" in v
+                                         for v in doc.values()):
+        return doc
+    return unflatten(merged_parameters(read_parameter_file(path)))
+
+
+def load_section(path: str | Path, prefix: str):
+    """Section `prefix` of a parameter file, checked (the whole file through `read_parameters`,
+    then the section's cross-field check); errors name the file and the dotted key."""
+    flat = read_parameters(path)
+    try:
+        return build_section(flat, prefix)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def load_rig(path: str | Path | None = None) -> Rig:
     """Load and check the rig from a YAML file (default `config/rig.yaml`)."""
-    return load_section(CONFIG_DIR / "rig.yaml" if path is None else Path(path), "rig", Rig,
-                        check_rig)
+    return load_section(CONFIG_DIR / "rig.yaml" if path is None else Path(path), "rig")
 
 
 def load_run(path: str | Path | None = None) -> Run:
     """Load and check a run description from a YAML file (default `config/run.yaml`)."""
-    return load_section(CONFIG_DIR / "run.yaml" if path is None else Path(path), "run", Run,
-                        check_run)
+    return load_section(CONFIG_DIR / "run.yaml" if path is None else Path(path), "run")
 
 
-def flatten(obj, prefix: str) -> dict[str, tuple[Any, Mapping]]:
-    """Dotted parameter names of a config dataclass: ``{"rig.geometry.a": (0.15, metadata)}``.
-
-    The nodes declare one ROS parameter per entry, with a descriptor built from the metadata.
-    """
-    out: dict[str, tuple[Any, Mapping]] = {}
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        key = f"{prefix}.{f.name}"
-        if dataclasses.is_dataclass(value):
-            out.update(flatten(value, key))
-        else:
-            out[key] = (list(value) if isinstance(value, tuple) else value, f.metadata)
-    return out
-
-
-def unflatten(values: Mapping[str, Any], prefix: str) -> dict:
-    """Inverse of `flatten` on plain values: dotted names under `prefix` back to a nested dict."""
-    nested: dict = {}
-    for key, value in values.items():
-        if not key.startswith(prefix + "."):
-            continue
-        parts = key[len(prefix) + 1:].split(".")
-        d = nested
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = value
-    return nested

@@ -37,23 +37,23 @@ from datetime import datetime
 from pathlib import Path
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, \
-    ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
     qos_profile
-from maryland_sim.base.config import ConfigError
+from maryland_sim.base.config import ConfigError, build, flatten
+from maryland_sim.base.node_config import RecorderOptions
+from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
+                                         ros_init, unmatched_sections)
 from maryland_sim.ros.spinning import StopSignal, make_executor, spin_until
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
+TABLE = flatten(RecorderOptions(), "")
 EXIT_BAD_INPUT = 2
 
 
@@ -112,53 +112,36 @@ class RecorderNode(Node):
     call `close()` when done (also done on context shutdown)."""
 
     def __init__(self, node_name: str = "recorder", *, context=None, parameter_overrides=None,
-                 cli_args=None, namespace=None, **overrides):
+                 cli_args=None, namespace=None, start: bool = True, **overrides):
+        """`start=False` declares and checks the parameters only (`options`); `start()` then
+        opens the bag and subscribes."""
         # on sim time like every node of the rig: bag receive times are the simulator's clock
         params = [Parameter("use_sim_time", value=True)] + list(parameter_overrides or [])
         params += [Parameter(k, value=v) for k, v in overrides.items()]
         super().__init__(node_name, context=context, parameter_overrides=params,
-                         cli_args=cli_args, namespace=namespace)
+                         cli_args=cli_args, namespace=namespace, **NODE_KWARGS)
         self.label = self.get_name()       # for the last words, when the node may be gone
         self._lock = threading.Lock()
         self._bag: BagWriter | None = None
         self.closed = False
         self.received = 0
         self.dropped = 0
-
-        def desc(text: str, **kw) -> ParameterDescriptor:
-            return ParameterDescriptor(description=text, read_only=True, **kw)
-
         try:
-            self._declare_parameters(desc)
-        except (ParameterException, InvalidParameterTypeException,
-                InvalidParameterValueException) as exc:
-            raise RecorderError(f"parameter: {exc}") from None
-        self._setup()
+            adopt_schema(self, TABLE, read_only=TABLE)
+        except ConfigError as exc:
+            raise RecorderError(str(exc)) from None
+        self.options = build(RecorderOptions, read_table(self, TABLE), "")
+        if start:
+            self.start()
 
-    def _declare_parameters(self, desc) -> None:
-        self.declare_parameter("output", "", desc(
-            "bag folder to create; empty: results/bags/rig_<date>_<time>"))
-        self.declare_parameter("storage", "mcap", desc(
-            "rosbag2 storage", additional_constraints="one of: " + ", ".join(STORAGES)))
-        self.declare_parameter("topics", DEFAULT_TOPICS, desc(
-            "topics to record: a rig topic by name, any other as 'name:pkg/msg/Type'"))
-        self.declare_parameter("qos_depth", 100000, desc(
-            "keep-last depth of every (reliable) subscription: how many messages per topic the "
-            "recorder may fall behind before one is lost",
-            integer_range=[IntegerRange(from_value=1, to_value=10000000, step=1)]))
-        self.declare_parameter("flush_period", 1.0, desc(
-            "wall-clock seconds between flushes to disk (0: only at close) [s]",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0, step=0.0)]))
-
-    def _setup(self) -> None:
-        storage = self.get_parameter("storage").value
-        if storage not in STORAGES:
-            raise RecorderError(f"storage: {storage!r} is not a storage; expected one of "
-                                f"{', '.join(STORAGES)}")
-        self.topic_types = parse_topics(self.get_parameter("topics").value)
-        depth = int(self.get_parameter("qos_depth").value)
-        flush_period = float(self.get_parameter("flush_period").value)
-        self.output = Path(self.get_parameter("output").value or default_output())
+    def start(self) -> None:
+        """Open the bag and subscribe (raises RecorderError naming a parameter it cannot use)."""
+        opts = self.options
+        storage = opts.storage
+        self.topic_types = parse_topics(opts.topics)
+        depth = opts.qos_depth
+        flush_period = opts.flush_period
+        self.output = Path(opts.output or default_output())
         if self.output.exists():
             raise RecorderError(f"output: {self.output} exists already; the recorder creates a "
                                 f"new bag folder")
@@ -250,12 +233,16 @@ class RecorderNode(Node):
 
 def main(args=None) -> int:
     """`ros2 run maryland_sim recorder_node --ros-args -p output:=BAG`: record until SIGINT or
-    SIGTERM, take what is still queued, close the bag."""
+    SIGTERM, take what is still queued, close the bag. Bad input: one line, exit 2."""
+    argv = sys.argv if args is None else args
     node = None
     try:
-        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+        files = check_params_files(argv)
+        with ros_init(argv):
             stop = StopSignal().install()
             node = RecorderNode()
+            for warning in unmatched_sections(files, [node]):
+                node.get_logger().warning(warning)
             executor = make_executor()
             executor.add_node(node)
             try:
@@ -266,7 +253,7 @@ def main(args=None) -> int:
                 node.close()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RecorderError as exc:
+    except ConfigError as exc:
         print(f"recorder_node: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     finally:

@@ -1,58 +1,70 @@
 """rig: the whole graph composed in one process on one executor, for speed.
 
-Runs sim, trajectory, the three limb controllers and (with a non-empty `output` parameter, or
-`record:=true`) the recorder as separate rclpy nodes in one process. They still talk over DDS
-topics exactly as separate processes do; only the process boundary is gone, and with it the
-per-node /clock subscriptions: one subscription sets every composed node's sim time
-(`ros.spinning.share_clock_subscription`). Parameters given with `--ros-args -p` /
-`--params-file` reach every node that declares them (`controller_type` sets all three
-controllers; `limbN_controller:controller_type:=pid` one of them).
+Runs sim, trajectory, the three limb controllers and (when it records) the recorder as separate
+rclpy nodes in one process, beside a parameter node `/rig` holding the process's own
+parameters. They still talk over DDS topics exactly as separate processes do; only the process
+boundary is gone, and with it the per-node /clock subscriptions: one subscription sets every
+composed node's sim time (`ros.spinning.share_clock_subscription`). Parameters given with
+`--ros-args -p` / `--params-file` reach every node that declares them (`controller_type` sets all
+three controllers; `limb1_controller:controller_type:=pid` one of them).
+
+It records when `/rig`'s `record` parameter is true or the recorder's `output` is set (by -p, or
+in a params file's `recorder:` section). A recording rig gives its nodes other defaults
+(`node_config.RECORDING_DEFAULTS`: wait_for_subscribers 2, sync_every 250); a value the user
+gives still wins.
 """
 
 from __future__ import annotations
 
 import sys
 
-import rclpy
 from rclpy.executors import ExternalShutdownException
-from rclpy.signals import SignalHandlerOptions
+from rclpy.node import Node
 
-from maryland_sim.base.config import ConfigError
+from maryland_sim.base.config import ConfigError, build, flatten
+from maryland_sim.base.node_config import RECORDING_DEFAULTS, RigOptions
 from maryland_sim.model.kinematics import WorkspaceError
+from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
+                                         ros_init, unmatched_sections)
 from maryland_sim.ros.spinning import StopSignal, make_executor, share_clock_subscription, spin_until
 
 
-def build_nodes(record: bool, context=None):
-    """Create the rig's nodes (sim first) in `context` (default: the global one)."""
+#: With a recorder, the simulator lets it catch up every this many steps (its QoS depth is 1000).
+SYNC_EVERY = RECORDING_DEFAULTS["sync_every"]
+
+
+def rig_options(context=None) -> tuple[Node, RigOptions]:
+    """The `/rig` parameter node and its checked options."""
+    node = Node("rig", context=context, **NODE_KWARGS)
+    table = flatten(RigOptions(), "")
+    adopt_schema(node, table, read_only=table)
+    return node, build(RigOptions, read_table(node, table), "")
+
+
+def build_nodes(record: bool | None = None, context=None):
+    """Create the rig's nodes (sim first) in `context` (default: the global one). `record`
+    None: record when the recorder's `output` is set (`main` passes True when /rig's `record`
+    is)."""
     from maryland_control.controller_node import ControllerNode
+    from maryland_sim.nodes.recorder_node import RecorderNode
     from maryland_sim.nodes.sim_node import SimNode
     from maryland_sim.nodes.trajectory_node import TrajectoryNode
 
-    from rclpy.parameter import Parameter
-
-    # with a recorder, every lockstep publisher waits for its subscription too
-    wait = [Parameter("wait_for_subscribers", value=2)] if record else []
-    sync = [Parameter("sync_every", value=SYNC_EVERY)] if record else []
-    nodes = ([SimNode(context=context, parameter_overrides=wait + sync),
-              TrajectoryNode(context=context, parameter_overrides=wait)]
-             + [ControllerNode(limb, context=context, parameter_overrides=wait)
-                for limb in (1, 2, 3)])
-    if record:
-        from maryland_sim.nodes.recorder_node import RecorderNode
-        nodes.append(RecorderNode(context=context))
+    recorder = None
+    if record is not False:
+        recorder = RecorderNode(context=context, start=False)
+        if record is None and not recorder.options.output:
+            recorder.destroy_node()
+            recorder = None
+    defaults = RECORDING_DEFAULTS if recorder is not None else None
+    nodes = ([SimNode(context=context, defaults=defaults),
+              TrajectoryNode(context=context, defaults=defaults)]
+             + [ControllerNode(limb, context=context, defaults=defaults) for limb in (1, 2, 3)])
+    if recorder is not None:
+        recorder.start()
+        nodes.append(recorder)
     share_clock_subscription(nodes)
     return nodes
-
-
-#: With a recorder, the simulator lets it catch up every this many steps (its QoS depth is 1000).
-SYNC_EVERY = 250
-
-
-def wants_recording(argv) -> bool:
-    """Record when the ROS arguments set the recorder's `output` or `record:=true`."""
-    return any(a.startswith(("output:=", "recorder:output:=")) or a in ("record:=true",
-                                                                        "record:=True")
-               for a in argv)
 
 
 def main(args=None) -> int:
@@ -61,16 +73,16 @@ def main(args=None) -> int:
     code = 0
     nodes = []
     try:
-        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+        files = check_params_files(argv)
+        with ros_init(argv):
             stop = StopSignal().install()
-            try:
-                nodes = build_nodes(wants_recording(argv))
-            except (ConfigError, WorkspaceError) as exc:
-                print(f"rig: bad configuration: {exc}", file=sys.stderr)
-                return 2
+            rig_node, options = rig_options()
+            nodes = build_nodes(record=True if options.record else None)
+            for warning in unmatched_sections(files, nodes + [rig_node]):
+                rig_node.get_logger().warning(warning)
             sim = nodes[0]
             executor = make_executor()
-            for node in nodes:
+            for node in nodes + [rig_node]:
                 executor.add_node(node)
             try:
                 spin_until(executor, stop, sim.run_over)
@@ -86,6 +98,13 @@ def main(args=None) -> int:
                     if close is not None:
                         close()
             code = sim.exit_code
+    except (ConfigError, WorkspaceError) as exc:
+        for node in nodes:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+        print(f"rig: bad configuration: {exc}", file=sys.stderr)
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         for node in nodes:
             close = getattr(node, "close", None)

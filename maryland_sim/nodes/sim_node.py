@@ -34,51 +34,22 @@ import time
 from array import array
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import LimbCommand
 from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from maryland_sim.base import topics
-from maryland_sim.base.config import ConfigError, Rig, Run, check_rig, check_run, flatten
+from maryland_sim.base.config import ConfigError, Rig, Run, build, build_section, flatten
+from maryland_sim.base.node_config import SimOptions
 from maryland_sim.model.plant import Plant, PlantFailure
-from maryland_sim.ros.parameters import build_from_parameters, declare_table, read_table
+from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
+                                         ros_init, unmatched_sections)
 from maryland_sim.ros.qos import CLOCK_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import Latch, StopSignal, spin_node, spin_until
-
-#: The node's own parameters beyond rig.* and run.*: (default, metadata) as in config tables.
-SIM_PARAMETERS = {
-    "lockstep": (True, {"description": "step when all three commands of a step are in (true) "
-                                       "or on a wall-clock timer (false)"}),
-    "startup_timeout": (60.0, {"description": "how long step 0 waits for the graph (controllers, "
-                                              "trajectory, recorder) to appear before the node "
-                                              "gives up naming what is missing", "unit": "s",
-                               "low": 1e-3, "high": 3600.0}),
-    "command_timeout": (5.0, {"description": "lockstep: stop with an error when a step's commands "
-                                             "are not all in after this long; free-running: fall "
-                                             "back to 0 V for a limb silent this long",
-                              "unit": "s", "low": 1e-3, "high": 3600.0}),
-    "resend_period": (0.25, {"description": "lockstep: re-publish the current step after this "
-                                            "long without its commands", "unit": "s",
-                             "low": 1e-3, "high": 3600.0}),
-    "sync_every": (0, {"description": "lockstep: every this many steps, wait until every "
-                                      "subscriber has received /joint_states before going on, so a "
-                                      "slower recorder never falls more than that far behind "
-                                      "(0: never)", "low": 0, "high": 1000000}),
-    "exit_when_done": (True, {"description": "stop the node when the run's duration is reached"}),
-    "wait_for_graph": (True, {"description": "publish step 0 only once the joint-state "
-                                             "subscribers and all three command publishers exist "
-                                             "(at most command_timeout when free-running)"}),
-    "wait_for_subscribers": (1, {"description": "lockstep: matched /joint_states subscriptions "
-                                                "to wait for before step 0 (2 with a recorder)",
-                                 "low": 0, "high": 100}),
-}
-
 
 class CommandStats:
     """Free-running: per limb, how the command of each step came and what was applied (module
@@ -128,26 +99,24 @@ class CommandStats:
 class SimNode(Node):
     """The simulated rig: plant and motors stepped in lockstep with the controllers."""
 
-    def __init__(self, **kwargs):
-        super().__init__("sim", **kwargs)
-        self.rig_table = flatten(Rig(), "rig")
-        self.run_table = flatten(Run(), "run")
-        declare_table(self, self.rig_table, read_only=True)
-        declare_table(self, self.run_table, read_only=True)
-        declare_table(self, SIM_PARAMETERS, read_only=True)
-        self.rig = build_from_parameters(Rig, read_table(self, self.rig_table), "rig")
-        self.run = build_from_parameters(Run, read_table(self, self.run_table), "run")
-        check_rig(self.rig)
-        check_run(self.run)
-        opts = read_table(self, SIM_PARAMETERS)
-        self.lockstep = bool(opts["lockstep"])
-        self.command_timeout = float(opts["command_timeout"])
-        self.startup_timeout = float(opts["startup_timeout"])
-        self.resend_period = float(opts["resend_period"])
-        self.exit_when_done = bool(opts["exit_when_done"])
-        self.wait_for_graph = bool(opts["wait_for_graph"])
-        self.wait_for_subscribers = int(opts["wait_for_subscribers"])
-        self.sync_every = int(opts["sync_every"])
+    def __init__(self, node_name: str = "sim", *, defaults=None, **kwargs):
+        """`node_name`: the node's name (a `-r __node:=` remap wins); `defaults`: other defaults
+        of the node's own parameters (a recording rig's), beneath what files and -p give."""
+        super().__init__(node_name, **NODE_KWARGS, **kwargs)
+        self.table = {**flatten(Rig(), "rig"), **flatten(Run(), "run"), **flatten(SimOptions(), "")}
+        adopt_schema(self, self.table, read_only=self.table, defaults=defaults)
+        values = read_table(self, self.table)
+        self.rig = build_section(values, "rig")
+        self.run = build_section(values, "run")
+        opts = build(SimOptions, {k: v for k, v in values.items() if "." not in k}, "")
+        self.lockstep = opts.lockstep
+        self.command_timeout = opts.command_timeout
+        self.startup_timeout = opts.startup_timeout
+        self.resend_period = opts.resend_period
+        self.exit_when_done = opts.exit_when_done
+        self.wait_for_graph = opts.wait_for_graph
+        self.wait_for_subscribers = opts.wait_for_subscribers
+        self.sync_every = opts.sync_every
 
         self.plant = Plant(self.rig, self.run)
         self.plant.reset()
@@ -405,16 +374,18 @@ class SimNode(Node):
 
 
 def main(args=None) -> int:
-    """`ros2 run maryland_sim sim_node`: run the simulator until the run's end or Ctrl-C."""
+    """`ros2 run maryland_sim sim_node`: run the simulator until the run's end or Ctrl-C.
+
+    Bad input (a params file, a -p value) ends with one line on stderr and exit 2."""
+    argv = sys.argv if args is None else args
     code = 0
     try:
-        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+        files = check_params_files(argv)
+        with ros_init(argv):
             stop = StopSignal().install()
-            try:
-                node = SimNode()
-            except ConfigError as exc:
-                print(f"sim_node: bad configuration: {exc}", file=sys.stderr)
-                return 2
+            node = SimNode()
+            for warning in unmatched_sections(files, [node]):
+                node.get_logger().warning(warning)
             executor = spin_node(node, stop, node.run_over)
             if stop:
                 node.interrupt()
@@ -424,6 +395,9 @@ def main(args=None) -> int:
                 # the last steps must reach a recorder before this participant goes away
                 node.wait_until_received(10.0)
             code = node.exit_code
+    except ConfigError as exc:
+        print(f"sim_node: bad configuration: {exc}", file=sys.stderr)
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return code

@@ -12,45 +12,39 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import LimbError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from maryland_sim.base import topics
-from maryland_sim.base.config import ConfigError, Rig, Run, check_rig, check_run, flatten
+from maryland_sim.base.config import ConfigError, Rig, Run, build_section, flatten
+from maryland_sim.base.node_config import TrajectoryOptions
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
-from maryland_sim.ros.parameters import build_from_parameters, declare_table, read_table
-from maryland_sim.ros.qos import LOCKSTEP_PARAMETER, lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
+                                         ros_init, unmatched_sections)
+from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import StopSignal, spin_node
-
-WAIT_PARAMETER = {"wait_for_subscribers": (1, {
-    "description": "matched subscriptions of each error topic to wait for before a step is "
-                   "answered (the simulator re-publishes it); 2 with a recorder",
-    "low": 0, "high": 100})}
-
 
 class TrajectoryNode(Node):
     """Reference streamer: joint states in, per-limb tracking errors out."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, node_name: str = "trajectory", *, defaults=None, **kwargs):
+        """`node_name`: the node's name (a `-r __node:=` remap wins); `defaults`: other defaults
+        of its own parameters (a recording rig's), beneath what files and -p give."""
         kwargs.setdefault("parameter_overrides", [])
         kwargs["parameter_overrides"] = [Parameter("use_sim_time", value=True),
                                          *kwargs["parameter_overrides"]]
-        super().__init__("trajectory", **kwargs)
-        self.rig_table = flatten(Rig(), "rig")
-        self.run_table = flatten(Run(), "run")
-        declare_table(self, self.rig_table, read_only=True)
-        declare_table(self, self.run_table, read_only=True)
-        self.rig = build_from_parameters(Rig, read_table(self, self.rig_table), "rig")
-        self.run = build_from_parameters(Run, read_table(self, self.run_table), "run")
-        check_rig(self.rig)
-        check_run(self.run)
+        super().__init__(node_name, **NODE_KWARGS, **kwargs)
+        table = {**flatten(Rig(), "rig"), **flatten(Run(), "run"),
+                 **flatten(TrajectoryOptions(), "")}
+        adopt_schema(self, table, read_only=table, defaults=defaults)
+        values = read_table(self, table)
+        self.rig = build_section(values, "rig")
+        self.run = build_section(values, "run")
         ref = joint_reference_run(self.rig, self.run)
         check_workspace(self.rig, self.run, ref=ref)
         self.theta_ref = ref["theta_ref"]
@@ -58,7 +52,6 @@ class TrajectoryNode(Node):
         self.M_ref = ref["M_ref"]
         self.period_ns = int(round(self.run.period * 1e9))
 
-        declare_table(self, LOCKSTEP_PARAMETER, read_only=True)
         qos = lockstep_qos(bool(self.get_parameter("lockstep").value))
         self.error_pubs = [self.create_publisher(LimbError, topics.limb_error(i), qos,
                                                  event_callbacks=lean_publisher_events())
@@ -75,7 +68,6 @@ class TrajectoryNode(Node):
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
                                                   self._on_joint_state, qos,
             event_callbacks=lean_subscription_events())
-        declare_table(self, WAIT_PARAMETER, read_only=True)
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
         self.samples = 0
@@ -122,16 +114,19 @@ class TrajectoryNode(Node):
 
 
 def main(args=None) -> int:
-    """`ros2 run maryland_sim trajectory_node`."""
+    """`ros2 run maryland_sim trajectory_node`; bad input ends with one line and exit 2."""
+    argv = sys.argv if args is None else args
     try:
-        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+        files = check_params_files(argv)
+        with ros_init(argv):
             stop = StopSignal().install()
-            try:
-                node = TrajectoryNode()
-            except (ConfigError, WorkspaceError) as exc:
-                print(f"trajectory_node: bad configuration: {exc}", file=sys.stderr)
-                return 2
+            node = TrajectoryNode()
+            for warning in unmatched_sections(files, [node]):
+                node.get_logger().warning(warning)
             spin_node(node, stop)
+    except (ConfigError, WorkspaceError) as exc:
+        print(f"trajectory_node: bad configuration: {exc}", file=sys.stderr)
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return 0

@@ -19,13 +19,6 @@ FREE_RUNNING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
 
-#: The `lockstep` parameter every node of the graph declares (the simulator's decides the mode;
-#: the others pick their QoS by it: after a stall a free-running node answers the newest sample,
-#: not a backlog).
-LOCKSTEP_PARAMETER = {"lockstep": (True, {"description": "lockstep (true) or free-running "
-                                                      "(false) graph"})}
-
-
 def lockstep_qos(lockstep: bool) -> QoSProfile:
     """The QoS of the per-step topics in either mode."""
     return LOCKSTEP_QOS if lockstep else FREE_RUNNING_QOS

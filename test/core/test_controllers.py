@@ -304,9 +304,16 @@ def test_gains_from_mapping_and_type_errors():
 
 
 # ---- configuration ----------------------------------------------------------------------------
+def ros_file(text):
+    """`text` (parameters) as a ROS 2 parameter file for every node, the layout rcl requires."""
+    if "ros__parameters" in text:
+        return text
+    return "/**:\n  ros__parameters:\n" + "".join(f"    {line}\n" for line in text.splitlines())
+
+
 def write(tmp_path, text):
     p = tmp_path / "controllers.yaml"
-    p.write_text(text)
+    p.write_text(ros_file(text))
     return p
 
 
@@ -342,21 +349,25 @@ def test_bad_yaml_names_the_key(tmp_path, text, key):
 
 
 def test_overlays_apply_in_order(tmp_path):
-    (tmp_path / "a.yaml").write_text("llfc: {k1: 0.5, ku: 3.0}\npid: {kp: 0.2}\n")
+    (tmp_path / "a.yaml").write_text(ros_file("llfc: {k1: 0.5, ku: 3.0}\npid: {kp: 0.2}\n"))
     (tmp_path / "b.yaml").write_text("/**:\n  ros__parameters:\n    llfc: {ku: 4.0}\n")
     cfg = load_controllers(None, overlays=[tmp_path / "a.yaml", tmp_path / "b.yaml"])
     assert cfg.llfc == LLFCGains(k1=0.5, ku=4.0) and cfg.pid == PIDGains(kp=0.2)
     assert load_controllers(None, overlays=None) == ControllersConfig()
-    (tmp_path / "c.yaml").write_text("llfc: {ku: -1.0}\n")
+    (tmp_path / "c.yaml").write_text(ros_file("llfc: {ku: -1.0}\n"))
     with pytest.raises(ConfigError, match=r"c\.yaml: llfc\.ku"):
         load_controllers(None, overlays=[tmp_path / "a.yaml", tmp_path / "c.yaml"])
 
 
-def test_ignore_other_node_parameters(tmp_path):
+def test_other_node_parameters_pass_unknown_names_do_not(tmp_path):
+    """A node parameter of the rig beside the gains loads (the nodes take the same file); a name
+    no node knows is rejected, as the nodes reject it."""
     p = write(tmp_path, "controller_type: llfc\nllfc: {ku: 2.0}\n")
-    with pytest.raises(ConfigError, match="controller_type"):
+    assert load_controllers(p).llfc.ku == 2.0
+    p = write(tmp_path, "controler_type: llfc\nllfc: {ku: 2.0}\n")
+    with pytest.raises(ConfigError, match="controler_type: unknown top-level key"):
         load_controllers(p)
-    assert load_controllers(p, ignore=["controller_type"]).llfc.ku == 2.0
+    assert load_controllers(p, ignore=["controler_type"]).llfc.ku == 2.0
 
 
 def test_parameter_table_and_from_parameters():

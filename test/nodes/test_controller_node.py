@@ -169,27 +169,32 @@ def test_rejected_requests_change_nothing(context):
                            "options.fuzzy.inference"]}
     config, state = node.config, node.controller.state
     cases = [
-        # (parameter, value, words the reason must contain)
-        ("controller_type", "mpc", ["controller_type", "'mpc'", "allowed: pid, fopid, "
-                                    "fofp_fopid, llfc"]),
-        ("controller_type", 3, ["controller_type", "allowed: pid, fopid, fofp_fopid, llfc"]),
-        ("llfc.ku", -1.0, ["llfc.ku", "-1.0", "outside the allowed range",
-                           "a float in [0.0, 10000.0] (V)"]),
-        ("llfc.ku", 2.0e4, ["llfc.ku", "20000.0", "a float in [0.0, 10000.0] (V)"]),
-        ("pid.kp", math.nan, ["pid.kp", "a float in [0.0, 10000.0] (V/deg)", "nan"]),
-        ("pid.kp", "big", ["pid.kp", "expected a float in [0.0, 10000.0] (V/deg)", "'big'"]),
-        ("pid.kp", 1, ["pid.kp", "expected a float", "write 1.0, not 1"]),
-        ("fopid.lam", 2.5, ["fopid.lam", "a float in [0.01, 1.99]"]),
+        # (parameter, value, words the reason must contain). rclpy checks the descriptors
+        # (range, read-only) before the node's on-set callback, and says why itself ...
+        ("llfc.ku", -1.0, ["llfc.ku out of range", "Min: 0.0, Max: 10000.0", "value: -1.0"]),
+        ("llfc.ku", 2.0e4, ["llfc.ku out of range", "Max: 10000.0", "value: 20000.0"]),
+        ("pid.kp", math.nan, ["pid.kp out of range", "value: nan"]),
+        ("fopid.lam", 2.5, ["fopid.lam out of range", "Min: 0.01, Max: 1.99", "value: 2.5"]),
+        ("limb", 2, ["read-only parameter: limb"]),
+        ("run.period", 0.002, ["read-only parameter: run.period"]),
+        # ... a wrong type is answered in the loader's words (TypeReasons) ...
+        ("controller_type", 3, ["controller_type: expected one of 'pid'", "got 3"]),
+        ("pid.kp", "big", ["pid.kp: expected a float in [0.0, 10000.0] (V/deg)", "'big'"]),
+        ("pid.kp", 1, ["pid.kp: expected a float", "write 1.0, not 1"]),
+        ("limb", 2.0, ["read-only parameter: limb"]),
+        # ... and the callback checks what no descriptor can: choices and cross-field checks,
+        # in the offline loader's words
+        ("controller_type", "mpc", ["controller_type", "'mpc'",
+                                    "expected one of 'pid', 'fopid', 'fofp_fopid', 'llfc'"]),
+        ("controller_type", "x" * 100_000, ["controller_type: expected one of", "100002 chars"]),
         ("options.fuzzy.inference", "sugeno", ["options.fuzzy.inference",
                                                "one of 'mamdani', 'product'", "'sugeno'"]),
         ("options.fractional.omega_low", 5.0e3, ["omega_high", "must exceed"]),
-        ("limb", 2, ["limb is read-only", "now 1", "allowed at run time: controller_type",
-                     "llfc.*"]),
-        ("run.period", 0.002, ["run.period is read-only", "controller_type"]),
     ]
     for name, value, words in cases:
         result = h.set(name, value)
         assert not result.successful, f"{name} = {value!r} was accepted"
+        assert len(result.reason) < 300, result.reason
         for w in words:
             assert w in result.reason, f"{name} = {value!r}: {w!r} not in {result.reason!r}"
         assert node.pending is None

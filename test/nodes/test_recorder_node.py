@@ -118,7 +118,7 @@ def test_records_what_is_published_in_process(tmp_path, context, storage):
 
 
 def test_rejects_bad_parameters_with_a_reason(tmp_path, context):
-    with pytest.raises(RecorderError, match="expected one of mcap, sqlite3"):
+    with pytest.raises(RecorderError, match="storage: expected one of 'mcap', 'sqlite3', got 'zip'"):
         RecorderNode(context=context, output=str(tmp_path / "a"), storage="zip")
     with pytest.raises(RecorderError, match=r"/bogus is not a topic of the rig.*'/bogus:pkg"):
         RecorderNode(context=context, output=str(tmp_path / "b"), topics=["/bogus"])
@@ -181,7 +181,8 @@ def test_process_exits_non_zero_on_bad_parameter(tmp_path, ros_env):
          f"output:={tmp_path / 'x'}", "-p", "storage:=tar"],
         env=ros_env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert "storage: 'tar' is not a storage; expected one of mcap, sqlite3" in proc.stderr
+    assert proc.stderr.strip() == ("recorder_node: error: storage: expected one of 'mcap', "
+                                   "'sqlite3', got 'tar'")
     assert "Traceback" not in proc.stderr
 
 

@@ -1,0 +1,399 @@
+"""The schema engine: one declaration per parameter, and the ROS 2 parameter files that carry them.
+
+A parameter is a field of a frozen dataclass whose metadata (`spec`) says what it means, its unit
+and what is allowed (range, choices, list length). That one declaration serves three readers:
+the YAML loader (`build` checks a nested mapping against it, naming the dotted key), the nodes
+(`maryland_sim.ros.parameters` makes ROS parameter descriptors from the same metadata) and the
+validation of a live `ros2 param set` (the nodes call `build` again). The engine is written here
+rather than taken from a library: the venv has no pydantic, and the rig needs its own wording
+anyway (one line naming the key and the allowed values, units and range), the ROS descriptors
+and the ROS 2 file layout, which no validation library knows.
+
+Parameter files are read as rcl reads them (`read_parameter_file`): a mapping of node sections
+(``/**``, ``sim``, ``/ns/limb1_controller``, namespaces nesting node names), each holding
+``ros__parameters``; nested mappings below it become dotted names; a section or key given twice
+is merged, the later value winning, exactly as rcl merges them (PyYAML alone would keep only the
+last); a number is a double when it has a point or an exponent (``1e3`` and ``1.0e9`` too, which
+YAML 1.1 reads as strings); a list holds one type. What rcl rejects is rejected here with one
+line naming the file, so the nodes (which check their files with this before rcl sees them) and
+the offline tools reject the same files with the same words.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import yaml
+
+#: Longest value a message shows in full; longer ones are cut (a 100 kB value is not echoed).
+SHOWN_CHARS = 60
+INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or non-physical."""
+
+
+def show(value: Any) -> str:
+    """`repr(value)`, cut to SHOWN_CHARS characters."""
+    text = repr(value)
+    return text if len(text) <= SHOWN_CHARS else f"{text[:SHOWN_CHARS]}... ({len(text)} chars)"
+
+
+def spec(description: str, unit: str = "", low: float | None = None, high: float | None = None,
+         choices: tuple = (), length: int | None = None, min_length: int = 1) -> dict:
+    """Field metadata: what a value means, its unit and what is allowed.
+
+    For a list field, `low`/`high` bound each element, `length` fixes the number of elements and
+    `min_length` is the fewest allowed."""
+    return {"description": description, "unit": unit, "low": low, "high": high,
+            "choices": choices, "length": length, "min_length": min_length}
+
+
+def number(default: float, description: str, unit: str = "", low=None, high=None):
+    """A float (or int, from its default) field with its unit and range."""
+    return field(default=default, metadata=spec(description, unit, low, high))
+
+
+def choice(default: str, description: str, choices: tuple):
+    """A string field that takes one of `choices`."""
+    return field(default=default, metadata=spec(description, choices=tuple(choices)))
+
+
+def flag(default: bool, description: str):
+    """A boolean field."""
+    return field(default=default, metadata=spec(description))
+
+
+def vector(default: tuple, description: str, unit: str, low: float, high: float,
+           length: int | None = 3, min_length: int = 1):
+    """A list-of-floats field (a tuple in the dataclass): per-element range, fixed length."""
+    return field(default=tuple(default), metadata=spec(description, unit, low, high,
+                                                       length=length, min_length=min_length))
+
+
+def names(default: tuple, description: str):
+    """A list-of-strings field (a tuple in the dataclass), at least one entry."""
+    meta = spec(description)
+    meta["strings"] = True
+    return field(default=tuple(default), metadata=meta)
+
+
+def field_type(f: dataclasses.Field) -> str:
+    return f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+
+
+def _is_section(f: dataclasses.Field) -> bool:
+    return f.default_factory is not dataclasses.MISSING and dataclasses.is_dataclass(
+        f.default_factory)
+
+
+def allowed(meta: Mapping, ftype: str) -> str:
+    """Words for what a field allows, e.g. "a float in [0.0, 10000.0] (V/deg)"."""
+    if meta.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta.get("low"), meta.get("high")
+    rng = f" in [{lo}, {hi}]" if lo is not None and hi is not None else ""
+    if ftype == "bool":
+        return "true or false"
+    article = "an" if ftype[0] in "aeiou" else "a"
+    return f"{article} {ftype}{rng}" + (f" ({meta['unit']})" if meta.get("unit") else "")
+
+
+def _in_range(value, meta: Mapping) -> bool:
+    lo, hi = meta.get("low"), meta.get("high")
+    return not ((lo is not None and value < lo) or (hi is not None and value > hi))
+
+
+def check_value(key: str, value: Any, ftype: str, meta: Mapping) -> Any:
+    """Check one value against its field's type and metadata; raises ConfigError naming `key`."""
+    words = allowed(meta, ftype)
+    if ftype == "float":
+        if isinstance(value, bool) or not isinstance(value, float):
+            hint = (f" (write {float(value)!r}, not {value!r})"
+                    if isinstance(value, int) and not isinstance(value, bool) else "")
+            raise ConfigError(f"{key}: expected {words}, got {show(value)}{hint}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: expected {words}, got {value!r}")
+    elif ftype == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected {words}, got {show(value)}")
+    elif ftype == "str":
+        if not isinstance(value, str) or (meta.get("choices") and value not in meta["choices"]):
+            raise ConfigError(f"{key}: expected {words}, got {show(value)}")
+        return value
+    elif ftype == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {show(value)}")
+        return value
+    elif ftype == "tuple":
+        return _check_list(key, value, meta)
+    if not _in_range(value, meta):
+        raise ConfigError(f"{key}: {value!r} is outside the allowed range; expected {words}")
+    return value
+
+
+def _check_list(key: str, value: Any, meta: Mapping) -> tuple:
+    strings = bool(meta.get("strings"))
+    kind = "strings" if strings else "floats"
+    n, fewest = meta.get("length"), meta.get("min_length", 1)
+    lo, hi = meta.get("low"), meta.get("high")
+    rng = f" in [{lo}, {hi}]" if lo is not None and hi is not None else ""
+    unit = f" ({meta['unit']})" if meta.get("unit") else ""
+    what = (f"{n} {kind} (x, y, z)" if n == 3 else f"{n} {kind}" if n else
+            f"a list of at least {fewest} {kind}") + rng + unit
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{key}: expected {what}, got {show(value)}")
+    for x in value:
+        ok = isinstance(x, str) if strings else (isinstance(x, float) and not isinstance(x, bool)
+                                                 and math.isfinite(x))
+        if not ok:
+            hint = (f" (write {float(x)!r}, not {x!r})"
+                    if isinstance(x, int) and not isinstance(x, bool) and not strings else "")
+            raise ConfigError(f"{key}: expected {what}, got {show(list(value))}{hint}")
+        if not strings and not _in_range(x, meta):
+            raise ConfigError(f"{key}: {x!r} is outside the allowed range; expected {what}")
+    if (n is not None and len(value) != n) or len(value) < fewest:
+        raise ConfigError(f"{key}: expected {what}, got {len(value)}")
+    return tuple(value)
+
+
+def build(cls, mapping: Mapping | None, prefix: str):
+    """Build dataclass `cls` from `mapping`, rejecting unknown keys and bad values by full key.
+
+    `prefix` is the dotted name of the section (``rig.geometry``); "" for a node's own top-level
+    parameters."""
+    mapping = {} if mapping is None else mapping
+    where = prefix or "the node's parameters"
+    if not isinstance(mapping, Mapping):
+        raise ConfigError(f"{prefix}: expected a mapping of {cls.__name__} fields "
+                          f"({', '.join(f.name for f in dataclasses.fields(cls))}), "
+                          f"got {show(mapping)}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(mapping) - set(fields))
+    if unknown:
+        raise ConfigError(f"{dotted(prefix, unknown[0])}: unknown key; allowed keys of {where} "
+                          f"are " + ", ".join(fields))
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in mapping:
+            continue
+        key, value = dotted(prefix, name), mapping[name]
+        if _is_section(f):
+            kwargs[name] = build(f.default_factory, value, key)
+        elif isinstance(value, Mapping):
+            raise ConfigError(f"{key}: a parameter, not a section; expected "
+                              f"{allowed(f.metadata, field_type(f))}, got {show(dict(value))}")
+        else:
+            kwargs[name] = check_value(key, value, field_type(f), f.metadata)
+    return cls(**kwargs)
+
+
+def dotted(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+def flatten(obj, prefix: str) -> dict[str, tuple[Any, Mapping]]:
+    """Dotted parameter names of a config dataclass: ``{"rig.geometry.a": (0.15, metadata)}``.
+
+    The nodes declare one ROS parameter per entry, with a descriptor built from the metadata.
+    Lists come out as lists (ROS arrays)."""
+    out: dict[str, tuple[Any, Mapping]] = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        key = dotted(prefix, f.name)
+        if dataclasses.is_dataclass(value):
+            out.update(flatten(value, key))
+        else:
+            out[key] = (list(value) if isinstance(value, tuple) else value, f.metadata)
+    return out
+
+
+def unflatten(values: Mapping[str, Any], prefix: str = "") -> dict:
+    """Dotted names (under `prefix`, or all of them) back to a nested dict; arrays as lists."""
+    nested: dict = {}
+    for key, value in values.items():
+        if prefix and not key.startswith(prefix + "."):
+            continue
+        parts = (key[len(prefix) + 1:] if prefix else key).split(".")
+        d = nested
+        for p in parts[:-1]:
+            sub = d.setdefault(p, {})
+            if not isinstance(sub, dict):         # 'a' and 'a.b' both given
+                raise ConfigError(f"{key}: {'.'.join(parts[:-1])} is a parameter, not a section")
+            d = sub
+        d[parts[-1]] = list(value) if isinstance(value, tuple) else value
+    return nested
+
+
+def deep_merge(into: dict, other: Mapping) -> dict:
+    """Merge nested mapping `other` into `into` (in place): mappings merge, the rest replaces."""
+    for k, v in other.items():
+        if isinstance(v, Mapping) and isinstance(into.get(k), dict):
+            deep_merge(into[k], v)
+        else:
+            into[k] = deep_merge({}, v) if isinstance(v, Mapping) else v
+    return into
+
+
+# --------------------------------------------------------------------------------------------
+# ROS 2 parameter files, read as rcl reads them
+# --------------------------------------------------------------------------------------------
+class _RclLoader(yaml.SafeLoader):
+    """YAML as rcl types it: a repeated key merges (mappings) or the later value wins, and a
+    number with a point or an exponent is a double."""
+
+    def construct_mapping(self, node, deep=False):
+        if not isinstance(node, yaml.MappingNode):
+            return super().construct_mapping(node, deep)
+        self.flatten_mapping(node)
+        out: dict = {}
+        for key_node, value_node in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, (str, int, float, bool)):
+                raise yaml.constructor.ConstructorError(
+                    None, None, "a key must be a name", key_node.start_mark)
+            value = self.construct_object(value_node, deep=True)
+            if isinstance(value, dict) and isinstance(out.get(key), dict):
+                deep_merge(out[key], value)
+            else:
+                out[key] = value
+        return out
+
+
+_FLOAT = re.compile(r"^[-+]?(\d+\.\d*|\.\d+|\d+)([eE][-+]?\d+)?$|^[-+]?\.(inf|Inf|INF)$|"
+                    r"^\.(nan|NaN|NAN)$")
+_RclLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
+_RclLoader.add_constructor("tag:yaml.org,2002:map", _RclLoader.construct_mapping)
+
+
+def _yaml_scalar_fix(value):
+    """Ints that do not fit rcl's int64 become doubles, as rcl reads them."""
+    if isinstance(value, int) and not isinstance(value, bool) and not (
+            INT64_MIN <= value <= INT64_MAX):
+        return float(value)
+    return value
+
+
+def parse_value(text: str):
+    """A command-line parameter value as rcl types YAML (``1.0e9`` a double, ``-.inf`` too)."""
+    try:
+        value = yaml.load(text, Loader=_RclLoader)
+    except yaml.YAMLError:
+        return text
+    if value is None:
+        return text
+    return value
+
+
+def _yaml_error(path, exc: yaml.YAMLError) -> ConfigError:
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    mark = getattr(exc, "problem_mark", None)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    return ConfigError(f"{path}: not valid YAML: {problem}{where}")
+
+
+LAYOUT = ("a ROS 2 parameter file maps node names ('/**' for every node) to "
+          "'ros__parameters:' mappings")
+
+
+def read_document(path: str | Path):
+    """The YAML document of a file, typed as rcl types it; errors name the file, on one line."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    try:
+        return yaml.load(path.read_text(), Loader=_RclLoader)
+    except yaml.YAMLError as exc:
+        raise _yaml_error(path, exc) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the file: {exc}") from None
+
+
+def read_parameter_file(path: str | Path) -> list[tuple[str, dict]]:
+    """The node sections of a ROS 2 parameter file, in file order: [(node pattern, {dotted: v})].
+
+    Checks the layout as rcl does and raises ConfigError naming the file and what is wrong."""
+    doc = read_document(path)
+    if doc is None:
+        return []
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path}: expected node sections at the top level, got a "
+                          f"{type(doc).__name__} ({show(doc)}); {LAYOUT}")
+    sections: list[tuple[str, dict]] = []
+    _collect_sections(path, doc, "", sections)
+    return sections
+
+
+def _collect_sections(path, doc: dict, namespace: str, out: list) -> None:
+    for key, value in doc.items():
+        name = f"{namespace}/{str(key).lstrip('/')}" if namespace else str(key)
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: {name}: a value outside any 'ros__parameters:' "
+                              f"section; {LAYOUT}, e.g. '/**: {{ros__parameters: {{rig: ...}}}}'")
+        if "ros__parameters" not in value:
+            _collect_sections(path, value, name, out)        # a namespace
+            continue
+        extra = sorted(str(k) for k in value if k != "ros__parameters")
+        if extra:
+            raise ConfigError(f"{path}: {name}: {extra[0]!r} beside 'ros__parameters'; a node "
+                              f"section holds only 'ros__parameters'")
+        params = value["ros__parameters"]
+        if not isinstance(params, dict) or not params:
+            raise ConfigError(f"{path}: {name}.ros__parameters: expected a mapping of "
+                              f"parameters, got {show(params)}")
+        flat: dict = {}
+        _flatten_values(path, params, "", flat)
+        out.append((name, flat))
+
+
+def _flatten_values(path, params: dict, prefix: str, out: dict) -> None:
+    for key, value in params.items():
+        name = dotted(prefix, str(key))
+        if isinstance(value, dict):
+            if not value:
+                raise ConfigError(f"{path}: {name}: an empty section")
+            _flatten_values(path, value, name, out)
+        elif isinstance(value, list):
+            out[name] = _check_array(path, name, value)
+        elif value is None:
+            raise ConfigError(f"{path}: {name}: no value")
+        elif isinstance(value, (bool, int, float, str)):
+            out[name] = _yaml_scalar_fix(value)
+        else:
+            raise ConfigError(f"{path}: {name}: {show(value)} is not a ROS parameter value")
+
+
+def _check_array(path, name: str, value: list) -> list:
+    if not value:
+        raise ConfigError(f"{path}: {name}: an empty list (ROS 2 cannot tell its type)")
+    value = [_yaml_scalar_fix(v) for v in value]
+    kinds = {type(v) for v in value}
+    if len(kinds) != 1 or not kinds <= {bool, int, float, str}:
+        raise ConfigError(f"{path}: {name}: a list holds values of one type (bool, integer, "
+                          f"double or string), got {show(value)}")
+    return value
+
+
+def merged_parameters(sections: Iterable[tuple[str, dict]]) -> dict:
+    """{dotted name: value} of sections merged in order, the later value winning (as rcl merges
+    the sections that match one node)."""
+    out: dict = {}
+    for _, flat in sections:
+        out.update(flat)
+    return out
+
+
+def node_pattern_matches(pattern: str, fully_qualified_name: str) -> bool:
+    """Whether a parameter file's node key (``/**``, ``sim``, ``/ns/*``, ``/**/sim``) applies to
+    the node of that fully qualified name, by rcl's rules (``*`` one token, ``**`` any)."""
+    pattern = pattern if pattern.startswith("/") else "/" + pattern
+    regex = "".join(".*" if tok == "**" else "[^/]*" if tok == "*" else re.escape(tok)
+                    for tok in re.split(r"(\*\*|\*)", pattern))
+    regex = regex.replace("/.*", "(/.*)?") if "**" in pattern else regex
+    return re.fullmatch(regex, fully_qualified_name) is not None

@@ -1,0 +1,82 @@
+"""The shared table of bad parameter files: the offline loaders and the nodes reject each one
+with the same one-line message (test/core/test_config.py and test/nodes/test_node_config.py run
+the SAME list).
+
+Each case: (id, file text, section whose loader/node reads it, words the message must hold).
+`section` picks the offline loader (rig -> load_rig, run -> load_run, controllers ->
+load_controllers) and the node (rig, run -> sim_node; controllers -> controller_node).
+`rcl_parses`: rcl reads the file without complaint, so a node built in a context holding it
+must reject it by itself (not only its main's check of the file).
+"""
+
+W = "/**:\n  ros__parameters:\n"        # every node's section
+
+
+def params(body: str) -> str:
+    """`body` (YAML lines of parameters, indented 4) under '/**: ros__parameters:'."""
+    return W + "".join(f"    {line}\n" for line in body.splitlines())
+
+
+# (id, text, section, words, rcl_parses)
+CASES = [
+    # -- the layout, as rcl reads it
+    ("tabs", "/**:\n\tros__parameters:\n\t\trig: {gravity: 9.8}\n", "rig",
+     ["not valid YAML", "found character '\\t' that cannot start any token", "line 2"], False),
+    ("top-level list", "- rig\n- run\n", "rig",
+     ["expected node sections at the top level, got a list"], False),
+    ("cut short", W + "    rig: {gravity: 9.8\n", "rig", ["not valid YAML"], False),
+    ("empty ros__parameters", W, "rig",
+     ["/**.ros__parameters: expected a mapping of parameters, got None"], False),
+    ("ros__parameters 5", "/**:\n  ros__parameters: 5\n", "run",
+     ["/**.ros__parameters: expected a mapping of parameters, got 5"], False),
+    ("plain mapping", "rig:\n  masses:\n    m_p: 0.7\n", "rig",
+     ["rig/masses/m_p: a value outside any 'ros__parameters:' section"], False),
+    ("beside ros__parameters", "/**:\n  ros__parameters: {lockstep: true}\n  params: 1\n", "rig",
+     ["/**: 'params' beside 'ros__parameters'"], False),
+    ("mixed list", params("rig: {home: [0.0, 0, 0.3]}"), "rig",
+     ["rig.home: a list holds values of one type"], False),
+    # -- names no node knows
+    ("misspelt key", params("rig: {masses: {m_pp: 5.0}}"), "rig",
+     ["rig.masses.m_pp: unknown key; allowed keys of rig.masses are m_a, m_b, m_p"], True),
+    ("misspelt section", params("rigg: {motor: {V_max: 6.0}}"), "rig",
+     ["rigg: unknown top-level key; expected one of rig, run, pid"], True),
+    ("misspelt gain", params("pid: {kpp: 0.3}"), "controllers",
+     ["pid.kpp: unknown key; allowed keys of pid are kp, ki, kd"], True),
+    ("misspelt node parameter", params("lockstepp: true"), "run",
+     ["lockstepp: unknown top-level key"], True),
+    ("parameter used as a section", params("lockstep: {value: true}"), "rig",
+     ["lockstep.value: unknown key; lockstep is a node parameter, not a section"], True),
+    # -- values
+    ("integer for a float", params("rig: {masses: {m_p: 1}}"), "rig",
+     ["rig.masses.m_p: expected a float in [1e-06, 1000.0] (kg), got 1 (write 1.0, not 1)"],
+     True),
+    ("negative mass", params("rig: {masses: {m_p: -0.5}}"), "rig",
+     ["rig.masses.m_p: -0.5 is outside the allowed range"], True),
+    ("negative frequency", params("run: {reference: {sine_frequency: [-5.0, 0.2, 0.2]}}"), "run",
+     ["run.reference.sine_frequency: -5.0 is outside the allowed range; expected 3 floats "
+      "(x, y, z) in [0.0, 100.0] (Hz)"], True),
+    ("megahertz frequency", params("run: {reference: {sine_frequency: [1.0e+6, 0.2, 0.2]}}"),
+     "run", ["run.reference.sine_frequency: 1000000.0 is outside the allowed range"], True),
+    ("two-element home", params("rig: {home: [0.0, 0.0]}"), "rig",
+     ["rig.home: expected 3 floats (x, y, z) in [-10.0, 10.0] (m), got 2"], True),
+    ("gl_memory beyond the machine", params("options: {fractional: {gl_memory: 1000000}}"),
+     "controllers", ["options.fractional.gl_memory: 1000000 is outside the allowed range; "
+                     "expected an int in [1, 10000] (samples)"], True),
+    ("unknown controller", "limb1_controller:\n  ros__parameters:\n    controller_type: mpc\n",
+     "controllers", ["controller_type: expected one of 'pid', 'fopid', 'fofp_fopid', 'llfc', "
+                     "got 'mpc'"], True),
+    ("100 kB value", params("controller_type: " + "x" * 100_000), "controllers",
+     ["controller_type: expected one of", "(100002 chars)"], True),
+    # -- cross-field checks
+    ("rod too short", params("rig: {geometry: {l2: 0.05}, home: [0.0, 0.1, 0.3]}"), "rig",
+     ["rig.geometry.l2: 0.05 m is too short to assemble limb"], True),
+    ("cannot reach", params("rig: {geometry: {l1: 0.01}}"), "rig",
+     ["rig.geometry: limb 1 cannot reach the home pose"], True),
+    ("run shorter than a period", params("run: {duration: 0.0001}"), "run",
+     ["run.duration: 0.0001 s is shorter than one period"], True),
+    ("Oustaloup band upside down", params("options: {fractional: {omega_low: 5.0e+3}}"),
+     "controllers", ["options.fractional.omega_high: 1000.0 rad/s must exceed omega_low"], True),
+]
+
+#: A message is one line and never echoes a long value in full.
+MAX_MESSAGE = 600
