@@ -177,7 +177,8 @@ def separate(duration: float, record: bool, tmp: Path, env_extra=None) -> Result
                         + ros_args(f"output:={tmp / 'bag_separate'}", files=False), env)
         for i in (1, 2, 3):
             group.start(f"limb{i}", module("maryland_control.controller_node")
-                        + ros_args(f"limb:={i}", *wait), env)
+                        + ros_args(f"limb:={i}", *wait) + ["-r", f"__node:=limb{i}_controller"],
+                        env)
         group.start("trajectory", module("maryland_sim.nodes.trajectory_node")
                     + ros_args(f"run.duration:={duration}", *wait), env)
         sim = group.start("sim", module("maryland_sim.nodes.sim_node") + ros_args(

@@ -4,40 +4,35 @@
 # Load it with the others:
 #   rig --ros-args --params-file config/rig.yaml --params-file config/run.yaml \
 #       --params-file config/controllers.yaml --params-file config/nodes.yaml
-# A recording rig defaults wait_for_subscribers to 2 and sync_every to 250; a value set
-# here or with -p wins.
+# Left out: wait_for_subscribers and sync_every, whose defaults depend on whether the rig
+# records (1 and 0; 2 and 250 with a recorder). A value set here or with -p wins over
+# either default.
 sim:
   ros__parameters:
     lockstep: true
     startup_timeout: 60.0
     command_timeout: 5.0
     resend_period: 0.25
-    sync_every: 0
     exit_when_done: true
     wait_for_graph: true
-    wait_for_subscribers: 1
 trajectory:
   ros__parameters:
     lockstep: true
-    wait_for_subscribers: 1
 limb1_controller:
   ros__parameters:
     limb: 1
     controller_type: llfc
     lockstep: true
-    wait_for_subscribers: 1
 limb2_controller:
   ros__parameters:
     limb: 2
     controller_type: llfc
     lockstep: true
-    wait_for_subscribers: 1
 limb3_controller:
   ros__parameters:
     limb: 3
     controller_type: llfc
     lockstep: true
-    wait_for_subscribers: 1
 recorder:
   ros__parameters:
     output: ''

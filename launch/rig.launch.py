@@ -2,7 +2,11 @@
 
     ros2 launch maryland_sim rig.launch.py controller_type:=pid record:=true
 
-Thin on purpose: every value lives in the package's config/*.yaml (ROS 2 parameter files).
+Thin on purpose: every value lives in the package's config/*.yaml (ROS 2 parameter files, the
+nodes' own defaults in nodes.yaml). Each node gets its name here (name=), so the sections of
+nodes.yaml and of a `ros2 param dump` apply to it. With a recorder, every lockstep publisher
+waits for its subscription too and the simulator lets it catch up every 250 steps (what the
+composed `rig` does by default, `node_config.RECORDING_DEFAULTS`).
 """
 
 import os
@@ -20,13 +24,14 @@ from launch_ros.actions import Node
 
 def generate_launch_description():
     config = os.path.join(get_package_share_directory("maryland_sim"), "config")
-    params = [os.path.join(config, f) for f in ("rig.yaml", "run.yaml", "controllers.yaml")]
+    params = [os.path.join(config, f)
+              for f in ("rig.yaml", "run.yaml", "controllers.yaml", "nodes.yaml")]
+    record = LaunchConfiguration("record")
     controller_type = LaunchConfiguration("controller_type")
-    lockstep = LaunchConfiguration("lockstep")
-    # with a recorder every lockstep publisher waits for it and the simulator lets it catch up
-    wait = PythonExpression(["2 if '", LaunchConfiguration("record"), "' == 'true' else 1"])
-    sync = PythonExpression(["250 if '", LaunchConfiguration("record"), "' == 'true' else 0"])
-    graph = {"lockstep": lockstep, "wait_for_subscribers": wait}
+    # the recording defaults, given only as launch arguments are: 1 / 0 without a recorder
+    wait = PythonExpression(["2 if '", record, "' == 'true' else 1"])
+    sync = PythonExpression(["250 if '", record, "' == 'true' else 0"])
+    graph = {"lockstep": LaunchConfiguration("lockstep"), "wait_for_subscribers": wait}
     sim = Node(package="maryland_sim", executable="sim_node", name="sim",
                parameters=params + [graph, {"sync_every": sync}])
     nodes = [
@@ -39,9 +44,10 @@ def generate_launch_description():
         for i in (1, 2, 3)
     ] + [
         Node(package="maryland_sim", executable="recorder_node", name="recorder",
-             parameters=[{"output": LaunchConfiguration("output"),
+             parameters=[os.path.join(config, "nodes.yaml"),
+                         {"output": LaunchConfiguration("output"),
                           "storage": LaunchConfiguration("storage")}],
-             condition=IfCondition(LaunchConfiguration("record"))),
+             condition=IfCondition(record)),
     ]
     return LaunchDescription([
         DeclareLaunchArgument("controller_type", default_value="llfc",

@@ -131,12 +131,13 @@ def nodes_yaml() -> str:
               "test_node_config checks this file against it).\n# Load it with the others:\n"
               "#   rig --ros-args --params-file config/rig.yaml --params-file config/run.yaml \\\n"
               "#       --params-file config/controllers.yaml --params-file config/nodes.yaml\n"
-              "# A recording rig defaults wait_for_subscribers to 2 and sync_every to 250; a "
-              "value set\n# here or with -p wins.\n")
+              "# Left out: wait_for_subscribers and sync_every, whose defaults depend on whether "
+              "the rig\n# records (1 and 0; 2 and 250 with a recorder). A value set here or "
+              "with -p wins over\n# either default.\n")
     doc = {}
     for name, cls in NODE_OPTIONS.items():
         values = {f.name: (list(v) if isinstance(v := getattr(cls(), f.name), tuple) else v)
-                  for f in dataclasses.fields(cls)}
+                  for f in dataclasses.fields(cls) if f.name not in RECORDING_DEFAULTS}
         if cls is ControllerNodeOptions:
             values["limb"] = int(name[4])
         doc[name] = {"ros__parameters": values}

@@ -3,29 +3,71 @@
     maryland param set /limb1_controller controller_type fopid
     maryland param set /limb2_controller llfc.ku 3.0
     maryland param get /limb1_controller controller_type
+    maryland param describe /limb1_controller pid.kp
 
-It makes the same SetParameters / GetParameters service calls as `ros2 param set|get` (the PyPI
-wheels ship rclpy but not the ros2 CLI). A value is parsed as YAML, as `ros2 param set` does:
-`3.0` is a double, `3` an integer, `true` a bool, anything else a string. A rejected request
-prints the node's reason and exits 1.
+It makes the same SetParameters / GetParameters / DescribeParameters service calls as
+`ros2 param set|get|describe` (the PyPI wheels ship rclpy but not the ros2 CLI). A value is typed
+as rcl types a parameter file's YAML: `3.0`, `1.0e9` and `-.inf` are doubles, `3` an integer,
+`true` a bool, `[1.0, 2.0]` a double array, anything else a string (the value is everything after
+the name, so a leading minus needs no `--`). A rejected request prints the node's reason and what
+the parameter allows (its descriptor), and exits 1; a value no ROS parameter can hold exits 2.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 
-import yaml
+from maryland_sim.base.schema import INT64_MAX, INT64_MIN, parse_value, show
 
 EXIT_REJECTED = 1
+EXIT_BAD_INPUT = 2
 EXIT_UNREACHABLE = 3
+#: Longest node reason printed in full.
+REASON_CHARS = 300
 
 
-def parse_value(text: str):
-    """A command-line value as `ros2 param set` reads it (YAML scalars and lists)."""
+def value_of(tokens) -> object:
+    """The parameter value of the command line's words after the name; ValueError if no ROS
+    parameter can hold it."""
+    if not tokens:
+        raise ValueError("expected a value after the parameter name")
+    text = " ".join(tokens)
+    value = parse_value(text)
+    items = value if isinstance(value, list) else [value]
+    for v in items:
+        if isinstance(v, int) and not isinstance(v, bool) and not INT64_MIN <= v <= INT64_MAX:
+            raise ValueError(f"{show(v)} does not fit a ROS integer parameter (64 bits); write it "
+                             f"as a double, e.g. {float(v):.6g}")
+        if isinstance(v, (dict, list)) or v is None:
+            raise ValueError(f"{show(text)} is not a ROS parameter value (a bool, integer, "
+                             f"double, string or a list of one of them)")
+    if isinstance(value, list) and len({type(v) for v in value}) > 1:
+        raise ValueError(f"{show(text)}: a list holds values of one type")
+    if isinstance(value, dict):
+        raise ValueError(f"{show(text)} is not a ROS parameter value")
+    return value
+
+
+def _cut(text: str) -> str:
+    return text if len(text) <= REASON_CHARS else text[:REASON_CHARS] + "..."
+
+
+def describe(descriptor) -> str:
+    """One line of what a parameter allows, from its descriptor."""
+    from rclpy.parameter import Parameter
+    words = [descriptor.description or "(no description)"]
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
-        return text
+        words.append(f"type {Parameter.Type(descriptor.type).name.lower()}")
+    except ValueError:
+        pass
+    for r in list(descriptor.floating_point_range) + list(descriptor.integer_range):
+        words.append(f"range [{r.from_value}, {r.to_value}]")
+    if descriptor.additional_constraints:
+        words.append(descriptor.additional_constraints)
+    if descriptor.read_only:
+        words.append("read-only")
+    return f"{descriptor.name}: " + "; ".join(words)
 
 
 def run(args) -> int:
@@ -34,31 +76,55 @@ def run(args) -> int:
     from rclpy.parameter_client import AsyncParameterClient
 
     node_name = args.node if args.node.startswith("/") else "/" + args.node
-    with rclpy.init():
+    if args.action == "set":
+        try:
+            value = value_of(args.value)
+        except ValueError as exc:
+            print(f"maryland param: {args.name}: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    with rclpy.init(args=[]):
         node = rclpy.create_node("maryland_param_client", start_parameter_services=False)
         client = AsyncParameterClient(node, node_name)
         if not client.wait_for_services(timeout_sec=args.timeout):
             print(f"maryland param: no node {node_name} answers on ROS_DOMAIN_ID "
                   f"{_domain()} (is it running, on this domain?)", file=sys.stderr)
             return EXIT_UNREACHABLE
+
+        def call(future):
+            rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
+            if not future.done():
+                print(f"maryland param: {node_name} did not answer within {args.timeout:g} s",
+                      file=sys.stderr)
+                return None
+            return future.result()
+
+        if args.action == "describe":
+            answer = call(client.describe_parameters([args.name]))
+            if answer is None:
+                return EXIT_UNREACHABLE
+            if not answer.descriptors or not answer.descriptors[0].name:
+                print(f"Parameter not declared: {args.name}", file=sys.stderr)
+                return EXIT_REJECTED
+            print(describe(answer.descriptors[0]))
+            return 0
         if args.action == "set":
-            value = parse_value(args.value)
-            future = client.set_parameters([Parameter(args.name, value=value)])
-        else:
-            future = client.get_parameters([args.name])
-        rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
-        if not future.done():
-            print(f"maryland param: {node_name} did not answer within {args.timeout:g} s",
-                  file=sys.stderr)
-            return EXIT_UNREACHABLE
-        if args.action == "set":
-            result = future.result().results[0]
+            answer = call(client.set_parameters([Parameter(args.name, value=value)]))
+            if answer is None:
+                return EXIT_UNREACHABLE
+            result = answer.results[0]
             if not result.successful:
-                print(f"Setting parameter failed: {result.reason}", file=sys.stderr)
+                print(f"Setting parameter failed: {_cut(result.reason)}", file=sys.stderr)
+                described = call(client.describe_parameters([args.name]))
+                if described is not None and described.descriptors \
+                        and described.descriptors[0].name:
+                    print(f"  allowed: {describe(described.descriptors[0])}", file=sys.stderr)
                 return EXIT_REJECTED
             print("Set parameter successful")
             return 0
-        values = future.result().values
+        answer = call(client.get_parameters([args.name]))
+        if answer is None:
+            return EXIT_UNREACHABLE
+        values = answer.values
         if not values or values[0].type == 0:
             print(f"Parameter not set: {args.name}", file=sys.stderr)
             return EXIT_REJECTED
@@ -77,17 +143,17 @@ def _domain() -> str:
 
 
 def register(subparsers) -> None:
-    """Add `maryland param {get,set}` to the CLI."""
-    p = subparsers.add_parser("param", help="get or set a running node's parameter "
+    """Add `maryland param {get,set,describe}` to the CLI."""
+    p = subparsers.add_parser("param", help="get, set or describe a running node's parameter "
                                             "(what `ros2 param` does)")
     sub = p.add_subparsers(dest="action", required=True)
     s = sub.add_parser("set", help="set a parameter, e.g. /limb1_controller controller_type fopid")
-    s.add_argument("node")
-    s.add_argument("name")
-    s.add_argument("value")
     g = sub.add_parser("get", help="print a parameter's value")
-    g.add_argument("node")
-    g.add_argument("name")
-    for q in (s, g):
+    d = sub.add_parser("describe", help="print what a parameter means and allows")
+    for q in (s, g, d):
         q.add_argument("--timeout", type=float, default=10.0, help="seconds to wait (default 10)")
+        q.add_argument("node")
+        q.add_argument("name")
         q.set_defaults(func=run)
+    s.add_argument("value", nargs=argparse.REMAINDER,
+                   help="the value (YAML as in a parameter file; the rest of the line)")

@@ -87,7 +87,8 @@ def start_separate(graph: Graph, controller: str | tuple, duration: float, bag: 
                     f"storage:={storage}")
     for limb, name in zip((1, 2, 3), names):
         graph.start(f"limb{limb}", "controller_node", *PARAM_FILES, *run, *wait,
-                    "-p", f"limb:={limb}", "-p", f"controller_type:={name}")
+                    "-r", f"__node:=limb{limb}_controller", "-p", f"limb:={limb}",
+                    "-p", f"controller_type:={name}")
     graph.start("trajectory", "trajectory_node", *PARAM_FILES, *run, *wait)
     sync = ["-p", "sync_every:=250"] if bag else []
     graph.start("sim", "sim_node", *PARAM_FILES, *run, *wait, *sync, *extra_sim)
