@@ -65,7 +65,7 @@ def describe(descriptor) -> str:
         words.append(f"range [{r.from_value}, {r.to_value}]")
     if descriptor.additional_constraints:
         words.append(descriptor.additional_constraints)
-    if descriptor.read_only:
+    if descriptor.read_only and "read-only" not in descriptor.description:
         words.append("read-only")
     return f"{descriptor.name}: " + "; ".join(words)
 

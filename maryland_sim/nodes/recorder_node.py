@@ -36,7 +36,6 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
@@ -44,7 +43,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
+from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, BagError, BagWriter, known_type, \
     qos_profile
 from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions
