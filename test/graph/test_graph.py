@@ -138,7 +138,8 @@ def test_live_swap_pid_to_llfc_applies_at_one_step(graph, tmp_path, observer):
     wait_until(lambda: observer.sim_time >= 0.5, 60, "the rig reaching t = 0.5 s")
     # a rejected request first: it must change nothing
     bad = observer.set_parameters("limb1_controller", [Parameter("controller_type", value="lqr")])
-    assert not bad[0].successful and "allowed: pid, fopid, fofp_fopid, llfc" in bad[0].reason
+    assert not bad[0].successful and ("controller_type: expected one of 'pid', 'fopid', "
+                                      "'fofp_fopid', 'llfc', got 'lqr'") == bad[0].reason
     good = observer.set_parameters("limb1_controller", [Parameter("controller_type", value="llfc")])
     assert good[0].successful, good[0].reason
     switched_after = observer.sim_time
