@@ -30,7 +30,7 @@ from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, check_value, flatten
 from maryland_sim.base.node_config import ControllerNodeOptions
 from maryland_sim.ros.parameters import (NODE_KWARGS, TypeReasons, adopt_schema, check_params_files,
-                                         read_table, ros_init, unmatched_sections)
+                                         read_table, ros_init, params_file_warnings)
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
@@ -205,7 +205,7 @@ def main(args=None) -> int:
         with ros_init(argv):
             stop = StopSignal().install()
             node = ControllerNode()
-            for warning in unmatched_sections(files, [node]):
+            for warning in params_file_warnings(files, [node]):
                 node.get_logger().warning(warning)
             spin_node(node, stop)
     except ConfigError as exc:

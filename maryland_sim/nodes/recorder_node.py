@@ -48,7 +48,7 @@ from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, BagError, BagWriter, known_
 from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
-                                         ros_init, unmatched_sections)
+                                         ros_init, params_file_warnings)
 from maryland_sim.ros.spinning import StopSignal, make_executor, spin_until
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
@@ -240,7 +240,7 @@ def main(args=None) -> int:
         with ros_init(argv):
             stop = StopSignal().install()
             node = RecorderNode()
-            for warning in unmatched_sections(files, [node]):
+            for warning in params_file_warnings(files, [node]):
                 node.get_logger().warning(warning)
             executor = make_executor()
             executor.add_node(node)

@@ -25,7 +25,7 @@ from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RECORDING_DEFAULTS, RigOptions
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
-                                         ros_init, unmatched_sections)
+                                         ros_init, params_file_warnings)
 from maryland_sim.ros.spinning import StopSignal, make_executor, share_clock_subscription, spin_until
 
 
@@ -78,7 +78,7 @@ def main(args=None) -> int:
             stop = StopSignal().install()
             rig_node, options = rig_options()
             nodes = build_nodes(record=True if options.record else None)
-            for warning in unmatched_sections(files, nodes + [rig_node]):
+            for warning in params_file_warnings(files, nodes + [rig_node]):
                 rig_node.get_logger().warning(warning)
             sim = nodes[0]
             executor = make_executor()

@@ -47,7 +47,7 @@ from maryland_sim.base.config import ConfigError, Rig, Run, build, build_section
 from maryland_sim.base.node_config import SimOptions
 from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
-                                         ros_init, unmatched_sections)
+                                         ros_init, params_file_warnings)
 from maryland_sim.ros.qos import CLOCK_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import Latch, StopSignal, spin_node, spin_until
 
@@ -384,7 +384,7 @@ def main(args=None) -> int:
         with ros_init(argv):
             stop = StopSignal().install()
             node = SimNode()
-            for warning in unmatched_sections(files, [node]):
+            for warning in params_file_warnings(files, [node]):
                 node.get_logger().warning(warning)
             executor = spin_node(node, stop, node.run_over)
             if stop:

@@ -25,7 +25,7 @@ from maryland_sim.base.node_config import TrajectoryOptions
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
-                                         ros_init, unmatched_sections)
+                                         ros_init, params_file_warnings)
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
@@ -121,7 +121,7 @@ def main(args=None) -> int:
         with ros_init(argv):
             stop = StopSignal().install()
             node = TrajectoryNode()
-            for warning in unmatched_sections(files, [node]):
+            for warning in params_file_warnings(files, [node]):
                 node.get_logger().warning(warning)
             spin_node(node, stop)
     except (ConfigError, WorkspaceError) as exc:

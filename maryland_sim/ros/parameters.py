@@ -13,8 +13,9 @@ values winning over the defaults.
 The start-up helpers let every node's `main` say one line and exit 2 on bad input:
 `check_params_files` reads the --params-file inputs through the offline loader before rcl
 parses them (so the same file gets the same message, naming it), `ros_init` turns what rcl
-still rejects into a ConfigError, and `unmatched_sections` finds the file sections that apply
-to no node of the process (a `ros2 param dump` of a node of another name).
+still rejects into a ConfigError, and `params_file_warnings` finds the file sections that apply
+to no node of the process (a `ros2 param dump` of a node of another name) and rig or run values
+set for one node only.
 """
 
 from __future__ import annotations
@@ -200,15 +201,26 @@ def ros_init(argv):
         yield
 
 
-def unmatched_sections(files: Iterable[Path], nodes: Iterable[Node]) -> list[str]:
-    """Warnings for files whose node sections (beyond '/**') apply to none of `nodes`."""
+def params_file_warnings(files: Iterable[Path], nodes: Iterable[Node]) -> list[str]:
+    """Warnings for files whose node sections (beyond '/**') apply to none of `nodes`, and for
+    a rig or run value set for one node only, other than what '/**' gives every node (the
+    simulator and the trajectory would then run different rigs)."""
     names = [n.get_fully_qualified_name() for n in nodes]
     out = []
     for f in files:
-        sections = [s for s, _ in read_parameter_file(f)]
-        named = [s for s in sections if s not in ("/**", "**")]
+        sections = read_parameter_file(f)
+        named = [s for s, _ in sections if s not in ("/**", "**")]
         if named and not any(node_pattern_matches(s, n) for s in named for n in names):
             out.append(f"{f}: its sections {', '.join(named)} match no node here "
                        f"({', '.join(names)}), so their values are not used; name the node "
                        f"as the file does, e.g. --ros-args -r __node:={named[0].strip('/')}")
+        shared = {k: v for s, flat in sections if s in ("/**", "**") for k, v in flat.items()}
+        for section, flat in sections:
+            if section in ("/**", "**"):
+                continue
+            for key, value in flat.items():
+                if key.startswith(("rig.", "run.")) and key in shared and shared[key] != value:
+                    out.append(f"{f}: {section} sets {key} = {value!r} for itself while '/**' "
+                               f"gives every node {shared[key]!r}: the nodes would not run one "
+                               f"rig; set it under '/**' only")
     return out

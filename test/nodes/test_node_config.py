@@ -25,7 +25,7 @@ from maryland_sim.nodes.recorder_node import RecorderNode  # noqa: E402
 from maryland_sim.nodes.rig import build_nodes  # noqa: E402
 from maryland_sim.nodes.sim_node import SimNode  # noqa: E402
 from maryland_sim.nodes.trajectory_node import TrajectoryNode  # noqa: E402
-from maryland_sim.ros.parameters import unmatched_sections  # noqa: E402
+from maryland_sim.ros.parameters import params_file_warnings  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bad_inputs import CASES, MAX_MESSAGE, params  # noqa: E402
@@ -215,14 +215,14 @@ def test_a_dump_of_limb1_controller_brings_it_back(context, tmp_path, ros_domain
     try:
         unnamed = ControllerNode(context=ctx)
         assert unnamed.config.llfc.ku != 3.25           # rcl gives it nothing of the dump ...
-        (warning,) = unmatched_sections([dump], [unnamed])   # ... and that is said
+        (warning,) = params_file_warnings([dump], [unnamed])   # ... and that is said
         assert "/limb1_controller match no node here (/limb_controller)" in warning
         assert "-r __node:=limb1_controller" in warning
         unnamed.destroy_node()
         named = ControllerNode(context=ctx, cli_args=["--ros-args", "-r",
                                                       "__node:=limb1_controller"])
         assert named.config.llfc.ku == 3.25 and named.controller_type == "pid"
-        assert named.limb == 1 and unmatched_sections([dump], [named]) == []
+        assert named.limb == 1 and params_file_warnings([dump], [named]) == []
         named.destroy_node()
     finally:
         ctx.try_shutdown()
@@ -265,3 +265,13 @@ def test_without_output_or_record_the_rig_does_not_record(tmp_path, ros_domain_i
             n.destroy_node()
     finally:
         ctx.try_shutdown()
+
+
+def test_a_rig_value_for_one_node_only_is_warned(tmp_path, context):
+    path = tmp_path / "split.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    rig: {masses: {m_p: 0.5}}\n"
+                    "sim:\n  ros__parameters:\n    rig: {masses: {m_p: 0.7}}\n")
+    sim = SimNode(context=context)
+    (warning,) = params_file_warnings([path], [sim])
+    assert "sim sets rig.masses.m_p = 0.7 for itself while '/**' gives every node 0.5" in warning
+    sim.destroy_node()
