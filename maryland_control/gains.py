@@ -27,21 +27,7 @@ from maryland_sim.base.controller_config import (GAIN_MAX, GAINS_CLASSES, ORDER_
                                                  ControllersConfig, FOFPFOPIDGains, FOPIDGains,
                                                  FractionalOptions, FuzzyOptions, LLFCGains,
                                                  PIDGains, check_options)
-from maryland_sim.base.schema import ConfigError, build, flatten
-
-
-def build_config(doc: Mapping[str, Any] | None) -> ControllersConfig:
-    """ControllersConfig from a nested mapping (missing keys take the defaults)."""
-    doc = {} if doc is None else doc
-    unknown = sorted(set(doc) - set(SECTIONS))
-    if unknown:
-        raise ConfigError(f"{unknown[0]}: unknown top-level key; expected one of "
-                          + ", ".join(SECTIONS))
-    kwargs = {name: build(dataclasses.fields(ControllersConfig)[i].default_factory, doc[name], name)
-              for i, name in enumerate(SECTIONS) if name in doc}
-    cfg = ControllersConfig(**kwargs)
-    check_options(cfg.options)
-    return cfg
+from maryland_sim.base.schema import ConfigError, flatten
 
 
 def load_controllers(path: str | Path | None = None, overlays: Iterable[str | Path] | None = (),

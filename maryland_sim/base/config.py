@@ -25,10 +25,10 @@ import numpy as np
 from maryland_sim.base.controller_config import (SECTIONS as CONTROLLER_SECTIONS,
                                                  ControllersConfig, check_options)
 from maryland_sim.base.node_config import OPTION_FIELDS
-from maryland_sim.base.schema import (ConfigError, build, check_value, deep_merge,  # noqa: F401
-                                      dotted, field_type, flatten, merged_parameters, number,
-                                      read_document,
-                                      read_parameter_file, show, spec, unflatten, vector)
+# ConfigError, build, flatten, spec, unflatten: re-exported, the rest of the rig imports them here
+from maryland_sim.base.schema import (ConfigError, build, check_value, field_type,  # noqa: F401
+                                      flatten, merged_parameters, number, read_document,
+                                      read_parameter_file, spec, unflatten, vector)
 
 def _config_dir() -> Path:
     """The shipped config/: the source tree's, or the installed package's share folder."""
