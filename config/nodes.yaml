@@ -50,6 +50,9 @@ recorder:
     - /limb3/command
     qos_depth: 100000
     flush_period: 1.0
+markers:
+  ros__parameters:
+    publish_period: 0.03333333333333333
 rig:
   ros__parameters:
     record: false

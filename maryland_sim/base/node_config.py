@@ -104,6 +104,14 @@ class RecorderOptions:
 
 
 @dataclass(frozen=True)
+class MarkerOptions:
+    """The marker node's own parameters (the picture of the rig for RViz and Foxglove)."""
+
+    publish_period: float = number(1.0 / 30.0, "sim time between two pictures of the rig", "s",
+                                   1e-4, 10.0)
+
+
+@dataclass(frozen=True)
 class RigOptions:
     """The composed `rig` process's own parameters (its parameter node is named `rig`)."""
 
@@ -116,7 +124,7 @@ NODE_OPTIONS = {"sim": SimOptions, "trajectory": TrajectoryOptions,
                 "limb1_controller": ControllerNodeOptions,
                 "limb2_controller": ControllerNodeOptions,
                 "limb3_controller": ControllerNodeOptions,
-                "recorder": RecorderOptions, "rig": RigOptions}
+                "recorder": RecorderOptions, "markers": MarkerOptions, "rig": RigOptions}
 OPTION_FIELDS = {}
 for _cls in NODE_OPTIONS.values():
     for _f in dataclasses.fields(_cls):

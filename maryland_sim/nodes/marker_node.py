@@ -13,22 +13,22 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration as DurationMsg
 from geometry_msgs.msg import Point, PointStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from maryland_sim.base import topics
-from maryland_sim.base.config import ConfigError, Rig, check_rig, flatten
+from maryland_sim.base.config import ConfigError, Rig, build_section, flatten
+from maryland_sim.base.node_config import MarkerOptions
 from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, rig_points
-from maryland_sim.ros.parameters import build_from_parameters, declare_table, read_table
+from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files,
+                                         params_file_warnings, read_table, ros_init)
 from maryland_sim.ros.qos import lean_subscription_events
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
@@ -41,10 +41,6 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-MARKER_PARAMETERS = {
-    "publish_period": (1.0 / 30.0, {"description": "sim time between two pictures", "unit": "s",
-                                    "low": 1e-4, "high": 10.0}),
-}
 #: (r, g, b, a) of each part.
 COLOURS = {"base": (0.2, 0.2, 0.2, 1.0), "links": (0.12, 0.47, 0.71, 1.0),
            "rods": (0.74, 0.74, 0.13, 1.0), "joints": (0.1, 0.1, 0.1, 1.0),
@@ -93,16 +89,16 @@ def rig_markers(pts: dict, reference, stamp, frame: str = topics.BASE_FRAME) -> 
 class MarkerNode(Node):
     """Joint states in, a picture of the rig out (`rig/markers`), every publish_period of sim time."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, node_name: str = "markers", **kwargs):
+        """`node_name`: the node's name (a `-r __node:=` remap wins)."""
         kwargs.setdefault("parameter_overrides", [])
         kwargs["parameter_overrides"] = [Parameter("use_sim_time", value=True),
                                          *kwargs["parameter_overrides"]]
-        super().__init__("markers", **kwargs)
-        self.rig_table = flatten(Rig(), "rig")
-        declare_table(self, self.rig_table, read_only=True)
-        declare_table(self, MARKER_PARAMETERS, read_only=True)
-        self.rig = build_from_parameters(Rig, read_table(self, self.rig_table), "rig")
-        check_rig(self.rig)
+        super().__init__(node_name, **NODE_KWARGS, **kwargs)
+        table = {**flatten(Rig(), "rig"), **flatten(MarkerOptions(), "")}
+        adopt_schema(self, table, read_only=table)
+        values = read_table(self, table)
+        self.rig = build_section(values, "rig")
         self.p = self.rig.vector()
         self.period_ns = int(round(self.get_parameter("publish_period").value * 1e9))
         self.next_ns = 0
@@ -137,16 +133,19 @@ class MarkerNode(Node):
 
 
 def main(args=None) -> int:
-    """`ros2 run maryland_sim marker_node` beside a running rig."""
+    """`ros2 run maryland_sim marker_node` beside a running rig; bad input is one line, exit 2."""
+    argv = sys.argv if args is None else args
     try:
-        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+        files = check_params_files(argv)
+        with ros_init(argv):
             stop = StopSignal().install()
-            try:
-                node = MarkerNode()
-            except ConfigError as exc:
-                print(f"marker_node: bad configuration: {exc}", file=sys.stderr)
-                return 2
+            node = MarkerNode()
+            for warning in params_file_warnings(files, [node]):
+                node.get_logger().warning(warning)
             spin_node(node, stop)
+    except ConfigError as exc:
+        print(f"marker_node: bad configuration: {exc}", file=sys.stderr)
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return 0
