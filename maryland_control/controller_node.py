@@ -4,7 +4,8 @@ Subscribes /limb{i}/error and publishes /limb{i}/command for the same step. `con
 (pid | fopid | fofp_fopid | llfc) and every gain are parameters. A change is validated in the
 on-set callback (a rejected request changes nothing and says what is allowed), queued, and
 applied at the next step boundary, atomically: the new controller is activated bumplessly from
-the last command before it computes that step. Every command names the controller that made it
+the last command before it computes that step. The switch, the update and the saturation flag
+are the offline runner's own kernels (`maryland_sim.loop.step`, through `LimbLoop`). Every command names the controller that made it
 and the switch epoch, so a bag shows where each switch happened.
 
 A repeated step (the simulator re-publishes a step it has no commands for yet) is answered with
@@ -25,10 +26,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from maryland_control.controllers import CONTROLLERS, make_controller
+from maryland_control.controllers import CONTROLLERS, gains_vector
 from maryland_control.gains import ControllersConfig, from_parameters, parameter_table
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Motor, Run
+from maryland_sim.loop.step import LimbLoop
 from maryland_sim.ros.parameters import declare_table, read_table
 from maryland_sim.ros.qos import LOCKSTEP_PARAMETER, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import StopSignal, spin_node
@@ -80,12 +82,11 @@ class ControllerNode(Node):
                               + ", ".join(CONTROLLERS))
         self.config: ControllersConfig = from_parameters(read_table(self, self.gain_table))
         self.controller_type = ctype
-        self.controller = self._make(ctype, self.config)
-        self.controller.activate(None)
+        self.controller = LimbLoop(ctype, self._gains(ctype, self.config), self.period,
+                                   self.v_max)
         self.epoch = 0
         self.pending: tuple[str, ControllersConfig] | None = None
         self.last_step = -1
-        self.last_command = 0.0
         self.last_msg: LimbCommand | None = None
         self.switch_steps: list[int] = []
 
@@ -101,8 +102,9 @@ class ControllerNode(Node):
                                                   event_callbacks=lean_subscription_events())
         self.get_logger().info(f"limb {self.limb}: {ctype}")
 
-    def _make(self, ctype: str, config: ControllersConfig):
-        return make_controller(ctype, getattr(config, ctype), config.options, self.period, self.v_max)
+    def _gains(self, ctype: str, config: ControllersConfig):
+        """Kernel gains vector of `ctype` in `config` (what the runner builds for a case)."""
+        return gains_vector(config.gains(ctype), config.options, self.period)
 
     # -------------------------------------------------------------------------- parameters
     def _candidate(self, params) -> tuple[str, ControllersConfig]:
@@ -188,32 +190,26 @@ class ControllerNode(Node):
                                     f"({msg.error}, {msg.error_rate}); not answered")
             return
         if self.pending is not None:
+            # at the step boundary, before this step's update (loop.step.apply_switch)
             ctype, config = self.pending
             self.pending = None
-            if ctype == self.controller_type and config.options == self.config.options:
-                # new gains of the running controller: memories kept, bumpless
-                self.controller.retune(config.gains(ctype), msg.error, msg.error_rate)
-            else:
-                # another controller: starts bumplessly from the last command
-                controller = self._make(ctype, config)
-                controller.activate(self.last_command)
-                self.controller.deactivate()
-                self.controller = controller
+            self.controller.switch(ctype, self._gains(ctype, config),
+                                   config.options == self.config.options, msg.error,
+                                   msg.error_rate)
             self.controller_type, self.config = ctype, config
             self.epoch += 1
             self.switch_steps.append(int(msg.step))
             self.get_logger().info(f"limb {self.limb}: switched to {ctype} at step {msg.step}")
-        t = msg.step * self.period
-        u = self.controller.update(t, self.period, msg.error, msg.error_rate)
+        u, saturated = self.controller.step(msg.error, msg.error_rate)
         out = self.command_msg          # refilled every step: a publish serializes at once
         out.header.stamp = msg.header.stamp
         out.step = msg.step
-        out.voltage = float(u)
-        out.saturated = bool(self.controller.saturated)
+        out.voltage = u
+        out.saturated = saturated
         out.controller_type = self.controller_type
         out.controller_epoch = self.epoch
         self.command_pub.publish(out)
-        self.last_step, self.last_command, self.last_msg = msg.step, float(u), out
+        self.last_step, self.last_msg = msg.step, out
 
 
 def limb_from_arguments(argv) -> int | None:

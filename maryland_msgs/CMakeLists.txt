@@ -8,6 +8,7 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LimbError.msg"
   "msg/LimbCommand.msg"
+  "msg/RunStatus.msg"
   DEPENDENCIES std_msgs
 )
 

@@ -1,15 +1,21 @@
 """Figures of merit of a tracking run (MODEL.md section 9), shared by the runner and the bag analysis.
 
-Both the offline closed-loop runner and the analysis of a recorded bag call `figures_of_merit`
-on the same per-step arrays, so equal inputs give equal numbers by construction.
+One definition: every figure is summed step by step by `step.accumulate_figures` and finished by
+`figures_from_accumulator`. The runner does so inside its compiled loop (a run not recorded);
+`figures_of_merit` does so over recorded per-step arrays (the runner's series, a bag). Equal
+inputs give equal numbers, to the bit, by construction.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Sequence
 
 import numpy as np
+
+from maryland_sim.loop.step import (ACC_ABS, ACC_COUNT, ACC_EFFORT, ACC_MAXABS, ACC_SAT, ACC_SIZE,
+                                    ACC_SSE, ACC_TABS, accumulate_series)
 
 RAD2DEG = 180.0 / np.pi
 
@@ -26,7 +32,8 @@ class Figures:
 
     sse_rad2 = sum e_k^2 [rad^2] (the paper's SSE), sse_deg2 the same in deg^2, iae = sum |e_k| T
     [rad s], itae = sum t_k |e_k| T [rad s^2], rms and max_abs of e [rad], effort = sum u_k^2 of the
-    applied voltage [V^2], saturated_time = T x (steps with |u| at the limit) [s], steps = count.
+    applied voltage [V^2], saturated_time = T x (steps whose voltage was clipped to +/- V_max) [s],
+    steps = count.
     """
 
     sse_rad2: float
@@ -43,36 +50,43 @@ class Figures:
         return asdict(self)
 
 
+def figures_from_accumulator(acc: np.ndarray, period: float) -> Figures:
+    """Figures of one limb from its accumulated sums (`step.ACC_*` layout) and period T [s]."""
+    n = int(acc[ACC_COUNT])
+    sse = float(acc[ACC_SSE])
+    return Figures(
+        sse_rad2=sse,
+        sse_deg2=sse * RAD2DEG ** 2,
+        iae=float(acc[ACC_ABS] * period),
+        itae=float(acc[ACC_TABS] * period),
+        rms=math.sqrt(sse / n) if n else 0.0,
+        max_abs=float(acc[ACC_MAXABS]),
+        effort=float(acc[ACC_EFFORT]),
+        saturated_time=float(acc[ACC_SAT] * period),
+        steps=n,
+    )
+
+
 def figures_of_merit(t: np.ndarray, error: np.ndarray, voltage: np.ndarray, period: float,
                      v_max: float, saturated: np.ndarray | None = None) -> Figures:
     """Figures of one limb from per-step samples t_k [s], e_k [rad] and applied u_k [V].
 
-    `saturated` (bool per step) says where the command was clipped; without it a step counts as
-    saturated when |u_k| >= v_max.
+    `saturated` (bool per step) is the record's flag: the voltage was clipped (|u_raw| > V_max).
+    A record without flags counts a step as saturated when its voltage is at the rail,
+    |u_k| >= v_max (the raw output is not known then).
     """
-    t = np.asarray(t, dtype=float)
-    e = np.asarray(error, dtype=float)
-    u = np.asarray(voltage, dtype=float)
+    t = np.ascontiguousarray(t, dtype=float)
+    e = np.ascontiguousarray(error, dtype=float)
+    u = np.ascontiguousarray(voltage, dtype=float)
     if not (t.shape == e.shape == u.shape) or e.ndim != 1:
         raise ValueError(f"t, error and voltage must be 1-D and of one length, got "
                          f"{t.shape}, {e.shape}, {u.shape}")
-    n = e.size
-    if n == 0:
-        return Figures(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
-    sse = float(np.sum(e * e))
-    abs_e = np.abs(e)
     sat = (np.abs(u) >= v_max) if saturated is None else np.asarray(saturated, dtype=bool)
-    return Figures(
-        sse_rad2=sse,
-        sse_deg2=sse * RAD2DEG ** 2,
-        iae=float(np.sum(abs_e) * period),
-        itae=float(np.sum(t * abs_e) * period),
-        rms=float(np.sqrt(sse / n)),
-        max_abs=float(np.max(abs_e)),
-        effort=float(np.sum(u * u)),
-        saturated_time=float(np.count_nonzero(sat) * period),
-        steps=int(n),
-    )
+    if sat.shape != e.shape:
+        raise ValueError(f"saturated must have one flag per step ({e.size}), got {sat.shape}")
+    acc = np.zeros(ACC_SIZE)
+    accumulate_series(acc, t, e, u, np.ascontiguousarray(sat))
+    return figures_from_accumulator(acc, period)
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,9 @@
 
 At step k (t_k = k T) the controller of limb i sees e_i(t_k) = theta_ref,i(t_k) - theta_i(t_k) and
 de_i(t_k) from the state's velocity and the reference rate; its voltage is held over
-[t_k, t_k+1] while the plant integrates (DESIGN.md, "Lockstep"). This is exactly what the ROS 2
-graph does, with the same compiled plant and controller kernels, so the two give the same numbers.
+[t_k, t_k+1] while the plant integrates (DESIGN.md, "Lockstep"). Every part of the step (error,
+error bound, switch, controller update, saturation flag, figures) is a kernel of `loop.step` that
+the ROS 2 graph's nodes call too, with the same compiled plant, so the two give the same numbers.
 
 Many independent cases (controllers, gains, disturbances, switch schedules) advance together in
 one compiled loop (`simulate`); a single run is a batch of one. Cases run in parallel over the
@@ -20,24 +21,16 @@ import numpy as np
 from numba import njit, prange
 
 from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate,
-                                          controller_retune, controller_update,
                                           gains_vector, kind_code)
 from maryland_control.gains import ControllersConfig
 from maryland_sim.base.config import Rig, Run, P_VMAX
 from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
-from maryland_sim.loop.metrics import Figures, LimbSeries, limb_report
+from maryland_sim.loop.metrics import Figures, LimbSeries, figures_from_accumulator, limb_report
+from maryland_sim.loop.step import (ACC_SIZE, FAIL_NONE, FAIL_NOT_FINITE, accumulate_figures,
+                                    apply_switch, failure_message, first_violation, limb_step,
+                                    tracking_error)
 from maryland_sim.model.plant import step_kernel
 from maryland_sim.model.references import check_workspace, joint_reference_run
-
-# Why a case stopped early (fail_code).
-FAIL_NONE, FAIL_NOT_FINITE, FAIL_ERROR_BOUND = 0, 1, 2
-FAIL_REASONS = {
-    FAIL_NOT_FINITE: "the state stopped being finite or the platform could not be assembled",
-    FAIL_ERROR_BOUND: "the tracking error exceeded the run's error bound",
-}
-# Accumulated figures per case and limb (acc[..., ACC_*]), kept when series are not recorded.
-ACC_SSE, ACC_ABS, ACC_TABS, ACC_MAXABS, ACC_EFFORT, ACC_SAT, ACC_COUNT, ACC_SIZE = range(8)
-
 
 @dataclass(frozen=True)
 class Switch:
@@ -85,9 +78,9 @@ class CaseResult:
 def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, x0, e_bound, v_max,
                  kinds, gains, state, sw_step, sw_kind, sw_gains,
                  dist_amp, dist_freq, dist_limb, record,
-                 out_e, out_edot, out_u, out_theta, out_kind, out_epoch,
+                 out_e, out_edot, out_u, out_sat, out_theta, out_kind, out_epoch,
                  acc, fail_step, fail_limb, fail_code):
-    """Advance every case of the batch through all steps of the run (see module doc)."""
+    """Advance every case of the batch through all steps of the run: the step of `loop.step`."""
     n = theta_ref.shape[0]
     B = kinds.shape[0]
     W = sw_step.shape[2]
@@ -95,58 +88,43 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, x0, e_bound, v_max,
         x = x0.copy()
         xn = np.empty(9)
         scratch = np.empty(state.shape[2])
+        e = np.empty(3)
+        ed = np.empty(3)
         u = np.zeros(3)
         kind = kinds[b].copy()
         g = gains[b].copy()
         epoch = np.zeros(3, dtype=np.int64)
         nxt = np.zeros(3, dtype=np.int64)
-        ended = False
+        fail_step[b] = n
         for k in range(n):
             t = k * T
             for i in range(3):
-                e = theta_ref[k, i] - x[i]
-                ed = thetadot_ref[k, i] - x[3 + i]
-                # a switch is applied at the step boundary, before this step's update: another
-                # controller starts bumplessly from the last command, new gains of the running
-                # one keep its memories
+                e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], x[i], x[3 + i])
+            code, limb = first_violation(e, ed, e_bound)
+            if code != FAIL_NONE:
+                fail_step[b] = k
+                fail_limb[b] = limb
+                fail_code[b] = code
+                break
+            for i in range(3):
                 while nxt[i] < W and sw_step[b, i, nxt[i]] == k:
                     j = nxt[i]
-                    if sw_kind[b, i, j] == kind[i]:
-                        controller_retune(kind[i], g[i], sw_gains[b, i, j], state[b, i], scratch,
-                                          e, ed, T, v_max)
-                    else:
-                        kind[i] = sw_kind[b, i, j]
-                        controller_activate(kind[i], sw_gains[b, i, j], state[b, i], True, u[i])
+                    kind[i] = apply_switch(kind[i], g[i], state[b, i], scratch, sw_kind[b, i, j],
+                                           sw_gains[b, i, j], True, e[i], ed[i], T, v_max, u[i])
                     g[i, :] = sw_gains[b, i, j, :]
                     epoch[i] += 1
                     nxt[i] += 1
-                if not math.isfinite(e) or abs(e) > e_bound:
-                    fail_step[b] = k
-                    fail_limb[b] = i + 1
-                    fail_code[b] = FAIL_NOT_FINITE if not math.isfinite(e) else FAIL_ERROR_BOUND
-                    ended = True
-                    break
-                ui = controller_update(kind[i], g[i], state[b, i], e, ed, T, v_max)
+                ui, sat = limb_step(kind[i], g[i], state[b, i], e[i], ed[i], T, v_max)
                 u[i] = ui
-                ae = abs(e)
-                acc[b, i, ACC_SSE] += e * e
-                acc[b, i, ACC_ABS] += ae
-                acc[b, i, ACC_TABS] += t * ae
-                if ae > acc[b, i, ACC_MAXABS]:
-                    acc[b, i, ACC_MAXABS] = ae
-                acc[b, i, ACC_EFFORT] += ui * ui
-                if abs(ui) >= v_max:
-                    acc[b, i, ACC_SAT] += 1.0
-                acc[b, i, ACC_COUNT] += 1.0
+                accumulate_figures(acc[b, i], t, e[i], ui, sat)
                 if record:
-                    out_e[b, k, i] = e
-                    out_edot[b, k, i] = ed
+                    out_e[b, k, i] = e[i]
+                    out_edot[b, k, i] = ed[i]
                     out_u[b, k, i] = ui
+                    out_sat[b, k, i] = sat
                     out_theta[b, k, i] = x[i]
                     out_kind[b, k, i] = kind[i]
                     out_epoch[b, k, i] = epoch[i]
-            if ended:
-                break
             ok = step_kernel(p, x, u, t, T, substeps, dist_amp[b], dist_freq[b], dist_limb[b], xn)
             if not ok:
                 fail_step[b] = k + 1
@@ -154,8 +132,6 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, x0, e_bound, v_max,
                 fail_code[b] = FAIL_NOT_FINITE
                 break
             x[:] = xn
-        if not ended and fail_code[b] == FAIL_NONE:
-            fail_step[b] = n
 
 
 class Runner:
@@ -249,6 +225,7 @@ class Runner:
         B, n = len(cases), self.run.steps
         shape = (B, n, 3) if record else (1, 1, 3)
         out_e, out_edot, out_u, out_theta = (np.zeros(shape) for _ in range(4))
+        out_sat = np.zeros(shape, np.bool_)
         out_kind = np.zeros(shape, np.int64)
         out_epoch = np.zeros(shape, np.int64)
         acc = np.zeros((B, 3, ACC_SIZE))
@@ -260,13 +237,14 @@ class Runner:
         kinds, gains, state, sw_step, sw_kind, sw_gains, dist_amp, dist_freq, dist_limb = packed
         _closed_loop(self.p, run.period, run.substeps, self.theta_ref, self.thetadot_ref, self.x0,
                      e_bound, self.v_max, kinds, gains, state, sw_step, sw_kind, sw_gains,
-                     dist_amp, dist_freq, dist_limb, record, out_e, out_edot, out_u, out_theta,
-                     out_kind, out_epoch, acc, fail_step, fail_limb, fail_code)
-        return [self._result(b, c, record, out_e, out_edot, out_u, out_theta, out_kind, out_epoch,
-                             acc, fail_step, fail_limb, fail_code) for b, c in enumerate(cases)]
+                     dist_amp, dist_freq, dist_limb, record, out_e, out_edot, out_u, out_sat,
+                     out_theta, out_kind, out_epoch, acc, fail_step, fail_limb, fail_code)
+        return [self._result(b, c, record, out_e, out_edot, out_u, out_sat, out_theta, out_kind,
+                             out_epoch, acc, fail_step, fail_limb, fail_code)
+                for b, c in enumerate(cases)]
 
-    def _result(self, b, case, record, out_e, out_edot, out_u, out_theta, out_kind, out_epoch,
-                acc, fail_step, fail_limb, fail_code) -> CaseResult:
+    def _result(self, b, case, record, out_e, out_edot, out_u, out_sat, out_theta, out_kind,
+                out_epoch, acc, fail_step, fail_limb, fail_code) -> CaseResult:
         T, n_run = self.run.period, int(fail_step[b])
         code = int(fail_code[b])
         stable = code == FAIL_NONE
@@ -274,10 +252,8 @@ class Runner:
         if not stable:
             failure_time = n_run * T
             failure_limb = int(fail_limb[b]) or None
-            who = f"limb {failure_limb}" if failure_limb else "the platform"
-            failure = f"{who} at t = {failure_time:.3f} s: {FAIL_REASONS[code]}"
-            if code == FAIL_ERROR_BOUND:
-                failure += f" ({self.run.error_bound_deg:g} deg)"
+            failure = failure_message(code, failure_limb or 0, failure_time,
+                                      self.run.error_bound_deg)
         result = CaseResult(case, stable, failure, failure_time, failure_limb, totals={})
         if record:
             n = n_run
@@ -286,7 +262,7 @@ class Runner:
                     step=np.arange(n), t=self.t[:n].copy(), error=out_e[b, :n, i].copy(),
                     error_rate=out_edot[b, :n, i].copy(), reference=self.theta_ref[:n, i].copy(),
                     position=out_theta[b, :n, i].copy(), voltage=out_u[b, :n, i].copy(),
-                    saturated=np.abs(out_u[b, :n, i]) >= self.v_max,
+                    saturated=out_sat[b, :n, i].copy(),
                     controller=np.array(KIND_NAMES)[out_kind[b, :n, i]],
                     epoch=out_epoch[b, :n, i].copy())
                 result.series[i + 1] = s
@@ -296,14 +272,7 @@ class Runner:
             result.platform_reference = self.M_ref[:n].copy()
         else:
             for i in range(3):
-                a = acc[b, i]
-                cnt = int(a[ACC_COUNT])
-                result.totals[i + 1] = Figures(
-                    sse_rad2=a[ACC_SSE], sse_deg2=a[ACC_SSE] * (180 / math.pi) ** 2,
-                    iae=a[ACC_ABS] * T, itae=a[ACC_TABS] * T,
-                    rms=math.sqrt(a[ACC_SSE] / cnt) if cnt else 0.0,
-                    max_abs=a[ACC_MAXABS], effort=a[ACC_EFFORT], saturated_time=a[ACC_SAT] * T,
-                    steps=cnt)
+                result.totals[i + 1] = figures_from_accumulator(acc[b, i], T)
         return result
 
     def run_one(self, controllers: Sequence[str] = ("llfc", "llfc", "llfc"), *,
