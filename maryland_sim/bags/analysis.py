@@ -38,6 +38,8 @@ from maryland_sim.loop.metrics import FIGURES, RAD2DEG, LimbSeries, limb_report
 ERROR_TYPE = "maryland_msgs/msg/LimbError"
 COMMAND_TYPE = "maryland_msgs/msg/LimbCommand"
 POINT_TYPE = "geometry_msgs/msg/PointStamped"
+STATUS_TYPE = "maryland_msgs/msg/RunStatus"
+STATUS_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "state", "step", "limb", "reason")
 ERROR_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "error", "error_rate",
                 "reference", "position")
 COMMAND_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "voltage", "saturated",
@@ -123,6 +125,7 @@ class BagInfo:
     period_source: str                 # "stamps" | "option"
     limbs: dict                        # {limb: LimbStats}
     platform: dict = field(default_factory=dict)   # {"position"|"reference": (t, xyz (n,3))}
+    status: dict | None = None         # the run's last /run/status: state, step, limb, reason, t
 
 
 @dataclass
@@ -224,8 +227,12 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
         for key, t in (("position", topics.position), ("reference", topics.reference)):
             if t in bag.topics and bag.topics[t].msgtype == POINT_TYPE and bag.topics[t].count:
                 extra[key] = t
+    status_topic = rig_topics.RUN_STATUS
+    has_status = (status_topic in bag.topics and bag.topics[status_topic].msgtype == STATUS_TYPE
+                  and bag.topics[status_topic].count > 0)
     try:
-        store = bag.typestore([ERROR_TYPE, COMMAND_TYPE] + ([POINT_TYPE] if extra else []))
+        store = bag.typestore([ERROR_TYPE, COMMAND_TYPE] + ([POINT_TYPE] if extra else [])
+                              + ([STATUS_TYPE] if has_status else []))
         raw = bag.read(list(need) + list(extra.values()))
         cols = {}
         for t, want in need.items():
@@ -233,6 +240,15 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
             cols[t] = decode_columns(store, want, raw[t], fields, topic=t)
         pcols = {key: decode_columns(store, POINT_TYPE, raw[t], POINT_FIELDS, topic=t)
                  for key, t in extra.items()}
+        status = None
+        if has_status:
+            sc = decode_columns(store, STATUS_TYPE, bag.read([status_topic])[status_topic],
+                                STATUS_FIELDS, topic=status_topic)
+            last = int(np.argmax(_stamp_ns(sc)))
+            # the last verdict in sim time (the trajectory node's and the simulator's agree)
+            status = {"state": str(sc["state"][last]), "step": int(sc["step"][last]),
+                      "limb": int(sc["limb"][last]), "reason": str(sc["reason"][last]),
+                      "t": int(_stamp_ns(sc)[last]) / 1e9}
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
 
@@ -347,7 +363,7 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                    topics={m.name: {"type": m.msgtype, "count": m.count}
                            for m in sorted(bag.topics.values(), key=lambda m: m.name)},
                    message_count=bag.message_count, period=T, period_source=source,
-                   limbs=stats, platform=plat)
+                   limbs=stats, platform=plat, status=status)
     return series, info
 
 
@@ -445,7 +461,7 @@ def analyze_bag(path: str | Path, topics: TopicNames = TopicNames(), *,
         "path": info.path, "name": Path(info.path).name, "storage": info.storage,
         "files": info.files, "recovered": info.recovered, "warnings": info.warnings,
         "notes": info.notes, "period": info.period, "period_source": info.period_source, "v_max": v_max,
-        "message_count": info.message_count, "topics": info.topics,
+        "message_count": info.message_count, "topics": info.topics, "status": info.status,
         "limbs": {str(i): limb_entry(series[i], info.limbs[i], info.period, v_max)
                   for i in series},
     }
@@ -510,6 +526,10 @@ def format_bag(entry: dict) -> str:
             f"{entry['period_source']}, {entry['message_count']} messages"
             f"{', RECOVERED' if entry['recovered'] else ''})")
     lines = [head]
+    st = entry.get("status")
+    lines.append("  run: no /run/status recorded" if st is None else
+                 f"  run: {st['state']} at step {st['step']} (t = {st['t']:.3f} s)"
+                 + (f": {st['reason']}" if st["reason"] and st["state"] != "completed" else ""))
     lines += [f"  warning: {w}" for w in entry["warnings"]]
     lines += [f"  note: {n}" for n in entry.get("notes", ())]
     widths = [max(len(h), 11) for _, h, _ in TABLE_COLUMNS]

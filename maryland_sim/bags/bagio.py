@@ -48,8 +48,9 @@ RIG_TOPIC_TYPES: dict[str, str] = {
     rig_topics.PLATFORM_REFERENCE: "geometry_msgs/msg/PointStamped",
     **{rig_topics.limb_error(i): "maryland_msgs/msg/LimbError" for i in rig_topics.LIMBS},
     **{rig_topics.limb_command(i): "maryland_msgs/msg/LimbCommand" for i in rig_topics.LIMBS},
+    rig_topics.RUN_STATUS: "maryland_msgs/msg/RunStatus",
 }
-MARYLAND_MSGS = ("LimbError", "LimbCommand")
+MARYLAND_MSGS = ("LimbError", "LimbCommand", "RunStatus")
 STORAGES = ("mcap", "sqlite3")
 BASE_STORE = Stores.ROS2_KILTED
 
@@ -81,8 +82,9 @@ def maryland_definitions() -> dict[str, str]:
     for d in msg_dirs():
         if all((d / f"{n}.msg").is_file() for n in MARYLAND_MSGS):
             return {f"maryland_msgs/msg/{n}": (d / f"{n}.msg").read_text() for n in MARYLAND_MSGS}
-    raise BagError("maryland_msgs definitions not found: looked for LimbError.msg and "
-                   "LimbCommand.msg in " + ", ".join(str(d) for d in msg_dirs()))
+    raise BagError("maryland_msgs definitions not found: looked for "
+                   + ", ".join(f"{n}.msg" for n in MARYLAND_MSGS) + " in "
+                   + ", ".join(str(d) for d in msg_dirs()))
 
 
 def new_typestore():

@@ -9,6 +9,10 @@ PLATFORM_POSITION = "/platform/position"
 PLATFORM_REFERENCE = "/platform/reference"
 LIMB_ERROR = "/limb{limb}/error"
 LIMB_COMMAND = "/limb{limb}/command"
+RUN_STATUS = "/run/status"
+#: The `state` of a maryland_msgs/RunStatus: how a run ended.
+RUN_COMPLETED, RUN_UNSTABLE, RUN_FAILED, RUN_INTERRUPTED = ("completed", "unstable", "failed",
+                                                            "interrupted")
 LIMBS = (1, 2, 3)
 JOINT_NAMES = ("theta11", "theta12", "theta13")
 BASE_FRAME = "base"

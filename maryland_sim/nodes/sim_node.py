@@ -22,6 +22,13 @@ end the final log line. The start is a handshake: step 0 is published once the g
 (as in lockstep), and the ticks start once all three commands of step 0 are in; either wait
 ends after `command_timeout`, the absent limbs then at 0 V. Steps per second count from there.
 
+How the run ended is latched on /run/status (maryland_msgs/RunStatus: completed, unstable, failed
+or interrupted, the step, the reason), so the bag of the run says it. An unstable run is stopped
+by the trajectory node, which computes the errors: it answers step k with the verdict "unstable"
+on /run/status instead of errors (the offline runner's error-bound rule and failure text); the
+simulator takes it for the step it is at, stops there, publishes the verdict as the run's status
+and exits non-zero.
+
 The node is the only source of /clock; its own timers run on the steady (wall) clock whatever
 `use_sim_time` says, so a `use_sim_time:=true` given to every node cannot stall it.
 """
@@ -36,7 +43,7 @@ from array import array
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PointStamped
-from maryland_msgs.msg import LimbCommand
+from maryland_msgs.msg import LimbCommand, RunStatus
 from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -48,7 +55,7 @@ from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, check_rig, check_run, flatten
 from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.ros.parameters import build_from_parameters, declare_table, read_table
-from maryland_sim.ros.qos import CLOCK_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.ros.qos import CLOCK_QOS, STATUS_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import Latch, StopSignal, spin_node, spin_until
 
 #: The node's own parameters beyond rig.* and run.*: (default, metadata) as in config tables.
@@ -157,6 +164,10 @@ class SimNode(Node):
         self.run_over = Latch()                  # set when the run completes, fails or stops
         self.exit_code = 0
         self.failure: str | None = None
+        self.status: RunStatus | None = None      # how the run ended, once it has
+        self.status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+        self.status_sub = self.create_subscription(RunStatus, topics.RUN_STATUS,
+                                                   self._on_status, STATUS_QOS)
 
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS,
             event_callbacks=lean_publisher_events())
@@ -254,7 +265,7 @@ class SimNode(Node):
                 f"run complete: {self.steps} steps in {self.wall_time:.2f} s wall "
                 f"({self.steps / max(self.wall_time, 1e-9):.0f} steps/s), "
                 + (f"{self.stats}" if self.lockstep else self.command_stats.summary()))
-            self.run_over.set()
+            self._end(topics.RUN_COMPLETED, f"{self.steps} steps")
             return
         self.have = [False, False, False]
         if self.lockstep and self.sync_every and self.k % self.sync_every == 0:
@@ -267,21 +278,47 @@ class SimNode(Node):
         from rclpy.duration import Duration
         bound = Duration(nanoseconds=int(timeout * 1e9))
         return all(pub.wait_for_all_acked(bound)
-                   for pub in (self.joint_pub, self.platform_pub, self.clock_pub))
+                   for pub in (self.joint_pub, self.platform_pub, self.clock_pub,
+                               self.status_pub))
 
     def interrupt(self) -> None:
         """Stop stepping at once (Ctrl-C): the run ends at the current step, not as a failure."""
         if self.finished:
             return
-        self.run_over.set()
+        self._end(topics.RUN_INTERRUPTED, f"interrupted at t = {self.k * self.run.period:.3f} s")
         self.get_logger().info(f"interrupted at step {self.k} "
                                f"(t = {self.k * self.run.period:.3f} s)")
 
-    def _fail(self, why: str) -> None:
+    def _fail(self, why: str, state: str = topics.RUN_FAILED, limb: int = 0,
+              step: int | None = None) -> None:
         self.failure = why
         self.exit_code = 1
-        self.run_over.set()
+        self._end(state, why, limb, step)
         self.get_logger().error(why)
+
+    def _end(self, state: str, reason: str, limb: int = 0, step: int | None = None) -> None:
+        """End the run at `step` (default: the current one): latch its status on /run/status
+        and stop stepping."""
+        step = self.k if step is None else step
+        self.status = RunStatus(state=state, step=step, limb=limb, reason=reason)
+        sec, nsec = topics.stamp_of_step(step, self.period_ns)
+        self.status.header.stamp.sec, self.status.header.stamp.nanosec = sec, nsec
+        self.status.header.frame_id = topics.BASE_FRAME
+        self.run_over.set()
+        if self.context.ok():
+            self.status_pub.publish(self.status)
+
+    def _on_status(self, msg: RunStatus) -> None:
+        """The trajectory node's verdict "unstable" for step k: the run stops at step k.
+
+        Lockstep takes it only for the step the simulator is at (the step it cannot leave
+        without commands; an older verdict is a stale one from another run); free-running
+        takes it for any step up to the current one."""
+        if self.finished or msg.state != topics.RUN_UNSTABLE:
+            return
+        if msg.step > self.k or (self.lockstep and (msg.step != self.k or not self.started)):
+            return
+        self._fail(msg.reason, topics.RUN_UNSTABLE, int(msg.limb), int(msg.step))
 
     # -------------------------------------------------------------------------------- lockstep
     def _graph_ready(self) -> bool:

@@ -6,15 +6,24 @@ its rate, the reference and the measurement, stamped k) and, while something sub
 of the whole run is computed once at start-up by the same function the offline runner uses, and
 checked against the workspace, so a reference that leaves the workspace stops the node before
 anything moves. A repeated step is answered from the same table, identically.
+
+The error and the error bound are the offline runner's kernels (`maryland_sim.loop.step`). When an
+error of step k is not finite or leaves `run.error_bound_deg`, the node answers step k with no
+errors but with the verdict on /run/status (state "unstable", step k, the runner's failure text);
+the simulator, which cannot take step k without its commands, stops there. The run thus ends at
+the very step the runner stops at, whatever the timing, and a repeated step k gets the same
+verdict again.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
+import numpy as np
 import rclpy
 from geometry_msgs.msg import PointStamped
-from maryland_msgs.msg import LimbError
+from maryland_msgs.msg import LimbError, RunStatus
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -26,7 +35,8 @@ from maryland_sim.base.config import ConfigError, Rig, Run, check_rig, check_run
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
 from maryland_sim.ros.parameters import build_from_parameters, declare_table, read_table
-from maryland_sim.ros.qos import LOCKSTEP_PARAMETER, lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
+from maryland_sim.ros.qos import LOCKSTEP_PARAMETER, STATUS_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
 WAIT_PARAMETER = {"wait_for_subscribers": (1, {
@@ -57,6 +67,9 @@ class TrajectoryNode(Node):
         self.thetadot_ref = ref["thetadot_ref"]
         self.M_ref = ref["M_ref"]
         self.period_ns = int(round(self.run.period * 1e9))
+        self.error_bound = math.radians(self.run.error_bound_deg)
+        self.e, self.edot = np.empty(3), np.empty(3)
+        self.verdict: RunStatus | None = None       # set once an error broke the run
 
         declare_table(self, LOCKSTEP_PARAMETER, read_only=True)
         qos = lockstep_qos(bool(self.get_parameter("lockstep").value))
@@ -70,6 +83,7 @@ class TrajectoryNode(Node):
         self.error_msgs = [LimbError(limb=i) for i in topics.LIMBS]
         for i, err in zip(topics.LIMBS, self.error_msgs):
             err.header.frame_id = f"limb{i}"
+        self.status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
         self.reference_msg = PointStamped()
         self.reference_msg.header.frame_id = topics.BASE_FRAME
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
@@ -102,23 +116,39 @@ class TrajectoryNode(Node):
                 return  # the simulator re-publishes this step until it is answered
         self.samples += 1
         stamp = msg.header.stamp
+        e, edot = self.e, self.edot
+        for i in range(3):
+            e[i], edot[i] = tracking_error(self.theta_ref[k_ref, i], self.thetadot_ref[k_ref, i],
+                                           msg.position[i], msg.velocity[i])
+        code, limb = first_violation(e, edot, self.error_bound)
+        if code != FAIL_NONE:
+            self._publish_verdict(k, stamp, code, limb)
+            return
         for i, (pub, err) in enumerate(zip(self.error_pubs, self.error_msgs)):
-            theta, thetadot = msg.position[i], msg.velocity[i]
-            ref, ref_rate = float(self.theta_ref[k_ref, i]), float(self.thetadot_ref[k_ref, i])
             err.header.stamp = stamp
             err.step = k
-            err.error = ref - theta
-            err.error_rate = ref_rate - thetadot
-            err.reference = ref
-            err.reference_rate = ref_rate
-            err.position = theta
-            err.velocity = thetadot
+            err.error = float(e[i])
+            err.error_rate = float(edot[i])
+            err.reference = float(self.theta_ref[k_ref, i])
+            err.reference_rate = float(self.thetadot_ref[k_ref, i])
+            err.position = msg.position[i]
+            err.velocity = msg.velocity[i]
             pub.publish(err)
         if self.reference_pub.get_subscription_count():
             pt = self.reference_msg
             pt.header.stamp = stamp
             pt.point.x, pt.point.y, pt.point.z = (float(v) for v in self.M_ref[k_ref])
             self.reference_pub.publish(pt)
+
+    def _publish_verdict(self, k: int, stamp, code: int, limb: int) -> None:
+        """Answer step k with the run's end: "unstable" on /run/status (the runner's text)."""
+        if self.verdict is None or self.verdict.step != k:
+            reason = failure_message(code, limb, k * self.run.period, self.run.error_bound_deg)
+            self.verdict = RunStatus(state=topics.RUN_UNSTABLE, step=k, limb=limb, reason=reason)
+            self.verdict.header.stamp = stamp
+            self.verdict.header.frame_id = topics.BASE_FRAME
+            self.get_logger().error(f"step {k}: {reason}; the run stops here")
+        self.status_pub.publish(self.verdict)
 
 
 def main(args=None) -> int:

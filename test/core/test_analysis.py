@@ -17,6 +17,14 @@ STORE = bagio.rig_typestore()
 T = STORE.types
 
 
+def _sse(errors) -> float:
+    """Sum of e^2 step by step, in step order: how every figure is defined (loop.step)."""
+    sse = 0.0
+    for e in errors:
+        sse += e * e
+    return sse
+
+
 def _expected(series, v_max=24.0):
     return {i: limb_report(s, PERIOD, v_max) for i, s in series.items()}
 
@@ -30,7 +38,7 @@ def _assert_report_equals(entry, series, v_max=24.0):
                 for s in limb["segments"]] == \
             [(seg.controller, seg.epoch, seg.start, seg.stop, A._figures(fig))
              for seg, fig in ref["segments"]]
-        assert limb["total"]["sse_rad2"] == float(np.sum(series[i].error ** 2))
+        assert limb["total"]["sse_rad2"] == _sse(series[i].error)
 
 
 @pytest.mark.parametrize("storage", bagio.STORAGES)
@@ -131,7 +139,7 @@ def test_missing_duplicated_and_unpaired_steps(tmp_path):
     keep1 = np.array([k for k in range(n) if k not in gap])
     assert np.array_equal(got[1].step, keep1)
     assert A.limb_report(got[1], PERIOD, 24.0)["total"].sse_rad2 == \
-        float(np.sum(series[1].error[keep1] ** 2))       # first copies kept, each step once
+        _sse(series[1].error[keep1])       # first copies kept, each step once
     keep2 = np.array([k for k in range(n) if k != 50])
     assert float(np.sum(got[2].error ** 2)) == float(np.sum(series[2].error[keep2] ** 2))
 
@@ -197,7 +205,7 @@ def test_killed_recorder_bag_is_analysed_with_a_warning(tmp_path, storage, capsy
     for i in (1, 2, 3):
         assert entry["limbs"][str(i)]["total"]["steps"] == 750
         assert entry["limbs"][str(i)]["total"]["sse_rad2"] == \
-            float(np.sum(full[i].error[:750] ** 2))
+            _sse(full[i].error[:750])
 
 
 def _main_fails(argv, capsys, *needles):

@@ -77,11 +77,12 @@ class Graph:
 
 
 def start_separate(graph: Graph, controller: str | tuple, duration: float, bag: Path | None,
-                   extra_sim: tuple = (), storage: str = "mcap") -> None:
-    """sim, trajectory, three controllers (and a recorder) as separate processes."""
+                   extra_sim: tuple = (), storage: str = "mcap", extra: tuple = ()) -> None:
+    """sim, trajectory, three controllers (and a recorder) as separate processes; `extra`
+    ROS arguments go to all but the recorder (e.g. "-p", "pid.ki:=50.0")."""
     names = (controller,) * 3 if isinstance(controller, str) else tuple(controller)
     wait = ["-p", f"wait_for_subscribers:={2 if bag else 1}"]
-    run = ["-p", f"run.duration:={float(duration)}"]
+    run = ["-p", f"run.duration:={float(duration)}", *extra]
     if bag is not None:
         graph.start("recorder", "recorder_node", "-p", f"output:={bag}", "-p",
                     f"storage:={storage}")

@@ -51,6 +51,14 @@ def assert_bag_equals_offline(bag, expected, steps):
         got = float(np.sum(s.error ** 2))
         assert got == pytest.approx(want, rel=REL), f"limb {limb}"
         np.testing.assert_allclose(s.voltage, expected.series[limb].voltage, rtol=REL, atol=1e-12)
+        assert np.array_equal(s.saturated, expected.series[limb].saturated), f"limb {limb}"
+    # the bag says how the run ended, as the runner does
+    state = "completed" if expected.stable else "unstable"
+    assert info.status is not None and info.status["state"] == state, info.status
+    assert info.status["step"] == steps
+    if not expected.stable:
+        assert info.status["reason"] == expected.failure
+        assert info.status["limb"] == expected.failure_limb
     return series, info
 
 
@@ -249,3 +257,84 @@ def test_recorded_bags_decode_with_independent_readers(graph, tmp_path):
             payloads.append(raw.data)
             assert np.isfinite(msg.error) and msg.limb == 2
     assert_steps_in_order(steps, payloads, 300)
+
+
+# PID gains that destabilise the rig: the runner stops it at 1.353 s (limb 1, the 20 deg bound)
+UNSTABLE_PID = ("-p", "pid.ki:=50.0")
+UNSTABLE_DURATION = 2.0
+
+
+@pytest.mark.parametrize("layout", ["separate", "rig"])
+def test_an_unstable_run_stops_at_the_runners_step_with_its_message(graph, tmp_path, layout):
+    """The graph stops an unstable run where `Runner.run_one` does, with the same message: the
+    simulator exits non-zero, the bag holds exactly the runner's steps and its /run/status says
+    "unstable" with the runner's failure text, and `maryland analyze` reports it."""
+    from maryland_sim.bags import analysis
+
+    run = dataclasses.replace(load_run(), duration=UNSTABLE_DURATION)
+    cfg = load_controllers()
+    cfg = dataclasses.replace(cfg, pid=dataclasses.replace(cfg.pid, ki=50.0))
+    expected = Runner(load_rig(), run, cfg).run_one(("pid",) * 3)
+    assert not expected.stable and 0.5 < expected.failure_time < UNSTABLE_DURATION - 0.3
+    k = len(expected.series[1])
+
+    bag = tmp_path / "bag"
+    if layout == "separate":
+        start_separate(graph, "pid", UNSTABLE_DURATION, bag, extra=UNSTABLE_PID)
+        code, log = graph.wait("sim", 180), graph.log("sim")
+        assert graph.stop("recorder") == 0, graph.log("recorder")
+    else:
+        graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={UNSTABLE_DURATION}",
+                    "-p", "controller_type:=pid", *UNSTABLE_PID, "-p", f"output:={bag}")
+        code, log = graph.wait("rig", 120), graph.log("rig")
+    assert code != 0, log[-2000:]
+    assert expected.failure in log, log[-2000:]
+    assert "run complete" not in log
+    series, info = assert_bag_equals_offline(bag, expected, k)
+
+    entry = analysis.analyze(bag)["bags"][0]
+    assert entry["status"]["state"] == "unstable" and entry["status"]["step"] == k
+    assert entry["status"]["reason"] == expected.failure
+    assert f"run: unstable at step {k} (t = {expected.failure_time:.3f} s): " \
+           f"{expected.failure}" in analysis.format_bag(entry)
+
+
+def test_a_live_swap_while_saturated_gives_the_runners_voltages_and_flags(graph, tmp_path,
+                                                                           observer):
+    """PID on a 0.9 V supply (below the 1.1 V that holds the platform up) saturates limb 1 from
+    step 139 on; a live swap to the LLFC is made while it is saturated. The graph's voltages
+    and saturated flags equal the runner's with a Switch at the same step: the LLFC's first
+    output is the last command, V_max exactly, not clipped, so that step is not saturated."""
+    duration, v_max = 20.0, 0.9
+    rig = load_rig()
+    rig = dataclasses.replace(rig, motor=dataclasses.replace(rig.motor, V_max=v_max))
+    run = dataclasses.replace(load_run(), duration=duration, error_bound_deg=60.0)
+    bag = tmp_path / "bag"
+    graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={duration}",
+                "-p", "run.error_bound_deg:=60.0", "-p", f"rig.motor.V_max:={v_max}",
+                "-p", "controller_type:=pid", "-p", f"output:={bag}")
+    wait_until(lambda: observer.sim_time >= 0.5, 60, "the rig reaching t = 0.5 s")
+    good = observer.set_parameters("limb1_controller", [Parameter("controller_type", value="llfc")])
+    assert good[0].successful, good[0].reason
+    switched_after = observer.sim_time
+    assert graph.wait("rig", 120) == 0, graph.log("rig")
+    assert switched_after < duration - 0.5, "the swap landed too late to test"
+
+    series, info = load_bag(bag)
+    s1 = series[1]
+    assert len(s1) == run.steps and info.limbs[1].missing == 0
+    (k,) = np.flatnonzero(np.diff(s1.epoch)) + 1
+    assert s1.saturated[k - 1] and s1.voltage[k - 1] == v_max, "the swap was not made saturated"
+    assert s1.voltage[k] == v_max and not s1.saturated[k]      # bumpless: the rail, not clipped
+
+    expected = Runner(rig, run, load_controllers()).run_one(
+        ("pid", "pid", "pid"), switches=[Switch(k, 1, "llfc")])
+    assert expected.stable
+    assert info.status["state"] == "completed" and info.status["step"] == run.steps
+    for limb in (1, 2, 3):
+        s, want = series[limb], expected.series[limb]
+        np.testing.assert_allclose(s.voltage, want.voltage, rtol=REL, atol=1e-12)
+        assert np.array_equal(s.saturated, want.saturated), f"limb {limb}"
+        assert list(s.controller) == list(want.controller)
+        assert float(np.sum(s.error ** 2)) == pytest.approx(expected.totals[limb].sse_rad2,
+                                                            rel=REL)

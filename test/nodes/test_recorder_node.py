@@ -104,7 +104,11 @@ def test_records_what_is_published_in_process(tmp_path, context, storage):
     series, info = _check_bag(out, N)
     rep = analysis.limb_report(series[1], info.period, 24.0)
     e = np.array([e.error for e, _ in msgs])
-    assert rep["total"].sse_rad2 == float(np.sum(e * e))
+    # the errors published, summed step by step (the figures' one definition)
+    sse = 0.0
+    for v in e:
+        sse += v * v
+    assert rep["total"].sse_rad2 == sse
     assert [s.controller for s, _ in rep["segments"]] == ["pid", "llfc"]
     if storage == "mcap":                  # and an independent reader decodes the recording
         from mcap.reader import make_reader

@@ -191,7 +191,9 @@ def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context):
 
     period, duration, timeout, answered = 0.01, 1.0, 0.1, 15
     # 20 RK4 sub-steps: h = 0.5 ms against the motors' 1 ms electrical time constant
-    run = {"run.period": period, "run.duration": duration, "run.substeps": 20}
+    # limb 3 at 0 V sags far: an error bound that does not stop the run (not what is tested here)
+    run = {"run.period": period, "run.duration": duration, "run.substeps": 20,
+           "run.error_bound_deg": 360.0}
     sim = SimNode(context=context, parameter_overrides=sim_params(
         lockstep=False, command_timeout=timeout, **run))
     trajectory = TrajectoryNode(context=context, parameter_overrides=sim_params(**run))
