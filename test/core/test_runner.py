@@ -13,6 +13,9 @@ from maryland_sim.model.references import joint_reference_run
 from maryland_sim.loop.runner import Case, Runner, Switch
 
 SHORT = dataclasses.replace(Run(), duration=2.0)
+# a 0.9 V supply, below the ~1.1 V that holds the platform: PID saturates from step ~140 on
+LOW_SUPPLY = dataclasses.replace(Rig(), motor=dataclasses.replace(Rig().motor, V_max=0.9))
+SAGGING = dataclasses.replace(SHORT, error_bound_deg=60.0)     # where it sags to stays within
 NAMES = ("pid", "fopid", "fofp_fopid", "llfc")
 
 
@@ -39,15 +42,26 @@ def test_a_case_gives_the_same_bits_alone_and_in_a_batch(runner):
 
 
 def test_accumulated_figures_equal_recorded_ones(runner):
+    """One definition of the figures: the unrecorded run's sums equal figures_of_merit on the
+    recorded series to the bit, for stable, saturated and unstable runs alike."""
     cases = [Case((n, n, n)) for n in NAMES]
     rec = runner.simulate(cases, record=True)
     acc = runner.simulate(cases, record=False)
-    for r, a in zip(rec, acc):
-        for limb in (1, 2, 3):
-            fr, fa = r.totals[limb], a.totals[limb]
-            assert fa.steps == fr.steps == SHORT.steps
-            for key in ("sse_rad2", "iae", "itae", "rms", "max_abs", "effort"):
-                assert getattr(fa, key) == pytest.approx(getattr(fr, key), rel=1e-12)
+    low = Runner(LOW_SUPPLY, SAGGING)               # saturated most of the time
+    sat_cases = [Case(("pid",) * 3, switches=(Switch(1000, 1, "llfc"),))]
+    wild = dataclasses.replace(ControllersConfig(), pid=PIDGains(kp=0.15, ki=50.0, kd=0.04))
+    unstable = Runner(Rig(), SHORT, wild)            # stopped at the error bound
+    pairs = [(rec, acc, SHORT.steps),
+             (low.simulate(sat_cases), low.simulate(sat_cases, record=False), SHORT.steps),
+             (unstable.simulate(cases[:1]), unstable.simulate(cases[:1], record=False), None)]
+    for recorded, accumulated, steps in pairs:
+        for r, a in zip(recorded, accumulated):
+            assert (r.stable, r.failure) == (a.stable, a.failure)
+            for limb in (1, 2, 3):
+                assert a.totals[limb] == r.totals[limb]
+                assert r.totals[limb].steps == (steps or len(r.series[limb]))
+    assert low.simulate(sat_cases)[0].totals[1].saturated_time > 0.5
+    assert not unstable.simulate(cases[:1])[0].stable
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -75,6 +89,44 @@ def test_runner_equals_the_node_path_step_for_step(runner, name):
     res = runner.run_one((name, name, name))
     for i in range(3):
         assert np.array_equal(res.series[i + 1].error, errors[:, i])
+
+
+def test_the_node_path_step_functions_give_the_runners_bits_and_flags():
+    """What the nodes run (trajectory: tracking_error + first_violation; controller: LimbLoop's
+    switch and step) reproduces the runner's errors, voltages and saturated flags, through a
+    switch made while saturated: there the LLFC's first output is the last command, V_max, not
+    clipped, so that step is not saturated."""
+    from maryland_control.controllers import gains_vector
+    from maryland_sim.loop.step import FAIL_NONE, LimbLoop, first_violation, tracking_error
+
+    rig, run, cfg, k_switch = LOW_SUPPLY, SAGGING, ControllersConfig(), 1000
+    v_max = rig.motor.V_max
+    res = Runner(rig, run).run_one(("pid",) * 3, switches=[Switch(k_switch, 1, "llfc")])
+    plant = Plant(rig, run)
+    plant.reset()
+    ref = joint_reference_run(rig, run)
+    loops = [LimbLoop("pid", gains_vector(cfg.pid, cfg.options, run.period), run.period, v_max)
+             for _ in range(3)]
+    e, ed = np.zeros(3), np.zeros(3)
+    u, sat = np.zeros((run.steps, 3)), np.zeros((run.steps, 3), bool)
+    for k in range(run.steps):
+        x = plant.state
+        for i in range(3):
+            e[i], ed[i] = tracking_error(ref["theta_ref"][k, i], ref["thetadot_ref"][k, i],
+                                         x[i], x[3 + i])
+        assert first_violation(e, ed, np.radians(run.error_bound_deg))[0] == FAIL_NONE
+        if k == k_switch:
+            loops[0].switch("llfc", gains_vector(cfg.llfc, cfg.options, run.period), True,
+                            e[0], ed[0])
+        for i in range(3):
+            u[k, i], sat[k, i] = loops[i].step(e[i], ed[i])
+        plant.step(u[k])
+    for i in range(3):
+        s = res.series[i + 1]
+        assert np.array_equal(s.voltage, u[:, i]) and np.array_equal(s.saturated, sat[:, i])
+    s = res.series[1]
+    assert s.saturated[k_switch - 1] and s.voltage[k_switch - 1] == v_max
+    assert s.voltage[k_switch] == v_max and not s.saturated[k_switch]
 
 
 def test_switch_is_bumpless_and_splits_segments(runner):

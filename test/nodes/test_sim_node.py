@@ -281,3 +281,57 @@ def test_a_plant_failure_stops_the_run_with_an_error(context, where):
         assert sim.k == 20 and max(fake.received) == 19   # step 20 was never published
     assert np.all(np.isfinite(sim.plant.state))
     spin()                                                # the executor still works
+
+
+def _latched_status(context, spin):
+    """The /run/status a subscriber that comes after the end still gets."""
+    from maryland_msgs.msg import RunStatus
+    from maryland_sim.ros.qos import STATUS_QOS
+
+    late = rclpy.create_node("late_listener", context=context)
+    got = []
+    late.create_subscription(RunStatus, topics.RUN_STATUS, got.append, STATUS_QOS)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(late)
+    wait_until(lambda: got, lambda: (spin(), ex.spin_once(timeout_sec=0.01)), 10.0,
+               "the latched run status")
+    return got[-1]
+
+
+def test_an_unstable_verdict_stops_the_run_at_its_step(context):
+    """The trajectory node's verdict "unstable" for the step the simulator is at stops the run
+    there, exit status 1, the verdict latched as the run's status; a stale verdict (another
+    step) changes nothing."""
+    from maryland_msgs.msg import RunStatus
+    from maryland_sim.ros.qos import STATUS_QOS
+
+    bad, reason = 10, "limb 2 at t = 0.010 s: the tracking error exceeded the run's error bound"
+    sim = SimNode(context=context, parameter_overrides=sim_params(**{"run.duration": 0.1}))
+    fake = FakeControllers(context)
+    status_pub = fake.node.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+
+    def verdict(k):
+        if k == 5:                          # stale: a verdict of step 2 while at step 5
+            status_pub.publish(RunStatus(state="unstable", step=2, limb=1, reason="stale"))
+        if k == bad:                        # answered with the verdict, not with commands
+            fake.answer = ()
+            status_pub.publish(RunStatus(state="unstable", step=bad, limb=2, reason=reason))
+
+    fake.on_state = verdict
+    spin = spinner(context, sim, fake.node)
+    wait_until(lambda: sim.finished, spin, 10.0, "the simulator to stop")
+    assert sim.exit_code == 1 and sim.k == bad and sim.failure == reason
+    st = _latched_status(context, spin)
+    assert (st.state, st.step, st.limb, st.reason) == ("unstable", bad, 2, reason)
+    assert (st.header.stamp.sec, st.header.stamp.nanosec) == topics.stamp_of_step(bad, PERIOD_NS)
+
+
+def test_a_completed_run_latches_its_status(context):
+    n = 50
+    sim = SimNode(context=context, parameter_overrides=sim_params(**{"run.duration": n * 1e-3}))
+    fake = FakeControllers(context)
+    spin = spinner(context, sim, fake.node)
+    wait_until(lambda: sim.finished, spin, 10.0, "the run to complete")
+    assert sim.exit_code == 0
+    st = _latched_status(context, spin)
+    assert (st.state, st.step, st.limb, st.reason) == ("completed", n, 0, f"{n} steps")

@@ -143,3 +143,35 @@ def test_the_process_refuses_a_bad_reference(ros_env):
     assert proc.returncode == 2, proc.stderr
     assert "limb 1" in proc.stderr and "t = 23.536 s" in proc.stderr
     assert "outside the workspace" in proc.stderr
+
+
+@pytest.mark.parametrize("bad, words", [
+    ((0.0, 0.05, 0.0), "limb 2 at t = 0.012 s: the tracking error exceeded the run's error "
+                       "bound (1 deg)"),
+    ((0.0, 0.0, float("nan")), "limb 3 at t = 0.012 s: the state stopped being finite or the "
+                               "platform could not be assembled"),
+], ids=["beyond-the-bound", "not-finite"])
+def test_an_error_that_breaks_the_run_is_answered_with_the_runners_verdict(context, bad, words):
+    """|e| beyond run.error_bound_deg (or a non-finite state) at step k: no errors for step k,
+    but "unstable" on the latched /run/status with the runner's text (the simulator stops
+    there); a re-published step k gets the same verdict again."""
+    from maryland_msgs.msg import RunStatus
+    from maryland_sim.ros.qos import STATUS_QOS
+
+    h = Harness(context, **{"run.error_bound_deg": 1.0})
+    verdicts = []
+    h.peer.create_subscription(RunStatus, topics.RUN_STATUS, verdicts.append, STATUS_QOS)
+    ref = joint_reference_run(Rig(), Run(duration=DURATION))
+    for k in range(12):
+        h.publish(k, ref["theta_ref"][k], ref["thetadot_ref"][k])
+    h.wait_for(12)
+    theta = ref["theta_ref"][12] + np.array(bad)       # 0.05 rad = 2.9 deg off on limb 2
+    h.publish(12, theta, ref["thetadot_ref"][12])
+    wait_until(lambda: len(verdicts) >= 1, h.spin, 10.0, "the verdict")
+    h.publish(12, theta, ref["thetadot_ref"][12])
+    wait_until(lambda: len(verdicts) >= 2, h.spin, 10.0, "the verdict again")
+    for v in verdicts:
+        assert (v.state, v.step, v.reason) == ("unstable", 12, words)
+        assert v.limb == int(words.split()[1])
+        assert (v.header.stamp.sec, v.header.stamp.nanosec) == topics.stamp_of_step(12, PERIOD_NS)
+    assert all(len(e) == 12 for e in h.errors.values()), "step 12 was answered with errors"
