@@ -188,6 +188,9 @@ def test_a_killed_controller_stops_the_simulator_naming_the_limb(graph, tmp_path
     series, info = load_bag(bag)
     assert len(series[2]) > 100 and np.all(np.isfinite(series[2].error))
     assert info.limbs[1].missing == 0
+    # the bag says the run failed, and why
+    assert info.status["state"] == "failed" and "limb 2" in info.status["reason"]
+    assert "dead or silent" in info.status["reason"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -211,6 +214,7 @@ def test_a_signal_mid_run_stops_the_rig_at_a_step_with_its_bag_closed(graph, tmp
     # the step it stopped at may have its errors but not yet its commands: nothing else is odd
     assert all("without a command" in w for w in info.warnings), info.warnings
     stopped_at = int(log.split("interrupted at step ")[1].split()[0])
+    assert info.status["state"] == "interrupted" and info.status["step"] == stopped_at
     for limb in (1, 2, 3):
         # every step up to the one it stopped at, the last perhaps without its command
         assert info.limbs[limb].missing == 0
