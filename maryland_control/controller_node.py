@@ -5,8 +5,9 @@ Subscribes /limb{i}/error and publishes /limb{i}/command for the same step. `con
 on-set callback (a rejected request changes nothing and says what is allowed), queued, and
 applied at the next step boundary, atomically: the new controller is activated bumplessly from
 the last command before it computes that step. The switch, the update and the saturation flag
-are the offline runner's own kernels (`maryland_sim.loop.step`, through `LimbLoop`). Every command names the controller that made it
-and the switch epoch, so a bag shows where each switch happened.
+are the offline runner's own kernels (`maryland_sim.loop.step`, through `LimbLoop`). Every
+command names the controller that made it and the switch epoch, so a bag shows where each switch
+happened.
 
 A repeated step (the simulator re-publishes a step it has no commands for yet) is answered with
 the command already computed for it; the controller's state advances once per step. A non-finite

@@ -50,10 +50,13 @@ from rclpy.signals import SignalHandlerOptions
 
 from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
     qos_profile
+from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError
 from maryland_sim.ros.spinning import StopSignal, make_executor, spin_until
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
+#: Topics whose publishers latch (transient local): recorded as such.
+LATCHED_TOPICS = (topics.RUN_STATUS,)
 EXIT_BAD_INPUT = 2
 
 
@@ -167,11 +170,16 @@ class RecorderNode(Node):
         self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
+        # a latched topic's last message reaches a recorder that matched late
+        self.latched_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                                      reliability=ReliabilityPolicy.RELIABLE,
+                                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
         try:
             self.output.parent.mkdir(parents=True, exist_ok=True)
             self._bag = BagWriter(self.output, storage).open()
             for topic, msgtype in self.topic_types.items():
-                self._bag.add_topic(topic, msgtype, [qos_profile(depth)])
+                self._bag.add_topic(topic, msgtype, [qos_profile(
+                    depth, transient_local=topic in LATCHED_TOPICS)])
             self._bag.flush()        # the topics are on disk even if we are killed right away
         except (BagError, OSError) as exc:
             raise RecorderError(f"output: cannot create the bag {self.output}: {exc}") from None
@@ -186,7 +194,8 @@ class RecorderNode(Node):
                     f"reliable); its messages are not recorded"),
                 use_default_callbacks=False)    # one event per subscription: cheaper waits
             self._subs.append(self.create_subscription(
-                cls, topic, lambda data, t=topic: self._on_message(t, data), self.qos,
+                cls, topic, lambda data, t=topic: self._on_message(t, data),
+                self.latched_qos if topic in LATCHED_TOPICS else self.qos,
                 raw=True, event_callbacks=events))
         self._flush_timer = None
         if flush_period > 0:
