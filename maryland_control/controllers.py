@@ -282,6 +282,13 @@ def controller_update(kind, gains, state, e_rad, edot_rad, T, v_max):
 
 
 @njit(**KERNEL_OPTIONS)
+def output_clipped(state, v_max):
+    """The saturation flag of the last update: its raw output was clipped, |u_raw| > v_max [V]
+    (an output exactly at the limit is applied as it is, not clipped)."""
+    return abs(state[S_URAW]) > v_max
+
+
+@njit(**KERNEL_OPTIONS)
 def controller_run(kind, gains, state, e_rad, edot_rad, T, v_max, out):
     """controller_update over sequences of errors and rates (for tests and benchmarks)."""
     for k in range(e_rad.size):
@@ -398,8 +405,8 @@ class Controller:
 
     @property
     def saturated(self) -> bool:
-        """Whether the last output was clipped to +/- v_max."""
-        return bool(abs(self._s[S_URAW]) > self.v_max)
+        """Whether the last output was clipped to +/- v_max (`output_clipped`)."""
+        return bool(output_clipped(self._s, self.v_max))
 
     @property
     def last_output(self) -> float:

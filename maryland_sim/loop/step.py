@@ -25,8 +25,9 @@ import math
 import numpy as np
 from numba import njit
 
-from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, S_URAW, controller_activate,
-                                          controller_retune, controller_update, kind_code)
+from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate,
+                                          controller_retune, controller_update, kind_code,
+                                          output_clipped)
 from maryland_control.fractional import KERNEL_OPTIONS
 
 # Why a run stopped early (a failure code).
@@ -99,7 +100,7 @@ def apply_switch(kind, gains, state, scratch, new_kind, new_gains, same_options,
 def limb_step(kind, gains, state, e, edot, T, v_max):
     """One controller update: (applied voltage in [-v_max, v_max] [V], saturated: it was clipped)."""
     u = controller_update(kind, gains, state, e, edot, T, v_max)
-    return u, abs(state[S_URAW]) > v_max
+    return u, output_clipped(state, v_max)
 
 
 @njit(**KERNEL_OPTIONS)

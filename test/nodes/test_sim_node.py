@@ -316,11 +316,13 @@ def test_an_unstable_verdict_stops_the_run_at_its_step(context):
         if k == bad:                        # answered with the verdict, not with commands
             fake.answer = ()
             status_pub.publish(RunStatus(state="unstable", step=bad, limb=2, reason=reason))
+            fake.verdicts += 1
 
-    fake.on_state = verdict
+    fake.on_state, fake.verdicts = verdict, 0
     spin = spinner(context, sim, fake.node)
     wait_until(lambda: sim.finished, spin, 10.0, "the simulator to stop")
-    assert sim.exit_code == 1 and sim.k == bad and sim.failure == reason
+    assert sim.exit_code == 1 and sim.k == bad and sim.failure == reason and fake.verdicts >= 1
+    fake.node.destroy_publisher(status_pub)     # what is latched now is the simulator's own
     st = _latched_status(context, spin)
     assert (st.state, st.step, st.limb, st.reason) == ("unstable", bad, 2, reason)
     assert (st.header.stamp.sec, st.header.stamp.nanosec) == topics.stamp_of_step(bad, PERIOD_NS)
