@@ -3,9 +3,14 @@
 # The trajectory node, which computes the tracking errors, publishes state "unstable" when an
 # error leaves run.error_bound_deg (or is not finite); the simulator then stops at that step and
 # publishes the same verdict as the run's final status. Otherwise only the simulator publishes.
+#
+# state: completed   - every step of the run was taken
+#        unstable    - the error bound was exceeded or the plant failed (the runner's "unstable")
+#        failed      - a node of the graph failed (a silent controller, a bad command, no graph)
+#        interrupted - stopped by a signal (Ctrl-C, SIGTERM)
 
 std_msgs/Header header   # stamp: sim time t_k of the step the run ended at; frame_id: "base"
 string state             # completed | unstable | failed | interrupted
 uint64 step              # the step the run ended at: steps 0 .. step-1 were integrated
 uint8 limb               # the limb the verdict names (1, 2 or 3), 0 for none
-string reason            # one line; for "unstable" the offline runner's CaseResult.failure text
+string reason            # one line; for an exceeded error bound the runner's CaseResult.failure

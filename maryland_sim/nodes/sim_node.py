@@ -228,8 +228,7 @@ class SimNode(Node):
         try:
             M = self.plant.platform_position()
         except PlantFailure as exc:  # not raised out of a callback: that would end the spin
-            self._fail(f"the plant failed at step {self.k} (t = {self.k * self.run.period:.3f} s): "
-                       f"{exc}")
+            self._plant_failed(exc)
             return
         sec, nsec = topics.stamp_of_step(self.k, self.period_ns)
         stamp = self.clock_msg.clock
@@ -254,8 +253,7 @@ class SimNode(Node):
         try:
             self.plant.step(self.u)
         except PlantFailure as exc:
-            self._fail(f"the plant failed at step {self.k} (t = {self.k * self.run.period:.3f} s): "
-                       f"{exc}")
+            self._plant_failed(exc)
             return
         self.k += 1
         if self.k >= self.steps:
@@ -295,6 +293,12 @@ class SimNode(Node):
         self.exit_code = 1
         self._end(state, why, limb, step)
         self.get_logger().error(why)
+
+    def _plant_failed(self, exc: PlantFailure) -> None:
+        """The state stopped being finite or the platform cannot be assembled: an unstable run,
+        as the offline runner calls it."""
+        self._fail(f"the plant failed at step {self.k} (t = {self.k * self.run.period:.3f} s): "
+                   f"{exc}", topics.RUN_UNSTABLE)
 
     def _end(self, state: str, reason: str, limb: int = 0, step: int | None = None) -> None:
         """End the run at `step` (default: the current one): latch its status on /run/status

@@ -277,6 +277,9 @@ def test_a_plant_failure_stops_the_run_with_an_error(context, where):
     assert sim.exit_code == 1 and 0 < sim.k < sim.steps
     assert sim.failure.startswith(f"the plant failed at step {sim.k}")
     assert "cannot be assembled" in sim.failure
+    # the runner calls such a run unstable, and so does the run's status
+    assert (sim.status.state, sim.status.step, sim.status.reason) == ("unstable", sim.k,
+                                                                      sim.failure)
     if where != "step":
         assert sim.k == 20 and max(fake.received) == 19   # step 20 was never published
     assert np.all(np.isfinite(sim.plant.state))
