@@ -123,7 +123,8 @@ class LimbSeries:
 
     Arrays of one length n, indexed by control step: step k, t_k [s], error e_k [rad],
     error_rate [rad/s], reference theta_ref [rad], position theta [rad], voltage u_k applied
-    over [t_k, t_k+1] [V], saturated (bool), controller name and switch epoch per step.
+    over [t_k, t_k+1] [V], saturated (bool: that voltage was clipped, |u_raw| > V_max), controller
+    name and switch epoch per step.
     """
 
     step: np.ndarray
