@@ -8,7 +8,8 @@ message per topic per step. Then, on the six topics the analysis needs:
 and prints messages per second of both and their ratio, plus the wall time of the full analysis
 of the recording (`maryland analyze BAG --out DIR`: tables, JSON/CSV and plots).
 
-Targets (issue 5): ratio >= 2, full analysis < 3 s.   Usage: python bench/bench_analysis.py
+Targets (issue 5): ratio >= 2, full analysis < 3 s; the exit status is 1 when either is missed.
+Usage: python bench/bench_analysis.py
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from maryland_sim.bags import analysis as A  # noqa: E402
 from maryland_sim.bags.bagio import BagWriter, rig_typestore  # noqa: E402
+from maryland_sim.cli.main import main as maryland  # noqa: E402
 
 DURATION, RATE = 30.0, 1000
 N = int(DURATION * RATE)
@@ -139,25 +141,28 @@ def main() -> int:
             out = Path(tmp) / f"out{r}"
             t0 = time.perf_counter()
             with contextlib.redirect_stdout(io.StringIO()):
-                code = A.main([str(bag), "--out", str(out)])
+                code = maryland(["analyze", str(bag), "--out", str(out)])
             walls.append(time.perf_counter() - t0)
             assert code == 0
         t0 = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()):
-            A.main([str(bag), "--out", str(Path(tmp) / "np"), "--no-plots"])
+            maryland(["analyze", str(bag), "--out", str(Path(tmp) / "np"), "--no-plots"])
         t_np = time.perf_counter() - t0
         # as a user runs it: a fresh process (imports included)
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "maryland_sim.bags.analysis", str(bag), "--out",
-                               str(Path(tmp) / "cli")], capture_output=True, text=True,
+        proc = subprocess.run([sys.executable, "-m", "maryland_sim.cli.main", "analyze", str(bag),
+                               "--out", str(Path(tmp) / "cli")], capture_output=True, text=True,
                               cwd=Path(__file__).resolve().parent.parent)
         t_cli = time.perf_counter() - t0
         assert proc.returncode == 0, proc.stderr
         print(f"full analysis of the 30 s recording (tables, JSON/CSV, 5 plots): {t_cli:.2f} s "
-              f"wall as a fresh `python -m maryland_sim.bags.analysis` process; in process "
+              f"wall as a fresh `maryland analyze` process; in process "
               f"{min(walls):.2f} s, without plots {t_np:.2f} s (target < 3 s): "
               f"{'met' if t_cli < 3.0 else 'MISSED'}")
-    return 0
+    met = ratio >= 2 and t_cli < 3.0
+    if not met:
+        print("bench_analysis: target MISSED", file=sys.stderr)
+    return 0 if met else 1
 
 
 if __name__ == "__main__":

@@ -1,11 +1,11 @@
 """Offline analysis of rosbag2 recordings of the rig: SSE and friends per limb and per
 controller segment, tables, JSON/CSV and plots (no rclpy).
 
-    maryland analyze BAG [BAG ...] --out DIR [--no-plots] [--json]
-    python -m maryland_sim.bags.analysis BAG [BAG ...]
+    maryland analyze BAG [BAG ...] --out DIR [--no-plots] [--json] [--recover]
 
-It reads bags from this rig's recorder, from `ros2 bag record` (mcap or sqlite3), and bags whose
-recorder was killed (read as far as they go, with a warning). For each limb i it aligns
+It reads bags from this rig's recorder and from `ros2 bag record` (mcap or sqlite3). A bag whose
+recorder was killed, or whose data is damaged, is an error saying what was found, unless
+--recover is given: then what can be read is analysed and the warnings say what was lost. For each limb i it aligns
 `/limb{i}/error` and `/limb{i}/command` by step index k, rebuilds the per-step record
 (`metrics.LimbSeries`) and reports it with `metrics.limb_report`, the very function the offline
 closed-loop runner reports with, so equal runs give equal numbers by construction.
@@ -27,7 +27,7 @@ import math
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -43,7 +43,9 @@ ERROR_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "error", "er
 COMMAND_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "voltage", "saturated",
                   "controller_type", "controller_epoch")
 POINT_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "point.x", "point.y", "point.z")
-DEFAULT_V_MAX = 24.0
+#: Saturation comes from each command's own `saturated` flag, so the figures need no voltage
+#: limit (limb_report uses its v_max only for series without that flag).
+NO_VOLTAGE_LIMIT = math.inf
 EXIT_BAD_INPUT = 2
 DESCRIPTION = ("SSE (rad^2, deg^2), IAE, ITAE, RMS, max|e|, sum u^2 and time saturated per limb and "
                "per controller segment, from rosbag2 recordings of the rig (mcap or sqlite3)")
@@ -178,29 +180,65 @@ def _stamp_ns(cols: dict) -> np.ndarray:
 
 
 def load_bag(path: str | Path, topics: TopicNames = TopicNames(), *, period: float | None = None,
-             platform: bool = False) -> tuple[dict[int, LimbSeries], BagInfo]:
+             platform: bool = False, recover: bool = False) -> tuple[dict[int, LimbSeries], BagInfo]:
     """Per-limb series rebuilt from a bag, and what the bag held.
 
-    Raises AnalysisError for bad input: not a bag, missing topics, wrong or undecodable types,
-    no messages. Everything else odd (duplicates, gaps, recovery) ends up in `info.warnings`.
+    Raises AnalysisError for bad input: not a bag, a cut or damaged bag without `recover`,
+    missing topics, wrong or undecodable types, no messages. Everything else odd (duplicates,
+    gaps, what recovery lost) ends up in `info.warnings`.
     """
     topics.check()
     if period is not None and not (period > 0 and math.isfinite(period)):
         raise AnalysisError(f"--period: expected a positive number of seconds, got {period}")
     try:
-        bag = open_bag(path)
+        with open_bag(path, recover=recover) as bag:
+            return _load(bag, Path(path), topics, period, platform)
     except BagError as exc:
         raise AnalysisError(str(exc)) from None
-    with bag:
-        return _load(bag, Path(path), topics, period, platform)
 
 
 def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
-    warnings = list(bag.warnings)
-    notes: list[str] = []
+    """The steps of load_bag on an open bag."""
+    need = _needed_topics(bag, path, topics)
+    extra = _platform_topics(bag, topics) if platform else {}
+    try:
+        raw = bag.read(list(need) + list(extra.values()))
+        cols = {t: decode_columns(bag.typestore(want), want, raw[t],
+                                  ERROR_FIELDS if want == ERROR_TYPE else COMMAND_FIELDS, topic=t)
+                for t, want in need.items()}
+        pcols = {key: decode_columns(bag.typestore(POINT_TYPE), POINT_TYPE, raw[t], POINT_FIELDS,
+                                     topic=t) for key, t in extra.items()}
+    except BagError as exc:
+        raise AnalysisError(f"{path}: {exc}") from None
+    warnings, notes = list(bag.warnings), []
+    aligned, stats = {}, {}
+    for i in topics.limbs:
+        e_t, c_t = topics.error_topic(i), topics.command_topic(i)
+        aligned[i], stats[i] = _align(cols[e_t], cols[c_t], raw[e_t], raw[c_t])
+        _bookkeeping_messages(f"limb {i}", stats[i], aligned[i], warnings, notes)
+    T, source = _period(aligned, period, path, bag, warnings)
+    series = {i: _series(f"limb {i}", aligned[i], cols[topics.error_topic(i)],
+                         cols[topics.command_topic(i)], T, warnings) for i in topics.limbs}
+    info = BagInfo(path=str(path), storage=bag.storage, files=[str(f) for f in bag.files],
+                   recovered=bag.recovered, warnings=warnings, notes=notes,
+                   topics={m.name: {"type": m.msgtype, "count": m.count}
+                           for m in sorted(bag.topics.values(), key=lambda m: m.name)},
+                   message_count=bag.message_count, period=T, period_source=source,
+                   limbs=stats, platform=_platform_tracks(pcols))
+    return series, info
+
+
+def _empty(bag, path: Path, what: str) -> AnalysisError:
+    """'the bag is empty', with what recovery found when the bag was recovered."""
+    found = f"; {'; '.join(bag.warnings)}" if bag.warnings else ""
+    return AnalysisError(f"{path}: the bag is empty ({what}){found}")
+
+
+def _needed_topics(bag, path: Path, topics: TopicNames) -> dict[str, str]:
+    """{topic: type} of the error and command topics, checked present, typed and not empty."""
     if not bag.topics or bag.message_count == 0:
-        what = "no topics" if not bag.topics else f"topics but no messages: {bag_summary(bag)}"
-        raise AnalysisError(f"{path}: the bag is empty ({what})")
+        raise _empty(bag, path, "no topics" if not bag.topics else
+                     f"topics but no messages: {bag_summary(bag)}")
     need = {}
     for i in topics.limbs:
         need[topics.error_topic(i)] = ERROR_TYPE
@@ -217,88 +255,99 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
             raise AnalysisError(f"{path}: cannot decode topic {t}: its type is {have}, "
                                 f"expected {want}")
     if all(bag.topics[t].count == 0 for t in need):
-        raise AnalysisError(f"{path}: the bag is empty: its topics {', '.join(need)} hold no "
-                            f"messages")
-    extra = {}
-    if platform:
-        for key, t in (("position", topics.position), ("reference", topics.reference)):
-            if t in bag.topics and bag.topics[t].msgtype == POINT_TYPE and bag.topics[t].count:
-                extra[key] = t
-    try:
-        store = bag.typestore([ERROR_TYPE, COMMAND_TYPE] + ([POINT_TYPE] if extra else []))
-        raw = bag.read(list(need) + list(extra.values()))
-        cols = {}
-        for t, want in need.items():
-            fields = ERROR_FIELDS if want == ERROR_TYPE else COMMAND_FIELDS
-            cols[t] = decode_columns(store, want, raw[t], fields, topic=t)
-        pcols = {key: decode_columns(store, POINT_TYPE, raw[t], POINT_FIELDS, topic=t)
-                 for key, t in extra.items()}
-    except BagError as exc:
-        raise AnalysisError(f"{path}: {exc}") from None
+        raise _empty(bag, path, f"its topics {', '.join(need)} hold no messages")
+    return need
 
-    # -- align errors and commands by step, limb by limb
-    aligned, stats = {}, {}
-    for i in topics.limbs:
-        ec, cc = cols[topics.error_topic(i)], cols[topics.command_topic(i)]
-        st = LimbStats(errors=int(ec["step"].size), commands=int(cc["step"].size))
-        e_steps, e_first, e_owner = _first_occurrences(ec["step"].astype(np.int64))
-        c_steps, c_first, c_owner = _first_occurrences(cc["step"].astype(np.int64))
-        st.duplicate_errors = st.errors - int(e_steps.size)
-        st.duplicate_commands = st.commands - int(c_steps.size)
-        st.conflicting_errors = _conflicting_repeats(raw[topics.error_topic(i)], e_owner)
-        st.conflicting_commands = _conflicting_repeats(raw[topics.command_topic(i)], c_owner)
-        both, ie, ic = np.intersect1d(e_steps, c_steps, assume_unique=True, return_indices=True)
-        st.steps = int(both.size)
-        st.errors_without_command = int(e_steps.size - both.size)
-        st.commands_without_error = int(c_steps.size - both.size)
-        every = np.union1d(e_steps, c_steps)
-        if every.size:
-            st.first_step, st.last_step = int(every[0]), int(every[-1])
-        st.missing, st.missing_ranges = _ranges(every)
-        ei, ci = e_first[ie], c_first[ic]
-        e_ns, c_ns = _stamp_ns(ec)[ei], _stamp_ns(cc)[ci]
-        st.stamp_mismatches = int(np.count_nonzero(e_ns != c_ns))
-        aligned[i] = (both, ei, ci, e_ns)
-        stats[i] = st
-        name = f"limb {i}"
-        if st.missing:
-            warnings.append(f"{name}: {st.missing} missing step(s) (no error and no command): "
-                            f"{_fmt_ranges(st.missing_ranges)}")
-        if st.conflicting_errors or st.conflicting_commands:
-            warnings.append(f"{name}: duplicated steps: {st.duplicate_errors} error and "
-                            f"{st.duplicate_commands} command message(s) repeat a step, "
-                            f"{st.conflicting_errors} and {st.conflicting_commands} of them "
-                            f"unlike the first message of their step (two publishers on one "
-                            f"topic?); the first of each was kept")
-        elif st.duplicate_errors or st.duplicate_commands:
-            notes.append(f"{name}: {st.duplicate_errors} error and {st.duplicate_commands} "
-                         f"command message(s) repeat a step identically (the lockstep "
-                         f"simulator re-publishes a step it waits on); counted once")
-        if st.errors_without_command:
-            lone = np.setdiff1d(e_steps, both, assume_unique=True)
-            warnings.append(f"{name}: {st.errors_without_command} error(s) without a command "
-                            f"(e.g. step {int(lone[0])}); left out of the figures")
-        if st.commands_without_error:
-            lone = np.setdiff1d(c_steps, both, assume_unique=True)
-            warnings.append(f"{name}: {st.commands_without_error} command(s) without an error "
-                            f"(e.g. step {int(lone[0])}); left out of the figures")
-        if st.stamp_mismatches:
-            warnings.append(f"{name}: {st.stamp_mismatches} command(s) stamped unlike the error "
-                            f"of their step")
-        if st.steps == 0:
-            warnings.append(f"{name}: no step has both an error and a command; no figures")
 
-    # -- period from t_k = k T
-    ks = np.concatenate([a[0] for a in aligned.values()])
-    ns = np.concatenate([a[3] for a in aligned.values()])
+def _platform_topics(bag, topics: TopicNames) -> dict[str, str]:
+    """{'position'|'reference': topic} of the platform topics the bag holds points on."""
+    out = {}
+    for key, t in (("position", topics.position), ("reference", topics.reference)):
+        if t in bag.topics and bag.topics[t].msgtype == POINT_TYPE and bag.topics[t].count:
+            out[key] = t
+    return out
+
+
+@dataclass
+class _Aligned:
+    """Errors and commands of one limb matched by step: the steps with both, the index of the
+    first error and command message of each, the unique steps of each, the error stamps [ns]."""
+
+    both: np.ndarray
+    error_index: np.ndarray
+    command_index: np.ndarray
+    error_steps: np.ndarray
+    command_steps: np.ndarray
+    stamp_ns: np.ndarray
+
+
+def _align(ec: dict, cc: dict, raw_e, raw_c) -> tuple[_Aligned, LimbStats]:
+    """Match one limb's error and command columns by step; count what does not match."""
+    st = LimbStats(errors=int(ec["step"].size), commands=int(cc["step"].size))
+    e_steps, e_first, e_owner = _first_occurrences(ec["step"].astype(np.int64))
+    c_steps, c_first, c_owner = _first_occurrences(cc["step"].astype(np.int64))
+    st.duplicate_errors = st.errors - int(e_steps.size)
+    st.duplicate_commands = st.commands - int(c_steps.size)
+    st.conflicting_errors = _conflicting_repeats(raw_e, e_owner)
+    st.conflicting_commands = _conflicting_repeats(raw_c, c_owner)
+    both, ie, ic = np.intersect1d(e_steps, c_steps, assume_unique=True, return_indices=True)
+    st.steps = int(both.size)
+    st.errors_without_command = int(e_steps.size - both.size)
+    st.commands_without_error = int(c_steps.size - both.size)
+    every = np.union1d(e_steps, c_steps)
+    if every.size:
+        st.first_step, st.last_step = int(every[0]), int(every[-1])
+    st.missing, st.missing_ranges = _ranges(every)
+    ei, ci = e_first[ie], c_first[ic]
+    e_ns, c_ns = _stamp_ns(ec)[ei], _stamp_ns(cc)[ci]
+    st.stamp_mismatches = int(np.count_nonzero(e_ns != c_ns))
+    return _Aligned(both, ei, ci, e_steps, c_steps, e_ns), st
+
+
+def _bookkeeping_messages(name: str, st: LimbStats, al: _Aligned, warnings: list,
+                          notes: list) -> None:
+    """Warnings (and notes) for what step bookkeeping found on one limb."""
+    if st.missing:
+        warnings.append(f"{name}: {st.missing} missing step(s) (no error and no command): "
+                        f"{_fmt_ranges(st.missing_ranges)}")
+    if st.conflicting_errors or st.conflicting_commands:
+        warnings.append(f"{name}: duplicated steps: {st.duplicate_errors} error and "
+                        f"{st.duplicate_commands} command message(s) repeat a step, "
+                        f"{st.conflicting_errors} and {st.conflicting_commands} of them "
+                        f"unlike the first message of their step (two publishers on one "
+                        f"topic?); the first of each was kept")
+    elif st.duplicate_errors or st.duplicate_commands:
+        notes.append(f"{name}: {st.duplicate_errors} error and {st.duplicate_commands} "
+                     f"command message(s) repeat a step identically (the lockstep "
+                     f"simulator re-publishes a step it waits on); counted once")
+    if st.errors_without_command:
+        lone = np.setdiff1d(al.error_steps, al.both, assume_unique=True)
+        warnings.append(f"{name}: {st.errors_without_command} error(s) without a command "
+                        f"(e.g. step {int(lone[0])}); left out of the figures")
+    if st.commands_without_error:
+        lone = np.setdiff1d(al.command_steps, al.both, assume_unique=True)
+        warnings.append(f"{name}: {st.commands_without_error} command(s) without an error "
+                        f"(e.g. step {int(lone[0])}); left out of the figures")
+    if st.stamp_mismatches:
+        warnings.append(f"{name}: {st.stamp_mismatches} command(s) stamped unlike the error "
+                        f"of their step")
+    if st.steps == 0:
+        warnings.append(f"{name}: no step has both an error and a command; no figures")
+
+
+def _period(aligned: dict, period, path: Path, bag, warnings: list) -> tuple[float, str]:
+    """(T [s], 'stamps' | 'option'): T from the stamps (t_k = k T) or the option, checked
+    against each other and the stamps against k*T."""
+    ks = np.concatenate([a.both for a in aligned.values()])
+    ns = np.concatenate([a.stamp_ns for a in aligned.values()])
     if ks.size == 0:
         raise AnalysisError(f"{path}: no step has both an error and a command, on any limb; "
                             f"nothing to analyse ({bag_summary(bag)})")
     derived_ns = None
-    if ks.size and ks.max() > ks.min():
+    if ks.max() > ks.min():
         lo, hi = int(np.argmin(ks)), int(np.argmax(ks))
         derived_ns = round((int(ns[hi]) - int(ns[lo])) / (int(ks[hi]) - int(ks[lo])))
-    elif ks.size and ks.max() > 0:
+    elif ks.max() > 0:
         derived_ns = round(int(ns[0]) / int(ks[0]))
     if period is None:
         if not derived_ns or derived_ns <= 0:
@@ -310,111 +359,41 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
         T, source = float(period), "option"
         if derived_ns and abs(derived_ns / 1e9 - T) > 1e-6 * T:
             warnings.append(f"--period {T:g} s differs from the stamps' {derived_ns / 1e9:g} s")
-    if ks.size:
-        t_ns = round(T * 1e9)
-        off = ns - ks * t_ns
-        if np.any(np.abs(off - off[0]) > STAMP_TOLERANCE_NS):
-            warnings.append(f"stamps are not k*T: they stray up to "
-                            f"{np.max(np.abs(off - off[0])) / 1e6:.3g} ms from it")
-        elif abs(int(off[0])) > STAMP_TOLERANCE_NS:
-            warnings.append(f"stamps are offset from k*T by {int(off[0]) / 1e9:.6g} s")
+    off = ns - ks * round(T * 1e9)
+    if np.any(np.abs(off - off[0]) > STAMP_TOLERANCE_NS):
+        warnings.append(f"stamps are not k*T: they stray up to "
+                        f"{np.max(np.abs(off - off[0])) / 1e6:.3g} ms from it")
+    elif abs(int(off[0])) > STAMP_TOLERANCE_NS:
+        warnings.append(f"stamps are offset from k*T by {int(off[0]) / 1e9:.6g} s")
+    return T, source
 
-    series = {}
-    for i in topics.limbs:
-        both, ei, ci, e_ns = aligned[i]
-        ec, cc = cols[topics.error_topic(i)], cols[topics.command_topic(i)]
-        s = LimbSeries(
-            step=both.astype(np.int64), t=both.astype(np.float64) * T,
-            error=ec["error"][ei].astype(float), error_rate=ec["error_rate"][ei].astype(float),
-            reference=ec["reference"][ei].astype(float),
-            position=ec["position"][ei].astype(float),
-            voltage=cc["voltage"][ci].astype(float), saturated=cc["saturated"][ci].astype(bool),
-            controller=np.asarray(cc["controller_type"][ci]).astype(str),
-            epoch=cc["controller_epoch"][ci].astype(np.int64))
-        bad = np.count_nonzero(~np.isfinite(s.error))
-        if bad:
-            k0 = int(s.step[np.argmax(~np.isfinite(s.error))])
-            warnings.append(f"limb {i}: {bad} non-finite error value(s), the first at step {k0}")
-        series[i] = s
 
-    plat = {}
+def _series(name: str, al: _Aligned, ec: dict, cc: dict, T: float, warnings: list) -> LimbSeries:
+    """The per-step record of one limb over the steps with both an error and a command."""
+    ei, ci = al.error_index, al.command_index
+    s = LimbSeries(
+        step=al.both.astype(np.int64), t=al.both.astype(np.float64) * T,
+        error=ec["error"][ei].astype(float), error_rate=ec["error_rate"][ei].astype(float),
+        reference=ec["reference"][ei].astype(float), position=ec["position"][ei].astype(float),
+        voltage=cc["voltage"][ci].astype(float), saturated=cc["saturated"][ci].astype(bool),
+        controller=np.asarray(cc["controller_type"][ci]).astype(str),
+        epoch=cc["controller_epoch"][ci].astype(np.int64))
+    bad = np.count_nonzero(~np.isfinite(s.error))
+    if bad:
+        k0 = int(s.step[np.argmax(~np.isfinite(s.error))])
+        warnings.append(f"{name}: {bad} non-finite error value(s), the first at step {k0}")
+    return s
+
+
+def _platform_tracks(pcols: dict) -> dict:
+    """{'position'|'reference': (t [s], xyz (n, 3) [m])} in stamp order."""
+    out = {}
     for key, pc in pcols.items():
-        order = np.argsort(_stamp_ns(pc), kind="stable")
-        plat[key] = (_stamp_ns(pc)[order] / 1e9,
-                     np.column_stack([pc["point.x"], pc["point.y"], pc["point.z"]])[order])
-    info = BagInfo(path=str(path), storage=bag.storage, files=[str(f) for f in bag.files],
-                   recovered=bag.recovered, warnings=warnings, notes=notes,
-                   topics={m.name: {"type": m.msgtype, "count": m.count}
-                           for m in sorted(bag.topics.values(), key=lambda m: m.name)},
-                   message_count=bag.message_count, period=T, period_source=source,
-                   limbs=stats, platform=plat)
-    return series, info
-
-
-# ---------------------------------------------------------------------------------- export
-def series_messages(series: LimbSeries, limb: int, period_ns: int, store=None):
-    """(stamp_ns, LimbError, LimbCommand) rosbags message objects of each step of a series,
-    as the rig publishes them (stamp k*T, frame_id 'limb<i>')."""
-    from maryland_sim.bags.bagio import rig_typestore
-
-    store = store if store is not None else rig_typestore()
-    types = store.types
-    Header, Time = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
-    LimbError, LimbCommand = types[ERROR_TYPE], types[COMMAND_TYPE]
-    rate = np.zeros(len(series)) if series.error_rate is None else series.error_rate
-    for k in range(len(series)):
-        step = int(series.step[k])
-        ns = step * period_ns
-        hdr = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
-                     frame_id=f"limb{limb}")
-        err = LimbError(header=hdr, step=step, limb=limb, error=float(series.error[k]),
-                        error_rate=float(rate[k]), reference=float(series.reference[k]),
-                        reference_rate=0.0, position=float(series.position[k]), velocity=0.0)
-        cmd = LimbCommand(header=hdr, step=step, limb=limb, voltage=float(series.voltage[k]),
-                          saturated=bool(series.saturated[k]),
-                          controller_type=str(series.controller[k]),
-                          controller_epoch=int(series.epoch[k]))
-        yield ns, err, cmd
-
-
-def write_series_bag(path: str | Path, series: dict[int, LimbSeries], period: float, *,
-                     storage: str = "mcap", topics: TopicNames = TopicNames(),
-                     platform: dict | None = None) -> Path:
-    """Write per-limb series (e.g. an offline runner's result) as a bag of the rig's error and
-    command topics, stamped k*T, as the graph would have recorded them; `platform` may hold
-    {"position"|"reference": xyz array (n, 3)} indexed like the steps of limb 1."""
-    from maryland_sim.bags.bagio import BagWriter, rig_typestore
-
-    store = rig_typestore()
-    period_ns = round(period * 1e9)
-    with BagWriter(path, storage) as bag:
-        for i in series:
-            bag.add_topic(topics.error_topic(i), ERROR_TYPE)
-            bag.add_topic(topics.command_topic(i), COMMAND_TYPE)
-        for key, topic in (("position", topics.position), ("reference", topics.reference)):
-            if platform and key in platform:
-                bag.add_topic(topic, POINT_TYPE)
-        for i, s in series.items():
-            for ns, err, cmd in series_messages(s, i, period_ns, store):
-                bag.write(topics.error_topic(i), ns, bytes(store.serialize_cdr(err, ERROR_TYPE)))
-                bag.write(topics.command_topic(i), ns,
-                          bytes(store.serialize_cdr(cmd, COMMAND_TYPE)))
-        if platform:
-            T = store.types
-            first = next(iter(series.values()))
-            for key, topic in (("position", topics.position), ("reference", topics.reference)):
-                if key not in platform:
-                    continue
-                for k, xyz in enumerate(np.asarray(platform[key], dtype=float)):
-                    ns = int(first.step[k]) * period_ns
-                    msg = T[POINT_TYPE](
-                        header=T["std_msgs/msg/Header"](
-                            stamp=T["builtin_interfaces/msg/Time"](
-                                sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
-                            frame_id=rig_topics.BASE_FRAME),
-                        point=T["geometry_msgs/msg/Point"](x=xyz[0], y=xyz[1], z=xyz[2]))
-                    bag.write(topic, ns, bytes(store.serialize_cdr(msg, POINT_TYPE)))
-    return Path(path)
+        ns = _stamp_ns(pc)
+        order = np.argsort(ns, kind="stable")
+        out[key] = (ns[order] / 1e9,
+                    np.column_stack([pc["point.x"], pc["point.y"], pc["point.z"]])[order])
+    return out
 
 
 # --------------------------------------------------------------------------------- analyse
@@ -423,9 +402,9 @@ def _figures(fig) -> dict:
             for k, v in fig.as_dict().items()}
 
 
-def limb_entry(series: LimbSeries, stats: LimbStats, period: float, v_max: float) -> dict:
+def limb_entry(series: LimbSeries, stats: LimbStats, period: float) -> dict:
     """Report entry of one limb: total and per-segment figures, step bookkeeping."""
-    rep = limb_report(series, period, v_max)
+    rep = limb_report(series, period, NO_VOLTAGE_LIMIT)
     segs = []
     for seg, fig in rep["segments"]:
         segs.append({"controller": seg.controller, "epoch": seg.epoch,
@@ -437,16 +416,16 @@ def limb_entry(series: LimbSeries, stats: LimbStats, period: float, v_max: float
 
 
 def analyze_bag(path: str | Path, topics: TopicNames = TopicNames(), *,
-                period: float | None = None, v_max: float = DEFAULT_V_MAX,
-                platform: bool = True) -> BagAnalysis:
+                period: float | None = None, platform: bool = True,
+                recover: bool = False) -> BagAnalysis:
     """Load and report one bag."""
-    series, info = load_bag(path, topics, period=period, platform=platform)
+    series, info = load_bag(path, topics, period=period, platform=platform, recover=recover)
     entry = {
         "path": info.path, "name": Path(info.path).name, "storage": info.storage,
         "files": info.files, "recovered": info.recovered, "warnings": info.warnings,
-        "notes": info.notes, "period": info.period, "period_source": info.period_source, "v_max": v_max,
+        "notes": info.notes, "period": info.period, "period_source": info.period_source,
         "message_count": info.message_count, "topics": info.topics,
-        "limbs": {str(i): limb_entry(series[i], info.limbs[i], info.period, v_max)
+        "limbs": {str(i): limb_entry(series[i], info.limbs[i], info.period)
                   for i in series},
     }
     return BagAnalysis(series=series, info=info, report=entry)
@@ -484,11 +463,11 @@ def build_report(analyses: Sequence[BagAnalysis]) -> dict:
 
 
 def analyze(paths: Sequence[str | Path] | str | Path, topics: TopicNames = TopicNames(), *,
-            period: float | None = None, v_max: float = DEFAULT_V_MAX) -> dict:
+            period: float | None = None, recover: bool = False) -> dict:
     """Report (JSON-ready dict) of one or several bags; several give a comparison table."""
     if isinstance(paths, (str, Path)):
         paths = [paths]
-    return build_report([analyze_bag(p, topics, period=period, v_max=v_max, platform=False)
+    return build_report([analyze_bag(p, topics, period=period, platform=False, recover=recover)
                          for p in paths])
 
 
@@ -649,9 +628,10 @@ def _shade(ax, series: LimbSeries, label: bool = False) -> None:
                     ha="center", va="center", fontsize=9, color=color)
 
 
-def plot(analysis: BagAnalysis, out_dir: str | Path, v_max: float | None = None) -> list[Path]:
+def plot(analysis: BagAnalysis, out_dir: str | Path) -> list[Path]:
     """PNGs of one bag: tracking (theta vs theta_ref per limb, platform x/y/z vs reference if
-    recorded), errors, voltages and the controller in use over time (segments shaded)."""
+    recorded), errors, voltages (the steps the controller reported saturated marked) and the
+    controller in use over time (segments shaded)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -659,7 +639,6 @@ def plot(analysis: BagAnalysis, out_dir: str | Path, v_max: float | None = None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     series, info = analysis.series, analysis.info
-    v_max = analysis.report.get("v_max", DEFAULT_V_MAX) if v_max is None else v_max
     limbs = [i for i in sorted(series) if len(series[i])]
     title = Path(info.path).name
     paths = []
@@ -718,8 +697,9 @@ def plot(analysis: BagAnalysis, out_dir: str | Path, v_max: float | None = None)
     for ax, i in zip(axes, limbs):
         s = series[i]
         _line(ax, s.t, s.voltage, lw=1)
-        for v in (v_max, -v_max):
-            ax.axhline(v, color="r", lw=0.6, ls=":")
+        if np.any(s.saturated):
+            ax.plot(s.t[s.saturated], s.voltage[s.saturated], "r.", ms=2, label="saturated")
+            ax.legend(loc="upper right", fontsize=8)
         ax.set_ylabel(f"u{i} [V]")
         _shade(ax, s)
     save(fig, "voltages.png")
@@ -747,9 +727,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="print the JSON report on stdout instead of the tables")
     p.add_argument("--period", type=float, help="control period T [s] (default: from the "
                                                 "stamps, t_k = k T)")
-    p.add_argument("--v-max", type=float, help=f"supply voltage [V] (default: from --rig, "
-                                                f"else {DEFAULT_V_MAX:g})")
-    p.add_argument("--rig", type=Path, help="rig.yaml to take rig.motor.V_max from")
+    p.add_argument("--recover", action="store_true",
+                   help="analyse what can be read of a bag whose recorder was killed or whose "
+                        "data is damaged (without it such a bag is an error saying what was "
+                        "found); the warnings say what was lost")
     p.add_argument("--limbs", type=int, nargs="+", default=list(rig_topics.LIMBS),
                    help="limbs to analyse (default: 1 2 3)")
     p.add_argument("--error-topic-format", default=TopicNames.error,
@@ -766,23 +747,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """The `analyze` command: returns the exit status; bad input is a message, not a trace."""
-    prog = getattr(args, "prog_name", "maryland analyze")
+    prog = "maryland analyze"
     try:
-        v_max = args.v_max
-        if v_max is None and args.rig is not None:
-            from maryland_sim.base.config import ConfigError, load_rig
-            try:
-                v_max = load_rig(args.rig).motor.V_max
-            except ConfigError as exc:
-                raise AnalysisError(str(exc)) from None
-        v_max = DEFAULT_V_MAX if v_max is None else float(v_max)
-        if not v_max > 0:
-            raise AnalysisError(f"--v-max: expected a positive voltage, got {v_max}")
         topics = TopicNames(error=args.error_topic_format, command=args.command_topic_format,
                             position=args.position_topic, reference=args.reference_topic,
                             limbs=tuple(args.limbs))
-        analyses = [analyze_bag(p, topics, period=args.period, v_max=v_max,
-                                platform=not args.no_plots) for p in args.bags]
+        analyses = [analyze_bag(p, topics, period=args.period, platform=not args.no_plots,
+                                recover=args.recover) for p in args.bags]
         report = build_report(analyses)
         try:
             paths = write_outputs(report, args.out)
@@ -790,7 +761,7 @@ def run(args) -> int:
                 names = _names([a.info.path for a in analyses])
                 for name, a in zip(names, analyses):
                     sub = args.out / "plots" / (name if len(analyses) > 1 else "")
-                    paths += plot(a, sub, v_max)
+                    paths += plot(a, sub)
         except OSError as exc:
             raise AnalysisError(f"--out {args.out}: cannot write: {exc.strerror or exc}") from None
     except AnalysisError as exc:
@@ -816,15 +787,3 @@ def register(subparsers) -> argparse.ArgumentParser:
     add_arguments(p)
     p.set_defaults(func=run)
     return p
-
-
-def main(argv: Iterable[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m maryland_sim.bags.analysis", description=DESCRIPTION)
-    add_arguments(p)
-    args = p.parse_args(None if argv is None else list(argv))
-    args.prog_name = "maryland analyze"
-    return run(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -84,14 +84,14 @@ def main_job(args) -> int:
           f"start-up included", flush=True)
 
     try:
-        result = analysis.analyze_bag(bag, period=run.period, v_max=rig.motor.V_max)
+        result = analysis.analyze_bag(bag, period=run.period)
     except analysis.AnalysisError as exc:
         print(f"[demo] the recorded bag could not be analysed: {exc}", file=sys.stderr)
         return 1
     report = analysis.build_report([result])
     print(analysis.format_report(report))
     paths = analysis.write_outputs(report, out)
-    paths += analysis.plot(result, out, v_max=rig.motor.V_max)
+    paths += analysis.plot(result, out)
 
     offline = Runner(rig, run, gains).run_one((ctrl, ctrl, ctrl))
     print("\n[demo] the bag against the offline closed-loop runner (same configuration):")

@@ -172,7 +172,8 @@ class RecorderNode(Node):
             self._bag = BagWriter(self.output, storage).open()
             for topic, msgtype in self.topic_types.items():
                 self._bag.add_topic(topic, msgtype, [qos_profile(depth)])
-            self._bag.flush()        # the topics are on disk even if we are killed right away
+            self._bag.flush()        # sqlite3: the topics are on disk at once (mcap writes them
+                                     # with its first chunk of messages)
         except (BagError, OSError) as exc:
             raise RecorderError(f"output: cannot create the bag {self.output}: {exc}") from None
         self.storage = storage

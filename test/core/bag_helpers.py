@@ -2,7 +2,7 @@
 
 Bags are made three ways: with the project's BagWriter (what the recorder writes), with rosbags'
 own Writer laid out as `ros2 bag record` lays a bag out, and by a writer process killed with
-SIGKILL half-way.
+SIGKILL half-way; `damage_*` helpers then cut or corrupt them as disks and crashes do.
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 from ruamel.yaml import YAML
 
-from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, series_messages
-from maryland_sim.bags.bagio import rig_typestore
+from maryland_sim.base import topics as rig_topics
+from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, POINT_TYPE, TopicNames
+from maryland_sim.bags.bagio import BagWriter, rig_typestore
 from maryland_sim.loop.metrics import LimbSeries
 
 REPO = Path(__file__).resolve().parents[2]
@@ -45,6 +46,67 @@ def synthetic_series(n: int, seed: int = 0, switch_at: int | None = None,
                             voltage=u, saturated=np.abs(u) >= v_max, controller=ctrl,
                             epoch=epoch)
     return out
+
+
+def series_messages(series: LimbSeries, limb: int, period_ns: int, store=None):
+    """(stamp_ns, LimbError, LimbCommand) rosbags message objects of each step of a series,
+    as the rig publishes them (stamp k*T, frame_id 'limb<i>')."""
+    store = store if store is not None else rig_typestore()
+    types = store.types
+    Header, Time = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
+    LimbError, LimbCommand = types[ERROR_TYPE], types[COMMAND_TYPE]
+    rate = np.zeros(len(series)) if series.error_rate is None else series.error_rate
+    for k in range(len(series)):
+        step = int(series.step[k])
+        ns = step * period_ns
+        hdr = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
+                     frame_id=f"limb{limb}")
+        err = LimbError(header=hdr, step=step, limb=limb, error=float(series.error[k]),
+                        error_rate=float(rate[k]), reference=float(series.reference[k]),
+                        reference_rate=0.0, position=float(series.position[k]), velocity=0.0)
+        cmd = LimbCommand(header=hdr, step=step, limb=limb, voltage=float(series.voltage[k]),
+                          saturated=bool(series.saturated[k]),
+                          controller_type=str(series.controller[k]),
+                          controller_epoch=int(series.epoch[k]))
+        yield ns, err, cmd
+
+
+def write_series_bag(path: str | Path, series: dict[int, LimbSeries], period: float, *,
+                     storage: str = "mcap", topics: TopicNames = TopicNames(),
+                     platform: dict | None = None) -> Path:
+    """Write per-limb series (e.g. an offline runner's result) as a bag of the rig's error and
+    command topics, stamped k*T, as the graph would have recorded them; `platform` may hold
+    {"position"|"reference": xyz array (n, 3)} indexed like the steps of limb 1."""
+    store = rig_typestore()
+    period_ns = round(period * 1e9)
+    with BagWriter(path, storage) as bag:
+        for i in series:
+            bag.add_topic(topics.error_topic(i), ERROR_TYPE)
+            bag.add_topic(topics.command_topic(i), COMMAND_TYPE)
+        for key, topic in (("position", topics.position), ("reference", topics.reference)):
+            if platform and key in platform:
+                bag.add_topic(topic, POINT_TYPE)
+        for i, s in series.items():
+            for ns, err, cmd in series_messages(s, i, period_ns, store):
+                bag.write(topics.error_topic(i), ns, bytes(store.serialize_cdr(err, ERROR_TYPE)))
+                bag.write(topics.command_topic(i), ns,
+                          bytes(store.serialize_cdr(cmd, COMMAND_TYPE)))
+        if platform:
+            T = store.types
+            first = next(iter(series.values()))
+            for key, topic in (("position", topics.position), ("reference", topics.reference)):
+                if key not in platform:
+                    continue
+                for k, xyz in enumerate(np.asarray(platform[key], dtype=float)):
+                    ns = int(first.step[k]) * period_ns
+                    msg = T[POINT_TYPE](
+                        header=T["std_msgs/msg/Header"](
+                            stamp=T["builtin_interfaces/msg/Time"](
+                                sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
+                            frame_id=rig_topics.BASE_FRAME),
+                        point=T["geometry_msgs/msg/Point"](x=xyz[0], y=xyz[1], z=xyz[2]))
+                    bag.write(topic, ns, bytes(store.serialize_cdr(msg, POINT_TYPE)))
+    return Path(path)
 
 
 def _with_comments(msgtype: str) -> str:
@@ -121,7 +183,8 @@ KILLED_WRITER = textwrap.dedent("""
     sys.path.insert(0, {repo!r})
     sys.path.insert(0, {here!r})
     from bag_helpers import synthetic_series
-    from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, series_messages
+    from bag_helpers import series_messages
+    from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE
     from maryland_sim.bags.bagio import BagWriter, rig_typestore
     out, storage, n_flushed, n_more = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     store = rig_typestore()

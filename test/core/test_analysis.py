@@ -1,5 +1,6 @@
 """maryland_sim.bags.analysis: exact figures from bags of every origin, step bookkeeping, bad input."""
 
+import argparse
 import csv
 import dataclasses
 import json
@@ -7,7 +8,7 @@ import json
 import numpy as np
 import pytest
 from bag_helpers import PERIOD, PERIOD_NS, ros2_bag_record_style, run_killed_writer, \
-    synthetic_series
+    series_messages, synthetic_series, write_series_bag
 
 from maryland_sim.bags import analysis as A
 from maryland_sim.bags import bagio
@@ -15,6 +16,14 @@ from maryland_sim.loop.metrics import limb_report
 
 STORE = bagio.rig_typestore()
 T = STORE.types
+
+
+def _cli(argv) -> int:
+    """`maryland analyze ARGV` through the subcommand register() adds to the maryland CLI."""
+    parser = argparse.ArgumentParser(prog="maryland")
+    A.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["analyze", *map(str, argv)])
+    return args.func(args)
 
 
 def _expected(series, v_max=24.0):
@@ -36,7 +45,7 @@ def _assert_report_equals(entry, series, v_max=24.0):
 @pytest.mark.parametrize("storage", bagio.STORAGES)
 def test_exact_figures_per_limb_and_segment(tmp_path, storage):
     series = synthetic_series(2000, seed=1, switch_at=1234)
-    A.write_series_bag(tmp_path / "bag", series, PERIOD, storage=storage)
+    write_series_bag(tmp_path / "bag", series, PERIOD, storage=storage)
     entry = A.analyze(tmp_path / "bag")["bags"][0]
     assert entry["warnings"] == [] and not entry["recovered"]
     assert entry["period"] == PERIOD and entry["period_source"] == "stamps"
@@ -69,7 +78,7 @@ def test_runner_series_round_trip_through_a_bag(tmp_path):
     from maryland_sim.loop.runner import Runner
     run = dataclasses.replace(load_run(), duration=0.4)
     result = Runner(load_rig(), run).run_one(("pid", "fopid", "llfc"))
-    A.write_series_bag(tmp_path / "bag", result.series, run.period)
+    write_series_bag(tmp_path / "bag", result.series, run.period)
     entry = A.analyze(tmp_path / "bag")["bags"][0]
     for i, rep in result.reports.items():
         assert entry["limbs"][str(i)]["total"] == A._figures(rep["total"])
@@ -89,7 +98,7 @@ def _write_raw(path, storage, rows, extra_topics=()):
 def _rows(series, keep=lambda i, kind, k: True):
     out = []
     for i, s in series.items():
-        for k, (ns, err, cmd) in enumerate(A.series_messages(s, i, PERIOD_NS)):
+        for k, (ns, err, cmd) in enumerate(series_messages(s, i, PERIOD_NS)):
             if keep(i, "e", k):
                 out.append((f"/limb{i}/error", A.ERROR_TYPE, err))
             if keep(i, "c", k):
@@ -156,7 +165,7 @@ def test_identical_repeats_of_a_resent_step_are_a_note_not_a_warning(tmp_path, c
                for note in info.notes)
     assert np.array_equal(got[1].step, np.arange(n))
     assert float(np.sum(got[1].error ** 2)) == float(np.sum(series[1].error ** 2))
-    assert A.main([str(tmp_path / "bag"), "--out", str(tmp_path / "out"), "--no-plots",
+    assert _cli([str(tmp_path / "bag"), "--out", str(tmp_path / "out"), "--no-plots",
                    "--strict"]) != 0                         # the NaN warns; the repeats do not
     assert "note: limb 1: 2 error and 2 command" in capsys.readouterr().out
 
@@ -186,7 +195,9 @@ def test_a_repeat_differing_in_any_field_is_a_conflict(tmp_path, field):
 def test_killed_recorder_bag_is_analysed_with_a_warning(tmp_path, storage, capsys):
     path = tmp_path / "killed"
     run_killed_writer(path, storage, n_flushed=750, n_more=300)
-    code = A.main([str(path), "--out", str(tmp_path / "out"), "--no-plots"])
+    _cli_fails([str(path), "--out", str(tmp_path / "out"), "--no-plots"], capsys,
+               str(path), "no metadata.yaml", "add --recover")
+    code = _cli([str(path), "--out", str(tmp_path / "out"), "--no-plots", "--recover"])
     out = capsys.readouterr().out
     assert code == 0
     assert "RECOVERED" in out and "warning:" in out and "no metadata.yaml" in out
@@ -200,8 +211,8 @@ def test_killed_recorder_bag_is_analysed_with_a_warning(tmp_path, storage, capsy
             float(np.sum(full[i].error[:750] ** 2))
 
 
-def _main_fails(argv, capsys, *needles):
-    code = A.main(argv)
+def _cli_fails(argv, capsys, *needles):
+    code = _cli(argv)
     err = capsys.readouterr().err
     assert code == A.EXIT_BAD_INPUT, err
     assert "Traceback" not in err
@@ -213,14 +224,14 @@ def _main_fails(argv, capsys, *needles):
 def test_bad_input_gives_a_message_and_non_zero_exit(tmp_path, capsys):
     out = ["--out", str(tmp_path / "out"), "--no-plots"]
     (tmp_path / "notes.txt").write_text("not a bag")
-    _main_fails([str(tmp_path / "notes.txt")] + out, capsys, "notes.txt", "not a bag",
+    _cli_fails([str(tmp_path / "notes.txt")] + out, capsys, "notes.txt", "not a bag",
                 "expected a rosbag2 bag")
-    _main_fails([str(tmp_path / "nothing")] + out, capsys, "no such file or folder")
+    _cli_fails([str(tmp_path / "nothing")] + out, capsys, "no such file or folder")
     (tmp_path / "folder").mkdir()
-    _main_fails([str(tmp_path / "folder")] + out, capsys, "neither metadata.yaml")
+    _cli_fails([str(tmp_path / "folder")] + out, capsys, "neither metadata.yaml")
     (tmp_path / "zero").mkdir()
     (tmp_path / "zero" / "zero_0.mcap").write_bytes(b"")
-    _main_fails([str(tmp_path / "zero")] + out, capsys, "zero_0.mcap", "empty (0 bytes)")
+    _cli_fails([str(tmp_path / "zero")] + out, capsys, "zero_0.mcap", "empty (0 bytes)")
 
     # missing topics: name them and list what the bag has
     js = T["sensor_msgs/msg/JointState"](
@@ -228,17 +239,17 @@ def test_bad_input_gives_a_message_and_non_zero_exit(tmp_path, capsys):
                                         frame_id=""),
         name=["theta11"], position=np.zeros(1), velocity=np.zeros(1), effort=np.zeros(1))
     _write_raw(tmp_path / "js", "mcap", [("/joint_states", "sensor_msgs/msg/JointState", js)])
-    _main_fails([str(tmp_path / "js")] + out, capsys, "missing topic(s) /limb1/error",
+    _cli_fails([str(tmp_path / "js")] + out, capsys, "missing topic(s) /limb1/error",
                 "/limb3/command", "the bag has: /joint_states (sensor_msgs/msg/JointState, 1)")
 
     # empty bags: no topics at all, and the topics without messages
     with bagio.BagWriter(tmp_path / "void", "sqlite3"):
         pass
-    _main_fails([str(tmp_path / "void")] + out, capsys, "the bag is empty (no topics)")
+    _cli_fails([str(tmp_path / "void")] + out, capsys, "the bag is empty (no topics)")
     _write_raw(tmp_path / "empty", "mcap", [], extra_topics=[
         (f"/limb{i}/{w}", A.ERROR_TYPE if w == "error" else A.COMMAND_TYPE)
         for i in (1, 2, 3) for w in ("error", "command")])
-    _main_fails([str(tmp_path / "empty")] + out, capsys, "the bag is empty")
+    _cli_fails([str(tmp_path / "empty")] + out, capsys, "the bag is empty")
 
     # a type it cannot decode: wrong type on a topic, and bytes that are not the type
     series = synthetic_series(5, seed=0, limbs=(1,))
@@ -251,7 +262,7 @@ def test_bad_input_gives_a_message_and_non_zero_exit(tmp_path, capsys):
         for topic, typ, msg in rows:
             if topic == "/limb1/command":
                 bag.write(topic, 0, bagio.serialize(msg, typ))
-    _main_fails([str(tmp_path / "wrongtype"), "--limbs", "1"] + out, capsys,
+    _cli_fails([str(tmp_path / "wrongtype"), "--limbs", "1"] + out, capsys,
                 "cannot decode topic /limb1/error", "std_msgs/msg/String",
                 "expected maryland_msgs/msg/LimbError")
     with bagio.BagWriter(tmp_path / "garbage", "sqlite3") as bag:
@@ -260,14 +271,14 @@ def test_bad_input_gives_a_message_and_non_zero_exit(tmp_path, capsys):
         for topic, typ, msg in rows:
             data = bagio.serialize(msg, typ)
             bag.write(topic, 0, data[:21] if topic == "/limb1/error" else data)
-    _main_fails([str(tmp_path / "garbage"), "--limbs", "1"] + out, capsys,
+    _cli_fails([str(tmp_path / "garbage"), "--limbs", "1"] + out, capsys,
                 "garbage", "/limb1/error", "does not decode as maryland_msgs/msg/LimbError")
 
     # bad options are messages too
-    A.write_series_bag(tmp_path / "ok", series, PERIOD)
-    _main_fails([str(tmp_path / "ok"), "--error-topic-format", "/limb/error"] + out, capsys,
+    write_series_bag(tmp_path / "ok", series, PERIOD)
+    _cli_fails([str(tmp_path / "ok"), "--error-topic-format", "/limb/error"] + out, capsys,
                 "has no {i}")
-    _main_fails([str(tmp_path / "ok"), "--period", "-1"] + out, capsys, "--period")
+    _cli_fails([str(tmp_path / "ok"), "--period", "-1"] + out, capsys, "--period")
 
 
 def test_cli_outputs_tables_json_csv_and_plots(tmp_path, capsys):
@@ -275,10 +286,10 @@ def test_cli_outputs_tables_json_csv_and_plots(tmp_path, capsys):
     b = synthetic_series(1200, seed=9)
     rng = np.random.default_rng(0)
     plat = {"position": rng.normal(0, 0.01, (1200, 3)), "reference": rng.normal(0, 0.01, (1200, 3))}
-    A.write_series_bag(tmp_path / "run_a", a, PERIOD, platform=plat)
-    A.write_series_bag(tmp_path / "run_b", b, PERIOD, storage="sqlite3")
+    write_series_bag(tmp_path / "run_a", a, PERIOD, platform=plat)
+    write_series_bag(tmp_path / "run_b", b, PERIOD, storage="sqlite3")
     out = tmp_path / "out"
-    code = A.main([str(tmp_path / "run_a"), str(tmp_path / "run_b"), "--out", str(out)])
+    code = _cli([str(tmp_path / "run_a"), str(tmp_path / "run_b"), "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0
     assert "SSE[rad^2]" in text and "SSE[deg^2]" in text and "#1 llfc [600,1200)" in text
@@ -296,7 +307,7 @@ def test_cli_outputs_tables_json_csv_and_plots(tmp_path, capsys):
         assert (out / "plots" / "run_a" / f"{name}.png").stat().st_size > 5000
     assert not (out / "plots" / "run_b" / "platform.png").exists()   # not recorded there
 
-    code = A.main([str(tmp_path / "run_b"), "--out", str(out / "j"), "--no-plots", "--json"])
+    code = _cli([str(tmp_path / "run_b"), "--out", str(out / "j"), "--no-plots", "--json"])
     printed = json.loads(capsys.readouterr().out)
     assert code == 0 and printed["bags"][0]["limbs"]["2"]["total"]["steps"] == 1200
     assert "comparison" not in printed
@@ -305,7 +316,7 @@ def test_cli_outputs_tables_json_csv_and_plots(tmp_path, capsys):
 def test_period_option_topic_formats_and_stamp_checks(tmp_path):
     series = synthetic_series(300, seed=2, limbs=(2,))
     names = A.TopicNames(error="/arm/{i}/e", command="/arm/{i}/u", limbs=(2,))
-    A.write_series_bag(tmp_path / "bag", series, 0.002, topics=names)
+    write_series_bag(tmp_path / "bag", series, 0.002, topics=names)
     with pytest.raises(A.AnalysisError, match="missing topic"):
         A.load_bag(tmp_path / "bag")
     got, info = A.load_bag(tmp_path / "bag", names)
@@ -313,7 +324,7 @@ def test_period_option_topic_formats_and_stamp_checks(tmp_path):
     got, info = A.load_bag(tmp_path / "bag", names, period=0.001)
     assert info.period_source == "option" and "differs from the stamps" in info.warnings[0]
     one = {2: synthetic_series(1, seed=2, limbs=(2,))[2]}
-    A.write_series_bag(tmp_path / "one", one, 0.001, topics=names)
+    write_series_bag(tmp_path / "one", one, 0.001, topics=names)
     with pytest.raises(A.AnalysisError, match="pass --period"):
         A.load_bag(tmp_path / "one", names)
     assert A.load_bag(tmp_path / "one", names, period=0.001)[1].period == 0.001
@@ -332,9 +343,9 @@ def test_register_adds_the_analyze_subcommand():
 def _bag_with_limb_error_definition(path, text, n=50):
     """A bag whose LimbError is defined by `text` (commands as ours)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import get_types_from_msg
+    from rosbags.typesys import get_types_from_msg, get_typestore
 
-    store = bagio.get_typestore(bagio.BASE_STORE)
+    store = get_typestore(bagio.BASE_STORE)
     store.register(get_types_from_msg(text, A.ERROR_TYPE))
     store.register(get_types_from_msg((bagio.REPO_MSG / "LimbCommand.msg").read_text(),
                                       A.COMMAND_TYPE))

@@ -5,10 +5,10 @@ import sqlite3
 
 import numpy as np
 import pytest
-from bag_helpers import PERIOD_NS, REPO, run_killed_writer, synthetic_series
+from bag_helpers import PERIOD_NS, REPO, run_killed_writer, series_messages, synthetic_series
 
 from maryland_sim.bags import bagio
-from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, POINT_TYPE, series_messages
+from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, POINT_TYPE
 
 STORE = bagio.rig_typestore()
 T = STORE.types
@@ -219,10 +219,14 @@ def test_undecodable_message_names_topic_and_index():
 
 @pytest.mark.parametrize("storage", bagio.STORAGES)
 def test_killed_writer_is_recovered_up_to_its_last_flush(tmp_path, storage):
+    """SIGKILLed after flushing 1000 steps and writing 400 more: without recover=True the bag
+    is an error saying what was found; with it, exactly the 1000 flushed steps come back."""
     path = tmp_path / "killed"
     run_killed_writer(path, storage, n_flushed=1000, n_more=400)
     assert not (path / "metadata.yaml").exists()
-    with bagio.open_bag(path) as bag:
+    with pytest.raises(bagio.BagError, match=r"no metadata.yaml .*found: .*add --recover"):
+        bagio.open_bag(path)
+    with bagio.open_bag(path, recover=True) as bag:
         assert bag.recovered
         text = " ".join(bag.warnings)
         assert "no metadata.yaml" in text
@@ -251,7 +255,7 @@ def test_mcap_cut_in_the_middle_of_a_record(tmp_path):
     data = (path / "cut.mcap").read_bytes()
     (path / "metadata.yaml").unlink()
     (path / "cut.mcap").write_bytes(data[: len(data) // 2])   # inside some chunk
-    with bagio.open_bag(path) as bag:
+    with bagio.open_bag(path, recover=True) as bag:
         assert bag.recovered
         assert "incomplete record" in " ".join(bag.warnings)
         n = bag.topics["/limb1/error"].count
@@ -312,7 +316,7 @@ def test_indexed_mcap_path_equals_rosbags_reader(tmp_path, compressed):
                 w.write(conns[i][1], ns, bagio.serialize(cmd, COMMAND_TYPE))
     mcap_file = path / "bag.mcap"
     wanted = {"/limb1/error", "/limb1/command", "/limb2/command"}
-    fast = bagio._mcap_indexed_read(mcap_file, wanted)
+    fast = bagio.read_mcap_indexed(mcap_file, wanted)
     assert fast is not None
     ref: dict = {}
     with Reader(path) as r:

@@ -207,7 +207,7 @@ def test_sigkilled_recorder_leaves_a_bag_the_analysis_recovers(tmp_path, ros_env
 
         def flushed() -> bool:            # the periodic flush has put everything on disk
             try:
-                with bagio.open_bag(out) as bag:
+                with bagio.open_bag(out, recover=True) as bag:
                     return all(bag.topics[t].count == N for t in ("/limb1/error",
                                                                   "/limb1/command"))
             except (bagio.BagError, KeyError):
@@ -217,6 +217,8 @@ def test_sigkilled_recorder_leaves_a_bag_the_analysis_recovers(tmp_path, ros_env
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10.0)
     assert not (out / "metadata.yaml").exists()
-    series, info = analysis.load_bag(out, analysis.TopicNames(limbs=(1,)))
+    with pytest.raises(analysis.AnalysisError, match="no metadata.yaml.*add --recover"):
+        analysis.load_bag(out, analysis.TopicNames(limbs=(1,)))
+    series, info = analysis.load_bag(out, analysis.TopicNames(limbs=(1,)), recover=True)
     assert info.recovered and any("no summary or footer" in w for w in info.warnings)
     assert series[1].error.tolist() == [e.error for e, _ in _messages(1, N)]
