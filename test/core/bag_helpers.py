@@ -7,6 +7,7 @@ SIGKILL half-way; `damage_*` helpers then cut or corrupt them as disks and crash
 
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import subprocess
@@ -18,6 +19,7 @@ import numpy as np
 from ruamel.yaml import YAML
 
 from maryland_sim.base import topics as rig_topics
+from maryland_sim.bags import analysis
 from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, POINT_TYPE, TopicNames
 from maryland_sim.bags.bagio import BagWriter, rig_typestore
 from maryland_sim.loop.metrics import LimbSeries
@@ -25,6 +27,26 @@ from maryland_sim.loop.metrics import LimbSeries
 REPO = Path(__file__).resolve().parents[2]
 PERIOD = 1e-3
 PERIOD_NS = 1_000_000
+
+
+def analyze_cli(argv) -> int:
+    """`maryland analyze ARGV` through the subcommand register() adds to the maryland CLI."""
+    parser = argparse.ArgumentParser(prog="maryland")
+    analysis.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["analyze", *map(str, argv)])
+    return args.func(args)
+
+
+def analyze_cli_fails(argv, capsys, *needles) -> str:
+    """Run `maryland analyze ARGV`, expecting the bad-input exit status and one line on
+    stderr (no traceback) holding every needle; returns that line."""
+    code = analyze_cli(argv)
+    err = capsys.readouterr().err
+    assert code == analysis.EXIT_BAD_INPUT, err
+    assert "Traceback" not in err and err.count("\n") == 1, err
+    for needle in needles:
+        assert needle in err, err
+    return err
 
 
 def synthetic_series(n: int, seed: int = 0, switch_at: int | None = None,

@@ -1,14 +1,13 @@
 """maryland_sim.bags.analysis: exact figures from bags of every origin, step bookkeeping, bad input."""
 
-import argparse
 import csv
 import dataclasses
 import json
 
 import numpy as np
 import pytest
-from bag_helpers import PERIOD, PERIOD_NS, ros2_bag_record_style, run_killed_writer, \
-    series_messages, synthetic_series, write_series_bag
+from bag_helpers import PERIOD, PERIOD_NS, analyze_cli, analyze_cli_fails, \
+    ros2_bag_record_style, run_killed_writer, series_messages, synthetic_series, write_series_bag
 
 from maryland_sim.bags import analysis as A
 from maryland_sim.bags import bagio
@@ -16,14 +15,6 @@ from maryland_sim.loop.metrics import limb_report
 
 STORE = bagio.rig_typestore()
 T = STORE.types
-
-
-def _cli(argv) -> int:
-    """`maryland analyze ARGV` through the subcommand register() adds to the maryland CLI."""
-    parser = argparse.ArgumentParser(prog="maryland")
-    A.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["analyze", *map(str, argv)])
-    return args.func(args)
 
 
 def _expected(series, v_max=24.0):
@@ -165,7 +156,7 @@ def test_identical_repeats_of_a_resent_step_are_a_note_not_a_warning(tmp_path, c
                for note in info.notes)
     assert np.array_equal(got[1].step, np.arange(n))
     assert float(np.sum(got[1].error ** 2)) == float(np.sum(series[1].error ** 2))
-    assert _cli([str(tmp_path / "bag"), "--out", str(tmp_path / "out"), "--no-plots",
+    assert analyze_cli([str(tmp_path / "bag"), "--out", str(tmp_path / "out"), "--no-plots",
                    "--strict"]) != 0                         # the NaN warns; the repeats do not
     assert "note: limb 1: 2 error and 2 command" in capsys.readouterr().out
 
@@ -195,9 +186,9 @@ def test_a_repeat_differing_in_any_field_is_a_conflict(tmp_path, field):
 def test_killed_recorder_bag_is_analysed_with_a_warning(tmp_path, storage, capsys):
     path = tmp_path / "killed"
     run_killed_writer(path, storage, n_flushed=750, n_more=300)
-    _cli_fails([str(path), "--out", str(tmp_path / "out"), "--no-plots"], capsys,
+    analyze_cli_fails([str(path), "--out", str(tmp_path / "out"), "--no-plots"], capsys,
                str(path), "no metadata.yaml", "add --recover")
-    code = _cli([str(path), "--out", str(tmp_path / "out"), "--no-plots", "--recover"])
+    code = analyze_cli([str(path), "--out", str(tmp_path / "out"), "--no-plots", "--recover"])
     out = capsys.readouterr().out
     assert code == 0
     assert "RECOVERED" in out and "warning:" in out and "no metadata.yaml" in out
@@ -211,27 +202,17 @@ def test_killed_recorder_bag_is_analysed_with_a_warning(tmp_path, storage, capsy
             float(np.sum(full[i].error[:750] ** 2))
 
 
-def _cli_fails(argv, capsys, *needles):
-    code = _cli(argv)
-    err = capsys.readouterr().err
-    assert code == A.EXIT_BAD_INPUT, err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in err, err
-    return err
-
-
 def test_bad_input_gives_a_message_and_non_zero_exit(tmp_path, capsys):
     out = ["--out", str(tmp_path / "out"), "--no-plots"]
     (tmp_path / "notes.txt").write_text("not a bag")
-    _cli_fails([str(tmp_path / "notes.txt")] + out, capsys, "notes.txt", "not a bag",
+    analyze_cli_fails([str(tmp_path / "notes.txt")] + out, capsys, "notes.txt", "not a bag",
                 "expected a rosbag2 bag")
-    _cli_fails([str(tmp_path / "nothing")] + out, capsys, "no such file or folder")
+    analyze_cli_fails([str(tmp_path / "nothing")] + out, capsys, "no such file or folder")
     (tmp_path / "folder").mkdir()
-    _cli_fails([str(tmp_path / "folder")] + out, capsys, "neither metadata.yaml")
+    analyze_cli_fails([str(tmp_path / "folder")] + out, capsys, "neither metadata.yaml")
     (tmp_path / "zero").mkdir()
     (tmp_path / "zero" / "zero_0.mcap").write_bytes(b"")
-    _cli_fails([str(tmp_path / "zero")] + out, capsys, "zero_0.mcap", "empty (0 bytes)")
+    analyze_cli_fails([str(tmp_path / "zero")] + out, capsys, "zero_0.mcap", "empty (0 bytes)")
 
     # missing topics: name them and list what the bag has
     js = T["sensor_msgs/msg/JointState"](
@@ -239,17 +220,17 @@ def test_bad_input_gives_a_message_and_non_zero_exit(tmp_path, capsys):
                                         frame_id=""),
         name=["theta11"], position=np.zeros(1), velocity=np.zeros(1), effort=np.zeros(1))
     _write_raw(tmp_path / "js", "mcap", [("/joint_states", "sensor_msgs/msg/JointState", js)])
-    _cli_fails([str(tmp_path / "js")] + out, capsys, "missing topic(s) /limb1/error",
+    analyze_cli_fails([str(tmp_path / "js")] + out, capsys, "missing topic(s) /limb1/error",
                 "/limb3/command", "the bag has: /joint_states (sensor_msgs/msg/JointState, 1)")
 
     # empty bags: no topics at all, and the topics without messages
     with bagio.BagWriter(tmp_path / "void", "sqlite3"):
         pass
-    _cli_fails([str(tmp_path / "void")] + out, capsys, "the bag is empty (no topics)")
+    analyze_cli_fails([str(tmp_path / "void")] + out, capsys, "the bag is empty (no topics)")
     _write_raw(tmp_path / "empty", "mcap", [], extra_topics=[
         (f"/limb{i}/{w}", A.ERROR_TYPE if w == "error" else A.COMMAND_TYPE)
         for i in (1, 2, 3) for w in ("error", "command")])
-    _cli_fails([str(tmp_path / "empty")] + out, capsys, "the bag is empty")
+    analyze_cli_fails([str(tmp_path / "empty")] + out, capsys, "the bag is empty")
 
     # a type it cannot decode: wrong type on a topic, and bytes that are not the type
     series = synthetic_series(5, seed=0, limbs=(1,))
@@ -262,7 +243,7 @@ def test_bad_input_gives_a_message_and_non_zero_exit(tmp_path, capsys):
         for topic, typ, msg in rows:
             if topic == "/limb1/command":
                 bag.write(topic, 0, bagio.serialize(msg, typ))
-    _cli_fails([str(tmp_path / "wrongtype"), "--limbs", "1"] + out, capsys,
+    analyze_cli_fails([str(tmp_path / "wrongtype"), "--limbs", "1"] + out, capsys,
                 "cannot decode topic /limb1/error", "std_msgs/msg/String",
                 "expected maryland_msgs/msg/LimbError")
     with bagio.BagWriter(tmp_path / "garbage", "sqlite3") as bag:
@@ -271,14 +252,14 @@ def test_bad_input_gives_a_message_and_non_zero_exit(tmp_path, capsys):
         for topic, typ, msg in rows:
             data = bagio.serialize(msg, typ)
             bag.write(topic, 0, data[:21] if topic == "/limb1/error" else data)
-    _cli_fails([str(tmp_path / "garbage"), "--limbs", "1"] + out, capsys,
+    analyze_cli_fails([str(tmp_path / "garbage"), "--limbs", "1"] + out, capsys,
                 "garbage", "/limb1/error", "does not decode as maryland_msgs/msg/LimbError")
 
     # bad options are messages too
     write_series_bag(tmp_path / "ok", series, PERIOD)
-    _cli_fails([str(tmp_path / "ok"), "--error-topic-format", "/limb/error"] + out, capsys,
+    analyze_cli_fails([str(tmp_path / "ok"), "--error-topic-format", "/limb/error"] + out, capsys,
                 "has no {i}")
-    _cli_fails([str(tmp_path / "ok"), "--period", "-1"] + out, capsys, "--period")
+    analyze_cli_fails([str(tmp_path / "ok"), "--period", "-1"] + out, capsys, "--period")
 
 
 def test_cli_outputs_tables_json_csv_and_plots(tmp_path, capsys):
@@ -289,7 +270,7 @@ def test_cli_outputs_tables_json_csv_and_plots(tmp_path, capsys):
     write_series_bag(tmp_path / "run_a", a, PERIOD, platform=plat)
     write_series_bag(tmp_path / "run_b", b, PERIOD, storage="sqlite3")
     out = tmp_path / "out"
-    code = _cli([str(tmp_path / "run_a"), str(tmp_path / "run_b"), "--out", str(out)])
+    code = analyze_cli([str(tmp_path / "run_a"), str(tmp_path / "run_b"), "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0
     assert "SSE[rad^2]" in text and "SSE[deg^2]" in text and "#1 llfc [600,1200)" in text
@@ -307,7 +288,7 @@ def test_cli_outputs_tables_json_csv_and_plots(tmp_path, capsys):
         assert (out / "plots" / "run_a" / f"{name}.png").stat().st_size > 5000
     assert not (out / "plots" / "run_b" / "platform.png").exists()   # not recorded there
 
-    code = _cli([str(tmp_path / "run_b"), "--out", str(out / "j"), "--no-plots", "--json"])
+    code = analyze_cli([str(tmp_path / "run_b"), "--out", str(out / "j"), "--no-plots", "--json"])
     printed = json.loads(capsys.readouterr().out)
     assert code == 0 and printed["bags"][0]["limbs"]["2"]["total"]["steps"] == 1200
     assert "comparison" not in printed
