@@ -37,7 +37,7 @@ from maryland_sim.bags.raw import BagError, RawTopic, TopicMeta, concat_raw
 from maryland_sim.bags.typestore import BASE_STORE, MARYLAND_MSGS, REPO_MSG, RIG_TOPIC_TYPES, \
     ROS_DISTRO, known_type, maryland_definitions, message, msg_dirs, new_typestore, \
     rig_typestore, serialize
-from maryland_sim.bags.writer import STORAGES, BagWriter, qos_profile
+from maryland_sim.bags.writer import STORAGES, BagWriter, qos_profile, qos_record
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _SQLITE_MAGIC = b"SQLite format 3\x00"
@@ -349,4 +349,4 @@ __all__ = ["BASE_STORE", "BagError", "BagWriter", "MARYLAND_MSGS", "OpenBag", "R
            "RIG_TOPIC_TYPES", "ROS_DISTRO", "RawTopic", "STORAGES", "TopicMeta", "bag_summary",
            "decode_columns", "decode_flat", "flat_layout", "known_type", "maryland_definitions",
            "message", "msg_dirs", "new_typestore", "open_bag", "qos_profile",
-           "read_mcap_indexed", "rig_typestore", "serialize"]
+           "qos_record", "read_mcap_indexed", "rig_typestore", "serialize"]

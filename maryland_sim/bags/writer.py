@@ -61,6 +61,23 @@ def qos_profile(depth: int = 1000, reliable: bool = True, transient_local: bool 
                zero, zero, QosLiveliness.AUTOMATIC, zero, False)
 
 
+def qos_record(history: str, depth: int, reliability: str, durability: str, deadline_ns: int,
+               lifespan_ns: int, liveliness: str, lease_ns: int,
+               avoid_ros_namespace_conventions: bool = False) -> Qos:
+    """A rosbags Qos record from policy names as ROS 2 names them ('KEEP_LAST', 'RELIABLE',
+    'VOLATILE', 'AUTOMATIC', ...) and durations [ns] (an infinite one as rmw's, 2^63 - 1)."""
+    def time(ns: int) -> QosTime:
+        return QosTime(int(ns) // 1_000_000_000, int(ns) % 1_000_000_000)
+
+    try:
+        return Qos(QosHistory[history.upper()], int(depth), QosReliability[reliability.upper()],
+                   QosDurability[durability.upper()], time(deadline_ns), time(lifespan_ns),
+                   QosLiveliness[liveliness.upper()], time(lease_ns),
+                   bool(avoid_ros_namespace_conventions))
+    except KeyError as exc:
+        raise BagError(f"QoS policy {exc.args[0]!r} is not one rosbag2 stores") from None
+
+
 class _Topic:
     """One topic being written: its id (mcap channel / sqlite3 topic row) and metadata."""
 

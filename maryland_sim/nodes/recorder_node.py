@@ -10,7 +10,9 @@ each type's definition embedded, so `ros2 bag`, the `mcap` tools and `maryland a
 them. Every subscription is reliable, keep-last with a depth (`qos_depth`, 100000 by default):
 DDS acknowledges a sample once it is in that history, not once this node has written it, so the
 depth is what a recorder that falls behind may owe (100 s of 1 kHz lockstep traffic) before a
-sample is lost. The history grows only as far as it is used.
+sample is lost. The history grows only as far as it is used. Each topic enters the bag at its
+first message with the QoS profiles its publishers offer (as rosbag2 records them, not the
+recorder's own subscription QoS); a topic nothing arrived on is listed at close.
 
 The bag is closed cleanly (summary and metadata.yaml written) on SIGINT, on SIGTERM, and when the
 context is shut down from elsewhere (e.g. a composed `rig` process). Before closing on a signal
@@ -49,7 +51,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES, BagError, BagWriter, known_type, \
-    qos_profile
+    qos_record
 from maryland_sim.base.config import ConfigError
 from maryland_sim.ros.spinning import StopSignal, make_executor, spin_until
 
@@ -170,14 +172,9 @@ class RecorderNode(Node):
         try:
             self.output.parent.mkdir(parents=True, exist_ok=True)
             self._bag = BagWriter(self.output, storage).open()
-            for topic, msgtype in self.topic_types.items():
-                self._bag.add_topic(topic, msgtype, [qos_profile(depth)])
-            self._bag.flush()        # sqlite3: the topics are on disk at once (mcap writes them
-                                     # with its first chunk of messages)
         except (BagError, OSError) as exc:
             raise RecorderError(f"output: cannot create the bag {self.output}: {exc}") from None
         self.storage = storage
-        self.counts = self._bag.counts
 
         self._subs = []
         for topic, cls in classes.items():
@@ -198,12 +195,38 @@ class RecorderNode(Node):
                                f"({storage})")
 
     # ----------------------------------------------------------------------------- data
+    @property
+    def counts(self) -> dict[str, int]:
+        """{topic: messages recorded so far} of every configured topic."""
+        written = self._bag.counts
+        return {t: written.get(t, 0) for t in self.topic_types}
+
+    def offered_qos(self, topic: str) -> list:
+        """The QoS profiles the publishers of `topic` offer, as the bag stores them (rosbag2
+        records the publishers', not its own subscription's); [] when none is known."""
+        try:
+            infos = self.get_publishers_info_by_topic(topic)
+        except Exception:  # noqa: BLE001 - the graph may be gone when the node is closing
+            return []
+        return [qos_record(q.history.name, q.depth, q.reliability.name, q.durability.name,
+                           q.deadline.nanoseconds, q.lifespan.nanoseconds, q.liveliness.name,
+                           q.liveliness_lease_duration.nanoseconds,
+                           q.avoid_ros_namespace_conventions)
+                for q in (info.qos_profile for info in infos)]
+
+    def _add_topic(self, topic: str) -> None:
+        """Add `topic` to the bag with the QoS its publishers offer (at its first message, when
+        they are known)."""
+        self._bag.add_topic(topic, self.topic_types[topic], self.offered_qos(topic))
+
     def _on_message(self, topic: str, data: bytes) -> None:
         stamp = self.get_clock().now().nanoseconds
         with self._lock:
             if self.closed:
                 self.dropped += 1
                 return
+            if topic not in self._bag.counts:
+                self._add_topic(topic)
             self._bag.write(topic, stamp, data)
             self.received += 1
 
@@ -236,6 +259,9 @@ class RecorderNode(Node):
             bag = self._bag
         if bag is None:
             return
+        for topic in self.topic_types:
+            if topic not in bag.counts:          # listed although nothing was recorded on it
+                self._add_topic(topic)
         bag.close()
         total = sum(bag.counts.values())
         text = f"closed {self.output}: {total} messages on {len(bag.counts)} topics"

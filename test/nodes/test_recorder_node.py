@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -106,15 +107,32 @@ def test_records_what_is_published_in_process(tmp_path, context, storage):
     e = np.array([e.error for e, _ in msgs])
     assert rep["total"].sse_rad2 == float(np.sum(e * e))
     assert [s.controller for s, _ in rep["segments"]] == ["pid", "llfc"]
+    # metadata as rosbag2 writes it: the publishers' offered QoS (DDS discovery carries no
+    # history or depth, so 'unknown', 0 as in rosbag2's bags; the recorder's own subscription
+    # is keep_last 100000), a real ros_distro, each topic's type hash
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["ros_distro"] == "kilted"
+    topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+    offered = topics["/limb1/error"]["topic_metadata"]["offered_qos_profiles"]
+    assert [(q["history"], q["depth"], q["reliability"], q["durability"]) for q in offered] == \
+        [("unknown", 0, "reliable", "volatile")]
+    assert topics["/limb1/error"]["topic_metadata"]["type_description_hash"] == \
+        bagio.rig_typestore().hash_rihs01("maryland_msgs/msg/LimbError")
+    assert topics["/platform/position"]["message_count"] == 0     # listed, nothing recorded
     if storage == "mcap":                  # and an independent reader decodes the recording
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory
 
         with (out / "bag.mcap").open("rb") as f:
-            got = [d.voltage for _, ch, _, d in make_reader(
-                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
-                    topics=["/limb1/command"])]
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            got = [d.voltage for _, ch, _, d in reader.iter_decoded_messages(
+                topics=["/limb1/command"])]
+            channels = {c.topic: c for c in reader.get_summary().channels.values()}
         assert got == [c.voltage for _, c in msgs]
+        assert channels["/limb1/error"].metadata["topic_type_hash"] == \
+            topics["/limb1/error"]["topic_metadata"]["type_description_hash"]
+        assert yaml.safe_load(channels["/limb1/error"].metadata["offered_qos_profiles"]) == \
+            offered
 
 
 def test_rejects_bad_parameters_with_a_reason(tmp_path, context):
