@@ -100,7 +100,7 @@ class OpenBag:
                     break
                 for topic, raw in got.items():
                     parts[topic].append(raw)
-            else:
+            else:                                          # every file had its indexes
                 return {t: concat_raw(parts[t]).in_time_order() for t in wanted}
         conns = [c for c in self._reader.connections if c.topic in wanted]
         stamps: dict[str, list] = {t: [] for t in wanted}
@@ -250,8 +250,8 @@ def _damage(files: list[Path], kind: str) -> list[str]:
     for f in files:
         if kind == "mcap":
             found += [f"{f.name}: {d}" for d in recovery.mcap_chunk_damage(f)]
-        elif recovery.sqlite_damage(f):
-            found.append(f"{f.name}: sqlite3 reports it damaged ({recovery.sqlite_damage(f)})")
+        elif damage := recovery.sqlite_damage(f):
+            found.append(f"{f.name}: sqlite3 reports it damaged ({damage})")
     return found
 
 
