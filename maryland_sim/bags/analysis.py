@@ -5,15 +5,17 @@ controller segment, tables, JSON/CSV and plots (no rclpy).
 
 It reads bags from this rig's recorder and from `ros2 bag record` (mcap or sqlite3). A bag whose
 recorder was killed, or whose data is damaged, is an error saying what was found, unless
---recover is given: then what can be read is analysed and the warnings say what was lost. For each limb i it aligns
-`/limb{i}/error` and `/limb{i}/command` by step index k, rebuilds the per-step record
-(`metrics.LimbSeries`) and reports it with `metrics.limb_report`, the very function the offline
-closed-loop runner reports with, so equal runs give equal numbers by construction.
+--recover is given: then what can be read is analysed and the warnings say what was lost.
 
-Step bookkeeping per limb: a step recorded twice keeps its first message (in bag order) and is
-counted as a duplicate; an identical repeat (the lockstep simulator re-publishes a step it waits
-on, and the nodes answer it identically) is a note, a repeat with other content a warning; a step in [0, last step] with neither an error nor a command is missing;
-errors without a command (and vice versa) are counted and left out of the figures, which cover
+For each limb i it aligns `/limb{i}/error` and `/limb{i}/command` by step index k, rebuilds the
+per-step record (`metrics.LimbSeries`) and reports it with `metrics.limb_report`, the very
+function the offline closed-loop runner reports with, so equal runs give equal numbers by
+construction. Saturation is each command's own `saturated` flag.
+
+Step bookkeeping per limb: a step recorded twice keeps its first message (in bag time order) and
+is counted as a duplicate; an identical repeat (the lockstep simulator re-publishes a step it
+waits on, and the nodes answer it identically) is a note, a repeat with other content a warning;
+a step in [0, last step] with neither an error nor a command is missing; errors without a command (and vice versa) are counted and left out of the figures, which cover
 the steps that have both. The period T comes from the stamps (t_k = k T) unless given, and
 t_k = k * T exactly as the runner computes it (stamps that stray from it are reported).
 """
