@@ -226,15 +226,25 @@ def _copy_readable(src: Path, dst: Path) -> tuple[int, list[tuple[int, int]], in
     old = sqlite3.connect(f"file:{src}?mode=ro", uri=True)
     new = sqlite3.connect(str(dst))
     try:
-        new.executescript(SQLITE_SCHEMA)
+        try:                                   # the file's own schema (any rosbag2 version)
+            schema = [sql for (sql,) in old.execute(
+                "SELECT sql FROM sqlite_master WHERE type IN ('table', 'index') AND sql IS NOT "
+                "NULL AND name NOT LIKE 'sqlite_%' ORDER BY type DESC")]
+            for sql in schema:
+                new.execute(sql)
+        except sqlite3.DatabaseError:          # its catalogue is damaged: rosbag2's latest
+            new.close()
+            dst.unlink()
+            new = sqlite3.connect(str(dst))
+            new.executescript(SQLITE_SCHEMA)
         for table in ("schema", "metadata", "topics", "message_definitions"):
             try:
                 rows = old.execute(f"SELECT * FROM {table}").fetchall()
-            except sqlite3.DatabaseError:
+                if rows:
+                    marks = ",".join("?" * len(rows[0]))
+                    new.executemany(f"INSERT INTO {table} VALUES ({marks})", rows)
+            except sqlite3.DatabaseError:      # lost with its page, or another layout
                 continue
-            if rows:
-                marks = ",".join("?" * len(rows[0]))
-                new.executemany(f"INSERT INTO {table} VALUES ({marks})", rows)
         try:
             top = old.execute("SELECT max(id) FROM messages").fetchone()[0] or 0
             todo = [(a, min(a + SQLITE_BATCH - 1, top)) for a in range(1, top + 1, SQLITE_BATCH)]
@@ -258,7 +268,8 @@ def _copy_readable(src: Path, dst: Path) -> tuple[int, list[tuple[int, int]], in
                     m = (a + b) // 2
                     todo += [(m + 1, b), (a, m)]
                 continue
-            new.executemany("INSERT INTO messages VALUES (?, ?, ?, ?)", rows)
+            new.executemany("INSERT INTO messages (id, topic_id, timestamp, data) "
+                            "VALUES (?, ?, ?, ?)", rows)
             kept += len(rows)
         new.commit()
     finally:
