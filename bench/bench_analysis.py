@@ -148,15 +148,19 @@ def main() -> int:
         with contextlib.redirect_stdout(io.StringIO()):
             maryland(["analyze", str(bag), "--out", str(Path(tmp) / "np"), "--no-plots"])
         t_np = time.perf_counter() - t0
-        # as a user runs it: a fresh process (imports included)
-        t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "maryland_sim.cli.main", "analyze", str(bag),
-                               "--out", str(Path(tmp) / "cli")], capture_output=True, text=True,
-                              cwd=Path(__file__).resolve().parent.parent)
-        t_cli = time.perf_counter() - t0
-        assert proc.returncode == 0, proc.stderr
+        # as a user runs it: a fresh process (imports included), best of REPEAT like the rest
+        clis = []
+        for r in range(REPEAT):
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "maryland_sim.cli.main", "analyze",
+                                   str(bag), "--out", str(Path(tmp) / f"cli{r}")],
+                                  capture_output=True, text=True,
+                                  cwd=Path(__file__).resolve().parent.parent)
+            clis.append(time.perf_counter() - t0)
+            assert proc.returncode == 0, proc.stderr
+        t_cli = min(clis)
         print(f"full analysis of the 30 s recording (tables, JSON/CSV, 5 plots): {t_cli:.2f} s "
-              f"wall as a fresh `maryland analyze` process; in process "
+              f"wall as a fresh `maryland analyze` process (best of {REPEAT}); in process "
               f"{min(walls):.2f} s, without plots {t_np:.2f} s (target < 3 s): "
               f"{'met' if t_cli < 3.0 else 'MISSED'}")
     met = ratio >= 2 and t_cli < 3.0

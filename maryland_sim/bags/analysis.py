@@ -618,15 +618,14 @@ def _line(ax, t, y, *args, **kw):
     ax.plot(*_envelope(np.asarray(t), np.asarray(y, dtype=float)), *args, **kw)
 
 
-def _shade(ax, series: LimbSeries, label: bool = False) -> None:
-    from maryland_sim.loop.metrics import controller_segments
-
-    for seg in controller_segments(list(series.controller), list(series.epoch)):
-        t0, t1 = series.t[seg.start], series.t[seg.stop - 1]
-        color = _COLORS.get(seg.controller, "#7f7f7f")
+def _shade(ax, segments: list, label: bool = False) -> None:
+    """Shade the controller segments of a limb (its report entry's `segments`) on an axis."""
+    for seg in segments:
+        t0, t1 = seg["t_start"], seg["t_end"]
+        color = _COLORS.get(seg["controller"], "#7f7f7f")
         ax.axvspan(t0, t1, color=color, alpha=0.08, lw=0)
         if label:
-            ax.text((t0 + t1) / 2, 0.5, seg.controller, transform=ax.get_xaxis_transform(),
+            ax.text((t0 + t1) / 2, 0.5, seg["controller"], transform=ax.get_xaxis_transform(),
                     ha="center", va="center", fontsize=9, color=color)
 
 
@@ -642,6 +641,7 @@ def plot(analysis: BagAnalysis, out_dir: str | Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     series, info = analysis.series, analysis.info
     limbs = [i for i in sorted(series) if len(series[i])]
+    segments = {i: analysis.report["limbs"][str(i)]["segments"] for i in limbs}
     title = Path(info.path).name
     paths = []
     if not limbs:
@@ -669,7 +669,7 @@ def plot(analysis: BagAnalysis, out_dir: str | Path) -> list[Path]:
         _line(ax, s.t, np.degrees(s.reference), "k--", lw=1, label=r"$\theta_{ref}$")
         _line(ax, s.t, np.degrees(s.position), lw=1, label=r"$\theta$")
         ax.set_ylabel(f"limb {i} [deg]")
-        _shade(ax, s)
+        _shade(ax, segments[i])
         ax.legend(loc="upper right", fontsize=8)
     save(fig, "tracking.png")
 
@@ -692,7 +692,7 @@ def plot(analysis: BagAnalysis, out_dir: str | Path) -> list[Path]:
         _line(ax, s.t, s.error * RAD2DEG, lw=1)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(f"e{i} [deg]")
-        _shade(ax, s)
+        _shade(ax, segments[i])
     save(fig, "errors.png")
 
     fig, axes = figure(len(limbs), "armature voltage (applied)")
@@ -703,7 +703,7 @@ def plot(analysis: BagAnalysis, out_dir: str | Path) -> list[Path]:
             ax.plot(s.t[s.saturated], s.voltage[s.saturated], "r.", ms=2, label="saturated")
             ax.legend(loc="upper right", fontsize=8)
         ax.set_ylabel(f"u{i} [V]")
-        _shade(ax, s)
+        _shade(ax, segments[i])
     save(fig, "voltages.png")
 
     fig, axes = figure(len(limbs), "controller in use")
@@ -712,7 +712,7 @@ def plot(analysis: BagAnalysis, out_dir: str | Path) -> list[Path]:
         ax.step(s.t, s.epoch, where="post", lw=1, color="k")
         ax.set_ylabel(f"limb {i} epoch")
         ax.set_ylim(-0.5, max(1, int(s.epoch.max()) if s.epoch.size else 1) + 0.5)
-        _shade(ax, s, label=True)
+        _shade(ax, segments[i], label=True)
     save(fig, "controllers.png")
     return paths
 
