@@ -115,7 +115,8 @@ class OpenBag:
         return {t: RawTopic.from_list(stamps[t], datas[t]).in_time_order() for t in wanted}
 
     def _reader_compressed(self) -> bool:
-        return any(getattr(r, "compression_mode", None) for r in self._reader.readers)
+        """Whether rosbag2 compressed the files or messages (not chunks: those mcap decodes)."""
+        return any(r.compression_mode for r in self._reader.readers)
 
 
 def read_mcap_indexed(path: Path, wanted: set) -> dict[str, RawTopic] | None:

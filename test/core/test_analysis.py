@@ -319,6 +319,10 @@ def test_register_adds_the_analyze_subcommand():
     A.register(sub)
     args = parser.parse_args(["analyze", "x", "--no-plots", "--json", "--limbs", "1", "2"])
     assert args.func is A.run and args.bags == ["x"] and args.limbs == [1, 2]
+    assert parser.parse_args(["analyze", "x", "--recover"]).recover
+    for gone in (["--v-max", "12"], ["--rig", "rig.yaml"]):    # they changed no figure
+        with pytest.raises(SystemExit):
+            parser.parse_args(["analyze", "x", *gone])
 
 
 def _bag_with_limb_error_definition(path, text, n=50):
