@@ -20,9 +20,7 @@ from maryland_sim.base.schema import choice, flag, names, number, spec
 
 CONTROLLER_TYPES = tuple(GAINS_CLASSES)
 STORAGE_CHOICES = ("mcap", "sqlite3")
-RIG_TOPICS = (topics.CLOCK, topics.JOINT_STATES, topics.PLATFORM_POSITION,
-              topics.PLATFORM_REFERENCE, *(topics.limb_error(i) for i in topics.LIMBS),
-              *(topics.limb_command(i) for i in topics.LIMBS))
+RIG_TOPICS = tuple(topics.RIG_TOPIC_TYPES)
 #: With a recorder the lockstep publishers wait for its subscription too, and the simulator lets
 #: it catch up every this many steps: the defaults a recording rig gives its nodes (a user's own
 #: value, from a file or -p, still wins).

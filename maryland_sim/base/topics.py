@@ -34,6 +34,23 @@ def step_of_stamp(sec: int, nanosec: int, period_ns: int) -> int:
     return int(round((sec * 1_000_000_000 + nanosec) / period_ns))
 
 
+#: Every topic of the rig and its type, in the order bags and reports list them: the one list
+#: the recorder records by default and the bag layer decodes.
+RIG_TOPIC_TYPES: dict[str, str] = {
+    CLOCK: "rosgraph_msgs/msg/Clock",
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    PLATFORM_POSITION: "geometry_msgs/msg/PointStamped",
+    PLATFORM_REFERENCE: "geometry_msgs/msg/PointStamped",
+    **{LIMB_ERROR.format(limb=i): "maryland_msgs/msg/LimbError" for i in LIMBS},
+    **{LIMB_COMMAND.format(limb=i): "maryland_msgs/msg/LimbCommand" for i in LIMBS},
+    RUN_STATUS: "maryland_msgs/msg/RunStatus",
+    RIG_MARKERS: "visualization_msgs/msg/MarkerArray",
+}
+#: The maryland_msgs interfaces (their .msg files), derived from the topics that carry them.
+MARYLAND_MSGS = tuple(dict.fromkeys(t.rsplit("/", 1)[1] for t in RIG_TOPIC_TYPES.values()
+                                    if t.startswith("maryland_msgs/")))
+
+
 def stamp_of_step(step: int, period_ns: int) -> tuple[int, int]:
     """(sec, nanosec) of the sim time of step k."""
     ns = step * period_ns

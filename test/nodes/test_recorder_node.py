@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -110,15 +111,32 @@ def test_records_what_is_published_in_process(tmp_path, context, storage):
         sse += v * v
     assert rep["total"].sse_rad2 == sse
     assert [s.controller for s, _ in rep["segments"]] == ["pid", "llfc"]
+    # metadata as rosbag2 writes it: the publishers' offered QoS (DDS discovery carries no
+    # history or depth, so 'unknown', 0 as in rosbag2's bags; the recorder's own subscription
+    # is keep_last 100000), a real ros_distro, each topic's type hash
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["ros_distro"] == "kilted"
+    topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+    offered = topics["/limb1/error"]["topic_metadata"]["offered_qos_profiles"]
+    assert [(q["history"], q["depth"], q["reliability"], q["durability"]) for q in offered] == \
+        [("unknown", 0, "reliable", "volatile")]
+    assert topics["/limb1/error"]["topic_metadata"]["type_description_hash"] == \
+        bagio.rig_typestore().hash_rihs01("maryland_msgs/msg/LimbError")
+    assert topics["/platform/position"]["message_count"] == 0     # listed, nothing recorded
     if storage == "mcap":                  # and an independent reader decodes the recording
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory
 
         with (out / "bag.mcap").open("rb") as f:
-            got = [d.voltage for _, ch, _, d in make_reader(
-                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
-                    topics=["/limb1/command"])]
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            got = [d.voltage for _, ch, _, d in reader.iter_decoded_messages(
+                topics=["/limb1/command"])]
+            channels = {c.topic: c for c in reader.get_summary().channels.values()}
         assert got == [c.voltage for _, c in msgs]
+        assert channels["/limb1/error"].metadata["topic_type_hash"] == \
+            topics["/limb1/error"]["topic_metadata"]["type_description_hash"]
+        assert yaml.safe_load(channels["/limb1/error"].metadata["offered_qos_profiles"]) == \
+            offered
 
 
 def test_rejects_bad_parameters_with_a_reason(tmp_path, context):
@@ -212,7 +230,7 @@ def test_sigkilled_recorder_leaves_a_bag_the_analysis_recovers(tmp_path, ros_env
 
         def flushed() -> bool:            # the periodic flush has put everything on disk
             try:
-                with bagio.open_bag(out) as bag:
+                with bagio.open_bag(out, recover=True) as bag:
                     return all(bag.topics[t].count == N for t in ("/limb1/error",
                                                                   "/limb1/command"))
             except (bagio.BagError, KeyError):
@@ -222,6 +240,8 @@ def test_sigkilled_recorder_leaves_a_bag_the_analysis_recovers(tmp_path, ros_env
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10.0)
     assert not (out / "metadata.yaml").exists()
-    series, info = analysis.load_bag(out, analysis.TopicNames(limbs=(1,)))
+    with pytest.raises(analysis.AnalysisError, match="no metadata.yaml.*add --recover"):
+        analysis.load_bag(out, analysis.TopicNames(limbs=(1,)))
+    series, info = analysis.load_bag(out, analysis.TopicNames(limbs=(1,)), recover=True)
     assert info.recovered and any("no summary or footer" in w for w in info.warnings)
     assert series[1].error.tolist() == [e.error for e, _ in _messages(1, N)]
