@@ -46,6 +46,7 @@ RIG_TOPIC_TYPES: dict[str, str] = {
     rig_topics.JOINT_STATES: "sensor_msgs/msg/JointState",
     rig_topics.PLATFORM_POSITION: "geometry_msgs/msg/PointStamped",
     rig_topics.PLATFORM_REFERENCE: "geometry_msgs/msg/PointStamped",
+    rig_topics.RIG_MARKERS: "visualization_msgs/msg/MarkerArray",
     **{rig_topics.limb_error(i): "maryland_msgs/msg/LimbError" for i in rig_topics.LIMBS},
     **{rig_topics.limb_command(i): "maryland_msgs/msg/LimbCommand" for i in rig_topics.LIMBS},
 }

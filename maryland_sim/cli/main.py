@@ -108,6 +108,33 @@ def cmd_animate(args) -> int:
     return 0
 
 
+def cmd_view(args) -> int:
+    """A recorded run's /rig/markers as a rerun recording; with --serve, in rerun's web viewer."""
+    from maryland_sim.bags.analysis import AnalysisError
+    from maryland_sim.bags import rerun_view
+
+    out = args.out or Path(args.bag).with_suffix("").parent / "run.rrd"
+    t0 = time.perf_counter()
+    try:
+        pictures = rerun_view.recorded_pictures(args.bag)
+        path = rerun_view.write_rrd(pictures, out)
+        print(f"wrote {path}: {len(pictures)} pictures of the rig over {pictures[-1].t:.3f} s "
+              f"of sim time ({time.perf_counter() - t0:.1f} s wall)", flush=True)
+        if not args.serve:
+            print(f"open it with: rerun {path}")
+            return 0
+        proc, url = rerun_view.serve_web(path, web_port=args.port)
+    except AnalysisError as exc:
+        raise ConfigError(str(exc)) from None
+    print(f"serving the web viewer on 127.0.0.1 only, open {url} (Ctrl-C ends)", flush=True)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:         # the way to end it
+        return 0
+    finally:
+        rerun_view.stop(proc)
+
+
 def cmd_demo(args) -> int:
     """The main job: the paper's run through the rig, SSE table and plots."""
     from maryland_sim.cli import demo
@@ -149,6 +176,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=2.0,
                    help="sim seconds per second of animation (default 2: twice real time)")
     p.set_defaults(func=cmd_animate)
+
+    p = sub.add_parser("view", help="a recorded run's picture of the rig in rerun (3D over "
+                                    "sim time)")
+    p.add_argument("bag", metavar="BAG", help="rosbag2 bag folder, or a .mcap/.db3 file, "
+                                              "holding /rig/markers")
+    p.add_argument("--out", type=Path,
+                   help="the rerun recording to write, .rrd (default: run.rrd beside the bag)")
+    p.add_argument("--serve", action="store_true",
+                   help="serve rerun's web viewer showing it, on 127.0.0.1, until Ctrl-C")
+    p.add_argument("--port", type=int, default=0, choices=range(0, 65536), metavar="0..65535",
+                   help="the web viewer's HTTP port with --serve (default 0: a free one)")
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("demo", help="the main job: the paper's run through the rig")
     add_config_options(p)
