@@ -204,12 +204,17 @@ def viewer_output(proc: subprocess.Popen) -> str:
 
 
 def stop(proc: subprocess.Popen, bound: float = 10.0) -> int:
-    """End a viewer started by `serve_web` (SIGINT, SIGKILL after `bound` seconds)."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+    """End a viewer started by `serve_web`: SIGINT to its process group (the `rerun` script and
+    the viewer binary it runs), SIGKILL after `bound` seconds."""
+    for sig in (signal.SIGINT, signal.SIGKILL):
+        if proc.poll() is not None:
+            break
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
         try:
             proc.wait(timeout=bound)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=bound)
+            continue
     return proc.returncode

@@ -95,8 +95,20 @@ class HeadlessChromium:
                 return reply.get("result", {})
 
     # pages ---------------------------------------------------------------------------------
-    def open(self, url: str) -> None:
+    def open(self, url: str, timeout: float = 30.0) -> None:
+        """Navigate to `url` and wait until the page has loaded."""
         self.call("Page.navigate", session=True, url=url)
+        deadline = time.monotonic() + timeout
+        while True:
+            try:                      # while the new page commits, the session may be between pages
+                if self.evaluate("document.readyState") == "complete" and \
+                        self.evaluate("location.href") != "about:blank":
+                    return
+            except RuntimeError:
+                pass
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{url} did not load within {timeout:g} s")
+            time.sleep(0.2)
 
     def screenshot(self) -> tuple[bytes, np.ndarray]:
         """The page as PNG bytes and as an (h, w, 3) uint8 array."""
