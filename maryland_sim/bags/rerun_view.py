@@ -85,8 +85,9 @@ def recorded_pictures(bag: str | Path, topic: str = topics.RIG_MARKERS) -> list[
         meta = opened.topics.get(topic)
         if meta is None:
             raise AnalysisError(
-                f"{bag}: no {topic} in the bag (it has: {bag_summary(opened)}); record the rig "
-                f"with marker_node running beside it (the recorder records {topic} by default)")
+                f"{bag}: no {topic} in the bag; record the rig with marker_node running beside "
+                f"it (the recorder records {topic} by default); the bag has: "
+                f"{bag_summary(opened)}")
         if meta.msgtype != MARKER_ARRAY:
             raise AnalysisError(f"{bag}: {topic} is {meta.msgtype}; expected {MARKER_ARRAY}")
         store = opened.typestore([MARKER_ARRAY])
