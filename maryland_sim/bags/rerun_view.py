@@ -5,7 +5,7 @@ that marker_node publishes and the recorder records, in frame `base`: z up, metr
 `write_rrd` turns them into a rerun recording: every marker namespace an entity under `rig/`
 (base, links, rods, joints, platform, centre, reference) as 3D line strips or points with the
 marker's colour and width, on the timeline `sim_time` at the marker's stamp. `serve_web` runs the
-`rerun` viewer's web server on 127.0.0.1 only; a browser opened at `web_url()` shows the rig.
+`rerun` viewer's web server on 127.0.0.1 only; a browser opened at its `url` shows the rig.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -167,12 +168,44 @@ def web_url(web_port: int, grpc_port: int) -> str:
     return f"http://{LOOPBACK}:{web_port}/?url=rerun%2Bhttp://{LOOPBACK}:{grpc_port}/proxy"
 
 
-def serve_web(rrd: str | Path, web_port: int = 0, grpc_port: int = 0,
-              timeout: float = 30.0) -> tuple[subprocess.Popen, str]:
-    """Start rerun's web viewer serving `rrd` on 127.0.0.1; returns the process and its URL.
+@dataclass
+class WebViewer:
+    """rerun's web viewer running as a process of ours: its URL, its output, `stop()`."""
 
-    Ports 0 pick free ones. The viewer's output goes to a temporary file (`proc.log`); end it
-    with `stop(proc)`."""
+    proc: subprocess.Popen
+    url: str
+    log: IO[bytes]
+
+    def output(self) -> str:
+        """What the viewer has printed so far."""
+        self.log.seek(0)
+        return self.log.read().decode(errors="replace")
+
+    def wait(self) -> int:
+        return self.proc.wait()
+
+    def stop(self, bound: float = 10.0) -> int:
+        """SIGTERM to its process group (the `rerun` script and the viewer binary it runs),
+        SIGKILL after `bound` seconds."""
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            if self.proc.poll() is not None:
+                break
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(timeout=bound)
+            except subprocess.TimeoutExpired:
+                continue
+        self.log.close()
+        return self.proc.returncode
+
+
+def serve_web(rrd: str | Path, web_port: int = 0, grpc_port: int = 0,
+              timeout: float = 30.0) -> WebViewer:
+    """Start rerun's web viewer serving `rrd` on 127.0.0.1, once it listens (ports 0: free
+    ones); the caller ends it with `stop()`."""
     web_port = web_port or free_port()
     grpc_port = grpc_port or free_port()
     argv = [rerun_executable(), "--serve-web", "--bind", LOOPBACK, "--web-viewer-port",
@@ -180,42 +213,19 @@ def serve_web(rrd: str | Path, web_port: int = 0, grpc_port: int = 0,
     log = tempfile.TemporaryFile()
     proc = subprocess.Popen(argv, env={**os.environ, **QUIET_ENV}, stdin=subprocess.DEVNULL,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    proc.log = log
+    viewer = WebViewer(proc, web_url(web_port, grpc_port), log)
     deadline = time.monotonic() + timeout
     while True:
         if proc.poll() is not None:
-            raise AnalysisError(f"the rerun web viewer ended (exit {proc.returncode}): "
-                                f"{viewer_output(proc).strip()[-500:]}")
+            text = viewer.output().strip()[-500:]
+            viewer.stop()
+            raise AnalysisError(f"the rerun web viewer ended (exit {proc.returncode}): {text}")
         try:
             with socket.create_connection((LOOPBACK, web_port), timeout=0.5):
-                break
+                return viewer
         except OSError:
             if time.monotonic() > deadline:
-                stop(proc)
+                viewer.stop()
                 raise AnalysisError(f"the rerun web viewer did not listen on "
                                     f"{LOOPBACK}:{web_port} within {timeout:g} s") from None
             time.sleep(0.1)
-    return proc, web_url(web_port, grpc_port)
-
-
-def viewer_output(proc: subprocess.Popen) -> str:
-    """What a viewer started by `serve_web` has printed so far."""
-    proc.log.seek(0)
-    return proc.log.read().decode(errors="replace")
-
-
-def stop(proc: subprocess.Popen, bound: float = 10.0) -> int:
-    """End a viewer started by `serve_web`: SIGINT to its process group (the `rerun` script and
-    the viewer binary it runs), SIGKILL after `bound` seconds."""
-    for sig in (signal.SIGINT, signal.SIGKILL):
-        if proc.poll() is not None:
-            break
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(timeout=bound)
-        except subprocess.TimeoutExpired:
-            continue
-    return proc.returncode

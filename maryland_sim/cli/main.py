@@ -123,16 +123,20 @@ def cmd_view(args) -> int:
         if not args.serve:
             print(f"open it with: rerun {path}")
             return 0
-        proc, url = rerun_view.serve_web(path, web_port=args.port)
+        viewer = rerun_view.serve_web(path, web_port=args.port)
     except AnalysisError as exc:
         raise ConfigError(str(exc)) from None
-    print(f"serving the web viewer on 127.0.0.1 only, open {url} (Ctrl-C ends)", flush=True)
+    print(f"serving the web viewer on 127.0.0.1 only, open {viewer.url} (Ctrl-C ends)",
+          flush=True)
+    import signal
+    for sig in (signal.SIGTERM, signal.SIGHUP):   # these end it like Ctrl-C: viewer stopped too
+        signal.signal(sig, lambda *_: sys.exit(0))
     try:
-        return proc.wait()
+        return viewer.wait()
     except KeyboardInterrupt:         # the way to end it
         return 0
     finally:
-        rerun_view.stop(proc)
+        viewer.stop()
 
 
 def cmd_demo(args) -> int:
