@@ -48,6 +48,8 @@ recorder:
     - /limb1/command
     - /limb2/command
     - /limb3/command
+    - /run/status
+    - /rig/markers
     qos_depth: 100000
     flush_period: 1.0
 markers:

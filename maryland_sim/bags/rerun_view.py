@@ -91,7 +91,7 @@ def recorded_pictures(bag: str | Path, topic: str = topics.RIG_MARKERS) -> list[
                 f"{bag_summary(opened)}")
         if meta.msgtype != MARKER_ARRAY:
             raise AnalysisError(f"{bag}: {topic} is {meta.msgtype}; expected {MARKER_ARRAY}")
-        store = opened.typestore([MARKER_ARRAY])
+        store = opened.typestore(MARKER_ARRAY)
         raw = opened.read([topic])[topic]
         pictures = []
         for data in raw.messages():

@@ -75,7 +75,9 @@ def test_flipped_bit_in_a_payload_is_an_error_and_recover_drops_its_chunk(tmp_pa
                for w in entry["warnings"]), entry["warnings"]
     assert any("limb 1: 100 missing step(s)" in w and "500-599" in w for w in entry["warnings"])
     keep = np.r_[0:500, 600:N]
-    assert entry["limbs"]["1"]["total"]["sse_rad2"] == float(np.sum(series[1].error[keep] ** 2))
+    # the figures add up step by step, in step order (loop.step.accumulate_figures)
+    assert entry["limbs"]["1"]["total"]["sse_rad2"] == sum(float(e) ** 2
+                                                          for e in series[1].error[keep])
     assert '"recovered": true' in text
 
 
