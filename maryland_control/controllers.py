@@ -48,7 +48,7 @@ from .gains import (GAINS_CLASSES, ControllerOptions, FOFPFOPIDGains, FOPIDGains
                     PIDGains, check_options)
 
 PID, FOPID, FOFP_FOPID, LLFC = 0, 1, 2, 3
-KIND_NAMES = ("pid", "fopid", "fofp_fopid", "llfc")
+KIND_NAMES = tuple(GAINS_CLASSES)       # kind code -> name: the codes follow ControllersConfig
 R2D = 180.0 / math.pi
 OFFSET_FLUSH = 1e-290
 
@@ -442,11 +442,12 @@ class LLFCController(Controller):
     GAINS = LLFCGains
 
 
-# Registry. The classes carry a Controller suffix because PID, FOPID, FOFP_FOPID and LLFC are the
-# integer kind codes the compiled kernels (and a batched runner's njit loop) dispatch on.
-CONTROLLERS = {"pid": PIDController, "fopid": FOPIDController,
-               "fofp_fopid": FOFPFOPIDController, "llfc": LLFCController}
-assert tuple(CONTROLLERS) == KIND_NAMES and tuple(GAINS_CLASSES) == KIND_NAMES
+# The classes carry a Controller suffix because PID, FOPID, FOFP_FOPID and LLFC are the integer
+# kind codes the compiled kernels (and a batched runner's njit loop) dispatch on.
+CONTROLLERS = {cls.GAINS.NAME: cls for cls in sorted(
+    (PIDController, FOPIDController, FOFPFOPIDController, LLFCController), key=lambda c: c.KIND)}
+assert tuple(CONTROLLERS) == KIND_NAMES and all(
+    KIND_NAMES[cls.KIND] == name for name, cls in CONTROLLERS.items())
 
 
 def make_controller(name: str, gains=None, options: ControllerOptions | None = None,

@@ -33,6 +33,7 @@ from typing import Sequence
 
 import numpy as np
 
+from maryland_control.registry import colour
 from maryland_sim.base import topics as rig_topics
 from maryland_sim.bags.bagio import BagError, RawTopic, bag_summary, decode_columns, open_bag
 from maryland_sim.loop.metrics import FIGURES, RAD2DEG, LimbSeries, limb_report
@@ -612,7 +613,6 @@ def write_outputs(report: dict, out_dir: str | Path) -> list[Path]:
 
 
 # ----------------------------------------------------------------------------------- plots
-_COLORS = {"pid": "#1f77b4", "fopid": "#ff7f0e", "fofp_fopid": "#2ca02c", "llfc": "#d62728"}
 
 
 #: Lines longer than this are drawn as their min/max envelope over as many bins (a figure is
@@ -646,7 +646,7 @@ def _shade(ax, segments: list, label: bool = False) -> None:
     """Shade the controller segments of a limb (its report entry's `segments`) on an axis."""
     for seg in segments:
         t0, t1 = seg["t_start"], seg["t_end"]
-        color = _COLORS.get(seg["controller"], "#7f7f7f")
+        color = colour(seg["controller"])
         ax.axvspan(t0, t1, color=color, alpha=0.08, lw=0)
         if label:
             ax.text((t0 + t1) / 2, 0.5, seg["controller"], transform=ax.get_xaxis_transform(),

@@ -28,13 +28,18 @@ def _order(default: float, description: str):
 
 
 class _Gains:
-    """Shared behaviour of the gains dataclasses: the registry name of their controller.
+    """Shared behaviour of the gains dataclasses: who their controller is.
 
-    The flat kernel vector of a gains object is `controllers.gains_vector(gains, options,
-    period)`; the gains themselves know nothing of the kernels.
+    NAME is the controller's registry name (parameter section, `controller_type` value), LABEL
+    how tables and plots call it, COLOUR its colour in every plot. `maryland_control.registry`
+    joins them with the kernels; every list of controller names is derived from
+    `ControllersConfig`'s fields. The flat kernel vector of a gains object is
+    `controllers.gains_vector(gains, options, period)`; the gains know nothing of the kernels.
     """
 
     NAME = ""
+    LABEL = ""
+    COLOUR = ""
 
 
 @dataclass(frozen=True)
@@ -45,6 +50,8 @@ class PIDGains(_Gains):
     ki: float = _g(0.05, "integral gain KI", "V/(deg*s)")
     kd: float = _g(0.04, "derivative gain KD", "V*s/deg")
     NAME = "pid"
+    LABEL = "PID"
+    COLOUR = "#1f77b4"
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,8 @@ class FOPIDGains(_Gains):
     lam: float = _order(0.5, "integral order lambda")
     mu: float = _order(0.5, "derivative order mu")
     NAME = "fopid"
+    LABEL = "FOPID"
+    COLOUR = "#ff7f0e"
 
 
 @dataclass(frozen=True)
@@ -73,6 +82,8 @@ class FOFPFOPIDGains(_Gains):
     ki: float = _g(0.6385, "fractional integral gain KI", "V/(deg*s^lam)")
     kd: float = _g(0.0429, "fractional derivative gain KD", "V*s^mu/deg")
     NAME = "fofp_fopid"
+    LABEL = "FOFP-FOPID"
+    COLOUR = "#2ca02c"
 
 
 @dataclass(frozen=True)
@@ -83,6 +94,8 @@ class LLFCGains(_Gains):
     k2: float = _g(0.075, "rate-error scaling K2", "s/deg")
     ku: float = _g(2.546, "output scaling Ku", "V")
     NAME = "llfc"
+    LABEL = "LLFC"
+    COLOUR = "#d62728"
 
 
 @dataclass(frozen=True)
@@ -143,8 +156,10 @@ class ControllersConfig:
         return getattr(self, name)
 
 
-GAINS_CLASSES = {"pid": PIDGains, "fopid": FOPIDGains, "fofp_fopid": FOFPFOPIDGains,
-                 "llfc": LLFCGains}
+#: {name: gains class} of every controller, in kind order: ControllersConfig's gains fields.
+GAINS_CLASSES = {f.name: f.default_factory for f in dataclasses.fields(ControllersConfig)
+                 if f.name != "options"}
+assert all(cls.NAME == name for name, cls in GAINS_CLASSES.items())
 SECTIONS = tuple(f.name for f in dataclasses.fields(ControllersConfig))
 
 

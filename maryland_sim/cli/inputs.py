@@ -50,8 +50,8 @@ def load_inputs(args):
 
 def check_controller_names(option: str, names) -> None:
     """Reject names that are not registered controllers, naming the allowed ones."""
-    from maryland_control.controllers import CONTROLLERS
+    from maryland_control.registry import NAMES
     for name in names:
-        if name not in CONTROLLERS:
+        if name not in NAMES:
             raise ConfigError(f"{option}: {name!r} is not a controller; allowed: "
-                              + ", ".join(CONTROLLERS))
+                              + ", ".join(NAMES))

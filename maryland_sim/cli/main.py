@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+from maryland_control.registry import NAMES
 from maryland_sim.base.config import CONFIG_DIR, ConfigError
 from maryland_sim.cli.inputs import (EXIT_BAD_INPUT, add_config_options, check_controller_names,
                                      load_inputs)
@@ -165,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limb", type=int, default=1, choices=(1, 2, 3),
                    help="limb whose SSE the disturbance table shows (default 1)")
     p.add_argument("--only", dest="controllers_list", nargs="+",
-                   default=["pid", "fopid", "fofp_fopid", "llfc"], help="controllers to compare")
+                   default=list(NAMES), help="controllers to compare (default: all)")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=cmd_compare)
 

@@ -16,11 +16,11 @@ from typing import Sequence
 import numpy as np
 
 from maryland_control.gains import ControllersConfig
+from maryland_control.registry import NAMES, label
 from maryland_sim.base.config import Rig, Run
 from maryland_sim.loop.runner import Case, CaseResult, Runner
 
-CONTROLLER_ORDER = ("pid", "fopid", "fofp_fopid", "llfc")
-LABELS = {"pid": "PID", "fopid": "FOPID", "fofp_fopid": "FOFP-FOPID", "llfc": "LLFC"}
+CONTROLLER_ORDER = NAMES
 PAPER_AMPLITUDES = tuple(round(0.1 * k, 1) for k in range(1, 11))
 
 
@@ -67,7 +67,7 @@ def _cell(r: CaseResult, limb: int) -> str:
 
 def nominal_table(cmp: Comparison) -> str:
     """Table 4: nominal SSE [rad^2] per limb (rows) and controller (columns)."""
-    head = f"{'SSE [rad^2]':<14}" + "".join(f"{LABELS.get(c, c):>14}" for c in cmp.controllers)
+    head = f"{'SSE [rad^2]':<14}" + "".join(f"{label(c):>14}" for c in cmp.controllers)
     lines = ["Nominal run (paper's Table 4)", head]
     for limb in (1, 2, 3):
         lines.append(f"{'limb ' + str(limb):<14}" + "".join(
@@ -78,7 +78,7 @@ def nominal_table(cmp: Comparison) -> str:
 
 def disturbance_table(cmp: Comparison, limb: int = 1) -> str:
     """Table 5: SSE [rad^2] of `limb` per disturbance amplitude (rows) and controller (columns)."""
-    head = f"{'A_d [N m]':<14}" + "".join(f"{LABELS.get(c, c):>14}" for c in cmp.controllers)
+    head = f"{'A_d [N m]':<14}" + "".join(f"{label(c):>14}" for c in cmp.controllers)
     lines = [f"SSE [rad^2] of limb {limb} with A_d sin(2 pi {cmp.frequency:g} t) on limb "
              f"{cmp.disturbance_limb} (paper's Table 5)", head]
     for a in cmp.amplitudes:
@@ -94,7 +94,7 @@ def _failures(cmp: Comparison, amps) -> list[str]:
         for a in amps:
             r = cmp.results[(c, a)]
             if not r.stable:
-                out.append(f"  {LABELS.get(c, c)} at A_d = {a:g} N m went unstable: {r.failure}")
+                out.append(f"  {label(c)} at A_d = {a:g} N m went unstable: {r.failure}")
     return out
 
 
@@ -145,7 +145,7 @@ def plot_comparison(cmp: Comparison, out_dir: Path) -> list[Path]:
             ax.plot(t, any_rec.platform_reference[:, j] * 1e3, "k--", lw=1.5, label="reference")
             for c, r in nominal.items():
                 n = r.platform.shape[0]
-                ax.plot(r.series[1].t, r.platform[:n, j] * 1e3, lw=1, label=LABELS.get(c, c))
+                ax.plot(r.series[1].t, r.platform[:n, j] * 1e3, lw=1, label=label(c))
             ax.set_ylabel(f"{name} [mm]")
             ax.grid(alpha=0.3)
         axes[0].legend(ncol=5, fontsize=8)
@@ -160,7 +160,7 @@ def plot_comparison(cmp: Comparison, out_dir: Path) -> list[Path]:
             for limb, ax in zip((1, 2, 3), axes):
                 for c, r in nominal.items():
                     s = r.series[limb]
-                    ax.plot(s.t, getattr(s, key) * scale, lw=1, label=LABELS.get(c, c))
+                    ax.plot(s.t, getattr(s, key) * scale, lw=1, label=label(c))
                 ax.set_ylabel(f"limb {limb}: {ylabel}")
                 ax.grid(alpha=0.3)
             axes[0].legend(ncol=4, fontsize=8)
@@ -176,7 +176,7 @@ def plot_comparison(cmp: Comparison, out_dir: Path) -> list[Path]:
         for c in cmp.controllers:
             y = [cmp.sse(c, a, cmp.disturbance_limb) for a in amps]
             ys = [np.nan if v is None else v for v in y]
-            ax.plot(amps, ys, "o-", label=LABELS.get(c, c))
+            ax.plot(amps, ys, "o-", label=label(c))
         ax.set_xlabel("disturbance amplitude A_d [N m]")
         ax.set_ylabel(f"SSE limb {cmp.disturbance_limb} [rad$^2$]")
         ax.set_yscale("log")

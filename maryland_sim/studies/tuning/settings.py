@@ -12,10 +12,11 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from maryland_control.gains import GAINS_CLASSES
+from maryland_control.registry import NAMES
 from maryland_sim.base.config import CONFIG_DIR, ConfigError, build, read_yaml, spec
 from maryland_sim.studies.tuning.objectives import DEFAULT_OBJECTIVES, Objective, parse_objectives
 
-CONTROLLERS = ("pid", "fopid", "fofp_fopid", "llfc")
+CONTROLLERS = NAMES
 DEFAULT_TUNING = CONFIG_DIR / "tuning.yaml"
 
 
