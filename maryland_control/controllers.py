@@ -44,7 +44,7 @@ from maryland_sim.base.config import build
 from . import fractional as fr
 from . import fuzzy as fz
 from .fractional import KERNEL_OPTIONS
-from .gains import (GAINS_CLASSES, ControllerOptions, FOFPFOPIDGains, FOPIDGains, LLFCGains,
+from .gains import (GAINS_CLASSES, ControllerOptions, Gains, FOFPFOPIDGains, FOPIDGains, LLFCGains,
                     PIDGains, check_options)
 
 PID, FOPID, FOFP_FOPID, LLFC = 0, 1, 2, 3
@@ -308,7 +308,7 @@ class Controller:
     """
 
     KIND = -1
-    GAINS: type = object
+    GAINS: type[Gains] = Gains
 
     def __init__(self, gains=None, options: ControllerOptions | None = None,
                  period: float = 1e-3, v_max: float = 24.0):

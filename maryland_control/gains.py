@@ -25,7 +25,7 @@ from maryland_sim.base.config import CONFIG_DIR, build_controllers, read_paramet
 from maryland_sim.base.controller_config import (GAIN_MAX, GAINS_CLASSES, ORDER_HIGH,  # noqa: F401
                                                  ORDER_LOW, SECTIONS, ControllerOptions,
                                                  ControllersConfig, FOFPFOPIDGains, FOPIDGains,
-                                                 FractionalOptions, FuzzyOptions, LLFCGains,
+                                                 FractionalOptions, FuzzyOptions, Gains, LLFCGains,
                                                  PIDGains, check_options)
 from maryland_sim.base.schema import ConfigError, flatten
 
@@ -87,7 +87,8 @@ def gains_yaml(sections: Mapping[str, Any], header: str = "") -> str:
     for name, obj in sections.items():
         if name not in SECTIONS:
             raise ValueError(f"unknown section {name!r}; expected one of {', '.join(SECTIONS)}")
-        body[name] = dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else dict(obj)
+        is_instance = dataclasses.is_dataclass(obj) and not isinstance(obj, type)
+        body[name] = dataclasses.asdict(obj) if is_instance else dict(obj)
     text = yaml.safe_dump({"/**": {"ros__parameters": body}}, sort_keys=False,
                           default_flow_style=False)
     if header:

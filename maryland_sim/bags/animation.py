@@ -142,8 +142,9 @@ def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT
         title.set_text(f"t = {motion.t[f]:6.2f} s")
         return [*links, *rods, platform, trace, cursor, title]
 
-    writer = (animation.PillowWriter(fps=fps) if fmt == "gif"
-              else animation.FFMpegWriter(fps=fps))
+    rate = max(1, round(fps))           # the writers take whole frames per second
+    writer = (animation.PillowWriter(fps=rate) if fmt == "gif"
+              else animation.FFMpegWriter(fps=rate))
     out.parent.mkdir(parents=True, exist_ok=True)
     anim = animation.FuncAnimation(fig, draw, frames=len(motion.t), blit=False)
     try:

@@ -22,7 +22,7 @@ import struct
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable, Literal
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
@@ -60,14 +60,14 @@ class OpenBag:
     message_count: int
     recovered: bool = False
     warnings: list[str] = field(default_factory=list)
-    _reader: AnyReader | None = field(default=None, repr=False)
+    _reader: Any = field(default=None, repr=False)      # the AnyReader while open
     _read_files: list[Path] = field(default_factory=list, repr=False)
     _tmp: tempfile.TemporaryDirectory | None = field(default=None, repr=False)
 
     def __enter__(self) -> "OpenBag":
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> Literal[False]:
         self.close()
         return False
 
@@ -296,7 +296,8 @@ def _recover(bag: OpenBag, reason: str, recover: bool) -> None:
     `recover`, raise BagError saying what the salvage found instead."""
     bag._tmp = tempfile.TemporaryDirectory(prefix="maryland-bag-")
     out = Path(bag._tmp.name)
-    found, copies = [], []
+    found: list[str] = []             # what salvage found amiss, one line each
+    copies: list[Path] = []
     for f in bag.files:
         if bag.storage == "mcap":
             copy = out / f.name

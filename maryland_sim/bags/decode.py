@@ -103,7 +103,7 @@ def decode_flat(raw: "RawTopic | Sequence[bytes]", layout: list[tuple[str, str]]
     """Columns {field: array} of little-endian CDR messages of a flat layout, or None when some
     message does not fit it (another encapsulation, or a length that does not add up)."""
     if not isinstance(raw, RawTopic):
-        raw = RawTopic.from_list(np.zeros(len(raw), dtype=np.int64), raw)
+        raw = RawTopic.from_list([0] * len(raw), raw)
     n = len(raw)
     out = {name: np.empty(n, dtype=_np_type(base)) for name, base in layout}
     try:

@@ -54,7 +54,7 @@ class RawTopic:
                 rows, buf = np.arange(n), b"".join(datas)
             else:
                 rows = np.nonzero(lengths == length)[0]
-                buf = b"".join([datas[k] for k in rows])
+                buf = b"".join([datas[int(k)] for k in rows])
             groups.append((rows, np.frombuffer(buf, dtype=np.uint8).reshape(-1, length)))
         return cls(ts, groups)
 

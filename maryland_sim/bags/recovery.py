@@ -110,7 +110,8 @@ def salvage_mcap(src: Path, dst: Path) -> list[str]:
                     kept += 1
 
         try:
-            for rec in StreamReader(strict, emit_chunks=True, record_size_limit=size).records:
+            reader = StreamReader(strict, emit_chunks=True, record_size_limit=size)  # type: ignore[arg-type]  # a file-like reader
+            for rec in reader.records:
                 if isinstance(rec, Chunk):
                     try:
                         inner = breakup_chunk(rec, validate_crc=True)
@@ -251,7 +252,8 @@ def _copy_readable(src: Path, dst: Path) -> tuple[int, list[tuple[int, int]], in
         except sqlite3.DatabaseError:          # the last page is damaged: bisect from the top
             top = 1 << 40
             todo = [(1, top)]
-        kept, lost = 0, []
+        kept = 0
+        lost: list[tuple[int, int]] = []
         todo.reverse()
         while todo:
             a, b = todo.pop()

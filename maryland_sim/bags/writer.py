@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import sqlite3
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Literal, Sequence
 
 import yaml
 from mcap.writer import CompressionType
@@ -113,9 +113,10 @@ class BagWriter:
         #: {topic: messages written so far} (kept up to date as messages are written)
         self.counts: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
-        self._mcap = None
-        self._stream = None
-        self._db = None
+        # the open storage: mcap's writer over its file, or the sqlite3 connection
+        self._mcap: Any = None
+        self._stream: Any = None
+        self._db: Any = None
         self._open = False
         self.closed = False
         self._dirty = False
@@ -154,7 +155,7 @@ class BagWriter:
     def __enter__(self) -> "BagWriter":
         return self.open()
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> Literal[False]:
         self.close()
         return False
 
@@ -260,7 +261,8 @@ class BagWriter:
     def _metadata(self) -> dict:
         """rosbag2_bagfile_information of metadata.yaml (version 9)."""
         start = self._t_min or 0
-        duration = (self._t_max - self._t_min) if self._t_min is not None else 0
+        duration = (self._t_max - self._t_min) if self._t_min is not None and \
+            self._t_max is not None else 0
         count = sum(t.count for t in self._topics.values())
         return {
             "version": METADATA_VERSION,

@@ -18,7 +18,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -228,7 +228,9 @@ def check_run(run: Run, prefix: str = "run") -> None:
 # Every parameter of the rig, and the one check of a parameter file
 # --------------------------------------------------------------------------------------------
 #: Sections of the rig's parameter files: dotted prefix -> (dataclass, cross-field check).
-SECTIONS = {"rig": (Rig, check_rig), "run": (Run, check_run),
+#: {section: (dataclass, its cross-field check or None)} of every top-level key of the rig's files.
+SECTIONS: dict[str, tuple[Any, Callable[[Any], None] | None]] = {
+            "rig": (Rig, check_rig), "run": (Run, check_run),
             **{name: (f.default_factory, None)
                for name, f in ((f.name, f) for f in dataclasses.fields(ControllersConfig))}}
 #: Parameters every rclpy node has (ROS's own, not the rig's): never reported as unknown.

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 from maryland_sim.base.schema import ConfigError, spec
 
@@ -27,7 +28,7 @@ def _order(default: float, description: str):
                                                 ORDER_HIGH))
 
 
-class _Gains:
+class Gains:
     """Shared behaviour of the gains dataclasses: who their controller is.
 
     NAME is the controller's registry name (parameter section, `controller_type` value), LABEL
@@ -43,7 +44,7 @@ class _Gains:
 
 
 @dataclass(frozen=True)
-class PIDGains(_Gains):
+class PIDGains(Gains):
     """PID: u = kp e + ki int e dt + kd de/dt (e in deg, u in V) [paper]."""
 
     kp: float = _g(0.15, "proportional gain Kp", "V/deg")
@@ -55,7 +56,7 @@ class PIDGains(_Gains):
 
 
 @dataclass(frozen=True)
-class FOPIDGains(_Gains):
+class FOPIDGains(Gains):
     """FOPID (PI^lam D^mu): u = kp e + ki D^-lam e + kd D^mu e [paper; kp default]."""
 
     kp: float = _g(0.15, "proportional gain Kp", "V/deg")
@@ -69,7 +70,7 @@ class FOPIDGains(_Gains):
 
 
 @dataclass(frozen=True)
-class FOFPFOPIDGains(_Gains):
+class FOFPFOPIDGains(Gains):
     """FOFP-FOPID: E = k1 e, DE = k2 D^sigma e, e* = e + ku F(E, DE), then FOPID on e* [paper]."""
 
     k1: float = _g(0.538, "pre-compensator error scaling K1", "1/deg")
@@ -87,7 +88,7 @@ class FOFPFOPIDGains(_Gains):
 
 
 @dataclass(frozen=True)
-class LLFCGains(_Gains):
+class LLFCGains(Gains):
     """LLFC: u = ku F_LL(k1 x, k2 dx/dt), x = theta - theta_ref = -e in deg [paper]."""
 
     k1: float = _g(0.654, "position-error scaling K1", "1/deg")
@@ -157,8 +158,9 @@ class ControllersConfig:
 
 
 #: {name: gains class} of every controller, in kind order: ControllersConfig's gains fields.
-GAINS_CLASSES = {f.name: f.default_factory for f in dataclasses.fields(ControllersConfig)
-                 if f.name != "options"}
+GAINS_CLASSES: dict[str, Any] = {f.name: f.default_factory
+                                 for f in dataclasses.fields(ControllersConfig)
+                                 if f.name != "options"}
 assert all(cls.NAME == name for name, cls in GAINS_CLASSES.items())
 SECTIONS = tuple(f.name for f in dataclasses.fields(ControllersConfig))
 

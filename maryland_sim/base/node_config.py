@@ -123,7 +123,7 @@ NODE_OPTIONS = {"sim": SimOptions, "trajectory": TrajectoryOptions,
                 "limb2_controller": ControllerNodeOptions,
                 "limb3_controller": ControllerNodeOptions,
                 "recorder": RecorderOptions, "markers": MarkerOptions, "rig": RigOptions}
-OPTION_FIELDS = {}
+OPTION_FIELDS: dict[str, dataclasses.Field] = {}
 for _cls in NODE_OPTIONS.values():
     for _f in dataclasses.fields(_cls):
         OPTION_FIELDS.setdefault(_f.name, _f)

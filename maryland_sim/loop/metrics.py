@@ -108,7 +108,8 @@ def controller_segments(controllers: Sequence[str], epochs: Sequence[int] | None
     if n == 0:
         return []
     keys = list(epochs) if epochs is not None else list(controllers)
-    out, start = [], 0
+    out: list[Segment] = []
+    start = 0
     for k in range(1, n + 1):
         if k == n or keys[k] != keys[start]:
             out.append(Segment(start, k, str(controllers[start]),

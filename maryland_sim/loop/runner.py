@@ -189,7 +189,7 @@ class Runner:
                 v = vector(self._gains_of(c, name), c)
                 gains[b, i, :v.size] = v
                 controller_activate(kinds[b, i], gains[b, i], state[b, i], False, 0.0)
-            per_limb = {1: [], 2: [], 3: []}
+            per_limb: dict[int, list[Switch]] = {1: [], 2: [], 3: []}
             for s in sorted(c.switches, key=lambda s: s.step):
                 if s.limb not in per_limb:
                     raise ValueError(f"case {b}: switch limb must be 1, 2 or 3, got {s.limb}")

@@ -94,11 +94,12 @@ def series_messages(series: LimbSeries, limb: int, period_ns: int, store=None):
 
 
 def write_series_bag(path: str | Path, series: dict[int, LimbSeries], period: float, *,
-                     storage: str = "mcap", topics: TopicNames = TopicNames(),
+                     storage: str = "mcap", topics: TopicNames | None = None,
                      platform: dict | None = None) -> Path:
     """Write per-limb series (e.g. an offline runner's result) as a bag of the rig's error and
     command topics, stamped k*T, as the graph would have recorded them; `platform` may hold
     {"position"|"reference": xyz array (n, 3)} indexed like the steps of limb 1."""
+    topics = TopicNames() if topics is None else topics
     store = rig_typestore()
     period_ns = round(period * 1e9)
     with BagWriter(path, storage) as bag:

@@ -244,8 +244,8 @@ def test_every_controller_has_default_bounds():
         assert np.all(lo < hi)
         gains = getattr(ControllersConfig(), c)
         # the paper's gains lie inside the default bounds
-        for n, l, h in zip(names, lo, hi):
-            assert l <= getattr(gains, n) <= h, (c, n)
+        for n, low, high in zip(names, lo, hi):
+            assert low <= getattr(gains, n) <= high, (c, n)
     assert decision_space(s, "llfc")[0] == ("k1", "k2", "ku")
     assert decision_space(s, "fofp_fopid")[0] == ("k1", "k2", "sigma", "ku", "lam", "mu", "kp",
                                                   "ki", "kd")

@@ -18,7 +18,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
-from maryland_sim.bags import analysis
+from maryland_sim.bags import analysis  # noqa: E402
 from maryland_sim.bags import bagio  # noqa: E402
 from maryland_sim.nodes.recorder_node import RecorderError, RecorderNode  # noqa: E402
 
