@@ -217,7 +217,8 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
         status = _run_status(bag)
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
-    warnings, notes = list(bag.warnings), []
+    warnings: list[str] = list(bag.warnings)
+    notes: list[str] = []
     aligned, stats = {}, {}
     for i in topics.limbs:
         e_t, c_t = topics.error_topic(i), topics.command_topic(i)
@@ -667,7 +668,7 @@ def plot(analysis: BagAnalysis, out_dir: str | Path) -> list[Path]:
     limbs = [i for i in sorted(series) if len(series[i])]
     segments = {i: analysis.report["limbs"][str(i)]["segments"] for i in limbs}
     title = Path(info.path).name
-    paths = []
+    paths: list[Path] = []
     if not limbs:
         return paths
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from maryland_control.gains import ControllersConfig, gains_yaml
 from maryland_sim.base.config import Rig, Run
@@ -30,7 +30,8 @@ def fair_comparison(rig: Rig, run: Run, base: ControllersConfig | None, settings
     """
     base = ControllersConfig() if base is None else base
     out = Path(out_dir)
-    results, paths = {}, {}
+    results: dict[str, Any] = {}
+    paths: dict[str, Any] = {}          # per controller its files, and "gains", "compare"
     config = base
     with open_workers(workers, dask) as pool:
         for c in controllers:

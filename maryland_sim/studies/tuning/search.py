@@ -221,7 +221,7 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
     check_workspace(rig, run)
     t0 = time.perf_counter()
     own = pool is None
-    pool = open_workers(workers, dask) if own else pool
+    pool = open_workers(workers, dask) if pool is None else pool
     try:
         spec = EvalSpec(rig, run, base, controller, names, tuple(settings.objectives),
                         threads=pool.threads)

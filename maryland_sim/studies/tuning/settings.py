@@ -107,7 +107,7 @@ def build_tuning(doc: Mapping | None, prefix: str = "tuning") -> TuningSettings:
     objectives = doc.pop("objectives", None)
     bounds = doc.pop("bounds", None)
     settings = build(TuningSettings, doc, prefix)
-    changes = {}
+    changes: dict[str, Any] = {}
     if objectives is not None:
         changes["objectives"] = parse_objectives(objectives, f"{prefix}.objectives")
     if bounds is not None:
