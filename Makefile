@@ -1,7 +1,6 @@
 # The two commands of the README. Each runs the set-up first (seconds when nothing changed).
 #   make demo   the main job: the paper's run through the whole rig, SSE table and plots
-#   make test   the test suite (what CI runs)
-#   make lint   ruff and a type check of the core (mypy)
+#   make test   lint (ruff), a type check of the core (mypy), then the test suite: what CI runs
 VENV ?= .venv
 ENV := . $(VENV)/maryland.env
 OUT ?= results/demo
@@ -14,7 +13,7 @@ setup:
 demo: setup
 	@$(ENV) && maryland demo --out $(OUT)
 
-test: setup
+test: setup lint
 	@$(ENV) && python -m pytest test -q -p no:cacheprovider
 
 lint: setup

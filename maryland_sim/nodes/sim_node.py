@@ -76,7 +76,7 @@ class CommandStats:
     @property
     def missing(self) -> list[int]:
         """Commands of integrated steps that never came."""
-        return [self.steps - f - l for f, l in zip(self.fresh, self.late)]
+        return [self.steps - fresh - late for fresh, late in zip(self.fresh, self.late)]
 
     @property
     def fresh_fraction(self) -> float:
