@@ -5,7 +5,7 @@ Subscribes /limb{i}/error and publishes /limb{i}/command for the same step. `con
 on-set callback (a rejected request changes nothing and says what is allowed), queued, and
 applied at the next step boundary, atomically: the new controller is activated bumplessly from
 the last command before it computes that step. The switch, the update and the saturation flag
-are the offline runner's own kernels (`maryland_sim.loop.step`, through `LimbLoop`). Every
+are the offline runner's own kernels (`maryland_sim.loop.step`, through `maryland_control.limb.LimbLoop`). Every
 command names the controller that made it and the switch epoch, so a bag shows where each switch
 happened.
 
@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from maryland_control.controllers import gains_vector
+from maryland_control.limb import LimbLoop
 from maryland_control.gains import ControllersConfig, from_parameters, parameter_table
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, check_value, flatten
@@ -34,7 +35,6 @@ from maryland_sim.base.node_config import ControllerNodeOptions
 from maryland_sim.ros.parameters import (NODE_KWARGS, TypeReasons, adopt_schema, check_params_files,
                                          read_table, ros_init, params_file_warnings)
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
-from maryland_sim.loop.step import LimbLoop
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
 #: Fixed at start-up; controller_type and the gains change at run time.
@@ -168,7 +168,7 @@ class ControllerNode(Node):
                                     f"({msg.error}, {msg.error_rate}); not answered")
             return
         if self.pending is not None:
-            # at the step boundary, before this step's update (loop.step.apply_switch)
+            # at the step boundary, before this step's update (limb.apply_switch)
             ctype, config = self.pending
             self.pending = None
             self.controller.switch(ctype, self._gains(ctype, config),

@@ -20,7 +20,7 @@ KERNEL_FILES = tuple(_ROOT / f for f in (
     "maryland_sim/model/references.py", "maryland_sim/loop/step.py",
     "maryland_sim/loop/runner.py",
     "maryland_control/fractional.py", "maryland_control/fuzzy.py",
-    "maryland_control/controllers.py"))
+    "maryland_control/controllers.py", "maryland_control/limb.py"))
 
 
 def kernel_digest() -> str:
