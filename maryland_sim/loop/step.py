@@ -13,9 +13,10 @@ At step k (t_k = k T) each limb i goes through, in this order (DESIGN.md, "Locks
 5. `accumulate_figures`: the figures of merit summed per step (metrics.figures_from_accumulator
    finishes them), the same kernel for a run in memory and for a recorded series.
 
-`runner._closed_loop` calls these kernels for every case of a batch; the nodes call the same
-kernels one limb at a time: the trajectory node calls 1 and 2 (it knows all three errors), the
-controller node 3 and 4 through `LimbLoop`. So the two paths cannot drift apart.
+3 and 4 are the controller's part and live with the controllers (`maryland_control.limb`, taken
+from there here). `runner._closed_loop` calls these kernels for every case of a batch; the nodes
+call the same kernels one limb at a time: the trajectory node calls 1 and 2 (it knows all three
+errors), the controller node 3 and 4 through `LimbLoop`. So the two paths cannot drift apart.
 """
 
 from __future__ import annotations
