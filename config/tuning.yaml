@@ -14,7 +14,8 @@
       wall_time: 0.0        # [default] seconds (0.0: no limit)
       seed: 1               # [default] same seed -> same front, whatever the workers
       # Objectives, all minimised: FIGURE:LIMB, FIGURE one of sse_rad2, sse_deg2, iae, itae,
-      # rms, max_abs, effort, saturated_time (maryland_sim.loop.metrics.Figures), LIMB 1, 2, 3 or
+      # rms, max_abs, effort, effort_above_hold, activity, saturated_time
+      # (maryland_sim.loop.metrics.Figures), LIMB 1, 2, 3 or
       # "all" (sum over the three limbs). [paper] w1 = sum e11^2 (limb-1 SSE, rad^2) and
       # w2 = sum u1^2 (limb-1 effort, V^2) over the whole run.
       objectives: ["sse_rad2:1", "effort:1"]

@@ -9,20 +9,22 @@ inputs give equal numbers, to the bit, by construction.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Sequence
 
 import numpy as np
 
-from maryland_sim.loop.step import (ACC_ABS, ACC_COUNT, ACC_EFFORT, ACC_MAXABS, ACC_SAT, ACC_SIZE,
-                                    ACC_SSE, ACC_TABS, accumulate_series)
+from maryland_sim.loop.step import (ACC_ABS, ACC_ACTIVITY, ACC_COUNT, ACC_EFFORT, ACC_HOLD,
+                                    ACC_MAXABS, ACC_SAT, ACC_SIZE, ACC_SSE, ACC_TABS,
+                                    accumulate_series)
 
 RAD2DEG = 180.0 / np.pi
 
 #: Names and units of the figures, in report order.
 FIGURES = {
     "sse_rad2": "rad^2", "sse_deg2": "deg^2", "iae": "rad*s", "itae": "rad*s^2",
-    "rms": "rad", "max_abs": "rad", "effort": "V^2", "saturated_time": "s", "steps": "",
+    "rms": "rad", "max_abs": "rad", "effort": "V^2", "effort_above_hold": "V^2",
+    "activity": "V^2", "saturated_time": "s", "steps": "",
 }
 
 
@@ -32,8 +34,10 @@ class Figures:
 
     sse_rad2 = sum e_k^2 [rad^2] (the paper's SSE), sse_deg2 the same in deg^2, iae = sum |e_k| T
     [rad s], itae = sum t_k |e_k| T [rad s^2], rms and max_abs of e [rad], effort = sum u_k^2 of the
-    applied voltage [V^2], saturated_time = T x (steps whose voltage was clipped to +/- V_max) [s],
-    steps = count.
+    applied voltage [V^2], effort_above_hold = sum (u_k - u_hold,k)^2 [V^2] with u_hold,k the
+    static voltage holding the limb at the reference pose of step k (`runner.holding_voltages`),
+    activity = sum (u_k - u_k-1)^2 [V^2] (u_-1 = 0, the motor starts unpowered),
+    saturated_time = T x (steps whose voltage was clipped to +/- V_max) [s], steps = count.
     """
 
     sse_rad2: float
@@ -43,6 +47,8 @@ class Figures:
     rms: float
     max_abs: float
     effort: float
+    effort_above_hold: float
+    activity: float
     saturated_time: float
     steps: int
 
@@ -62,18 +68,23 @@ def figures_from_accumulator(acc: np.ndarray, period: float) -> Figures:
         rms=math.sqrt(sse / n) if n else 0.0,
         max_abs=float(acc[ACC_MAXABS]),
         effort=float(acc[ACC_EFFORT]),
+        effort_above_hold=float(acc[ACC_HOLD]),
+        activity=float(acc[ACC_ACTIVITY]),
         saturated_time=float(acc[ACC_SAT] * period),
         steps=n,
     )
 
 
 def figures_of_merit(t: np.ndarray, error: np.ndarray, voltage: np.ndarray, period: float,
-                     v_max: float, saturated: np.ndarray | None = None) -> Figures:
+                     v_max: float, saturated: np.ndarray | None = None,
+                     hold: np.ndarray | None = None, u_before: float = 0.0) -> Figures:
     """Figures of one limb from per-step samples t_k [s], e_k [rad] and applied u_k [V].
 
     `saturated` (bool per step) is the record's flag: the voltage was clipped (|u_raw| > V_max).
     A record without flags counts a step as saturated when its voltage is at the rail,
-    |u_k| >= v_max (the raw output is not known then).
+    |u_k| >= v_max (the raw output is not known then). `hold` [V] per step is the static holding
+    voltage at the reference pose (None: not known, e.g. a bag: effort_above_hold is then NaN);
+    `u_before` [V] the voltage applied before the first sample (0 at the start of a run).
     """
     t = np.ascontiguousarray(t, dtype=float)
     e = np.ascontiguousarray(error, dtype=float)
@@ -84,9 +95,13 @@ def figures_of_merit(t: np.ndarray, error: np.ndarray, voltage: np.ndarray, peri
     sat = (np.abs(u) >= v_max) if saturated is None else np.asarray(saturated, dtype=bool)
     if sat.shape != e.shape:
         raise ValueError(f"saturated must have one flag per step ({e.size}), got {sat.shape}")
+    h = np.zeros_like(e) if hold is None else np.ascontiguousarray(hold, dtype=float)
+    if h.shape != e.shape:
+        raise ValueError(f"hold must have one voltage per step ({e.size}), got {h.shape}")
     acc = np.zeros(ACC_SIZE)
-    accumulate_series(acc, t, e, u, np.ascontiguousarray(sat))
-    return figures_from_accumulator(acc, period)
+    accumulate_series(acc, t, e, u, np.ascontiguousarray(sat), h, float(u_before))
+    figures = figures_from_accumulator(acc, period)
+    return figures if hold is not None else replace(figures, effort_above_hold=math.nan)
 
 
 @dataclass(frozen=True)
@@ -124,7 +139,8 @@ class LimbSeries:
     Arrays of one length n, indexed by control step: step k, t_k [s], error e_k [rad],
     error_rate [rad/s], reference theta_ref [rad], position theta [rad], voltage u_k applied
     over [t_k, t_k+1] [V], saturated (bool: that voltage was clipped, |u_raw| > V_max), controller
-    name and switch epoch per step.
+    name and switch epoch per step; hold: the static holding voltage at the reference pose per
+    step [V] (None where not known, e.g. a bag).
     """
 
     step: np.ndarray
@@ -137,6 +153,7 @@ class LimbSeries:
     saturated: np.ndarray
     controller: np.ndarray
     epoch: np.ndarray
+    hold: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.step.size)
@@ -147,10 +164,14 @@ def limb_report(series: LimbSeries, period: float, v_max: float) -> dict:
 
     Returns ``{"total": Figures, "segments": [(Segment, Figures), ...]}``.
     """
-    total = figures_of_merit(series.t, series.error, series.voltage, period, v_max, series.saturated)
+    hold = series.hold
+    total = figures_of_merit(series.t, series.error, series.voltage, period, v_max,
+                             series.saturated, hold)
     segs = []
     for seg in controller_segments(list(series.controller), list(series.epoch)):
         sl = slice(seg.start, seg.stop)
+        before = float(series.voltage[seg.start - 1]) if seg.start > 0 else 0.0
         segs.append((seg, figures_of_merit(series.t[sl], series.error[sl], series.voltage[sl],
-                                           period, v_max, series.saturated[sl])))
+                                           period, v_max, series.saturated[sl],
+                                           None if hold is None else hold[sl], before)))
     return {"total": total, "segments": segs}

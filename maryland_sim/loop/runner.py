@@ -23,12 +23,13 @@ from numba import njit, prange
 from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate,
                                           gains_vector, kind_code)
 from maryland_control.gains import ControllersConfig
-from maryland_sim.base.config import Rig, Run, P_VMAX
+from maryland_sim.base.config import P_KT, P_N, P_R, P_VMAX, Rig, Run
 from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
 from maryland_sim.loop.metrics import Figures, LimbSeries, figures_from_accumulator, limb_report
 from maryland_sim.loop.step import (ACC_SIZE, FAIL_NONE, FAIL_NOT_FINITE, accumulate_figures,
                                     apply_switch, failure_message, first_violation, limb_step,
                                     tracking_error)
+from maryland_sim.model.dynamics import static_torques
 from maryland_sim.model.plant import step_kernel
 from maryland_sim.model.references import check_workspace, joint_reference_run
 
@@ -75,7 +76,7 @@ class CaseResult:
 
 
 @njit(cache=True, parallel=True)
-def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, x0, e_bound, v_max,
+def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v_max,
                  kinds, gains, state, sw_step, sw_kind, sw_gains,
                  dist_amp, dist_freq, dist_limb, record,
                  out_e, out_edot, out_u, out_sat, out_theta, out_kind, out_epoch,
@@ -115,8 +116,8 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, x0, e_bound, v_max,
                     epoch[i] += 1
                     nxt[i] += 1
                 ui, sat = limb_step(kind[i], g[i], state[b, i], e[i], ed[i], T, v_max)
+                accumulate_figures(acc[b, i], t, e[i], ui, sat, u_hold[k, i], u[i])
                 u[i] = ui
-                accumulate_figures(acc[b, i], t, e[i], ui, sat)
                 if record:
                     out_e[b, k, i] = e[i]
                     out_edot[b, k, i] = ed[i]
@@ -148,6 +149,7 @@ class Runner:
         self.theta_ref = np.ascontiguousarray(ref["theta_ref"][:n])
         self.thetadot_ref = np.ascontiguousarray(ref["thetadot_ref"][:n])
         self.M_ref = ref["M_ref"][:n]
+        self.u_hold = holding_voltages(self.p, self.M_ref)
         # MODEL.md section 10: at rest at the home pose, zero current
         self.x0 = np.zeros(9)
         self.x0[:3] = inverse_kinematics(self.p, np.asarray(rig.home, dtype=float))
@@ -235,7 +237,8 @@ class Runner:
         run = self.run
         e_bound = math.radians(run.error_bound_deg)
         kinds, gains, state, sw_step, sw_kind, sw_gains, dist_amp, dist_freq, dist_limb = packed
-        _closed_loop(self.p, run.period, run.substeps, self.theta_ref, self.thetadot_ref, self.x0,
+        _closed_loop(self.p, run.period, run.substeps, self.theta_ref, self.thetadot_ref,
+                     self.u_hold, self.x0,
                      e_bound, self.v_max, kinds, gains, state, sw_step, sw_kind, sw_gains,
                      dist_amp, dist_freq, dist_limb, record, out_e, out_edot, out_u, out_sat,
                      out_theta, out_kind, out_epoch, acc, fail_step, fail_limb, fail_code)
@@ -264,7 +267,7 @@ class Runner:
                     position=out_theta[b, :n, i].copy(), voltage=out_u[b, :n, i].copy(),
                     saturated=out_sat[b, :n, i].copy(),
                     controller=np.array(KIND_NAMES)[out_kind[b, :n, i]],
-                    epoch=out_epoch[b, :n, i].copy())
+                    epoch=out_epoch[b, :n, i].copy(), hold=self.u_hold[:n, i].copy())
                 result.series[i + 1] = s
                 result.reports[i + 1] = limb_report(s, T, self.v_max)
                 result.totals[i + 1] = result.reports[i + 1]["total"]
@@ -281,6 +284,23 @@ class Runner:
         """One recorded run: the convenience form of `simulate` for a single case."""
         case = Case(tuple(controllers), gains, tuple(switches), disturbance_amplitude)
         return self.simulate([case], record=True)[0]
+
+
+def holding_voltages(p: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Static holding voltages u_hold (n, 3) [V] of the limbs at the platform poses M (n, 3) [m]:
+    u_hold,i = R tau_i / (N K_t), tau = `dynamics.static_torques` (at rest the motor current is
+    u / R and the joint torque N K_t times it). Poses repeated in a row are computed once."""
+    M = np.asarray(M, float)
+    out = np.empty((M.shape[0], 3))
+    scale = p[P_R] / (p[P_N] * p[P_KT])
+    last = None
+    for k in range(M.shape[0]):
+        if last is None or not np.array_equal(M[k], M[last]):
+            out[k] = scale * static_torques(p, M[k])
+            last = k
+        else:
+            out[k] = out[last]
+    return np.ascontiguousarray(out)
 
 
 def platform_positions(p: np.ndarray, theta: np.ndarray) -> np.ndarray:

@@ -37,8 +37,9 @@ FAIL_REASONS = {
     FAIL_ERROR_BOUND: "the tracking error exceeded the run's error bound",
 }
 # Figures accumulated per limb (acc[ACC_*]): sum e^2, sum |e|, sum t |e|, max |e|, sum u^2,
-# saturated steps, steps.
-ACC_SSE, ACC_ABS, ACC_TABS, ACC_MAXABS, ACC_EFFORT, ACC_SAT, ACC_COUNT, ACC_SIZE = range(8)
+# saturated steps, steps, sum (u - u_hold)^2, sum (u_k - u_k-1)^2.
+(ACC_SSE, ACC_ABS, ACC_TABS, ACC_MAXABS, ACC_EFFORT, ACC_SAT, ACC_COUNT, ACC_HOLD, ACC_ACTIVITY,
+ ACC_SIZE) = range(10)
 
 
 def failure_message(code: int, limb: int, t: float, error_bound_deg: float) -> str:
@@ -104,8 +105,13 @@ def limb_step(kind, gains, state, e, edot, T, v_max):
 
 
 @njit(**KERNEL_OPTIONS)
-def accumulate_figures(acc, t, e, u, saturated):
-    """Add step t [s] with error e [rad], applied u [V] and its flag to the figures row `acc`."""
+def accumulate_figures(acc, t, e, u, saturated, u_hold, u_before):
+    """Add step t [s] with error e [rad], applied u [V] and its flag to the figures row `acc`.
+
+    u_hold [V] is the static holding voltage of the limb at this step's reference pose (the
+    effort above it is summed), u_before [V] the voltage applied over the step before (0 before
+    the first step of a run: the motor starts unpowered), for the activity sum (u - u_before)^2.
+    """
     ae = abs(e)
     acc[ACC_SSE] += e * e
     acc[ACC_ABS] += ae
@@ -113,16 +119,23 @@ def accumulate_figures(acc, t, e, u, saturated):
     if ae > acc[ACC_MAXABS]:
         acc[ACC_MAXABS] = ae
     acc[ACC_EFFORT] += u * u
+    dh = u - u_hold
+    acc[ACC_HOLD] += dh * dh
+    du = u - u_before
+    acc[ACC_ACTIVITY] += du * du
     if saturated:
         acc[ACC_SAT] += 1.0
     acc[ACC_COUNT] += 1.0
 
 
 @njit(**KERNEL_OPTIONS)
-def accumulate_series(acc, t, e, u, saturated):
-    """`accumulate_figures` over recorded per-step arrays, in step order."""
+def accumulate_series(acc, t, e, u, saturated, u_hold, u_before):
+    """`accumulate_figures` over recorded per-step arrays, in step order; u_before [V] is the
+    voltage applied before the first of them."""
+    prev = u_before
     for k in range(e.shape[0]):
-        accumulate_figures(acc, t[k], e[k], u[k], saturated[k])
+        accumulate_figures(acc, t[k], e[k], u[k], saturated[k], u_hold[k], prev)
+        prev = u[k]
 
 
 class LimbLoop:

@@ -72,7 +72,8 @@ def test_bag_written_like_ros2_bag_record(tmp_path, storage):
 
 def test_runner_series_round_trip_through_a_bag(tmp_path):
     """The offline runner's record, written as the graph would record it and analysed, gives
-    the runner's own report, bit for bit."""
+    the runner's own report, bit for bit; a bag does not know the holding voltage, so its
+    effort_above_hold is reported as unknown (None)."""
     from maryland_sim.base.config import load_rig, load_run
     from maryland_sim.loop.runner import Runner
     run = dataclasses.replace(load_run(), duration=0.4)
@@ -80,7 +81,10 @@ def test_runner_series_round_trip_through_a_bag(tmp_path):
     write_series_bag(tmp_path / "bag", result.series, run.period)
     entry = A.analyze(tmp_path / "bag")["bags"][0]
     for i, rep in result.reports.items():
-        assert entry["limbs"][str(i)]["total"] == A._figures(rep["total"])
+        from_bag, from_runner = dict(entry["limbs"][str(i)]["total"]), A._figures(rep["total"])
+        assert from_bag.pop("effort_above_hold") is None
+        assert from_runner.pop("effort_above_hold") > 0.0
+        assert from_bag == from_runner
 
 
 def _write_raw(path, storage, rows, extra_topics=()):

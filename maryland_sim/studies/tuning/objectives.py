@@ -72,6 +72,9 @@ class Objective:
             "rms": e_max,
             "max_abs": e_max,
             "effort": n * v_max ** 2,
+            # |u| <= V_max and, for a reachable pose, |u_hold| <= V_max; so |difference| <= 2 V_max
+            "effort_above_hold": n * (2.0 * v_max) ** 2,
+            "activity": n * (2.0 * v_max) ** 2,
             "saturated_time": n * T,
         }[self.figure]
         bound = per_limb * (3 if self.limb == 0 else 1)
