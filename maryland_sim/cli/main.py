@@ -202,8 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     from maryland_sim.bags import analysis
-    from maryland_sim.cli import param, tune
-    for module in (analysis, tune, param):
+    from maryland_sim.cli import param, study, tune
+    for module in (analysis, tune, param, study):
         module.register(sub)
     return parser
 

@@ -105,7 +105,8 @@ def runner_for(spec_: EvalSpec) -> Runner:
     return runner
 
 
-def _set_threads(threads: int) -> None:
+def set_threads(threads: int) -> None:
+    """Use `threads` numba threads in this process from now on (0: leave numba's default)."""
     if threads and threads > 0:
         numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
 
@@ -121,7 +122,7 @@ def _dynamic_schedule():
 def evaluate_chunk(spec_: EvalSpec, X: np.ndarray) -> Evaluation:
     """Objectives of candidates X (m, n_var), run as one batch; see the module doc for what is
     unstable and what raises."""
-    _set_threads(spec_.threads)
+    set_threads(spec_.threads)
     X = np.atleast_2d(np.asarray(X, dtype=float))
     m, k = X.shape[0], len(spec_.objectives)
     F = np.empty((m, k))

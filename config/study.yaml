@@ -1,0 +1,81 @@
+# The fair study of the four controllers (`maryland study`, project issue #12).
+# A ROS 2 parameter file like the other config files (a plain mapping works too).
+# Floats are written as floats (0.0, not 0). [default] = chosen here; see README "maryland study".
+/**:
+  ros__parameters:
+    study:
+      controllers: ["pid", "fopid", "fofp_fopid", "llfc"]
+      seeds: [1, 2, 3, 4, 5]     # one NSGA-II search per controller and seed
+      population: 50             # individuals per generation, the same for every controller
+      generations: 50            # the same budget for every controller
+      duration: 30.0             # s, length of each closed-loop run (the paper's run)
+      # Objectives, all minimised (FIGURE:LIMB, the figures of maryland_sim.loop.metrics):
+      # the limb-1 SSE [rad^2] and the limb-1 effort above the static holding voltage,
+      # sum (u1 - u_hold,1(theta_ref))^2 [V^2]. Other efforts: "activity:1" = sum (du1)^2,
+      # "effort:1" = the paper's sum u1^2 (swamped by gravity: README).
+      objectives: ["sse_rad2:1", "effort_above_hold:1"]
+      # Efforts reported beside the objectives for every chosen gain set.
+      report_figures: ["sse_rad2", "effort", "effort_above_hold", "activity"]
+      # Choice 1: the least SSE with the effort objective <= this budget [the effort
+      # objective's unit]; 0.0 = the effort objective of the paper's-gains PID run.
+      effort_budget: 0.0
+      # Hypervolume reference point, one for all four controllers: the objectives are mapped to
+      # (log10(SSE / SSE_pid), effort / effort_pid), PID at the paper's gains, and the point is
+      # (log10(hv_reference[0]), hv_reference[1]): 10x the paper-PID SSE and 10x its effort.
+      hv_reference: [10.0, 10.0]
+      # Robustness of the chosen gains (the paper's second claim)
+      disturbance_amplitudes: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # N m
+      disturbance_frequency: 0.5   # Hz
+      disturbance_limb: 1
+      monte_carlo:
+        draws: 100               # model draws, each run by every chosen gain set
+        seed: 2026               # fixed: the same draws every time
+        payload: 0.30            # m_p uniform in (1 +/- 0.30) x nominal
+        resistance: 0.20         # motor R uniform in (1 +/- 0.20) x nominal
+        torque_constant: 0.10    # K_t (and K_b, the same constant in SI units) (1 +/- 0.10)
+        friction_max: 0.5        # N m s/rad: joint friction b_theta uniform in [0, this]
+        draws_per_task: 20       # draws per task (a task is the unit that resumes)
+      algorithm:                 # NSGA-II operators, as config/tuning.yaml
+        crossover_prob: 0.9
+        crossover_eta: 15.0
+        mutation_prob: 0.9
+        mutation_eta: 20.0
+        mutation_prob_var: 0.0
+      # Decision variables per controller, [lower, upper], wider than config/tuning.yaml so that
+      # the bounds do not decide the answer; the study warns of any chosen gain within 1 % of a
+      # bound and says whether candidates near that bound were unstable.
+      bounds:
+        pid:
+          kp: [0.0, 5.0]
+          ki: [0.0, 5.0]
+          kd: [0.0, 1.0]
+        fopid:
+          kp: [0.0, 5.0]
+          ki: [0.0, 10.0]
+          kd: [0.0, 1.0]
+          lam: [0.05, 1.5]
+          mu: [0.05, 1.5]
+        fofp_fopid:
+          k1: [0.0, 5.0]
+          k2: [0.0, 5.0]
+          sigma: [0.05, 1.5]
+          ku: [0.0, 20.0]
+          lam: [0.05, 1.5]
+          mu: [0.05, 1.5]
+          kp: [0.0, 5.0]
+          ki: [0.0, 10.0]
+          kd: [0.0, 1.0]
+        llfc:
+          k1: [0.0, 5.0]
+          k2: [0.0, 5.0]
+          ku: [0.0, 24.0]
+    # `maryland study --quick`: these values replace the ones above (a short end-to-end study).
+    quick:
+      seeds: [1, 2]
+      population: 8
+      generations: 3
+      duration: 2.0
+      disturbance_amplitudes: [0.0, 1.0]
+      monte_carlo:
+        draws: 6
+        draws_per_task: 3

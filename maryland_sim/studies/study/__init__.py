@@ -1,0 +1,19 @@
+"""`maryland study`: the four controllers tuned alike over several seeds, their fronts measured
+(hypervolume, rank tests), two fair choices each, and the chosen gains' robustness
+(disturbance sweep, model-uncertainty Monte Carlo). Project issue #12; config/study.yaml.
+
+- `settings`: `StudySettings` from config/study.yaml (and its --quick preset);
+- `tasks`: the study as independent tasks kept on disk (resumable), on any executor;
+- `work`: what a task computes (a search, a sweep, a chunk of model draws);
+- `measures`: merged fronts, hypervolume, rank tests, the two choices, bound warnings;
+- `study`: `run_study`, the stages in order;
+- `report`: study.json, study.md, CSVs, PNGs, gains files.
+"""
+
+from maryland_sim.studies.study.report import write_report
+from maryland_sim.studies.study.settings import (DEFAULT_STUDY, MonteCarloSettings,
+                                                 StudySettings, build_study, load_study)
+from maryland_sim.studies.study.study import run_study
+
+__all__ = ["DEFAULT_STUDY", "MonteCarloSettings", "StudySettings", "build_study", "load_study",
+           "run_study", "write_report"]

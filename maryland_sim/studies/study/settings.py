@@ -1,0 +1,139 @@
+"""Settings of the fair study (`config/study.yaml`): budget, seeds, objectives, bounds, the
+choices, the hypervolume reference and the robustness tests."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from maryland_sim.base.config import CONFIG_DIR, ConfigError, build, read_yaml, spec
+from maryland_sim.base.schema import names, vector
+from maryland_sim.studies.tuning.objectives import OBJECTIVE_FIELDS, Objective, parse_objectives
+from maryland_sim.studies.tuning.settings import (CONTROLLERS, AlgorithmSettings, TuningSettings,
+                                                  check_bounds)
+
+DEFAULT_STUDY = CONFIG_DIR / "study.yaml"
+
+
+@dataclass(frozen=True)
+class MonteCarloSettings:
+    """Model-uncertainty draws: each parameter uniform in its range, from a fixed seed."""
+
+    draws: int = field(default=100, metadata=spec("model draws", "", 1, 1000000))
+    seed: int = field(default=2026, metadata=spec("seed of the draws", "", 0, 2 ** 32 - 1))
+    payload: float = field(default=0.30, metadata=spec(
+        "m_p uniform in (1 +/- this) x nominal", "", 0.0, 0.99))
+    resistance: float = field(default=0.20, metadata=spec(
+        "motor R uniform in (1 +/- this) x nominal", "", 0.0, 0.99))
+    torque_constant: float = field(default=0.10, metadata=spec(
+        "K_t and K_b uniform in (1 +/- this) x nominal", "", 0.0, 0.99))
+    friction_max: float = field(default=0.5, metadata=spec(
+        "joint friction b_theta uniform in [0, this]", "N*m*s/rad", 0.0, 1e3))
+    draws_per_task: int = field(default=20, metadata=spec(
+        "draws per task, the unit that resumes", "", 1, 1000000))
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """Everything of a study but the rig, the run and the base gains (see config/study.yaml)."""
+
+    controllers: tuple = names(CONTROLLERS, "controllers compared")
+    seeds: tuple = field(default=(1, 2, 3, 4, 5), metadata=spec("NSGA-II seeds, one search each"))
+    population: int = field(default=50, metadata=spec("individuals per generation", "", 2, 100000))
+    generations: int = field(default=50, metadata=spec("generations per search", "", 1, 100000))
+    duration: float = field(default=30.0, metadata=spec("length of each run", "s", 1e-3, 1e6))
+    objectives: tuple = field(default=(Objective("sse_rad2", 1), Objective("effort_above_hold", 1)),
+                              metadata=spec("objectives FIGURE:LIMB, the SSE first"))
+    report_figures: tuple = names(("sse_rad2", "effort", "effort_above_hold", "activity"),
+                                  "limb-1 figures reported for every chosen gain set")
+    effort_budget: float = field(default=0.0, metadata=spec(
+        "effort budget of the equal-effort choice; 0 = the paper's-gains PID run's", "", 0.0,
+        1e12))
+    hv_reference: tuple = vector((10.0, 10.0), "hypervolume reference: (SSE, effort) as "
+                                 "multiples of the paper's-gains PID run", "", 1.0 + 1e-9, 1e9,
+                                 length=2)
+    disturbance_amplitudes: tuple = vector((0.0, 0.25, 0.5, 0.75, 1.0), "disturbance sweep A_d",
+                                           "N*m", 0.0, 100.0, length=None)
+    disturbance_frequency: float = field(default=0.5, metadata=spec(
+        "disturbance frequency f_d", "Hz", 0.0, 1e3))
+    disturbance_limb: int = field(default=1, metadata=spec("limb disturbed", "", 1, 3))
+    monte_carlo: MonteCarloSettings = field(default_factory=MonteCarloSettings)
+    algorithm: AlgorithmSettings = field(default_factory=AlgorithmSettings)
+    bounds: Mapping = field(default_factory=dict, metadata=spec(
+        "per controller: {gain: (lower, upper)}"))
+
+    def tuning(self, seed: int) -> TuningSettings:
+        """The search settings of one seed: the same budget and objectives for every controller."""
+        return TuningSettings(population=self.population, generations=self.generations,
+                              seed=int(seed), objectives=tuple(self.objectives),
+                              algorithm=self.algorithm, bounds=self.bounds)
+
+
+def _seeds(value: Any, key: str) -> tuple:
+    if (not isinstance(value, (list, tuple)) or not value
+            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2 ** 32
+                       for s in value) or len(set(value)) != len(value)):
+        raise ConfigError(f"{key}: expected a non-empty list of distinct integer seeds in "
+                          f"[0, 2^32), e.g. [1, 2, 3], got {value!r}")
+    return tuple(int(s) for s in value)
+
+
+def build_study(doc: Mapping | None, prefix: str = "study") -> StudySettings:
+    """StudySettings from the nested mapping under ``study`` (missing keys take defaults)."""
+    if doc is not None and not isinstance(doc, Mapping):
+        raise ConfigError(f"{prefix}: expected a mapping of study settings, got {doc!r}")
+    doc = dict(doc or {})
+    seeds, objectives, bounds = (doc.pop(k, None) for k in ("seeds", "objectives", "bounds"))
+    s = build(StudySettings, doc, prefix)
+    changes: dict = {}
+    if seeds is not None:
+        changes["seeds"] = _seeds(seeds, f"{prefix}.seeds")
+    if objectives is not None:
+        objs = parse_objectives(objectives, f"{prefix}.objectives")
+        if len(objs) != 2 or objs[0].figure != "sse_rad2":
+            raise ConfigError(f"{prefix}.objectives: expected two, an SSE first and an effort, "
+                              f"e.g. ['sse_rad2:1', 'effort_above_hold:1'], got {objectives!r}")
+        changes["objectives"] = objs
+    if bounds is not None:
+        changes["bounds"] = check_bounds(bounds, f"{prefix}.bounds")
+    s = dataclasses.replace(s, **changes)
+    for c in s.controllers:
+        if c not in CONTROLLERS:
+            raise ConfigError(f"{prefix}.controllers: {c!r} is not a controller; allowed: "
+                              + ", ".join(CONTROLLERS))
+        if c not in s.bounds:
+            raise ConfigError(f"{prefix}.bounds.{c}: no bounds given for the {c} controller")
+    for f in s.report_figures:
+        if f not in OBJECTIVE_FIELDS:
+            raise ConfigError(f"{prefix}.report_figures: unknown figure {f!r}; expected one of "
+                              + ", ".join(OBJECTIVE_FIELDS))
+    return s
+
+
+def _merge(base: Mapping, over: Mapping) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k),
+                                                                            Mapping) else v
+    return out
+
+
+def load_study(path: str | Path | None = None, quick: bool = False) -> StudySettings:
+    """The study settings of a YAML file (default `config/study.yaml`); `quick` lays the file's
+    ``quick`` section over its ``study`` section."""
+    path = DEFAULT_STUDY if path is None else Path(path)
+    doc = read_yaml(path)
+    try:
+        unknown = sorted(set(doc) - {"study", "quick"})
+        if unknown:
+            raise ConfigError(f"{unknown[0]}: unknown top-level key; expected 'study' or 'quick'")
+        study = doc.get("study") or {}
+        if quick:
+            if not doc.get("quick"):
+                raise ConfigError("quick: --quick needs a 'quick' section in the study file")
+            study = _merge(study, doc["quick"])
+        return build_study(study)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None

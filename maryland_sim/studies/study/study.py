@@ -1,0 +1,201 @@
+"""`run_study`: the four controllers searched alike over several seeds, their fronts measured,
+two choices per controller, and the chosen gains' robustness (project issue #12).
+
+Stages, each a list of independent tasks (`tasks.run_tasks`, resumable):
+
+0. the paper's gains, nominal, in this process: the unit of the hypervolume space and the
+   default effort budget;
+1. one NSGA-II search per controller and seed (`work.search`), the same budget and objectives;
+2. per controller: the merged front, the hypervolume per seed, the equal-effort and log-knee
+   choices, the bound warnings (`measures`);
+3. the chosen gains and the paper's: nominal run and disturbance sweep (`work.sweep`, one task
+   per controller), the model-uncertainty Monte Carlo (`work.monte_carlo`, chunks of draws).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from maryland_control.gains import GAINS_CLASSES, ControllersConfig
+from maryland_sim.base.config import Rig, Run
+from maryland_sim.loop.runner import Case, Runner
+from maryland_sim.studies.study import measures, work
+from maryland_sim.studies.study.settings import StudySettings
+from maryland_sim.studies.study.tasks import Task, TaskStore, run_tasks
+from maryland_sim.studies.tuning.evaluation import candidate_config
+from maryland_sim.studies.tuning.executors import open_workers
+
+CHOICES = ("equal_effort", "log_knee")
+GAIN_SETS = ("paper",) + CHOICES
+
+
+def software_versions() -> dict:
+    import numba
+    import pymoo
+    import scipy
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "numba": numba.__version__, "pymoo": pymoo.__version__, "scipy": scipy.__version__}
+
+
+def paper_figures(rig: Rig, run: Run, base: ControllersConfig, settings: StudySettings) -> dict:
+    """Limb-1 figures of each controller at the paper's (the base config's) gains, nominal."""
+    names = settings.controllers
+    res = Runner(rig, run, base).simulate([Case((c, c, c)) for c in names], record=False)
+    figs = sorted(set(settings.report_figures) | {o.figure for o in settings.objectives})
+    return {c: {"stable": r.stable, **{f: float(getattr(r.totals[1], f)) for f in figs}}
+            for c, r in zip(names, res)}
+
+
+def validity_range(controller: str, names) -> tuple:
+    """(low, high) arrays of the range the controller's gains dataclass accepts (None: open)."""
+    fields = {f.name: f.metadata for f in dataclasses.fields(GAINS_CLASSES[controller])}
+    lo = [fields[n].get("low") for n in names]
+    hi = [fields[n].get("high") for n in names]
+    return (np.array([-np.inf if v is None else v for v in lo], float),
+            np.array([np.inf if v is None else v for v in hi], float))
+
+
+def _summary(values) -> dict:
+    v = np.asarray(values, float)
+    return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
+
+
+def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: StudySettings,
+              out_dir: str | Path, workers: int = 1, dask=None,
+              printer: Callable[[str], None] | None = print) -> dict:
+    """Run (or resume) the study; returns every number as a JSON-ready dict (`study.json`)."""
+    t_start = time.perf_counter()
+    base = ControllersConfig() if base is None else base
+    run = dataclasses.replace(run, duration=float(settings.duration))
+    out = Path(out_dir)
+    store = TaskStore(out / "tasks")
+    s = settings
+    obj_sse, obj_eff = s.objectives
+    paper = paper_figures(rig, run, base, s)
+    unit = (paper["pid"][obj_sse.figure], paper["pid"][obj_eff.figure]) if "pid" in paper else (
+        1.0, 1.0)
+    budget = s.effort_budget or unit[1]
+    say = printer or (lambda _: None)
+    with open_workers(workers, dask) as pool:
+        say(f"maryland study: {len(s.controllers)} controllers x {len(s.seeds)} seeds, "
+            f"population {s.population} x {s.generations} generations, {run.duration:g} s "
+            f"runs; objectives {obj_sse.name}, {obj_eff.name}; tasks on {pool.description}")
+        cost = s.population * s.generations * run.duration
+        searches = [Task(f"search {c} seed {seed}", work.search,
+                         (rig, run, base, c, s.tuning(seed), pool.threads), cost)
+                    for c in s.controllers for seed in s.seeds]
+        found = run_tasks(searches, store, pool.executor, printer, "[search] ")
+        by_ctrl = {c: [f for f in found if f["controller"] == c] for c in s.controllers}
+        fronts, choices, sets, warnings = {}, {}, [], []
+        for c in s.controllers:
+            sets.append((f"{c} paper", c, base))
+            runs = by_ctrl[c]
+            per_seed_hv = [measures.hypervolume(r["F"], unit, s.hv_reference) if len(r["F"])
+                           else 0.0 for r in runs]
+            nonempty = [(r["X"], r["F"]) for r in runs if len(r["F"])]
+            entry = {"hypervolume": {"per_seed": per_seed_hv, **_summary(per_seed_hv)},
+                     "seeds": [r["seed"] for r in runs],
+                     "seed_fronts": [{"seed": r["seed"], "X": np.asarray(r["X"]).tolist(),
+                                      "F": np.asarray(r["F"]).tolist()} for r in runs],
+                     "variables": list(runs[0]["variables"]),
+                     "lower": runs[0]["lower"].tolist(), "upper": runs[0]["upper"].tolist(),
+                     "searches": [{k: r[k] for k in ("seed", "evaluations", "unstable",
+                                                     "wall_time", "simulated_runs", "error")}
+                                  | {"front_size": int(len(r["F"]))} for r in runs]}
+            if not nonempty:
+                entry["merged"] = None
+                warnings.append(f"{c}: no search found a stable candidate")
+                fronts[c] = entry
+                continue
+            X, F = measures.merged_front(nonempty)
+            entry["merged"] = {"X": X.tolist(), "F": F.tolist(),
+                               "hypervolume": measures.hypervolume(F, unit, s.hv_reference)}
+            fronts[c] = entry
+            archive_X = np.concatenate([r["archive_X"] for r in runs])
+            archive_stable = np.concatenate([r["archive_stable"] for r in runs])
+            row_b, within = measures.choose_at_budget(F, budget)
+            rows = {"equal_effort": row_b, "log_knee": measures.choose_log_knee(F)}
+            choices[c] = {}
+            names, lo, hi = entry["variables"], runs[0]["lower"], runs[0]["upper"]
+            for name, row in rows.items():
+                hits = measures.bound_hits(names, X[row], lo, hi, archive_X, archive_stable,
+                                           validity_range(c, names))
+                for h in hits:
+                    warnings.append(
+                        f"{c} {name}: {h['gain']} = {h['value']:.6g} within 1 % of its "
+                        f"{h['side']} bound {h['bound']:g}; " + (
+                            f"{100 * h['unstable_share_near']:.0f} % of the "
+                            f"{h['near_candidates']} candidates near that bound were unstable"
+                            + (" (stability limits this range)" if h["stability_limits"] else
+                               " (the controller accepts no wider range)"
+                               if h["at_validity_limit"] else " (widen this bound)")))
+                choices[c][name] = {
+                    "gains": dict(zip(names, map(float, X[row]))),
+                    "objectives": {obj_sse.name: float(F[row, 0]), obj_eff.name: float(F[row, 1])},
+                    "bound_hits": hits}
+                if name == "equal_effort":
+                    choices[c][name]["within_budget"] = within
+                    if not within:
+                        warnings.append(f"{c}: no front member within the effort budget "
+                                        f"{budget:.6g}; the least-effort member is chosen")
+                sets.append((f"{c} {name}", c, candidate_config(base, c, names, X[row])))
+        figs = tuple(dict.fromkeys(("sse_rad2",) + tuple(s.report_figures)
+                                   + (obj_eff.figure,)))
+        per_ctrl_sets = {c: [g for g in sets if g[1] == c] for c in s.controllers}
+        amps = tuple(float(a) for a in s.disturbance_amplitudes)
+        sweep_tasks = [Task(f"sweep {c}", work.sweep,
+                            (rig, run, tuple(per_ctrl_sets[c]), amps, s.disturbance_frequency,
+                             s.disturbance_limb, figs, pool.threads),
+                            len(per_ctrl_sets[c]) * (len(amps) + 1) * run.duration)
+                       for c in s.controllers]
+        draws = work.model_draws(s.monte_carlo)
+        k = s.monte_carlo.draws_per_task
+        mc_tasks = [Task(f"monte-carlo draws {j}-{min(j + k, len(draws)) - 1}", work.monte_carlo,
+                         (rig, run, tuple(sets), tuple(draws[j:j + k]), figs, pool.threads),
+                         len(sets) * len(draws[j:j + k]) * run.duration)
+                    for j in range(0, len(draws), k)]
+        robust = run_tasks(sweep_tasks + mc_tasks, store, pool.executor, printer, "[robust] ")
+    nominal = [r for d in robust[:len(sweep_tasks)] for r in d["nominal"]]
+    sweep = [r for d in robust[:len(sweep_tasks)] for r in d["sweep"]]
+    mc = [r for chunk in robust[len(sweep_tasks):] for r in chunk]
+    mc_summary = {}
+    for label, c, _ in sets:
+        recs = [r for r in mc if r["label"] == label]
+        sse = np.array([r["sse_rad2"] for r in recs if r["stable"]], float)
+        mc_summary[label] = {
+            "controller": c, "draws": len(recs), "stable_fraction": len(sse) / max(1, len(recs)),
+            "sse_median": float(np.median(sse)) if sse.size else None,
+            "sse_p95": float(np.percentile(sse, 95)) if sse.size else None}
+    for c in choices:
+        for name in choices[c]:
+            rec = next(r for r in nominal if r["label"] == f"{c} {name}")
+            choices[c][name]["nominal"] = rec
+    hv_by_ctrl = {c: fronts[c]["hypervolume"]["per_seed"] for c in s.controllers}
+    return {
+        "tool": "maryland study",
+        "settings": _settings_dict(s), "seeds": list(s.seeds), "duration": run.duration,
+        "software": software_versions(), "effort_budget": budget,
+        "hv_unit": {obj_sse.name: unit[0], obj_eff.name: unit[1]},
+        "hv_reference_point": measures.hv_reference_point(s.hv_reference).tolist(),
+        "objectives": [o.name for o in s.objectives],
+        "objective_figures": [o.figure for o in s.objectives],
+        "base_gains": {c: dataclasses.asdict(getattr(base, c)) for c in s.controllers},
+        "paper": paper, "fronts": fronts,
+        "rank_tests": measures.rank_tests(hv_by_ctrl) if len(s.seeds) > 1 else [],
+        "choices": choices, "warnings": warnings, "nominal": nominal, "sweep": sweep,
+        "monte_carlo": mc_summary, "monte_carlo_records": mc,
+        "wall_time_s": time.perf_counter() - t_start,
+    }
+
+
+def _settings_dict(s: StudySettings) -> dict:
+    d = dataclasses.asdict(s)
+    d["objectives"] = [o.name for o in s.objectives]
+    d["bounds"] = {c: {g: list(b) for g, b in gains.items()} for c, gains in s.bounds.items()}
+    return d

@@ -1,0 +1,120 @@
+"""What the study's tasks compute: one NSGA-II search, a disturbance sweep of gain sets, a chunk
+of model-uncertainty draws. Module-level functions of picklable arguments, so that a local
+worker process or a dask worker can run them; each returns plain arrays and dicts."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import numpy as np
+
+from maryland_control.gains import ControllersConfig
+from maryland_sim.base.config import Rig, Run
+from maryland_sim.loop.runner import Case, Runner
+from maryland_sim.studies.tuning.evaluation import set_threads
+from maryland_sim.studies.tuning.executors import open_workers
+from maryland_sim.studies.tuning.search import TuningError, tune
+from maryland_sim.studies.tuning.settings import TuningSettings, decision_space
+
+#: One gain set run by the robustness tests: (label, controller, ControllersConfig).
+GainSet = tuple
+
+
+def search(rig: Rig, run: Run, base: ControllersConfig, controller: str,
+           settings: TuningSettings, threads: int) -> dict:
+    """One NSGA-II search in this process (`threads` numba threads, 0: numba's default): its
+    front (X, F), every evaluation's gains and stability, and its cost. A search that found no
+    stable candidate gives an empty front and says why."""
+    with open_workers(1, None, threads) as pool:
+        try:
+            r = tune(rig, run, base, controller, settings, printer=None, pool=pool)
+        except TuningError as exc:
+            names, lo, hi = decision_space(settings, controller)
+            return {"controller": controller, "seed": settings.seed, "variables": names,
+                    "lower": lo, "upper": hi, "X": np.empty((0, len(names))),
+                    "F": np.empty((0, len(settings.objectives))), "archive_X": np.empty((0, len(names))),
+                    "archive_stable": np.empty(0, bool), "evaluations": None, "unstable": None,
+                    "wall_time": None, "simulated_runs": None, "error": str(exc)}
+    return {"controller": controller, "seed": settings.seed, "variables": r.variables,
+            "lower": r.lower, "upper": r.upper, "X": r.X, "F": r.F,
+            "archive_X": r.archive_X, "archive_stable": r.archive_stable,
+            "evaluations": r.evaluations, "unstable": r.unstable, "wall_time": r.wall_time,
+            "simulated_runs": r.simulated_runs, "error": None}
+
+
+def _records(results, sets: Sequence[GainSet], figures: Sequence[str], limb: int) -> list:
+    out = []
+    for (label, controller, _), r in zip(sets, results):
+        rec = {"label": label, "controller": controller, "stable": bool(r.stable),
+               "failure": r.failure}
+        for f in figures:
+            v = float(getattr(r.totals[limb], f))
+            rec[f] = v if r.stable else None
+        out.append(rec)
+    return out
+
+
+def _cases(sets: Sequence[GainSet], **disturbance) -> list:
+    return [Case((c, c, c), cfg, label=label, **disturbance) for label, c, cfg in sets]
+
+
+def sweep(rig: Rig, run: Run, sets: Sequence[GainSet], amplitudes: Sequence[float],
+          frequency: float, limb: int, figures: Sequence[str], threads: int) -> dict:
+    """The gain sets on the run as it is (`nominal`: limb 1's figures), then at every
+    disturbance amplitude A_d [N m] at `frequency` [Hz] on `limb` (`sweep`: the disturbed limb's
+    figures); None where unstable."""
+    set_threads(threads)
+    runner = Runner(rig, run)
+    nominal = _records(runner.simulate(_cases(sets), record=False), sets, figures, 1)
+    out = []
+    for a in amplitudes:
+        res = runner.simulate(_cases(sets, disturbance_amplitude=float(a),
+                                     disturbance_frequency=float(frequency),
+                                     disturbance_limb=int(limb)), record=False)
+        for rec in _records(res, sets, figures, limb):
+            rec["amplitude"] = float(a)
+            out.append(rec)
+    return {"nominal": nominal, "sweep": out}
+
+
+def drawn_rig(rig: Rig, factors: dict) -> Rig:
+    """`rig` with m_p, R, K_t (and K_b) scaled by `factors` and joint friction b_theta set."""
+    m, mo = rig.masses, rig.motor
+    return dataclasses.replace(
+        rig, masses=dataclasses.replace(m, m_p=m.m_p * factors["payload"]),
+        motor=dataclasses.replace(mo, R=mo.R * factors["resistance"],
+                                  Kt=mo.Kt * factors["torque_constant"],
+                                  Kb=mo.Kb * factors["torque_constant"]),
+        joint_friction=float(factors["friction"]))
+
+
+def monte_carlo(rig: Rig, run: Run, sets: Sequence[GainSet], draws: Sequence[tuple],
+                figures: Sequence[str], threads: int) -> list:
+    """Every gain set on every drawn rig ((index, factors) pairs): records of limb 1's figures
+    with the draw's index and factors (None where unstable)."""
+    set_threads(threads)
+    out = []
+    for index, factors in draws:
+        runner = Runner(drawn_rig(rig, dict(factors)), run)
+        res = runner.simulate(_cases(sets), record=False)
+        for rec in _records(res, sets, figures, 1):
+            rec["draw"] = int(index)
+            rec.update(dict(factors))
+            out.append(rec)
+    return out
+
+
+def model_draws(mc) -> list:
+    """The Monte-Carlo draws of settings `mc` (a MonteCarloSettings): (index, factors) pairs,
+    each factor uniform in its range, from the fixed seed (the same draws every time)."""
+    rng = np.random.default_rng(mc.seed)
+    out = []
+    for k in range(mc.draws):
+        u = rng.uniform(-1.0, 1.0, 3)
+        factors = (("payload", float(1.0 + mc.payload * u[0])),
+                   ("resistance", float(1.0 + mc.resistance * u[1])),
+                   ("torque_constant", float(1.0 + mc.torque_constant * u[2])),
+                   ("friction", float(rng.uniform(0.0, mc.friction_max))))
+        out.append((k, factors))
+    return out
