@@ -103,6 +103,7 @@ def build_study(doc: Mapping | None, prefix: str = "study") -> StudySettings:
         if c not in CONTROLLERS:
             raise ConfigError(f"{prefix}.controllers: {c!r} is not a controller; allowed: "
                               + ", ".join(CONTROLLERS))
+    for c in s.controllers:
         if c not in s.bounds:
             raise ConfigError(f"{prefix}.bounds.{c}: no bounds given for the {c} controller")
     for f in s.report_figures:

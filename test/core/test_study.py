@@ -1,0 +1,138 @@
+"""`maryland study --quick` end to end: a real search (pymoo NSGA-II on the batched runner), real
+measures, resumable tasks; the chosen gains reproduce through `maryland simulate`."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from maryland_sim.base.config import ConfigError
+from maryland_sim.cli.main import main
+from maryland_sim.studies.study import load_study, measures
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _numbers(study: dict):
+    """The study's numbers without the wall times (which no two runs share)."""
+    if isinstance(study, dict):
+        return {k: _numbers(v) for k, v in study.items() if not k.startswith("wall_time")}
+    if isinstance(study, list):
+        return [_numbers(v) for v in study]
+    return study
+
+
+def _study(out: Path, *extra) -> dict:
+    assert main(["study", "--quick", "--out", str(out), "--no-plots", *extra]) == 0
+    return json.loads((out / "study.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    out = tmp_path_factory.mktemp("whole")
+    return out, _study(out)
+
+
+def test_quick_study_measures_real_fronts(whole):
+    out, study = whole
+    assert study["seeds"] == [1, 2] and study["duration"] == 2.0
+    for c in ("pid", "fopid", "fofp_fopid", "llfc"):
+        hv = study["fronts"][c]["hypervolume"]["per_seed"]
+        assert len(hv) == 2 and all(math.isfinite(v) and v >= 0.0 for v in hv)
+        for s in study["fronts"][c]["searches"]:
+            assert s["evaluations"] == 8 * 3 and s["error"] is None
+    # the searches beat the paper's PID, the unit of the space, so their fronts have volume
+    for c in ("pid", "fopid", "llfc"):
+        assert study["fronts"][c]["hypervolume"]["median"] > 0.0
+    assert len(study["rank_tests"]) == 6
+    assert all(0.0 < t["p_value"] <= 1.0 for t in study["rank_tests"])
+    for c, chs in study["choices"].items():
+        assert set(chs) == {"equal_effort", "log_knee"}
+        if chs["equal_effort"]["within_budget"]:
+            assert chs["equal_effort"]["objectives"]["effort_above_hold_limb1"] <= \
+                study["effort_budget"]
+    mc = study["monte_carlo"]
+    assert len(mc) == 12 and all(m["draws"] == 6 for m in mc.values())
+    assert {r["amplitude"] for r in study["sweep"]} == {0.0, 1.0}
+    for name in ("study.md", "fronts.csv", "hypervolume.csv", "sweep.csv", "monte_carlo.csv",
+                 "choices.csv", "gains/equal_effort.yaml", "gains/log_knee.yaml"):
+        assert (out / name).is_file(), name
+
+
+def test_same_seeds_give_the_same_numbers(whole, tmp_path):
+    _, study = whole
+    assert _numbers(_study(tmp_path / "again")) == _numbers(study)
+
+
+def test_a_killed_study_resumes_to_the_numbers_of_a_whole_one(whole, tmp_path):
+    """SIGKILL once some tasks are on disk; the rerun redoes none of them and equals the whole."""
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "maryland_sim.cli.main", "study", "--quick",
+                             "--out", str(out), "--no-plots"], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline and len(list((out / "tasks").glob("*.pkl"))) < 3:
+            time.sleep(0.05)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    kept = sorted(p.name for p in (out / "tasks").glob("*.pkl"))
+    assert len(kept) >= 3 and not (out / "study.json").exists()
+    mtimes = {p: (out / "tasks" / p).stat().st_mtime_ns for p in kept}
+    resumed = _study(out)
+    assert {p: (out / "tasks" / p).stat().st_mtime_ns for p in kept} == mtimes
+    assert not list((out / "tasks").glob(".*.tmp"))
+    assert _numbers(resumed) == _numbers(whole[1])
+
+
+def test_chosen_gains_reproduce_their_objectives_through_maryland_simulate(whole, tmp_path):
+    out, study = whole
+    for choice in ("equal_effort", "log_knee"):
+        for c in ("pid", "llfc"):
+            sim = tmp_path / f"{choice}-{c}"
+            code = main(["simulate", "--controller", c, "--gains",
+                         str(out / "gains" / f"{choice}.yaml"), "--duration", "2.0",
+                         "--out", str(sim)])
+            assert code == 0
+            limb1 = json.loads((sim / "simulate.json").read_text())["limbs"]["1"]
+            want = study["choices"][c][choice]["objectives"]
+            assert limb1["sse_rad2"] == pytest.approx(want["sse_rad2_limb1"], rel=1e-12)
+            assert limb1["effort_above_hold"] == pytest.approx(
+                want["effort_above_hold_limb1"], rel=1e-12)
+
+
+def test_measures_closed_forms():
+    # one point (0, 0.5) in the HV space against the reference (1, 1): area 1 x 0.5
+    F = np.array([[1.0, 0.5]])
+    assert measures.hypervolume(F, (1.0, 1.0), (10.0, 1.0)) == pytest.approx(0.5)
+    assert measures.hypervolume(np.array([[100.0, 0.5]]), (1.0, 1.0), (10.0, 1.0)) == 0.0
+    F = np.array([[1.0, 9.0], [2.0, 5.0], [8.0, 1.0]])
+    assert measures.choose_at_budget(F, 6.0) == (1, True)
+    assert measures.choose_at_budget(F, 0.5) == (2, False)
+    X = np.array([[0.0, 0.5], [0.995, 0.5]])
+    hits = measures.bound_hits(("a", "b"), X[1], np.zeros(2), np.ones(2), X,
+                               np.array([True, False]))
+    assert [(h["gain"], h["side"]) for h in hits] == [("a", "upper")]
+    assert hits[0]["unstable_share_near"] == 1.0 and hits[0]["stability_limits"]
+
+
+def test_bad_study_settings_are_named(tmp_path):
+    bad = tmp_path / "study.yaml"
+    bad.write_text("study:\n  seeds: [1, 1]\n")
+    with pytest.raises(ConfigError, match="seeds: expected a non-empty list of distinct"):
+        load_study(bad)
+    bad.write_text("study:\n  objectives: ['effort:1', 'sse_rad2:1']\n")
+    with pytest.raises(ConfigError, match="an SSE first and an effort"):
+        load_study(bad)
+    bad.write_text("study:\n  controllers: ['pid', 'lqr']\n")
+    with pytest.raises(ConfigError, match="'lqr' is not a controller"):
+        load_study(bad)
