@@ -136,3 +136,38 @@ def test_bad_study_settings_are_named(tmp_path):
     bad.write_text("study:\n  controllers: ['pid', 'lqr']\n")
     with pytest.raises(ConfigError, match="'lqr' is not a controller"):
         load_study(bad)
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_study_on_a_dask_cluster_gives_the_local_numbers(whole, tmp_path):
+    """A real `dask scheduler` and `dask worker` over TCP on 127.0.0.1 run the tasks."""
+    port = _free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    dask = str(Path(sys.executable).with_name("dask"))
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], env=env, cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([dask, "worker", f"tcp://127.0.0.1:{port}", "--nworkers",
+                                       "1", "--nthreads", "2", "--no-dashboard", "--host",
+                                       "127.0.0.1"], env=env, cwd=tmp_path,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+        with Client(f"tcp://127.0.0.1:{port}", timeout="30s") as client:
+            client.wait_for_workers(1, timeout=30)
+        study = _study(tmp_path / "dask", "--dask", f"tcp://127.0.0.1:{port}")
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    assert _numbers(study) == _numbers(whole[1])
