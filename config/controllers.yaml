@@ -37,7 +37,8 @@
         omega_low: 0.001       # [default] Oustaloup band lower edge, rad/s
         omega_high: 1000.0     # [default] Oustaloup band upper edge, rad/s
         order: 5               # [default] Oustaloup N: 2N+1 zero/pole pairs
-        gl_memory: 1000        # [default] Grunwald-Letnikov short memory, samples
+        gl_memory: 0           # [default] Grunwald-Letnikov memory: 0 = full (every sample since
+                               # t = 0), N > 0 = short memory of the last N samples
         discretisation: tustin # [default] Oustaloup sections: tustin | matched (pole-zero)
       fuzzy:
         inference: mamdani     # [default] mamdani (min, min, max, centroid) | product

@@ -38,10 +38,11 @@ from maryland_sim.loop.step import LimbLoop
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
 #: Fixed at start-up; controller_type and the gains change at run time.
-READ_ONLY = ("limb", "run.period", "rig.motor.V_max", "wait_for_subscribers", "lockstep")
+READ_ONLY = ("limb", "run.period", "run.duration", "rig.motor.V_max", "wait_for_subscribers",
+             "lockstep")
 RUNTIME_SECTIONS = "pid.*, fopid.*, fofp_fopid.*, llfc.*, options.*"
 #: The controller's share of the rig and the run (the same declarations the simulator uses).
-SHARED = ("run.period", "rig.motor.V_max")
+SHARED = ("run.period", "run.duration", "rig.motor.V_max")
 
 
 def node_table() -> dict:
@@ -72,6 +73,8 @@ class ControllerNode(Node):
         values = read_table(self, self.table)
         self.limb = int(values["limb"])
         self.period = float(values["run.period"])
+        # the run's control steps: they size a Grunwald-Letnikov full memory (gl_memory 0)
+        self.steps = int(round(float(values["run.duration"]) / self.period))
         self.v_max = float(values["rig.motor.V_max"])
         self.wait_for_subscribers = int(values["wait_for_subscribers"])
         self.lockstep = bool(values["lockstep"])
@@ -107,7 +110,7 @@ class ControllerNode(Node):
 
     def _gains(self, ctype: str, config: ControllersConfig):
         """Kernel gains vector of `ctype` in `config` (what the runner builds for a case)."""
-        return gains_vector(config.gains(ctype), config.options, self.period)
+        return gains_vector(config.gains(ctype), config.options, self.period, self.steps)
 
     # -------------------------------------------------------------------------- parameters
     # rclpy checks a request against the descriptors (read-only, type, range) before it calls

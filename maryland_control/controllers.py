@@ -33,6 +33,7 @@ numba's on-disk cache is keyed on every kernel source by `maryland_sim.base.kern
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Mapping
 
@@ -89,7 +90,7 @@ def _op_state_len(options: ControllerOptions) -> int:
     f = options.fractional
     if f.method == "oustaloup":
         return 2 * (2 * f.order + 1)
-    return 2 * (f.gl_memory + 1) + 1
+    return 2 * (f.gl_memory + 1) + 2
 
 
 def _n_ops(kind: int) -> int:
@@ -107,12 +108,28 @@ def state_size(kind: int | str, options: ControllerOptions | None = None) -> int
     return S_FIXED + _n_ops(kind) * _op_state_len(options)
 
 
+def resolve_memory(options: ControllerOptions, steps: int | None) -> ControllerOptions:
+    """`options` with a Grunwald-Letnikov full memory (gl_memory 0) sized to a run of `steps`
+    control steps: steps - 1 past samples, so every sample since t = 0 counts. Options of another
+    method, or of a short memory, are returned as they are."""
+    fo = options.fractional
+    if fo.method != "grunwald_letnikov" or fo.gl_memory > 0:
+        return options
+    if steps is None or int(steps) < 1:
+        raise ValueError("options.fractional.gl_memory 0 (full memory) needs the run's length: "
+                         f"give steps, the number of control steps of the run (got {steps!r})")
+    return dataclasses.replace(options, fractional=dataclasses.replace(
+        fo, gl_memory=max(1, int(steps) - 1)))
+
+
 def gains_vector(gains, options: ControllerOptions | None = None,
-                 period: float = 1e-3) -> np.ndarray:
-    """Flat gains vector of a gains dataclass (layout: G_* above) for sample period [s]."""
+                 period: float = 1e-3, steps: int | None = None) -> np.ndarray:
+    """Flat gains vector of a gains dataclass (layout: G_* above) for sample period [s]; `steps`
+    (the run's control steps) sizes a Grunwald-Letnikov full memory (`resolve_memory`)."""
     options = ControllerOptions() if options is None else options
     if not isinstance(options, ControllerOptions):
         raise TypeError(f"options must be a ControllerOptions, got {type(options).__name__}")
+    options = resolve_memory(options, steps)
     check_options(options)
     if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0.0):
         raise ValueError(f"period must be a positive number of seconds, got {period!r}")
@@ -311,9 +328,9 @@ class Controller:
     GAINS: type = object
 
     def __init__(self, gains=None, options: ControllerOptions | None = None,
-                 period: float = 1e-3, v_max: float = 24.0):
+                 period: float = 1e-3, v_max: float = 24.0, steps: int | None = None):
         self._active = False
-        self.configure(gains, options, period, v_max)
+        self.configure(gains, options, period, v_max, steps)
 
     @property
     def name(self) -> str:
@@ -325,9 +342,10 @@ class Controller:
         return self.KIND
 
     def configure(self, gains=None, options: ControllerOptions | None = None,
-                  period: float = 1e-3, v_max: float = 24.0) -> None:
+                  period: float = 1e-3, v_max: float = 24.0, steps: int | None = None) -> None:
         """Set gains (dataclass, mapping of its fields, or None = defaults), options, period [s]
-        and saturation v_max [V]; leaves the controller inactive with zero memories."""
+        and saturation v_max [V] (`steps`, the run's control steps, sizes a Grunwald-Letnikov
+        full memory); leaves the controller inactive with zero memories."""
         if gains is None:
             gains = self.GAINS()
         elif isinstance(gains, Mapping):
@@ -339,6 +357,7 @@ class Controller:
         if not (isinstance(v_max, (int, float)) and math.isfinite(v_max) and v_max > 0.0):
             raise ValueError(f"{self.name}: v_max must be a positive number of volts, "
                              f"got {v_max!r}")
+        options = resolve_memory(options, steps)
         vec = gains_vector(gains, options, period)
         self.gains, self.options = gains, options
         self.period, self.v_max = float(period), float(v_max)
@@ -450,14 +469,17 @@ assert tuple(CONTROLLERS) == KIND_NAMES and tuple(GAINS_CLASSES) == KIND_NAMES
 
 
 def make_controller(name: str, gains=None, options: ControllerOptions | None = None,
-                    period: float = 1e-3, v_max: float = 24.0) -> Controller:
-    """A configured (inactive) controller by registry name; call `activate()` before `update()`."""
+                    period: float = 1e-3, v_max: float = 24.0,
+                    steps: int | None = None) -> Controller:
+    """A configured (inactive) controller by registry name; call `activate()` before `update()`.
+    `steps` (the run's control steps) sizes a Grunwald-Letnikov full memory."""
     kind_code(name)
-    return CONTROLLERS[name](gains, options, period, v_max)
+    return CONTROLLERS[name](gains, options, period, v_max, steps)
 
 
 def kernel_inputs(name: str, gains=None, options: ControllerOptions | None = None,
-                  period: float = 1e-3) -> tuple[int, np.ndarray, np.ndarray]:
+                  period: float = 1e-3, steps: int | None = None
+                  ) -> tuple[int, np.ndarray, np.ndarray]:
     """(kind, gains vector, zero state) for calling the kernels directly, e.g. in a runner."""
-    c = make_controller(name, gains, options, period)
+    c = make_controller(name, gains, options, period, steps=steps)
     return c.KIND, c._g, c._s

@@ -26,8 +26,8 @@ The numbers live in flat float64 *blocks* so that compiled kernels (and the cont
   GL: w_0 .. w_L
 
 State (at ``s = block[OP_STATE]``): Oustaloup: M section states then M scratch copies (used to
-undo a step, see `op_redo_zero`); GL: a doubled ring buffer of 2C samples and the position p of
-the newest sample at ``s + 2C``; p moves down by one (mod C) per step and each sample is written at
+undo a step, see `op_redo_zero`); GL: a doubled ring buffer of 2C samples, the position p of
+the newest sample at ``s + 2C`` and the number of samples taken (at most C) at ``s + 2C + 1``; p moves down by one (mod C) per step and each sample is written at
 p and p + C, so x_{k-j} sits at p + j and the dot product reads contiguous memory.
 """
 
@@ -128,7 +128,7 @@ def gl_block(r: float, period: float, memory: int = 1000) -> np.ndarray:
     w = gl_weights(r, memory)
     blk = np.zeros(OP_COEF + w.size)
     blk[OP_METHOD], blk[OP_LEN], blk[OP_N], blk[OP_GAIN] = METHOD_GL, blk.size, w.size, period ** -r
-    blk[OP_STATE_LEN] = 2 * w.size + 1
+    blk[OP_STATE_LEN] = 2 * w.size + 2
     blk[OP_COEF:] = w
     return blk
 
@@ -179,8 +179,15 @@ def _oustaloup_run(g, o, state, so, x):
 
 @njit(**KERNEL_OPTIONS)
 def _gl_dot(g, o, state, so, p):
-    """T^-r sum_j w_j x_{k-j}, the newest sample at ring position p (x_{k-j} at p + j)."""
-    n = int(g[o + OP_N])
+    """T^-r sum_j w_j x_{k-j}, the newest sample at ring position p (x_{k-j} at p + j).
+
+    Only the samples taken so far (state[so + 2C + 1], at most C) can be non-zero, so the sum
+    stops after them, rounded up to whole groups of four: the partial sums are those of the
+    whole memory (the terms left out are 0 x 0), at a cost that grows with the samples taken."""
+    n_all = int(g[o + OP_N])
+    taken = int(state[so + 2 * n_all + 1])
+    n = min(n_all, (taken + 3) // 4 * 4)
+    m = n if n < n_all else n - n % 4      # below C, n is a multiple of four
     w = g[o + OP_COEF:o + OP_COEF + n]      # views: indices from 0 skip numba's wraparound test
     x = state[so + p:so + p + n]
     # four interleaved partial sums (fixed order, so deterministic) break the add latency chain
@@ -188,7 +195,6 @@ def _gl_dot(g, o, state, so, p):
     a1 = 0.0
     a2 = 0.0
     a3 = 0.0
-    m = n - n % 4
     for j in range(0, m, 4):
         a0 += w[j] * x[j]
         a1 += w[j + 1] * x[j + 1]
@@ -219,6 +225,8 @@ def op_step(g, o, state, x, save):
     state[so + p] = x
     state[so + p + n] = x
     state[so + 2 * n] = p
+    if state[so + 2 * n + 1] < n:
+        state[so + 2 * n + 1] += 1.0     # samples taken so far, at most C
     return _gl_dot(g, o, state, so, p)
 
 

@@ -61,7 +61,7 @@ CASES = [
      ["rig.home: expected 3 floats (x, y, z) in [-10.0, 10.0] (m), got 2"], True),
     ("gl_memory beyond the machine", params("options: {fractional: {gl_memory: 1000000}}"),
      "controllers", ["options.fractional.gl_memory: 1000000 is outside the allowed range; "
-                     "expected an int in [1, 10000] (samples)"], True),
+                     "expected an int in [0, 100000] (samples)"], True),
     ("unknown controller", "limb1_controller:\n  ros__parameters:\n    controller_type: mpc\n",
      "controllers", ["controller_type: expected one of 'pid', 'fopid', 'fofp_fopid', 'llfc', "
                      "got 'mpc'"], True),

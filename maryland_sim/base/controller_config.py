@@ -97,9 +97,12 @@ class FractionalOptions:
         "Oustaloup band, upper edge omega_h", "rad/s", 1e-9, 1e9))
     order: int = field(default=5, metadata=spec(
         "Oustaloup order N (2N+1 zero/pole pairs)", "", 1, 50))
-    gl_memory: int = field(default=1000, metadata=spec(
-        "Grunwald-Letnikov short memory: past samples kept (its cost per step grows with it: "
-        "10000, 10 s at T = 1 ms, takes about 8 us per operator)", "samples", 1, 10000))
+    gl_memory: int = field(default=0, metadata=spec(
+        "Grunwald-Letnikov memory: 0 = full memory, every sample since t = 0 (sized from the "
+        "run: steps - 1 past samples); N > 0 = short memory of the last N samples. A step costs "
+        "about 1 ns per sample held and operator: a FOPID 30 s run at T = 1 ms takes ~3 s with "
+        "full memory, ~0.4 s with 1000 samples, against ~0.2 s by Oustaloup", "samples", 0,
+        100000))
     discretisation: str = field(default="tustin", metadata=spec(
         "how each Oustaloup section is discretised at the period", choices=("tustin", "matched")))
 

@@ -166,7 +166,8 @@ class Runner:
             """Kernel gains vector of `gains` with the case's controller options."""
             opts = (case.gains if case.gains is not None else self.controllers).options
             if (gains, opts) not in vectors:
-                vectors[gains, opts] = gains_vector(gains, opts, self.run.period)
+                vectors[gains, opts] = gains_vector(gains, opts, self.run.period,
+                                                      self.run.steps)
             return vectors[gains, opts]
 
         for c in cases:

@@ -278,7 +278,7 @@ def test_layout_sizes():
         assert g.size == int(g[C.G_SIZE]) and int(g[C.G_KIND]) == kind
     assert state_size(PID) == state_size(LLFC) == C.S_FIXED
     assert state_size(FOPID) == C.S_FIXED + 2 * 22
-    assert state_size(FOFP_FOPID, GL) == C.S_FIXED + 3 * (2 * 301 + 1)
+    assert state_size(FOFP_FOPID, GL) == C.S_FIXED + 3 * (2 * 301 + 2)
 
 
 # ---- registry ---------------------------------------------------------------------------------
