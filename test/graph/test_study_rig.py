@@ -1,0 +1,22 @@
+"""The study's chosen gains reproduce their objective through the rig (the ROS 2 graph)."""
+
+import json
+
+import pytest
+
+from maryland_sim.cli.main import main
+
+
+def test_chosen_pid_gains_give_their_sse_through_the_rig(tmp_path, ros_domain_id, capsys):
+    study_dir = tmp_path / "study"
+    assert main(["study", "--quick", "--out", str(study_dir), "--no-plots"]) == 0
+    study = json.loads((study_dir / "study.json").read_text())
+    capsys.readouterr()
+    out = tmp_path / "demo"
+    assert main(["demo", "--controller", "pid", "--gains",
+                 str(study_dir / "gains" / "equal_effort.yaml"), "--duration",
+                 str(study["duration"]), "--out", str(out), "--domain", str(ros_domain_id)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    limb1 = report["bags"][0]["limbs"]["1"]["total"]
+    want = study["choices"]["pid"]["equal_effort"]["objectives"]["sse_rad2_limb1"]
+    assert limb1["sse_rad2"] == pytest.approx(want, rel=1e-9)
