@@ -64,7 +64,7 @@ def cmd_simulate(args) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "simulate.json").write_text(json.dumps({
             "stable": result.stable, "failure": result.failure,
-            "limbs": {str(l): result.totals[l].as_dict() for l in (1, 2, 3)}}, indent=1))
+            "limbs": {str(i): result.totals[i].as_dict() for i in (1, 2, 3)}}, indent=1))
         print(f"wrote {args.out / 'simulate.json'}")
     return 0 if result.stable else 1
 
