@@ -188,7 +188,8 @@ def plot_study(study: dict, out: Path) -> list:
     for c, v in study["paper"].items():
         ax.plot([v[f_eff]], [v[f_sse]], "*", color=COLORS.get(c), ms=12, mec="k")
     ax.set_yscale("log")
-    ax.set_xlabel(o_eff)
+    ax.set_xscale("log")       # the efforts of a front span decades too (chattering at the end)
+    ax.set_xlabel(f"{o_eff} (log)")
     ax.set_ylabel(f"{o_sse} (log)")
     ax.set_title("Fronts: each seed faint, merged bold; stars: the paper's gains")
     ax.legend()
