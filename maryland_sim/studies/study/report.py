@@ -101,7 +101,8 @@ def _jsonable(v):
 
 def markdown(study: dict) -> str:
     """study.md: what was run, the tables, the figures, the warnings."""
-    s, o_sse, o_eff = study["settings"], *study["objectives"]
+    s = study["settings"]
+    o_sse, o_eff = study["objectives"]
     L = ["# maryland study: the four controllers tuned alike", "",
          f"Each controller: NSGA-II, population {s['population']} x {s['generations']} "
          f"generations, seeds {study['seeds']}, {study['duration']:g} s runs, objectives "

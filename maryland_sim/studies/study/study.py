@@ -18,7 +18,7 @@ import dataclasses
 import platform
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -92,7 +92,10 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
                     for c in s.controllers for seed in s.seeds]
         found = run_tasks(searches, store, pool.executor, printer, "[search] ")
         by_ctrl = {c: [f for f in found if f["controller"] == c] for c in s.controllers}
-        fronts, choices, sets, warnings = {}, {}, [], []
+        fronts: dict[str, Any] = {}
+        choices: dict[str, Any] = {}
+        sets: list[tuple] = []
+        warnings: list[str] = []
         for c in s.controllers:
             sets.append((f"{c} paper", c, base))
             runs = by_ctrl[c]
