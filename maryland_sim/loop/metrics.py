@@ -9,7 +9,7 @@ inputs give equal numbers, to the bit, by construction.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Sequence
 
 import numpy as np
@@ -20,40 +20,39 @@ from maryland_sim.loop.step import (ACC_ABS, ACC_ACTIVITY, ACC_COUNT, ACC_EFFORT
 
 RAD2DEG = 180.0 / np.pi
 
-#: Names and units of the figures, in report order.
-FIGURES = {
-    "sse_rad2": "rad^2", "sse_deg2": "deg^2", "iae": "rad*s", "itae": "rad*s^2",
-    "rms": "rad", "max_abs": "rad", "effort": "V^2", "effort_above_hold": "V^2",
-    "activity": "V^2", "saturated_time": "s", "steps": "",
-}
+def _figure(unit: str, description: str):
+    """A figure of merit: a field of `Figures` with its unit and meaning (the one declaration)."""
+    return field(metadata={"unit": unit, "description": description})
 
 
 @dataclass(frozen=True)
 class Figures:
-    """Figures of merit of one limb over a span of control steps.
+    """Figures of merit of one limb over a span of control steps (MODEL.md section 9).
 
-    sse_rad2 = sum e_k^2 [rad^2] (the paper's SSE), sse_deg2 the same in deg^2, iae = sum |e_k| T
-    [rad s], itae = sum t_k |e_k| T [rad s^2], rms and max_abs of e [rad], effort = sum u_k^2 of the
-    applied voltage [V^2], effort_above_hold = sum (u_k - u_hold,k)^2 [V^2] with u_hold,k the
-    static voltage holding the limb at the reference pose of step k (`runner.holding_voltages`),
-    activity = sum (u_k - u_k-1)^2 [V^2] (u_-1 = 0, the motor starts unpowered),
-    saturated_time = T x (steps whose voltage was clipped to +/- V_max) [s], steps = count.
+    Each field declares its unit and meaning; `FIGURES` and every list of figure names (report
+    columns, CSV columns, tuning objectives) come from these fields, in this order.
     """
 
-    sse_rad2: float
-    sse_deg2: float
-    iae: float
-    itae: float
-    rms: float
-    max_abs: float
-    effort: float
-    effort_above_hold: float
-    activity: float
-    saturated_time: float
-    steps: int
+    sse_rad2: float = _figure("rad^2", "sum e_k^2 (the paper's SSE)")
+    sse_deg2: float = _figure("deg^2", "the SSE in degrees")
+    iae: float = _figure("rad*s", "sum |e_k| T")
+    itae: float = _figure("rad*s^2", "sum t_k |e_k| T")
+    rms: float = _figure("rad", "root mean square of e")
+    max_abs: float = _figure("rad", "max |e_k|")
+    effort: float = _figure("V^2", "sum u_k^2 of the applied voltage (the paper's w2)")
+    effort_above_hold: float = _figure(
+        "V^2", "sum (u_k - u_hold,k)^2, u_hold,k the static voltage holding the limb at the "
+               "reference pose of step k (`runner.holding_voltages`)")
+    activity: float = _figure("V^2", "sum (u_k - u_k-1)^2 (u_-1 = 0: the motor starts unpowered)")
+    saturated_time: float = _figure("s", "T x steps whose voltage was clipped to +/- V_max")
+    steps: int = _figure("", "the number of steps")
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+#: {figure name: unit}, in report order: the figures registry.
+FIGURES: dict[str, str] = {f.name: f.metadata["unit"] for f in fields(Figures)}
 
 
 def figures_from_accumulator(acc: np.ndarray, period: float) -> Figures:

@@ -18,6 +18,7 @@ import numpy as np
 from maryland_control.gains import ControllersConfig
 from maryland_control.registry import NAMES, label
 from maryland_sim.base.config import Rig, Run
+from maryland_sim.loop.metrics import FIGURES
 from maryland_sim.loop.runner import Case, CaseResult, Runner
 
 CONTROLLER_ORDER = NAMES
@@ -107,8 +108,7 @@ def comparison_records(cmp: Comparison) -> list[dict]:
             row = {"controller": c, "disturbance_amplitude": a, "limb": limb, "stable": r.stable,
                    "failure": r.failure or ""}
             figs = r.totals[limb].as_dict() if r.stable else {}
-            for key in ("sse_rad2", "sse_deg2", "iae", "itae", "rms", "max_abs", "effort",
-                        "saturated_time", "steps"):
+            for key in FIGURES:
                 row[key] = figs.get(key)
             rows.append(row)
     return rows

@@ -34,3 +34,13 @@ def test_an_unknown_name_says_what_is_allowed():
     with pytest.raises(ValueError) as err:
         controller_spec("lqr")
     assert str(err.value) == "'lqr' is not a controller; allowed: pid, fopid, fofp_fopid, llfc"
+
+
+def test_the_figures_registry_is_the_figures_fields():
+    from maryland_sim.loop.metrics import FIGURES, Figures
+    from maryland_sim.studies.tuning.objectives import OBJECTIVE_FIELDS
+
+    names = tuple(f.name for f in dataclasses.fields(Figures))
+    assert tuple(FIGURES) == names and names[:2] == ("sse_rad2", "sse_deg2")
+    assert FIGURES["effort_above_hold"] == "V^2" and FIGURES["saturated_time"] == "s"
+    assert OBJECTIVE_FIELDS == tuple(n for n in names if n != "steps")
