@@ -1,5 +1,5 @@
 # The nodes' own parameters (beyond rig.yaml, run.yaml and controllers.yaml), one section per
-# node name, as ROS 2 parameter files do. Written from maryland_sim/base/node_config.py
+# node name in any namespace, as ROS 2 parameter files do. Written from maryland_sim/base/node_config.py
 # (the one place the defaults live; test_node_config checks this file against it).
 # Load it with the others:
 #   rig --ros-args --params-file config/rig.yaml --params-file config/run.yaml \
@@ -7,7 +7,7 @@
 # Left out: wait_for_subscribers and sync_every, whose defaults depend on whether the rig
 # records (1 and 0; 2 and 250 with a recorder). A value set here or with -p wins over
 # either default.
-sim:
+/**/sim:
   ros__parameters:
     lockstep: true
     startup_timeout: 60.0
@@ -15,46 +15,46 @@ sim:
     resend_period: 0.25
     exit_when_done: true
     wait_for_graph: true
-trajectory:
+/**/trajectory:
   ros__parameters:
     lockstep: true
-limb1_controller:
+/**/limb1_controller:
   ros__parameters:
     limb: 1
     controller_type: llfc
     lockstep: true
-limb2_controller:
+/**/limb2_controller:
   ros__parameters:
     limb: 2
     controller_type: llfc
     lockstep: true
-limb3_controller:
+/**/limb3_controller:
   ros__parameters:
     limb: 3
     controller_type: llfc
     lockstep: true
-recorder:
+/**/recorder:
   ros__parameters:
     output: ''
     storage: mcap
     topics:
-    - /clock
-    - /joint_states
-    - /platform/position
-    - /platform/reference
-    - /limb1/error
-    - /limb2/error
-    - /limb3/error
-    - /limb1/command
-    - /limb2/command
-    - /limb3/command
-    - /run/status
-    - /rig/markers
+    - clock
+    - joint_states
+    - platform/position
+    - platform/reference
+    - limb1/error
+    - limb2/error
+    - limb3/error
+    - limb1/command
+    - limb2/command
+    - limb3/command
+    - run/status
+    - rig/markers
     qos_depth: 100000
     flush_period: 1.0
-markers:
+/**/markers:
   ros__parameters:
     publish_period: 0.03333333333333333
-rig:
+/**/rig:
   ros__parameters:
     record: false

@@ -1,63 +1,140 @@
-"""Launch the rig as separate processes on a machine with a full ROS 2 install.
+"""Launch the rig as separate processes (wherever launch_ros is: a ROS 2 install, or the venv).
 
     ros2 launch maryland_sim rig.launch.py controller_type:=pid record:=true
+    ros2 launch maryland_sim rig.launch.py namespace:=rig1 params_file:=short_run.yaml
 
 Thin on purpose: every value lives in the package's config/*.yaml (ROS 2 parameter files, the
-nodes' own defaults in nodes.yaml). Each node gets its name here (name=), so the sections of
-nodes.yaml and of a `ros2 param dump` apply to it. With a recorder, every lockstep publisher
-waits for its subscription too and the simulator lets it catch up every 250 steps (what the
-composed `rig` does by default, `node_config.RECORDING_DEFAULTS`).
+nodes' own defaults in nodes.yaml); `params_file` adds a file of your own on top (e.g.
+`/**: {ros__parameters: {run: {duration: 2.0}}}`). Each node gets its name here (name=), so the
+sections of nodes.yaml and of a `ros2 param dump` apply to it. `namespace` (or a
+`PushRosNamespace` around an include of this file) puts the whole rig, its topics and its clock
+in a namespace, so rigs in different namespaces share a domain; every node follows its rig's
+clock (`-r /clock:=clock`, see maryland_sim/base/topics.py). With a recorder, every lockstep
+publisher waits for its subscription too and the simulator lets it catch up every 250 steps
+(what the composed `rig` does by default, `node_config.RECORDING_DEFAULTS`); the simulator
+waits for every joint_states subscriber (trajectory, recorder, marker node).
+
+The launch ends when the simulator does, with its verdict: 0 when the run completed. A node
+that exits non-zero (the simulator on a failed run, a controller on bad input) ends the launch
+with a non-zero exit and the line `rig.launch.py: <node> failed (exit N): <its last error
+line>`.
 """
 
 import os
 import time
 
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, \
+    RegisterEventHandler
 from launch.conditions import IfCondition
-from launch.event_handlers import OnProcessExit
+from launch.event_handlers import OnProcessExit, OnProcessIO
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 
-def generate_launch_description():
-    config = os.path.join(get_package_share_directory("maryland_sim"), "config")
+def config_dir() -> str:
+    """share/maryland_sim/config beside this file's launch/ (installed or in the source tree)."""
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "config")
+    if os.path.isfile(os.path.join(here, "rig.yaml")):
+        return os.path.normpath(here)
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory("maryland_sim"), "config")
+
+
+class NodeFailure(RuntimeError):
+    """A node of the rig exited non-zero; launch reports it and exits 1."""
+
+
+def _failure_check(last_lines: dict):
+    """OnProcessExit action: a node that exited non-zero fails the launch, naming itself and
+    the last line it wrote on stderr."""
+    def on_exit(event, context):
+        if event.returncode == 0:
+            return None
+        name = getattr(event.action, "node_name", None) or event.action.process_details["name"]
+        why = last_lines.get(event.pid, "no error line")
+        raise NodeFailure(f"rig.launch.py: {name} failed "
+                          f"(exit {event.returncode}): {why}")
+    return on_exit
+
+
+def _keep_last_line(last_lines: dict):
+    """OnProcessIO action: remember each process's last non-empty stderr line."""
+    def on_stderr(event):
+        lines = [ln.strip() for ln in event.text.decode(errors="replace").splitlines()
+                 if ln.strip()]
+        if lines:
+            last_lines[event.pid] = lines[-1]
+    return on_stderr
+
+
+def _rig(context):
+    config = config_dir()
     params = [os.path.join(config, f)
               for f in ("rig.yaml", "run.yaml", "controllers.yaml", "nodes.yaml")]
+    extra = LaunchConfiguration("params_file").perform(context)
+    if extra:
+        if not os.path.isfile(extra):
+            raise NodeFailure(f"rig.launch.py: params_file:={extra}: no such file")
+        params.append(os.path.abspath(extra))
     record = LaunchConfiguration("record")
-    controller_type = LaunchConfiguration("controller_type")
+    markers = LaunchConfiguration("markers")
+    namespace = LaunchConfiguration("namespace")
     # the recording defaults, given only as launch arguments are: 1 / 0 without a recorder
     wait = PythonExpression(["2 if '", record, "' == 'true' else 1"])
+    sim_wait = PythonExpression(["1 + ('", record, "' == 'true') + ('", markers,
+                                 "' == 'true')"])
     sync = PythonExpression(["250 if '", record, "' == 'true' else 0"])
     graph = {"lockstep": LaunchConfiguration("lockstep"), "wait_for_subscribers": wait}
+    common = {"namespace": namespace, "remappings": [("/clock", "clock")], "output": "screen"}
     sim = Node(package="maryland_sim", executable="sim_node", name="sim",
-               parameters=params + [graph, {"sync_every": sync}])
+               parameters=params + [graph, {"wait_for_subscribers": sim_wait,
+                                            "sync_every": sync}], **common)
     nodes = [
         sim,
         Node(package="maryland_sim", executable="trajectory_node", name="trajectory",
-             parameters=params + [graph]),
+             parameters=params + [graph], **common),
     ] + [
         Node(package="maryland_sim", executable="controller_node", name=f"limb{i}_controller",
-             parameters=params + [graph, {"limb": i, "controller_type": controller_type}])
+             parameters=params + [graph, {"limb": i,
+                                          "controller_type": LaunchConfiguration(
+                                              "controller_type")}], **common)
         for i in (1, 2, 3)
     ] + [
         Node(package="maryland_sim", executable="recorder_node", name="recorder",
              parameters=[os.path.join(config, "nodes.yaml"),
                          {"output": LaunchConfiguration("output"),
                           "storage": LaunchConfiguration("storage")}],
-             condition=IfCondition(record)),
+             condition=IfCondition(record), **common),
+        Node(package="maryland_sim", executable="marker_node", name="markers",
+             parameters=params[:1] + [os.path.join(config, "nodes.yaml")] + params[4:],
+             condition=IfCondition(markers), **common),
     ]
+    last_lines: dict = {}
+    return nodes + [
+        RegisterEventHandler(OnProcessIO(on_stderr=_keep_last_line(last_lines))),
+        # any node that fails ends the launch, non-zero, saying which and why
+        RegisterEventHandler(OnProcessExit(on_exit=_failure_check(last_lines))),
+        # the run ends when the simulator does
+        RegisterEventHandler(OnProcessExit(target_action=sim,
+                                           on_exit=[EmitEvent(event=Shutdown(reason="sim done"))])),
+    ]
+
+
+def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("controller_type", default_value="llfc",
                               description="pid | fopid | fofp_fopid | llfc, on every limb"),
         DeclareLaunchArgument("lockstep", default_value="true"),
         DeclareLaunchArgument("record", default_value="false"),
+        DeclareLaunchArgument("markers", default_value="true",
+                              description="run the marker node (rig/markers for RViz, Foxglove)"),
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="namespace of the whole rig, e.g. rig1"),
+        DeclareLaunchArgument("params_file", default_value="",
+                              description="a ROS 2 parameter file applied over config/*.yaml"),
         DeclareLaunchArgument("output", default_value=time.strftime("results/bags/rig_%Y%m%d_%H%M%S")),
         DeclareLaunchArgument("storage", default_value="mcap", description="mcap | sqlite3"),
-        *nodes,
-        # the run ends when the simulator does (its exit code says how)
-        RegisterEventHandler(OnProcessExit(target_action=sim,
-                                           on_exit=[EmitEvent(event=Shutdown(reason="sim done"))])),
+        OpaqueFunction(function=_rig),
     ])

@@ -27,7 +27,7 @@ import csv
 import json
 import math
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -65,13 +65,38 @@ class AnalysisError(Exception):
 @dataclass(frozen=True)
 class TopicNames:
     """The topics the analysis reads. `error` and `command` are formats with `{i}` (or
-    `{limb}`) for the limb number."""
+    `{limb}`) for the limb number. Relative names are the rig's, resolved in `namespace`
+    (e.g. /rig1); None finds the namespace from the bag (`in_bag`); absolute names are used
+    as they are."""
 
     error: str = rig_topics.LIMB_ERROR.replace("{limb}", "{i}")
     command: str = rig_topics.LIMB_COMMAND.replace("{limb}", "{i}")
     position: str = rig_topics.PLATFORM_POSITION
     reference: str = rig_topics.PLATFORM_REFERENCE
     limbs: tuple = tuple(rig_topics.LIMBS)
+    namespace: str | None = None
+    status: str = rig_topics.RUN_STATUS
+
+    def in_bag(self, bag_topics, path) -> "TopicNames":
+        """These names resolved (absolute) in the bag's namespace: `namespace`, or the one
+        namespace whose error topic of the first limb the bag holds. A bag of several rigs
+        needs `namespace` (AnalysisError naming them)."""
+        namespace = self.namespace
+        if namespace is None:
+            first = self.error_topic(self.limbs[0]) if self.limbs else ""
+            found = sorted({t[:-len(first)] or "/" for t in bag_topics
+                            if not first.startswith("/") and t.endswith("/" + first)
+                            and t.startswith("/")})
+            if len(found) > 1:
+                raise AnalysisError(f"{path}: the bag holds the topics of several rigs (in "
+                                    f"namespaces {', '.join(found)}); choose one with "
+                                    f"--namespace")
+            namespace = found[0] if found else "/"
+        namespace = "/" + namespace.strip("/")
+        return replace(
+            self, namespace=namespace,
+            **{key: rig_topics.resolve(getattr(self, key), namespace)
+               for key in ("error", "command", "position", "reference", "status")})
 
     def error_topic(self, i: int) -> str:
         return self.error.format(i=i, limb=i)
@@ -89,6 +114,9 @@ class TopicNames:
             if a == b and len(self.limbs) > 1:
                 raise AnalysisError(f"--{name}-topic-format {fmt!r}: has no {{i}} for the limb "
                                     f"number, e.g. /limb{{i}}/{name}")
+        if self.namespace is not None and ("//" in self.namespace or " " in self.namespace):
+            raise AnalysisError(f"--namespace {self.namespace!r}: expected a namespace like "
+                                f"/rig1 (or / for the root)")
         if not self.limbs or any(i < 1 for i in self.limbs):
             raise AnalysisError(f"--limbs: expected limb numbers >= 1, got {list(self.limbs)}")
 
@@ -204,6 +232,7 @@ def load_bag(path: str | Path, topics: TopicNames = TopicNames(), *, period: flo
 
 def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     """The steps of load_bag on an open bag."""
+    topics = topics.in_bag(bag.topics, path)
     need = _needed_topics(bag, path, topics)
     extra = _platform_topics(bag, topics) if platform else {}
     try:
@@ -213,7 +242,7 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                 for t, want in need.items()}
         pcols = {key: decode_columns(bag.typestore(POINT_TYPE), POINT_TYPE, raw[t], POINT_FIELDS,
                                      topic=t) for key, t in extra.items()}
-        status = _run_status(bag)
+        status = _run_status(bag, topics.status)
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
     warnings, notes = list(bag.warnings), []
@@ -234,10 +263,9 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     return series, info
 
 
-def _run_status(bag) -> dict | None:
-    """The run's last verdict on /run/status in sim time (state, step, limb, reason, t [s]), or
-    None when the bag holds none (the trajectory node's and the simulator's agree)."""
-    topic = rig_topics.RUN_STATUS
+def _run_status(bag, topic: str) -> dict | None:
+    """The run's last verdict on `topic` (run/status) in sim time (state, step, limb, reason,
+    t [s]), or None when the bag holds none (the trajectory node's and the simulator's agree)."""
     meta = bag.topics.get(topic)
     if meta is None or meta.msgtype != STATUS_TYPE or not meta.count:
         return None
@@ -269,7 +297,8 @@ def _needed_topics(bag, path: Path, topics: TopicNames) -> dict[str, str]:
     if missing:
         raise AnalysisError(
             f"{path}: missing topic(s) {', '.join(missing)}; the bag has: {bag_summary(bag)}. "
-            f"Name the topics with --error-topic-format/--command-topic-format, or choose limbs "
+            f"Name the topics with --namespace or --error-topic-format/--command-topic-format, "
+            f"or choose limbs "
             f"with --limbs")
     for t, want in need.items():
         have = bag.topics[t].msgtype
@@ -767,6 +796,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="platform position topic for the plots (default: %(default)s)")
     p.add_argument("--reference-topic", default=TopicNames.reference,
                    help="platform reference topic for the plots (default: %(default)s)")
+    p.add_argument("--namespace", default=None,
+                   help="namespace of the rig whose topics to read, e.g. /rig1 (default: the "
+                        "one the bag holds)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 1 when a bag gives warnings (gaps, duplicates, ...)")
 
@@ -777,7 +809,7 @@ def run(args) -> int:
     try:
         topics = TopicNames(error=args.error_topic_format, command=args.command_topic_format,
                             position=args.position_topic, reference=args.reference_topic,
-                            limbs=tuple(args.limbs))
+                            limbs=tuple(args.limbs), namespace=args.namespace)
         analyses = [analyze_bag(p, topics, period=args.period, platform=not args.no_plots,
                                 recover=args.recover) for p in args.bags]
         report = build_report(analyses)

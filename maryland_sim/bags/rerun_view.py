@@ -76,13 +76,17 @@ def _shape(marker) -> Shape | None:
     return None
 
 
-def recorded_pictures(bag: str | Path, topic: str = topics.RIG_MARKERS) -> list[Picture]:
-    """The pictures of the rig a bag recorded on `topic`, in time order (marker stamps)."""
+def recorded_pictures(bag: str | Path, topic: str | None = None) -> list[Picture]:
+    """The pictures of the rig a bag recorded on `topic` (default: the rig's markers, in
+    whatever namespace the bag holds them), in time order (marker stamps)."""
     try:
         opened = open_bag(bag)
     except BagError as exc:
         raise AnalysisError(str(exc)) from None
     with opened:
+        if topic is None:
+            found = sorted(t for t in opened.topics if t.endswith("/" + topics.RIG_MARKERS))
+            topic = found[0] if len(found) == 1 else topics.resolve(topics.RIG_MARKERS)
         meta = opened.topics.get(topic)
         if meta is None:
             raise AnalysisError(

@@ -132,7 +132,7 @@ for _cls in NODE_OPTIONS.values():
 def nodes_yaml() -> str:
     """The text of config/nodes.yaml: every node's own parameters at their defaults."""
     header = ("# The nodes' own parameters (beyond rig.yaml, run.yaml and controllers.yaml), one "
-              "section per\n# node name, as ROS 2 parameter files do. Written from "
+              "section per\n# node name in any namespace, as ROS 2 parameter files do. Written from "
               "maryland_sim/base/node_config.py\n# (the one place the defaults live; "
               "test_node_config checks this file against it).\n# Load it with the others:\n"
               "#   rig --ros-args --params-file config/rig.yaml --params-file config/run.yaml \\\n"
@@ -146,5 +146,6 @@ def nodes_yaml() -> str:
                   for f in dataclasses.fields(cls) if f.name not in RECORDING_DEFAULTS}
         if cls is ControllerNodeOptions:
             values["limb"] = int(name[4])
-        doc[name] = {"ros__parameters": values}
+        # /**/<name>: the section applies to the node in any namespace (-r __ns:=/rig1)
+        doc[f"/**/{name}"] = {"ros__parameters": values}
     return header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=False, width=100)

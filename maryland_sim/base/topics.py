@@ -1,16 +1,28 @@
 """Topic names of the rig's graph (DESIGN.md), shared by the nodes and the bag analysis.
 
+Every name is relative: a node resolves it in its namespace (`-r __ns:=/rig1`, the launch
+file's `namespace`, a `PushRosNamespace`), so rigs in different namespaces share a domain without
+hearing each other, and a bag records the resolved names (`resolve`). That holds for the sim
+time too: the simulator publishes `clock`, which is /clock in the root namespace (what every ROS
+tool expects of one rig) and /rig1/clock in /rig1, so two lockstep sims on one domain do not
+fight over one /clock. rclpy's TimeSource subscribes the absolute /clock (`TIME_SOURCE_CLOCK`);
+the composed `rig` feeds its nodes' clocks from its one `clock` subscription, and a node in a
+process of its own follows its rig's clock with the remap `-r /clock:=clock` (the launch file
+gives it to every node; in the root namespace it changes nothing).
+
 Units on every topic are SI and radians (REP-103).
 """
 
-CLOCK = "/clock"
-JOINT_STATES = "/joint_states"
-PLATFORM_POSITION = "/platform/position"
-PLATFORM_REFERENCE = "/platform/reference"
-LIMB_ERROR = "/limb{limb}/error"
-LIMB_COMMAND = "/limb{limb}/command"
-RIG_MARKERS = "/rig/markers"
-RUN_STATUS = "/run/status"
+CLOCK = "clock"
+#: The topic rclpy's TimeSource subscribes for a node on sim time (before remapping).
+TIME_SOURCE_CLOCK = "/clock"
+JOINT_STATES = "joint_states"
+PLATFORM_POSITION = "platform/position"
+PLATFORM_REFERENCE = "platform/reference"
+LIMB_ERROR = "limb{limb}/error"
+LIMB_COMMAND = "limb{limb}/command"
+RIG_MARKERS = "rig/markers"
+RUN_STATUS = "run/status"
 #: The `state` of a maryland_msgs/RunStatus: how a run ended.
 RUN_COMPLETED, RUN_UNSTABLE, RUN_FAILED, RUN_INTERRUPTED = ("completed", "unstable", "failed",
                                                             "interrupted")
@@ -27,6 +39,14 @@ def limb_error(limb: int) -> str:
 def limb_command(limb: int) -> str:
     """Command topic of a limb (controller -> simulator)."""
     return LIMB_COMMAND.format(limb=limb)
+
+
+def resolve(name: str, namespace: str = "/") -> str:
+    """The absolute name of topic `name` for a node in `namespace` (what a bag records): an
+    absolute name as it is, a relative one under the namespace."""
+    if name.startswith("/"):
+        return name
+    return f"{namespace.rstrip('/')}/{name}"
 
 
 def step_of_stamp(sec: int, nanosec: int, period_ns: int) -> int:

@@ -26,7 +26,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, build_section, flatten
 from maryland_sim.base.node_config import MarkerOptions
-from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, rig_points
+from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, inverse_kinematics, \
+    rig_points
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files,
                                          params_file_warnings, read_table, ros_init)
 from maryland_sim.ros.qos import lean_subscription_events
@@ -100,6 +101,11 @@ class MarkerNode(Node):
         values = read_table(self, table)
         self.rig = build_section(values, "rig")
         self.p = self.rig.vector()
+        # compile the kinematics kernels now, at the home pose, so the first picture of a run
+        # does not wait for them (and miss the start of the run)
+        home = np.asarray(self.rig.home, dtype=float)
+        theta_home = inverse_kinematics(self.p, home)
+        rig_points(self.p, forward_kinematics(self.p, theta_home), theta_home)
         self.period_ns = int(round(self.get_parameter("publish_period").value * 1e9))
         self.next_ns = 0
         self.reference = None

@@ -2,7 +2,7 @@
 
     ros2 run maryland_sim recorder_node --ros-args -p output:=results/bags/run1
     python -m maryland_sim.nodes.recorder_node --ros-args -p storage:=sqlite3 \
-        -p "topics:=['/limb1/error', '/limb1/command']"
+        -p "topics:=['limb1/error', 'limb1/command']"
 
 A thin adapter over `maryland_sim.bags.bagio`: raw (serialized) subscriptions, so no message is ever
 deserialized, written as they come with the node clock's time (sim time under use_sim_time) and
@@ -24,7 +24,8 @@ Parameters (read-only once the node runs):
   output        bag folder to create (default: results/bags/rig_<date>_<time>)
   storage       mcap | sqlite3 (default: mcap)
   topics        topics to record; a rig topic by name, any other as 'name:pkg/msg/Type'
-                (default: every topic of the rig, /clock included)
+                (default: every topic of the rig, the clock included; relative names resolve in
+                the recorder's namespace, and the bag records the resolved ones)
   qos_depth     keep-last depth of every subscription (default: 100000)
   flush_period  wall-clock seconds between flushes to disk, 0 = only at close (default: 1.0)
 """
@@ -79,15 +80,15 @@ def parse_topics(entries) -> dict[str, str]:
     for entry in entries:
         name, _, msgtype = str(entry).partition(":")
         name, msgtype = name.strip(), msgtype.strip()
-        if not name.startswith("/"):
-            raise RecorderError(f"topics: {entry!r}: expected an absolute topic name like "
-                                f"/limb1/error")
+        if not name.strip("/") or "//" in name or " " in name:
+            raise RecorderError(f"topics: {entry!r}: expected a topic name like limb1/error "
+                                f"(relative: in the recorder's namespace) or /rig1/limb1/error")
         if not msgtype:
-            if name not in RIG_TOPIC_TYPES:
+            msgtype = rig_topic_type(name)
+            if msgtype is None:
                 raise RecorderError(
                     f"topics: {name} is not a topic of the rig; give its type as "
                     f"'{name}:pkg/msg/Type', or choose among {', '.join(DEFAULT_TOPICS)}")
-            msgtype = RIG_TOPIC_TYPES[name]
         if msgtype.count("/") != 2 or "/msg/" not in msgtype:
             raise RecorderError(f"topics: {entry!r}: expected the type as pkg/msg/Type, "
                                 f"e.g. std_msgs/msg/Float64")
@@ -98,6 +99,15 @@ def parse_topics(entries) -> dict[str, str]:
             raise RecorderError(f"topics: {name} is listed twice")
         out[name] = msgtype
     return out
+
+
+def rig_topic_type(name: str) -> str | None:
+    """The type of a rig topic named relative (`limb1/error`) or absolute in any namespace
+    (`/limb1/error`, `/rig1/limb1/error`); None if `name` is no rig topic."""
+    for topic, msgtype in RIG_TOPIC_TYPES.items():
+        if name.lstrip("/") == topic or name.endswith("/" + topic):
+            return msgtype
+    return None
 
 
 def message_class(msgtype: str):
@@ -142,7 +152,10 @@ class RecorderNode(Node):
         """Open the bag and subscribe (raises RecorderError naming a parameter it cannot use)."""
         opts = self.options
         storage = opts.storage
-        self.topic_types = parse_topics(opts.topics)
+        # the bag records the resolved names (/rig1/limb1/error in namespace /rig1)
+        self.topic_types = {self.resolve_topic_name(t): m
+                            for t, m in parse_topics(opts.topics).items()}
+        latched = {self.resolve_topic_name(t) for t in LATCHED_TOPICS}
         depth = opts.qos_depth
         flush_period = opts.flush_period
         self.output = Path(opts.output or default_output())
@@ -174,7 +187,7 @@ class RecorderNode(Node):
                 use_default_callbacks=False)    # one event per subscription: cheaper waits
             self._subs.append(self.create_subscription(
                 cls, topic, lambda data, t=topic: self._on_message(t, data),
-                self.latched_qos if topic in LATCHED_TOPICS else self.qos,
+                self.latched_qos if topic in latched else self.qos,
                 raw=True, event_callbacks=events))
         self._flush_timer = None
         if flush_period > 0:

@@ -1,7 +1,7 @@
 """rig: the whole graph composed in one process on one executor, for speed.
 
-Runs sim, trajectory, the three limb controllers and (when it records) the recorder as separate
-rclpy nodes in one process, beside a parameter node `/rig` holding the process's own
+Runs sim, trajectory, the three limb controllers, (when it records) the recorder and the marker
+node (`rig/markers`) as separate rclpy nodes in one process, beside a parameter node `/rig` holding the process's own
 parameters. They still talk over DDS topics exactly as separate processes do; only the process
 boundary is gone, and with it the per-node /clock subscriptions: one subscription sets every
 composed node's sim time (`ros.spinning.share_clock_subscription`). Parameters given with
@@ -10,8 +10,12 @@ three controllers; `limb1_controller:controller_type:=pid` one of them).
 
 It records when `/rig`'s `record` parameter is true or the recorder's `output` is set (by -p, or
 in a params file's `recorder:` section). A recording rig gives its nodes other defaults
-(`node_config.RECORDING_DEFAULTS`: wait_for_subscribers 2, sync_every 250); a value the user
+(`node_config.RECORDING_DEFAULTS`: wait_for_subscribers 2, sync_every 250), and the simulator
+waits for every joint_states subscriber (`sim_defaults`: 3 recording, 2 not); a value the user
 gives still wins.
+
+Namespaceable like any node: `rig --ros-args -r __ns:=/rig1` puts every topic under /rig1,
+the clock too (/rig1/clock, see `base.topics`).
 """
 
 from __future__ import annotations
@@ -41,11 +45,20 @@ def rig_options(context=None) -> tuple[Node, RigOptions]:
     return node, build(RigOptions, read_table(node, table), "")
 
 
+def sim_defaults(record: bool, markers: bool = True) -> dict:
+    """The simulator's defaults in a rig: it waits for every joint_states subscriber of the
+    rig (the trajectory, the recorder, the marker node) so none misses the first step."""
+    defaults = dict(RECORDING_DEFAULTS) if record else {}
+    defaults["wait_for_subscribers"] = 1 + int(record) + int(markers)
+    return defaults
+
+
 def build_nodes(record: bool | None = None, context=None):
     """Create the rig's nodes (sim first) in `context` (default: the global one). `record`
     None: record when the recorder's `output` is set (`main` passes True when /rig's `record`
     is)."""
     from maryland_control.controller_node import ControllerNode
+    from maryland_sim.nodes.marker_node import MarkerNode
     from maryland_sim.nodes.recorder_node import RecorderNode
     from maryland_sim.nodes.sim_node import SimNode
     from maryland_sim.nodes.trajectory_node import TrajectoryNode
@@ -57,12 +70,13 @@ def build_nodes(record: bool | None = None, context=None):
             recorder.destroy_node()
             recorder = None
     defaults = RECORDING_DEFAULTS if recorder is not None else None
-    nodes = ([SimNode(context=context, defaults=defaults),
+    nodes = ([SimNode(context=context, defaults=sim_defaults(recorder is not None)),
               TrajectoryNode(context=context, defaults=defaults)]
              + [ControllerNode(limb, context=context, defaults=defaults) for limb in (1, 2, 3)])
     if recorder is not None:
         recorder.start()
         nodes.append(recorder)
+    nodes.append(MarkerNode(context=context))
     share_clock_subscription(nodes)
     return nodes
 

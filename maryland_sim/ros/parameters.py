@@ -37,6 +37,7 @@ from maryland_sim.base.config import ConfigError, check_parameter_files, check_p
     is_ros_parameter
 from maryland_sim.base.schema import allowed, check_value, node_pattern_matches, \
     read_parameter_file
+from maryland_sim.ros.dds import use_rig_profile
 
 #: Keyword arguments every node of the rig passes to rclpy's Node (see the module doc).
 NODE_KWARGS = {"automatically_declare_parameters_from_overrides": True}
@@ -191,7 +192,9 @@ def check_params_files(argv: Iterable[str] | None) -> list[Path]:
 @contextmanager
 def ros_init(argv):
     """`rclpy.init(args=argv)` with the rig's signal handling; what rcl rejects (a -p it cannot
-    parse, a file it reads otherwise) is a one-line ConfigError."""
+    parse, a file it reads otherwise) is a one-line ConfigError. The rig's DDS profile applies
+    unless the user chose another (`dds.use_rig_profile`)."""
+    use_rig_profile()
     try:
         manager = rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except _rclpy.RCLError as exc:

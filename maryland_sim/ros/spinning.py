@@ -134,7 +134,8 @@ def spin_node(node: Node, *latches: Latch):
 
 
 def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
-    """Drive the sim-time clocks of nodes composed in one process from one /clock subscription.
+    """Drive the sim-time clocks of nodes composed in one process from one subscription of the
+    rig's clock (`topics.CLOCK`: /clock in the root namespace, <ns>/clock in a namespace).
 
     Every rclpy node on sim time subscribes to /clock for itself; composed, that is one executor
     event per node for the same message every step. This replaces those subscriptions by one
@@ -158,10 +159,12 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
 
     for node in on_sim_time:
         for sub in list(node.subscriptions):
-            # the TimeSource's own; a raw subscription (the recorder's) records /clock
-            if sub.topic_name == topics.CLOCK and not sub.raw:
+            # the TimeSource's own (/clock, or where a remap sends it); a raw subscription (the
+            # recorder's) records the clock
+            if sub.msg_type is Clock and not sub.raw:
                 node.destroy_subscription(sub)
-    # the QoS rclpy's TimeSource subscribes with, so it matches any /clock publisher
+    # the rig's own clock (`clock`, in the nodes' namespace) with the QoS rclpy's TimeSource
+    # subscribes with, so it matches any clock publisher
     return on_sim_time[0].create_subscription(
         Clock, topics.CLOCK, set_time,
         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),

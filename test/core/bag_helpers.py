@@ -101,6 +101,7 @@ def write_series_bag(path: str | Path, series: dict[int, LimbSeries], period: fl
     {"position"|"reference": xyz array (n, 3)} indexed like the steps of limb 1."""
     store = rig_typestore()
     period_ns = round(period * 1e9)
+    topics = topics.in_bag((), path)      # the names resolved, as a recorder writes them
     with BagWriter(path, storage) as bag:
         for i in series:
             bag.add_topic(topics.error_topic(i), ERROR_TYPE)

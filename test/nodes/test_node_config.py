@@ -70,7 +70,7 @@ def test_choices_spelt_in_base_are_their_owners():
 def test_each_section_is_declared_and_equals_the_default(context, make, name, tmp_path,
                                                           monkeypatch):
     monkeypatch.chdir(tmp_path)            # the recorder makes its default bag folder here
-    section = yaml.safe_load(NODES_YAML.read_text())[name]["ros__parameters"]
+    section = yaml.safe_load(NODES_YAML.read_text())[f"/**/{name}"]["ros__parameters"]
     files = ["rig.yaml", "run.yaml", "controllers.yaml"]
     args = ["--ros-args"] + [a for f in files for a in ("--params-file", str(CONFIG / f))]
     first = {"output": str(tmp_path / "first")} if name == "recorder" else {}
@@ -241,9 +241,11 @@ def test_recorder_output_in_a_params_file_records(tmp_path, ros_domain_id, monke
     try:
         nodes = build_nodes(context=ctx)
         names = [n.get_name() for n in nodes]
-        assert names[-1] == "recorder" and (tmp_path / "bag").is_dir()
+        assert names[-2:] == ["recorder", "markers"] and (tmp_path / "bag").is_dir()
         sim, traj = nodes[0], nodes[1]
-        assert sim.wait_for_subscribers == 2 and sim.sync_every == 250      # recording defaults
+        # recording defaults; the simulator waits for trajectory, recorder and markers
+        assert sim.wait_for_subscribers == 3 and sim.sync_every == 250
+        assert nodes[2].wait_for_subscribers == 2
         assert traj.wait_for_subscribers == 3                               # the user's value
     finally:
         for n in nodes:
@@ -258,8 +260,11 @@ def test_without_output_or_record_the_rig_does_not_record(tmp_path, ros_domain_i
     try:
         nodes = build_nodes(context=ctx)
         assert [n.get_name() for n in nodes] == ["sim", "trajectory", "limb1_controller",
-                                                 "limb2_controller", "limb3_controller"]
-        assert nodes[0].wait_for_subscribers == 1 and nodes[0].sync_every == 10
+                                                 "limb2_controller", "limb3_controller",
+                                                 "markers"]
+        # the simulator waits for the trajectory and the marker node, the others for one
+        assert nodes[0].wait_for_subscribers == 2 and nodes[0].sync_every == 10
+        assert nodes[1].wait_for_subscribers == 1
         assert not (tmp_path / "results").exists()
         for n in nodes:
             n.destroy_node()

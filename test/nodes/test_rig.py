@@ -30,7 +30,7 @@ def rig_context(ros_domain_id):
 
 def clock_subscriptions(nodes):
     return [(n.get_name(), s) for n in nodes for s in n.subscriptions
-            if s.topic_name == topics.CLOCK]
+            if s.topic_name == topics.resolve(topics.CLOCK)]
 
 
 def sim_time_ns(node) -> int:
@@ -41,7 +41,7 @@ def test_one_clock_subscription_drives_every_composed_nodes_sim_time(rig_context
     nodes = build_nodes(record=False, context=rig_context)
     sim, others = nodes[0], nodes[1:]
     assert [n.get_name() for n in others] == ["trajectory", "limb1_controller",
-                                              "limb2_controller", "limb3_controller"]
+                                              "limb2_controller", "limb3_controller", "markers"]
     subs = clock_subscriptions(nodes)
     assert len(subs) == 1, subs          # not one per node on sim time
     for node in others:

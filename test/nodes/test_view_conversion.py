@@ -36,14 +36,14 @@ def write_marker_bag(path, with_reference: bool = True):
     """A bag of three pictures of the rig, at TIMES; returns the rig_points of each."""
     poses = []
     with BagWriter(path) as bag:
-        bag.add_topic(topics.RIG_MARKERS, rerun_view.MARKER_ARRAY)
+        bag.add_topic(topics.resolve(topics.RIG_MARKERS), rerun_view.MARKER_ARRAY)
         for t, centre in zip(TIMES, CENTRES):
             theta = inverse_kinematics(P, np.array(centre))
             pts = rig_points(P, forward_kinematics(P, theta), theta)
             sec, nanosec = divmod(int(round(t * 1e9)), 10**9)
             msg = rig_markers(pts, centre if with_reference else None,
                               Time(sec=sec, nanosec=nanosec))
-            bag.write(topics.RIG_MARKERS, int(round(t * 1e9)), serialize_message(msg))
+            bag.write(topics.resolve(topics.RIG_MARKERS), int(round(t * 1e9)), serialize_message(msg))
             poses.append(pts)
     return poses
 
@@ -88,7 +88,7 @@ def test_the_rerun_recording_holds_every_part_over_sim_time(tmp_path):
 
 def test_a_bag_without_markers_is_a_one_line_error(tmp_path):
     with BagWriter(tmp_path / "bag") as bag:
-        bag.add_topic(topics.JOINT_STATES, "sensor_msgs/msg/JointState")
+        bag.add_topic(topics.resolve(topics.JOINT_STATES), "sensor_msgs/msg/JointState")
     with pytest.raises(AnalysisError) as err:
         rerun_view.recorded_pictures(tmp_path / "bag")
     text = str(err.value)

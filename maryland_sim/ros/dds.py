@@ -1,0 +1,30 @@
+"""The rig's DDS settings for every process that starts a node, however it is started.
+
+Fast DDS reads its default XML profile from FASTDDS_DEFAULT_PROFILES_FILE when the process
+creates its first participant. The rig's profile (config/fastdds_profile.xml) is what makes a
+recording run fast: its 20 ms writer heartbeat lets the simulator's `sync_every` wait
+(`wait_for_all_acked`) end as soon as the recorder has read the steps, where Fast DDS's default
+3 s heartbeat leaves it waiting up to 3 s every `sync_every` steps (issue #11, section 3). It
+also limits DDS to loopback and speeds up discovery. `use_rig_profile` points the variable at
+the package's profile when the user has not set it, so `ros2 run`, `ros2 launch`, a venv and a
+workspace all get it without a variable the user must know; a value the user set wins (an
+empty one turns the profile off).
+"""
+
+from __future__ import annotations
+
+import os
+
+from maryland_sim.base.config import CONFIG_DIR
+
+PROFILE_VARIABLE = "FASTDDS_DEFAULT_PROFILES_FILE"
+#: The profile shipped in the package's config/ (share/maryland_sim/config when installed).
+RIG_PROFILE = CONFIG_DIR / "fastdds_profile.xml"
+
+
+def use_rig_profile(environ=os.environ) -> str | None:
+    """Set FASTDDS_DEFAULT_PROFILES_FILE to the rig's profile unless the user set it; call it
+    before rclpy creates a participant. Returns the profile in force (None: none)."""
+    if PROFILE_VARIABLE not in environ and RIG_PROFILE.is_file():
+        environ[PROFILE_VARIABLE] = str(RIG_PROFILE)
+    return environ.get(PROFILE_VARIABLE) or None
