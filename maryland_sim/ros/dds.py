@@ -4,11 +4,13 @@ Fast DDS reads its default XML profile from FASTDDS_DEFAULT_PROFILES_FILE when t
 creates its first participant. The rig's profile (config/fastdds_profile.xml) is what makes a
 recording run fast: its 20 ms writer heartbeat lets the simulator's `sync_every` wait
 (`wait_for_all_acked`) end as soon as the recorder has read the steps, where Fast DDS's default
-3 s heartbeat leaves it waiting up to 3 s every `sync_every` steps (issue #11, section 3). It
+3 s heartbeat leaves it waiting 3 s every `sync_every` steps: a reliable reader acknowledges
+only when a heartbeat asks (measured: 3.00 s per wait after 250 messages, 0.02 s with the
+profile; a 5 s recorded launch took 57.6 s of wall time without it, 10.7 s with it). It
 also limits DDS to loopback and speeds up discovery. `use_rig_profile` points the variable at
 the package's profile when the user has not set it, so `ros2 run`, `ros2 launch`, a venv and a
 workspace all get it without a variable the user must know; a value the user set wins (an
-empty one turns the profile off).
+empty one means Fast DDS's own defaults).
 """
 
 from __future__ import annotations
@@ -27,4 +29,6 @@ def use_rig_profile(environ=os.environ) -> str | None:
     before rclpy creates a participant. Returns the profile in force (None: none)."""
     if PROFILE_VARIABLE not in environ and RIG_PROFILE.is_file():
         environ[PROFILE_VARIABLE] = str(RIG_PROFILE)
-    return environ.get(PROFILE_VARIABLE) or None
+    elif environ.get(PROFILE_VARIABLE) == "":
+        del environ[PROFILE_VARIABLE]       # Fast DDS's own defaults, without an XML error
+    return environ.get(PROFILE_VARIABLE)

@@ -17,6 +17,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 from processes import executable, wait_until
 
 
@@ -74,9 +75,14 @@ def interface_addresses() -> list[str]:
     return out
 
 
-def test_a_running_rig_receives_on_loopback_only(ros_env, tmp_path):
+@pytest.mark.parametrize("variable", ["set", "unset"])
+def test_a_running_rig_receives_on_loopback_only(ros_env, tmp_path, variable):
+    """Also without FASTDDS_DEFAULT_PROFILES_FILE: the node points it at the shipped profile."""
+    env = dict(ros_env)
+    if variable == "unset":
+        env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
     rig = subprocess.Popen([executable("rig"), "--ros-args", "-p", "run.duration:=600.0",
-                            "-p", "exit_when_done:=false"], env=ros_env,
+                            "-p", "exit_when_done:=false"], env=env,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            start_new_session=True)
     try:
