@@ -84,7 +84,7 @@ class TopicNames:
         namespace = self.namespace
         if namespace is None:
             first = self.error_topic(self.limbs[0]) if self.limbs else ""
-            found = sorted({t[:-len(first)] or "/" for t in bag_topics
+            found = sorted({t[:-len(first)].rstrip("/") or "/" for t in bag_topics
                             if not first.startswith("/") and t.endswith("/" + first)
                             and t.startswith("/")})
             if len(found) > 1:

@@ -93,6 +93,18 @@ def series_messages(series: LimbSeries, limb: int, period_ns: int, store=None):
         yield ns, err, cmd
 
 
+def add_series(bag, series: dict[int, LimbSeries], period_ns: int, topics: TopicNames) -> None:
+    """Write per-limb series into an open BagWriter on the (resolved) topics `topics`."""
+    store = rig_typestore()
+    for i in series:
+        bag.add_topic(topics.error_topic(i), ERROR_TYPE)
+        bag.add_topic(topics.command_topic(i), COMMAND_TYPE)
+    for i, s in series.items():
+        for ns, err, cmd in series_messages(s, i, period_ns, store):
+            bag.write(topics.error_topic(i), ns, bytes(store.serialize_cdr(err, ERROR_TYPE)))
+            bag.write(topics.command_topic(i), ns, bytes(store.serialize_cdr(cmd, COMMAND_TYPE)))
+
+
 def write_series_bag(path: str | Path, series: dict[int, LimbSeries], period: float, *,
                      storage: str = "mcap", topics: TopicNames = TopicNames(),
                      platform: dict | None = None) -> Path:
@@ -103,17 +115,10 @@ def write_series_bag(path: str | Path, series: dict[int, LimbSeries], period: fl
     period_ns = round(period * 1e9)
     topics = topics.in_bag((), path)      # the names resolved, as a recorder writes them
     with BagWriter(path, storage) as bag:
-        for i in series:
-            bag.add_topic(topics.error_topic(i), ERROR_TYPE)
-            bag.add_topic(topics.command_topic(i), COMMAND_TYPE)
+        add_series(bag, series, period_ns, topics)
         for key, topic in (("position", topics.position), ("reference", topics.reference)):
             if platform and key in platform:
                 bag.add_topic(topic, POINT_TYPE)
-        for i, s in series.items():
-            for ns, err, cmd in series_messages(s, i, period_ns, store):
-                bag.write(topics.error_topic(i), ns, bytes(store.serialize_cdr(err, ERROR_TYPE)))
-                bag.write(topics.command_topic(i), ns,
-                          bytes(store.serialize_cdr(cmd, COMMAND_TYPE)))
         if platform:
             T = store.types
             first = next(iter(series.values()))

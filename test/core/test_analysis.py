@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from bag_helpers import PERIOD, PERIOD_NS, analyze_cli, analyze_cli_fails, \
+from bag_helpers import PERIOD, PERIOD_NS, add_series, analyze_cli, analyze_cli_fails, \
     ros2_bag_record_style, run_killed_writer, series_messages, synthetic_series, write_series_bag
 
 from maryland_sim.bags import analysis as A
@@ -378,3 +378,23 @@ def test_bag_with_another_version_of_the_message_decodes_as_written(tmp_path):
     _bag_with_limb_error_definition(tmp_path / "older", older)
     with pytest.raises(A.AnalysisError, match="has no field.*error_rate"):
         A.load_bag(tmp_path / "older", A.TopicNames(limbs=(1,)))
+
+
+def test_a_namespaced_bag_is_found_or_chosen_with_namespace(tmp_path, capsys):
+    """A rig in /rig1 records /rig1/limb1/error...: analyze finds the namespace itself; a bag
+    of two rigs needs --namespace, and each rig's figures are its own."""
+    one, two = synthetic_series(300, seed=3), synthetic_series(300, seed=4)
+    write_series_bag(tmp_path / "rig1", one, PERIOD, topics=A.TopicNames(namespace="/rig1"))
+    with bagio.open_bag(tmp_path / "rig1") as bag:
+        assert "/rig1/limb1/error" in bag.topics and "/limb1/error" not in bag.topics
+    _assert_report_equals(A.analyze(tmp_path / "rig1")["bags"][0], one)
+    # both rigs in one bag (a recorder in the root namespace given both rigs' topics)
+    both = tmp_path / "both"
+    with bagio.BagWriter(both, "mcap") as bag:
+        for ns, series in (("/rig1", one), ("/rig2", two)):
+            add_series(bag, series, PERIOD_NS, A.TopicNames(namespace=ns).in_bag((), both))
+    analyze_cli_fails([both, "--out", tmp_path / "o"], capsys, "several rigs", "/rig1, /rig2",
+                      "--namespace")
+    for ns, series in (("/rig1", one), ("rig2", two)):
+        _assert_report_equals(A.analyze(both, A.TopicNames(namespace=ns))["bags"][0], series)
+    assert analyze_cli([both, "--namespace", "/rig2", "--no-plots", "--out", tmp_path / "o"]) == 0
