@@ -23,6 +23,7 @@ line>`.
 import os
 import time
 
+import launch.logging
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, \
     RegisterEventHandler
@@ -31,6 +32,11 @@ from launch.event_handlers import OnProcessExit, OnProcessIO
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
+
+
+#: Seconds a node has to stop after SIGINT before launch sends SIGTERM (launch's default, 5 s,
+#: is short for a recorder closing its bag on a loaded machine).
+STOP_TIMEOUT = 30
 
 
 def config_dir() -> str:
@@ -53,6 +59,13 @@ def _failure_check(last_lines: dict):
         if event.returncode == 0:
             return None
         name = getattr(event.action, "node_name", None) or event.action.process_details["name"]
+        if event.returncode < 0 and context.is_shutdown:
+            # stopped by the launch's own SIGTERM/SIGKILL after the run ended: not the run's
+            # verdict (that was the simulator's exit), but worth a line
+            launch.logging.get_logger("rig.launch.py").warning(
+                f"{name} did not stop within {STOP_TIMEOUT} s of SIGINT and was killed "
+                f"(signal {-event.returncode})")
+            return None
         why = last_lines.get(event.pid, "no error line")
         raise NodeFailure(f"rig.launch.py: {name} failed "
                           f"(exit {event.returncode}): {why}")
@@ -87,7 +100,8 @@ def _rig(context):
                                  "' == 'true')"])
     sync = PythonExpression(["250 if '", record, "' == 'true' else 0"])
     graph = {"lockstep": LaunchConfiguration("lockstep"), "wait_for_subscribers": wait}
-    common = {"namespace": namespace, "remappings": [("/clock", "clock")], "output": "screen"}
+    common = {"namespace": namespace, "remappings": [("/clock", "clock")], "output": "screen",
+              "sigterm_timeout": str(STOP_TIMEOUT)}
     sim = Node(package="maryland_sim", executable="sim_node", name="sim",
                parameters=params + [graph, {"wait_for_subscribers": sim_wait,
                                             "sync_every": sync}], **common)

@@ -1,0 +1,109 @@
+"""`ros2 launch` of the rig's launch file: a short run, its exit code, a namespaced launch.
+
+Runs where `ros2` (launch_ros) is on PATH and skips cleanly where it is not. The launch file
+is this checkout's (launch/rig.launch.py, given as a path: the ament index entry points at the
+checkout scripts/setup.sh ran in); its nodes are the console scripts on PATH, running this
+checkout's code through PYTHONPATH as the other graph tests do. The run's length comes from a
+params file (`params_file:=`), the way a user shortens it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+
+import pytest
+from processes import REPO
+from test_namespaces import assert_namespaced_bag_equals_offline, offline_result
+
+pytestmark = pytest.mark.skipif(shutil.which("ros2") is None,
+                                reason="the ros2 command line (launch_ros) is not on PATH")
+
+LAUNCH_FILE = REPO / "launch" / "rig.launch.py"
+DURATION = 1.0
+
+
+def short_run(tmp_path, duration: float = DURATION):
+    path = tmp_path / "short_run.yaml"
+    path.write_text(f"/**:\n  ros__parameters:\n    run:\n      duration: {duration}\n")
+    return path
+
+
+def start_launch(env, tmp_path, name: str, *arguments: str) -> subprocess.Popen:
+    """`ros2 launch <this checkout's launch file> ARGUMENTS` in a process group of its own,
+    with SIGINT at its default (it must stop on Ctrl-C, see the ros2cli kit's README)."""
+    log = open(tmp_path / f"{name}.log", "w")
+    proc = subprocess.Popen(["env", "--default-signal=INT", "ros2", "launch", str(LAUNCH_FILE),
+                             *arguments], env=env, cwd=tmp_path, stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    proc.log_path = tmp_path / f"{name}.log"
+    return proc
+
+
+def finish(proc: subprocess.Popen, timeout: float = 180.0) -> tuple[int, str]:
+    """Wait for a launch to end by itself (bounded: SIGINT, then SIGKILL to its group)."""
+    try:
+        code = proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        raise AssertionError(f"the launch was still running after {timeout} s:\n"
+                             + proc.log_path.read_text()[-3000:]) from None
+    return code, proc.log_path.read_text()
+
+
+def test_a_short_recorded_launch_exits_0_with_the_runners_sse(ros_env, tmp_path):
+    """Fast without FASTDDS_DEFAULT_PROFILES_FILE too: with Fast DDS's 3 s heartbeat each of the
+    8 `sync_every` waits of this 2 s run would take 3 s (24 s); the rig's profile, which every
+    node applies itself, makes them ~20 ms (the whole run ~5 s of wall time here)."""
+    env = dict(ros_env)
+    env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)       # nothing the user must know to set
+    run, expected = offline_result("pid", 2.0)
+    code, log = finish(start_launch(env, tmp_path, "launch", "controller_type:=pid",
+                                    "record:=true", f"output:={tmp_path / 'bag'}",
+                                    f"params_file:={short_run(tmp_path, 2.0)}"))
+    assert code == 0, log[-3000:]
+    done = re.search(rf"run complete: {run.steps} steps in ([0-9.]+) s wall", log)
+    assert done, log[-3000:]
+    assert float(done.group(1)) < 15.0, done.group(0)
+    assert "marker_node" in log and "failed" not in log
+    assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
+
+
+def test_a_failed_node_fails_the_launch_naming_it_and_why(ros_env, tmp_path):
+    code, log = finish(start_launch(ros_env, tmp_path, "launch", "controller_type:=lqr",
+                                    f"params_file:={short_run(tmp_path)}"), timeout=60.0)
+    assert code != 0, log[-3000:]
+    failures = [line for line in log.splitlines() if "rig.launch.py: /limb" in line]
+    assert failures, log[-3000:]
+    assert "_controller failed (exit " in failures[0], failures[0]
+    assert "controller_type: expected one of 'pid', 'fopid', 'fofp_fopid', 'llfc', got 'lqr'" \
+        in failures[0], failures[0]
+
+
+def test_a_missing_params_file_fails_the_launch(ros_env, tmp_path):
+    code, log = finish(start_launch(ros_env, tmp_path, "launch",
+                                    f"params_file:={tmp_path / 'nowhere.yaml'}"), timeout=60.0)
+    assert code != 0 and "params_file:=" in log and "no such file" in log, log[-3000:]
+
+
+def test_a_namespaced_launch_beside_a_namespaced_rig_on_one_domain(ros_env, tmp_path, graph):
+    """rig1 from the launch file (separate processes), rig2 the composed `rig`, one domain."""
+    run, expected = offline_result("pid")
+    launch = start_launch(ros_env, tmp_path, "launch", "namespace:=rig1", "controller_type:=pid",
+                          "record:=true", f"output:={tmp_path / 'rig1'}",
+                          f"params_file:={short_run(tmp_path)}")
+    graph.start("rig2", "rig", "-r", "__ns:=/rig2", "-p", f"run.duration:={DURATION}",
+                "-p", "controller_type:=pid", "-p", f"output:={tmp_path / 'rig2'}")
+    code, log = finish(launch)
+    assert code == 0, log[-3000:]
+    assert graph.wait("rig2", 180) == 0, graph.log("rig2")
+    assert_namespaced_bag_equals_offline(tmp_path / "rig1", "/rig1", run, expected)
+    assert_namespaced_bag_equals_offline(tmp_path / "rig2", "/rig2", run, expected)

@@ -1,0 +1,51 @@
+"""Rigs in namespaces share a domain: each one's topics, clock included, live under its namespace,
+and each recorded run equals one rig alone (the offline runner), SSE to 1e-9 (issue #11, §6)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from maryland_control.gains import load_controllers
+from maryland_sim.bags.analysis import load_bag
+from maryland_sim.bags.bagio import open_bag
+from maryland_sim.base import topics
+from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.loop.runner import Runner
+
+DURATION = 1.0
+
+
+def offline_result(controller: str, duration: float = DURATION):
+    run = dataclasses.replace(load_run(), duration=duration)
+    return run, Runner(load_rig(), run, load_controllers()).run_one((controller,) * 3)
+
+
+def assert_namespaced_bag_equals_offline(bag, namespace: str, run, expected) -> None:
+    """The bag holds the rig's topics under `namespace` only, and its figures are the runner's."""
+    with open_bag(bag) as opened:
+        names = set(opened.topics)
+    want = {topics.resolve(t, namespace) for t in topics.RIG_TOPIC_TYPES}
+    assert names == want, f"topics outside {namespace}: {sorted(names - want)}"
+    series, info = load_bag(bag)                 # the namespace is found in the bag
+    assert info.status is not None and info.status["state"] == "completed", info.status
+    for limb in topics.LIMBS:
+        s = series[limb]
+        assert len(s) == run.steps and info.limbs[limb].missing == 0, f"limb {limb}"
+        assert float(np.sum(s.error ** 2)) == pytest.approx(
+            expected.totals[limb].sse_rad2, rel=1e-9), f"{namespace} limb {limb}"
+        np.testing.assert_allclose(s.voltage, expected.series[limb].voltage, rtol=1e-9,
+                                   atol=1e-12)
+
+
+def test_two_composed_rigs_in_namespaces_run_side_by_side(graph, tmp_path):
+    run, expected = offline_result("pid")
+    for ns in ("/rig1", "/rig2"):
+        graph.start(ns.strip("/"), "rig", "-r", f"__ns:={ns}", "-p", f"run.duration:={DURATION}",
+                    "-p", "controller_type:=pid", "-p", f"output:={tmp_path / ns.strip('/')}")
+    for name in ("rig1", "rig2"):
+        assert graph.wait(name, 180) == 0, graph.log(name)
+    for ns in ("/rig1", "/rig2"):
+        assert_namespaced_bag_equals_offline(tmp_path / ns.strip("/"), ns, run, expected)
