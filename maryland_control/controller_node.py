@@ -79,6 +79,9 @@ class ControllerNode(Node):
         ctype = values["controller_type"]
         self.config: ControllersConfig = from_parameters(read_table(self, self.gain_table))
         self.controller_type = ctype
+        # compile the step kernel now, on a throwaway loop: on a cold numba cache (a fresh
+        # install) compiling it at step 0 outlasts the simulator's command_timeout
+        LimbLoop(ctype, self._gains(ctype, self.config), self.period, self.v_max).step(0.0, 0.0)
         self.controller = LimbLoop(ctype, self._gains(ctype, self.config), self.period,
                                    self.v_max)
         self.epoch = 0
