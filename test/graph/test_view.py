@@ -90,11 +90,12 @@ def test_recorded_markers_decode_as_foxglove_reads_them(graph, tmp_path):
     record_with_markers(graph, bag, duration)
     (path,) = bag.glob("*.mcap")
     pictures, joints = [], {}
+    markers, joint_states = topics.resolve(topics.RIG_MARKERS), topics.resolve(topics.JOINT_STATES)
     with open(path, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for schema, channel, _, msg in reader.iter_decoded_messages(
-                topics=[topics.RIG_MARKERS, topics.JOINT_STATES]):
-            if channel.topic == topics.JOINT_STATES:
+                topics=[markers, joint_states]):
+            if channel.topic == joint_states:
                 joints[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = list(msg.position)
             else:
                 assert (schema.name, schema.encoding) == ("visualization_msgs/msg/MarkerArray",
