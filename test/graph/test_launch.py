@@ -32,11 +32,12 @@ def short_run(tmp_path, duration: float = DURATION):
     return path
 
 
-def start_launch(env, tmp_path, name: str, *arguments: str) -> subprocess.Popen:
+def start_launch(env, tmp_path, name: str, *arguments: str,
+                 launch_file=LAUNCH_FILE) -> subprocess.Popen:
     """`ros2 launch <this checkout's launch file> ARGUMENTS` in a process group of its own,
     with SIGINT at its default (it must stop on Ctrl-C, see the ros2cli kit's README)."""
     log = open(tmp_path / f"{name}.log", "w")
-    proc = subprocess.Popen(["env", "--default-signal=INT", "ros2", "launch", str(LAUNCH_FILE),
+    proc = subprocess.Popen(["env", "--default-signal=INT", "ros2", "launch", str(launch_file),
                              *arguments], env=env, cwd=tmp_path, stdout=log,
                             stderr=subprocess.STDOUT, start_new_session=True)
     proc.log_path = tmp_path / f"{name}.log"
@@ -107,3 +108,27 @@ def test_a_namespaced_launch_beside_a_namespaced_rig_on_one_domain(ros_env, tmp_
     assert graph.wait("rig2", 180) == 0, graph.log("rig2")
     assert_namespaced_bag_equals_offline(tmp_path / "rig1", "/rig1", run, expected)
     assert_namespaced_bag_equals_offline(tmp_path / "rig2", "/rig2", run, expected)
+
+
+def test_an_include_under_push_ros_namespace_puts_the_rig_in_it(ros_env, tmp_path):
+    """A user's launch file that includes the rig's inside a PushRosNamespace group."""
+    run, expected = offline_result("pid")
+    outer = tmp_path / "outer.launch.py"
+    outer.write_text(f"""
+from launch import LaunchDescription
+from launch.actions import GroupAction, IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch_ros.actions import PushRosNamespace
+
+
+def generate_launch_description():
+    rig = IncludeLaunchDescription(
+        PythonLaunchDescriptionSource({str(LAUNCH_FILE)!r}),
+        launch_arguments={{"controller_type": "pid", "record": "true",
+                           "output": {str(tmp_path / 'bag')!r},
+                           "params_file": {str(short_run(tmp_path))!r}}}.items())
+    return LaunchDescription([GroupAction([PushRosNamespace("lab/rig3"), rig])])
+""")
+    code, log = finish(start_launch(ros_env, tmp_path, "launch", launch_file=outer))
+    assert code == 0, log[-3000:]
+    assert_namespaced_bag_equals_offline(tmp_path / "bag", "/lab/rig3", run, expected)
