@@ -32,18 +32,20 @@ CENTRES = [(0.0, 0.0, 0.3), (0.02, -0.01, 0.31), (-0.015, 0.02, 0.29)]
 TIMES = [0.0, 0.034, 0.068]
 
 
-def write_marker_bag(path, with_reference: bool = True):
-    """A bag of three pictures of the rig, at TIMES; returns the rig_points of each."""
+def write_marker_bag(path, with_reference: bool = True, namespace: str = "/"):
+    """A bag of three pictures of the rig (in `namespace`), at TIMES; returns the rig_points of
+    each."""
     poses = []
+    topic = topics.resolve(topics.RIG_MARKERS, namespace)
     with BagWriter(path) as bag:
-        bag.add_topic(topics.resolve(topics.RIG_MARKERS), rerun_view.MARKER_ARRAY)
+        bag.add_topic(topic, rerun_view.MARKER_ARRAY)
         for t, centre in zip(TIMES, CENTRES):
             theta = inverse_kinematics(P, np.array(centre))
             pts = rig_points(P, forward_kinematics(P, theta), theta)
             sec, nanosec = divmod(int(round(t * 1e9)), 10**9)
             msg = rig_markers(pts, centre if with_reference else None,
                               Time(sec=sec, nanosec=nanosec))
-            bag.write(topics.resolve(topics.RIG_MARKERS), int(round(t * 1e9)), serialize_message(msg))
+            bag.write(topic, int(round(t * 1e9)), serialize_message(msg))
             poses.append(pts)
     return poses
 
@@ -67,6 +69,12 @@ def test_pictures_are_the_markers_drawn(tmp_path):
             "joints": "points", "centre": "points", "reference": "points"}
         assert s["links"].rgba == tuple(round(255 * c) for c in COLOURS["links"])
         assert s["links"].radius == pytest.approx(0.006)        # half the 12 mm line width
+
+
+def test_the_markers_of_a_namespaced_rig_are_found(tmp_path):
+    write_marker_bag(tmp_path / "bag", namespace="/rig1")
+    pictures = rerun_view.recorded_pictures(tmp_path / "bag")
+    assert [p.t for p in pictures] == pytest.approx(TIMES, abs=1e-12)
 
 
 def test_the_rerun_recording_holds_every_part_over_sim_time(tmp_path):
