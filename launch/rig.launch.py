@@ -4,8 +4,8 @@
     ros2 launch maryland_sim rig.launch.py namespace:=rig1 params_file:=short_run.yaml
 
 Thin on purpose: every value lives in the package's config/*.yaml (ROS 2 parameter files, the
-nodes' own defaults in nodes.yaml); `params_file` adds a file of your own on top (e.g.
-`/**: {ros__parameters: {run: {duration: 2.0}}}`). Each node gets its name here (name=), so the
+nodes' own defaults in nodes.yaml); `params_file` adds a file of your own, applied last so its
+values win (e.g. `/**: {ros__parameters: {run: {duration: 2.0}}}`). Each node gets its name here (name=), so the
 sections of nodes.yaml and of a `ros2 param dump` apply to it. `namespace` (or a
 `PushRosNamespace` around an include of this file) puts the whole rig, its topics and its clock
 in a namespace, so rigs in different namespaces share a domain; every node follows its rig's
@@ -87,10 +87,10 @@ def _rig(context):
     params = [os.path.join(config, f)
               for f in ("rig.yaml", "run.yaml", "controllers.yaml", "nodes.yaml")]
     extra = LaunchConfiguration("params_file").perform(context)
-    if extra:
-        if not os.path.isfile(extra):
-            raise NodeFailure(f"rig.launch.py: params_file:={extra}: no such file")
-        params.append(os.path.abspath(extra))
+    if extra and not os.path.isfile(extra):
+        raise NodeFailure(f"rig.launch.py: params_file:={extra}: no such file")
+    # the user's file comes last, so its values win over the launch's own
+    mine = [os.path.abspath(extra)] if extra else []
     record = LaunchConfiguration("record")
     markers = LaunchConfiguration("markers")
     namespace = LaunchConfiguration("namespace")
@@ -104,25 +104,25 @@ def _rig(context):
               "sigterm_timeout": str(STOP_TIMEOUT)}
     sim = Node(package="maryland_sim", executable="sim_node", name="sim",
                parameters=params + [graph, {"wait_for_subscribers": sim_wait,
-                                            "sync_every": sync}], **common)
+                                            "sync_every": sync}] + mine, **common)
     nodes = [
         sim,
         Node(package="maryland_sim", executable="trajectory_node", name="trajectory",
-             parameters=params + [graph], **common),
+             parameters=params + [graph] + mine, **common),
     ] + [
         Node(package="maryland_sim", executable="controller_node", name=f"limb{i}_controller",
              parameters=params + [graph, {"limb": i,
                                           "controller_type": LaunchConfiguration(
-                                              "controller_type")}], **common)
+                                              "controller_type")}] + mine, **common)
         for i in (1, 2, 3)
     ] + [
         Node(package="maryland_sim", executable="recorder_node", name="recorder",
              parameters=[os.path.join(config, "nodes.yaml"),
                          {"output": LaunchConfiguration("output"),
-                          "storage": LaunchConfiguration("storage")}],
+                          "storage": LaunchConfiguration("storage")}] + mine,
              condition=IfCondition(record), **common),
         Node(package="maryland_sim", executable="marker_node", name="markers",
-             parameters=params[:1] + [os.path.join(config, "nodes.yaml")] + params[4:],
+             parameters=[params[0], params[3]] + mine,
              condition=IfCondition(markers), **common),
     ]
     last_lines: dict = {}
