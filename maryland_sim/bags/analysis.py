@@ -94,10 +94,10 @@ class TopicNames:
                                     f"--namespace")
             namespace = found[0] if found else "/"
         namespace = "/" + namespace.strip("/")
-        return replace(
-            self, namespace=namespace,
-            **{key: rig_topics.resolve(getattr(self, key), namespace)
-               for key in ("error", "command", "position", "reference", "status")})
+        resolved: dict[str, str] = {
+            key: rig_topics.resolve(getattr(self, key), namespace)
+            for key in ("error", "command", "position", "reference", "status")}
+        return replace(self, namespace=namespace, **resolved)  # type: ignore[arg-type]
 
     def error_topic(self, i: int) -> str:
         return self.error.format(i=i, limb=i)
