@@ -50,6 +50,18 @@ def failure_message(code: int, limb: int, t: float, error_bound_deg: float) -> s
     return text
 
 
+def command_fault(limb: int, msg_limb: int, voltage: float) -> str:
+    """Why a command received for `limb` cannot be applied, or '' when it can: the one rule the
+    simulator rejects commands by and the analysis leaves them out by. A command must carry its
+    limb (or 0) and a finite voltage [V]; a voltage beyond +/- V_max is not a fault (the motor
+    applies it clipped)."""
+    if msg_limb not in (0, limb):
+        return f"it carries limb {msg_limb}"
+    if not math.isfinite(voltage):
+        return f"its voltage is not finite ({voltage})"
+    return ""
+
+
 @njit(**KERNEL_OPTIONS)
 def tracking_error(theta_ref, thetadot_ref, theta, thetadot):
     """(e [rad], de/dt [rad/s]) of one joint from its reference and its measured state."""

@@ -35,7 +35,6 @@ The node is the only source of /clock; its own timers run on the steady (wall) c
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from array import array
@@ -52,11 +51,32 @@ from sensor_msgs.msg import JointState
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, build, build_section, flatten
 from maryland_sim.base.node_config import SimOptions
+from maryland_sim.loop.step import command_fault
 from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
                                          ros_init, params_file_warnings)
 from maryland_sim.ros.qos import CLOCK_QOS, STATUS_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import Latch, StopSignal, spin_node, spin_until
+
+#: Wall seconds between two looks at the graph (publishers, subscribers, QoS): off the 1 kHz path.
+GRAPH_CHECK_PERIOD = 0.5
+#: Wall seconds between two notes of what a waiting simulator waits for.
+WAIT_NOTE_PERIOD = 5.0
+#: Wall seconds a failed run waits for its last messages to be acknowledged (a dead reader
+#: never acknowledges; a completed run waits up to 10 s for a recorder).
+FAILED_ACK_WAIT = 2.0
+
+
+def start_hint(limb: int) -> str:
+    """How to start the controller of `limb`."""
+    return (f"ros2 run maryland_sim controller_node --ros-args -r __node:=limb{limb}_controller "
+            f"-p limb:={limb}")
+
+
+def endpoint_name(info) -> str:
+    """Fully qualified node name of a TopicEndpointInfo."""
+    ns = info.node_namespace.rstrip("/")
+    return f"{ns}/{info.node_name}"
 
 class CommandStats:
     """Free-running: per limb, how the command of each step came and what was applied (module
@@ -76,7 +96,7 @@ class CommandStats:
     @property
     def missing(self) -> list[int]:
         """Commands of integrated steps that never came."""
-        return [self.steps - f - l for f, l in zip(self.fresh, self.late)]
+        return [self.steps - f - late for f, late in zip(self.fresh, self.late)]
 
     @property
     def fresh_fraction(self) -> float:
@@ -127,6 +147,8 @@ class SimNode(Node):
 
         self.plant = Plant(self.rig, self.run)
         self.plant.reset()
+        self._compile_kernels()
+        self.v_max = self.rig.motor.V_max
         self.period_ns = int(round(self.run.period * 1e9))
         self.steps = self.run.steps
         self.k = 0
@@ -158,7 +180,18 @@ class SimNode(Node):
 
         # per-limb command bookkeeping
         self.u = np.zeros(3)                     # voltages held over the current step
+        self.u_prev = np.zeros(3)                # lockstep: those of the step before
         self.have = [False, False, False]        # lockstep: command of step k received
+        self.answered = [False, False, False]    # a valid command ever came (else: starting)
+        self.rejected = [0, 0, 0]                # commands rejected (command_fault, step ahead)
+        self.rejected_now: list = [None, None, None]  # lockstep: why step k's was rejected
+        self.other_step: list = [None, None, None]    # lockstep: a step other than k answered
+        self.clipped = [0, 0, 0]                 # commands beyond +/- V_max (applied clipped)
+        self.notes: list[str] = []               # faults the final status reason carries
+        self.next_graph_check = 0.0
+        self.last_wait_note = time.monotonic()
+        self.recorders: set[str] = set()         # nodes recording the commands, as last seen
+        self.said: dict[str, str] = {}           # graph warnings given, by subject
         self.last_command_wall = [time.monotonic()] * 3
         self.last_command_step = [-1, -1, -1]
         self.stats = {"resends": 0, "duplicates": 0}     # lockstep
@@ -182,6 +215,14 @@ class SimNode(Node):
             f"{'lockstep' if self.lockstep else 'free-running'} run of {self.steps} steps at "
             f"T = {self.run.period * 1e3:g} ms, disturbance {self.run.disturbance.amplitude:g} N m "
             f"on limb {self.run.disturbance.limb}")
+
+    def _compile_kernels(self) -> None:
+        """Compile the plant's kernels before any endpoint exists (a cold numba cache takes
+        seconds): a node still compiling is not yet in the graph, never one that is silent."""
+        scratch = Plant(self.rig, self.run)
+        scratch.step(np.zeros(3))
+        scratch.platform_position()
+        scratch.joint_torques()
 
     @property
     def finished(self) -> bool:
@@ -219,6 +260,8 @@ class SimNode(Node):
 
     def _advance(self) -> None:
         """Integrate [t_k, t_k+1] with the held voltages and move to step k+1."""
+        if self.lockstep:
+            self.u_prev[:] = self.u
         try:
             self.plant.step(self.u)
         except PlantFailure as exc:
@@ -232,9 +275,14 @@ class SimNode(Node):
                 f"run complete: {self.steps} steps in {self.wall_time:.2f} s wall "
                 f"({self.steps / max(self.wall_time, 1e-9):.0f} steps/s), "
                 + (f"{self.stats}" if self.lockstep else self.command_stats.summary()))
-            self._end(topics.RUN_COMPLETED, f"{self.steps} steps")
+            reason = f"{self.steps} steps" + ("" if self.lockstep else
+                                              f" free-running: {self.command_stats.summary()}")
+            self._end(topics.RUN_COMPLETED, reason + self._fault_summary())
             return
         self.have = [False, False, False]
+        if self.lockstep:
+            self.rejected_now = [None, None, None]
+            self.other_step = [None, None, None]
         if self.lockstep and self.sync_every and self.k % self.sync_every == 0:
             self.wait_until_received(self.command_timeout)
         self.step_wall = time.monotonic()
@@ -243,6 +291,8 @@ class SimNode(Node):
     def wait_until_received(self, timeout: float) -> bool:
         """Block until every subscriber has acknowledged what this node published (bounded)."""
         from rclpy.duration import Duration
+        if self.exit_code:
+            timeout = min(timeout, FAILED_ACK_WAIT)   # a dead peer would hold it to the bound
         bound = Duration(nanoseconds=int(timeout * 1e9))
         return all(pub.wait_for_all_acked(bound)
                    for pub in (self.joint_pub, self.platform_pub, self.clock_pub,
@@ -293,36 +343,193 @@ class SimNode(Node):
             return
         self._fail(msg.reason, topics.RUN_UNSTABLE, int(msg.limb), int(msg.step))
 
+    # -------------------------------------------------------------------------------- faults
+    def _fault_summary(self) -> str:
+        """What went wrong without ending the run, for the final status reason ('' if nothing)."""
+        parts = []
+        if any(self.rejected):
+            parts.append(f"rejected commands per limb 1/2/3: {self.rejected}")
+        if any(self.clipped):
+            parts.append(f"commands beyond +/- {self.v_max:g} V (applied clipped) per limb "
+                         f"1/2/3: {self.clipped}")
+        parts += self.notes
+        return "".join(f"; {p}" for p in parts)
+
+    def _reject(self, i: int, step: int, why: str) -> None:
+        """A command that is not applied: counted, warned (throttled); lockstep waits on."""
+        self.rejected[i] += 1
+        if self.lockstep and step == self.k:
+            self.rejected_now[i] = why
+        then = ("the step waits for a valid command" if self.lockstep else
+                "the command held stays applied")
+        self.get_logger().warning(f"limb {i + 1}: rejected a command for step {step}: {why}; "
+                                  f"{then}", throttle_duration_sec=2.0)
+
+    def _say(self, subject: str, text: str, error: bool = False) -> None:
+        """Log a graph finding once per subject and content (it is checked twice a second)."""
+        if self.said.get(subject) == text:
+            return
+        self.said[subject] = text
+        (self.get_logger().error if error else self.get_logger().warning)(text)
+
+    def _publisher_names(self, topic: str) -> list[str]:
+        return sorted(endpoint_name(p) for p in self.get_publishers_info_by_topic(topic))
+
+    def _qos_mismatch(self, i: int) -> str:
+        """Why publishers of limb i's command topic do not match, or '' (they all match)."""
+        sub = self.command_subs[i]
+        topic = topics.limb_command(i + 1)
+        infos = self.get_publishers_info_by_topic(topic)
+        if len(infos) <= sub.get_publisher_count():
+            return ""
+        mine = lockstep_qos(self.lockstep)
+        offers = ", ".join(f"{endpoint_name(p)} offers {p.qos_profile.reliability.name}"
+                           for p in infos)
+        return (f"{topic}: {offers}; the simulator subscribes {mine.reliability.name} "
+                f"{mine.durability.name}: an incompatible QoS, its commands never arrive "
+                f"(publish RELIABLE, VOLATILE, KEEP_LAST as the rig does)")
+
+    def _two_publishers(self, i: int, names: list[str]) -> str:
+        topic = topics.limb_command(i + 1)
+        return (f"{len(names)} publishers on {topic} ({', '.join(names)}): the simulator cannot "
+                f"tell whose command to apply; stop all but the controller of limb {i + 1}")
+
+    def _check_graph(self) -> None:
+        """Twice a second: more than one publisher of a command topic (the run stops) or of
+        /clock (a warning), a QoS that cannot match, a recorder that went away."""
+        step = f"step {self.k} (t = {self.k * self.run.period:.3f} s)"
+        for i in range(3):
+            names = self._publisher_names(topics.limb_command(i + 1))
+            if len(names) > 1:
+                if self.started:
+                    self._fail(self._two_publishers(i, names) + f"; stopped at {step}",
+                               limb=i + 1)
+                    return
+                self._say(f"publishers{i}", self._two_publishers(i, names))
+            mismatch = self._qos_mismatch(i)
+            if mismatch:
+                self._say(f"qos{i}", mismatch, error=True)
+        clocks = [n for n in self._publisher_names(topics.CLOCK)
+                  if n != self.get_fully_qualified_name()]
+        if clocks:
+            self._say("clock", f"{', '.join(clocks)} also publish(es) {topics.CLOCK}: the nodes "
+                               f"on sim time follow two clocks (the lockstep goes by the message "
+                               f"stamps, so the run goes on); stop the other publisher")
+        me = self.get_fully_qualified_name()
+        recorders = {endpoint_name(s) for s in
+                     self.get_subscriptions_info_by_topic(topics.limb_command(1))} - {me}
+        if self.started:
+            for gone in sorted(self.recorders - recorders):
+                note = (f"recording stopped: {gone} no longer subscribes to the rig's topics "
+                        f"at {step}; its bag ends there")
+                self.notes.append(note)
+                self.get_logger().error(note)
+        self.recorders = recorders
+
+    def _waiting_for(self) -> list[str]:
+        """What the start of the run still waits for, each with how to start it."""
+        missing, absent = [], []
+        for i, sub in zip(topics.LIMBS, self.command_subs):
+            names = self._publisher_names(topics.limb_command(i))
+            mismatch = self._qos_mismatch(i - 1)
+            if mismatch:
+                missing.append(f"limb {i}: {mismatch}")
+            elif len(names) > 1:
+                missing.append(self._two_publishers(i - 1, names))
+            elif sub.get_publisher_count() == 0:
+                absent.append(i)
+        if absent:
+            missing.insert(0, f"no controller for limb {', '.join(map(str, absent))} (start "
+                              f"each: {start_hint(absent[0]).replace(str(absent[0]), 'N')})")
+        have = self.joint_pub.get_subscription_count()
+        if have < self.wait_for_subscribers:
+            missing.append(f"{have} of {self.wait_for_subscribers} subscriptions of "
+                           f"{topics.JOINT_STATES} (start the trajectory node: ros2 run "
+                           f"maryland_sim trajectory_node"
+                           + ("; and the recorder: ros2 run maryland_sim recorder_node"
+                              if self.wait_for_subscribers > 1 else "") + ")")
+        return missing
+
+    def _silence(self, timeout: float) -> str:
+        """Why step k has no command from the limbs still missing: one reason per group."""
+        k = self.k
+        groups: dict[str, list[str]] = {}
+        for i in range(3):
+            if self.have[i]:
+                continue
+            limb = i + 1
+            if self.rejected_now[i]:
+                why = f"its command for step {k} was rejected: {self.rejected_now[i]}"
+            elif self.other_step[i] is not None:
+                why = (f"it answers step {self.other_step[i]} instead of {k}: a command must "
+                       f"carry the step of the error it answers")
+            elif self.answered[i] and self.count_publishers(topics.limb_error(limb)) == 0:
+                why = ("nothing publishes its error stream (/limb{L}/error): the trajectory "
+                       "node is gone or not started (ros2 run maryland_sim trajectory_node)")
+            elif self.count_publishers(topics.limb_command(limb)) == 0:
+                why = ("the controller of limb {L} is dead or silent: nothing publishes "
+                       "/limb{L}/command any more")
+            elif self._qos_mismatch(i):
+                why = self._qos_mismatch(i)
+            elif not self.answered[i]:
+                why = (f"the controller of limb {{L}} is dead or silent: it never answered "
+                       f"within startup_timeout = {self.startup_timeout:g} s")
+            else:
+                why = "the controller of limb {L} is dead or silent"
+            groups.setdefault(why, []).append(str(limb))
+        reasons = [f"limb {', '.join(ls)}: " + why.replace("{L}", ", ".join(ls))
+                   for why, ls in groups.items()]
+        silent = [ls for group in groups.values() for ls in group]
+        return (f"no command from limb {', '.join(sorted(silent))} for step {k} "
+                f"(t = {k * self.run.period:.3f} s) within {timeout:g} s: " + "; ".join(reasons))
+
     # -------------------------------------------------------------------------------- lockstep
     def _graph_ready(self) -> bool:
         if not self.wait_for_graph:
             return True
         return (self.joint_pub.get_subscription_count() >= self.wait_for_subscribers
-                and all(s.get_publisher_count() > 0 for s in self.command_subs))
+                and all(s.get_publisher_count() == 1 for s in self.command_subs))
 
     def _on_command(self, limb: int, msg: LimbCommand) -> None:
         if self.finished:
             return
         i = limb - 1
         v = msg.voltage
-        if msg.limb not in (0, limb):
-            self._fail(f"/limb{limb}/command carried limb {msg.limb}; expected {limb}")
+        fault = command_fault(limb, msg.limb, v)
+        if fault:
+            self._reject(i, msg.step, fault)
             return
-        if not math.isfinite(v):
-            self._fail(f"limb {limb} sent a non-finite voltage ({v}) for step {msg.step}; "
-                       f"it is not applied to the plant")
-            return
+        if abs(v) > self.v_max:
+            self.clipped[i] += 1
+            self.get_logger().warning(
+                f"limb {limb}: command {v:g} V for step {msg.step} is beyond +/- "
+                f"{self.v_max:g} V; the motor applies it clipped", throttle_duration_sec=2.0)
         if not self.lockstep:
             self._on_free_running_command(i, msg.step, v)
             return
         self.last_command_wall[i] = time.monotonic()
         if msg.step != self.k or self.have[i]:
-            self.stats["duplicates"] += 1
             if msg.step > self.k:
-                self._fail(f"limb {limb} answered step {msg.step} while the rig is at step {self.k}")
+                self._reject(i, msg.step, f"it answers step {msg.step} while the rig is at step "
+                                          f"{self.k}")
+                return
+            applied = (self.u[i] if msg.step == self.k else
+                       self.u_prev[i] if msg.step + 1 == self.k else v)
+            if v != applied:
+                # a repeat answers identically: another voltage for the step is another source
+                names = self._publisher_names(topics.limb_command(limb))
+                self._fail(f"two different commands for step {msg.step} on "
+                           f"{topics.limb_command(limb)} ({applied:g} V, then {v:g} V) from "
+                           f"{', '.join(names)}: the simulator cannot tell whose command to "
+                           f"apply; stop all but the controller of limb {limb}", limb=limb)
+                return
+            self.stats["duplicates"] += 1
+            if msg.step != self.k:
+                self.other_step[i] = msg.step
             return
         self.u[i] = v
         self.have[i] = True
+        self.answered[i] = True
         if all(self.have):
             self._advance()
 
@@ -330,25 +537,36 @@ class SimNode(Node):
         if self.finished:
             return
         now = time.monotonic()
+        if now >= self.next_graph_check:
+            self.next_graph_check = now + GRAPH_CHECK_PERIOD
+            self._check_graph()
+            if self.finished:
+                return
         if not self.started:
             if self._graph_ready():
                 self.started = True
                 self.step_wall = self.start_wall = now
                 self._publish_state()
             elif now - self.step_wall > self.startup_timeout:
-                missing = [str(i) for i, s in zip(topics.LIMBS, self.command_subs)
-                           if s.get_publisher_count() == 0]
-                self._fail("no controller for limb " + ", ".join(missing) if missing else
-                           "nothing subscribes to /joint_states (is trajectory_node running?)")
+                self._fail(f"after {self.startup_timeout:g} s (startup_timeout): "
+                           + "; ".join(self._waiting_for()))
+            elif now - self.last_wait_note > WAIT_NOTE_PERIOD:
+                self.last_wait_note = now
+                self.get_logger().info("step 0 waits for: " + "; ".join(self._waiting_for()))
             return
-        if now - self.step_wall > self.command_timeout:
-            silent = [str(i + 1) for i in range(3) if not self.have[i]]
-            self._fail(f"no command from limb {', '.join(silent)} for step {self.k} "
-                       f"(t = {self.k * self.run.period:.3f} s) within {self.command_timeout:g} s: "
-                       f"the controller of limb {', '.join(silent)} is dead or silent")
+        # a limb that never answered is still starting (compiling, matching): startup_timeout
+        timeout = (self.command_timeout if all(self.answered)
+                   else max(self.command_timeout, self.startup_timeout))
+        if now - self.step_wall > timeout:
+            self._fail(self._silence(timeout))
         elif now - self.last_publish_wall > self.resend_period:
             self.stats["resends"] += 1
             self._publish_state()
+            if now - self.step_wall > WAIT_NOTE_PERIOD and now - self.last_wait_note > \
+                    WAIT_NOTE_PERIOD:
+                self.last_wait_note = now
+                self.get_logger().info(f"still waiting ({now - self.step_wall:.0f} of "
+                                       f"{timeout:g} s): " + self._silence(timeout))
 
     # -------------------------------------------------------------------------------- free-running
     def _on_free_running_command(self, i: int, step: int, v: float) -> None:
@@ -357,8 +575,10 @@ class SimNode(Node):
             stats.ahead[i] += 1
             return
         if step <= self.last_command_step[i]:
-            stats.stale[i] += 1          # a repeat, or older than what is held
+            if not self.priming:         # (the start handshake re-sends step 0: answered again)
+                stats.stale[i] += 1      # a repeat, or older than what is held
             return
+        self.answered[i] = True
         if step == self.k:
             self.fresh[i] = True         # taken before tick k+1
         else:
@@ -371,9 +591,17 @@ class SimNode(Node):
         if self.finished:
             return
         now = time.monotonic()
+        if now >= self.next_graph_check:
+            self.next_graph_check = now + GRAPH_CHECK_PERIOD
+            self._check_graph()
+            if self.finished:
+                return
         if not self.started:
             ready = self._graph_ready()
             if not ready and now - self.step_wall <= self.command_timeout:
+                if now - self.last_wait_note > WAIT_NOTE_PERIOD:
+                    self.last_wait_note = now
+                    self.get_logger().info("step 0 waits for: " + "; ".join(self._waiting_for()))
                 return
             if not ready:
                 absent = [str(i) for i, s in zip(topics.LIMBS, self.command_subs)
@@ -388,7 +616,11 @@ class SimNode(Node):
             return
         if self.priming:
             # a start handshake: the ticks count from the first one after step 0 is answered
-            if not all(self.fresh) and now - self.step_wall <= self.command_timeout:
+            # a controller that is there but never answered is still starting: startup_timeout
+            starting = any(not a and s.get_publisher_count()
+                           for a, s in zip(self.answered, self.command_subs))
+            wait = self.startup_timeout if starting else self.command_timeout
+            if not all(self.fresh) and now - self.step_wall <= wait:
                 if now - self.last_publish_wall > self.resend_period:
                     self._publish_state()
                 return

@@ -114,20 +114,26 @@ def test_a_limb_that_does_not_answer_is_named(context, publish):
         assert not sim.started and "no controller for limb 2" in sim.failure
 
 
-def test_a_nan_voltage_is_never_applied(context):
+def test_a_controller_that_keeps_sending_nan_fails_naming_the_rejection(context):
+    """A NaN is never applied: the step waits for a valid command; a controller that sends only
+    NaN for it ends the run after command_timeout, the reason naming the rejected command."""
     bad_step = 7
 
     def volts(k, i):
         return math.nan if (k, i) == (bad_step, 2) else voltage(k, i)
 
-    sim = SimNode(context=context, parameter_overrides=sim_params(command_timeout=2.0))
+    sim = SimNode(context=context, parameter_overrides=sim_params(command_timeout=1.0,
+                                                                  resend_period=0.1))
     fake = FakeControllers(context, voltage=volts)
     held = {}
     fake.on_state = lambda k: held.setdefault(k, (sim.plant.state, sim.plant.k))
     spin = spinner(context, sim, fake.node)
     wait_until(lambda: sim.finished, spin, 10.0, "the simulator to stop")
     assert sim.exit_code == 1
-    assert "limb 2" in sim.failure and "non-finite" in sim.failure and "not applied" in sim.failure
+    assert sim.failure == (f"no command from limb 2 for step {bad_step} (t = 0.007 s) within "
+                           f"1 s: limb 2: its command for step {bad_step} was rejected: its "
+                           f"voltage is not finite (nan)")
+    assert sim.rejected[1] >= 2 and sim.rejected[0] == sim.rejected[2] == 0
     # the plant did not move past the step the NaN was sent for
     state, k = held[bad_step]
     assert sim.k == bad_step and sim.plant.k == k == bad_step
@@ -340,3 +346,4 @@ def test_a_completed_run_latches_its_status(context):
     assert sim.exit_code == 0
     st = _latched_status(context, spin)
     assert (st.state, st.step, st.limb, st.reason) == ("completed", n, 0, f"{n} steps")
+    assert sim.rejected == sim.clipped == [0, 0, 0] and not sim.notes
