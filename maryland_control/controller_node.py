@@ -12,6 +12,13 @@ happened.
 A repeated step (the simulator re-publishes a step it has no commands for yet) is answered with
 the command already computed for it; the controller's state advances once per step. A non-finite
 error is never fed to the controller nor answered: the simulator then stops naming this limb.
+
+An error message is checked against itself before it reaches the controller: it must carry this
+limb (or 0), finite values, and an error equal to its reference minus its position (and the rate
+likewise, to `CONSISTENCY_TOLERANCE`); one that does not is rejected, counted (`rejected`) and
+warned about, and the controller's state does not move, so a garbage message on the error topic
+never drives the plant. The kernels are compiled before the endpoints exist (a node compiling
+from a cold cache is one that is not there yet, never one that is silent).
 """
 
 from __future__ import annotations
@@ -35,13 +42,31 @@ from maryland_sim.ros.parameters import (NODE_KWARGS, TypeReasons, adopt_schema,
                                          read_table, ros_init, params_file_warnings)
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.loop.step import LimbLoop
-from maryland_sim.ros.spinning import StopSignal, spin_node
+from maryland_sim.ros.spinning import StopSignal, guard_clock, spin_node
 
 #: Fixed at start-up; controller_type and the gains change at run time.
 READ_ONLY = ("limb", "run.period", "rig.motor.V_max", "wait_for_subscribers", "lockstep")
 RUNTIME_SECTIONS = "pid.*, fopid.*, fofp_fopid.*, llfc.*, options.*"
 #: The controller's share of the rig and the run (the same declarations the simulator uses).
 SHARED = ("run.period", "rig.motor.V_max")
+#: How far an error may be from its reference minus its position [rad] (or the rates [rad/s]):
+#: the trajectory node computes it as exactly that difference.
+CONSISTENCY_TOLERANCE = 1e-9
+
+
+def error_fault(limb: int, msg: LimbError) -> str:
+    """Why an error message for `limb` must not reach the controller, or '' when it may."""
+    if msg.limb not in (0, limb):
+        return f"it carries limb {msg.limb}"
+    if not (math.isfinite(msg.error) and math.isfinite(msg.error_rate)):
+        return f"non-finite error ({msg.error}, {msg.error_rate})"
+    if abs(msg.error - (msg.reference - msg.position)) > CONSISTENCY_TOLERANCE:
+        return (f"its error {msg.error:.6g} rad is not its reference minus its position "
+                f"({msg.reference:.6g} - {msg.position:.6g} rad)")
+    if abs(msg.error_rate - (msg.reference_rate - msg.velocity)) > CONSISTENCY_TOLERANCE:
+        return (f"its error rate {msg.error_rate:.6g} rad/s is not its reference rate minus its "
+                f"velocity ({msg.reference_rate:.6g} - {msg.velocity:.6g} rad/s)")
+    return ""
 
 
 def node_table() -> dict:
@@ -86,6 +111,8 @@ class ControllerNode(Node):
         self.last_step = -1
         self.last_msg: LimbCommand | None = None
         self.switch_steps: list[int] = []
+        self.rejected = 0                       # error messages rejected (error_fault)
+        self._compile_kernels(ctype)
 
         self.type_reasons = TypeReasons(self, self.table)
         self.add_on_set_parameters_callback(self._validate)
@@ -98,12 +125,20 @@ class ControllerNode(Node):
         self.error_sub = self.create_subscription(LimbError, topics.limb_error(self.limb),
                                                   self._on_error, lockstep_qos(self.lockstep),
                                                   event_callbacks=lean_subscription_events())
+        guard_clock(self)
         if "limb" not in given and not limb and not named:
             self.get_logger().warning(
                 f"no limb given: {self.get_fully_qualified_name()} drives limb {self.limb} "
                 f"(/limb{self.limb}/error -> /limb{self.limb}/command); give one with "
                 f"--ros-args -r __node:=limbN_controller -p limb:=N")
         self.get_logger().info(f"limb {self.limb}: {ctype}")
+
+    def _compile_kernels(self, ctype: str) -> None:
+        """Run a scratch copy of the controller once (an update and a switch) before any
+        endpoint exists: numba compiles from a cold cache take seconds."""
+        scratch = LimbLoop(ctype, self._gains(ctype, self.config), self.period, self.v_max)
+        scratch.step(0.0, 0.0)
+        scratch.switch(ctype, self._gains(ctype, self.config), True, 0.0, 0.0)
 
     def _gains(self, ctype: str, config: ControllersConfig):
         """Kernel gains vector of `ctype` in `config` (what the runner builds for a case)."""
@@ -163,9 +198,12 @@ class ControllerNode(Node):
             self.ready = self.command_pub.get_subscription_count() >= self.wait_for_subscribers
             if not self.ready:
                 return  # the simulator re-publishes this step until it is answered
-        if not (math.isfinite(msg.error) and math.isfinite(msg.error_rate)):
-            self.get_logger().error(f"limb {self.limb} step {msg.step}: non-finite error "
-                                    f"({msg.error}, {msg.error_rate}); not answered")
+        fault = error_fault(self.limb, msg)
+        if fault:
+            self.rejected += 1
+            self.get_logger().error(f"limb {self.limb} step {msg.step}: rejected an error "
+                                    f"message: {fault}; not answered",
+                                    throttle_duration_sec=2.0)
             return
         if self.pending is not None:
             # at the step boundary, before this step's update (loop.step.apply_switch)

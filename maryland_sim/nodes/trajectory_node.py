@@ -13,6 +13,13 @@ errors but with the verdict on /run/status (state "unstable", step k, the runner
 the simulator, which cannot take step k without its commands, stops there. The run thus ends at
 the very step the runner stops at, whatever the timing, and a repeated step k gets the same
 verdict again.
+
+When the simulator goes away without having ended the run (killed: nothing publishes
+/joint_states any more, and no final /run/status came), the node says so, latches the verdict
+"failed" on /run/status at the last step it saw (so a recorder's bag says the run was cut), and
+exits 1. A /clock going back to a negative time (another publisher's mistake) is dropped with a
+warning. The kernels are compiled before any endpoint exists, so a node compiling from a cold
+cache is one that is not there yet, never one that is silent.
 """
 
 from __future__ import annotations
@@ -23,7 +30,9 @@ import sys
 import numpy as np
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import LimbError, RunStatus
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
+from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -37,7 +46,10 @@ from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params
                                          ros_init, params_file_warnings)
 from maryland_sim.ros.qos import STATUS_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
-from maryland_sim.ros.spinning import StopSignal, spin_node
+from maryland_sim.ros.spinning import Latch, StopSignal, guard_clock, spin_node
+
+#: Wall seconds between two looks at whether the simulator is still there.
+SIMULATOR_CHECK_PERIOD = 0.5
 
 class TrajectoryNode(Node):
     """Reference streamer: joint states in, per-limb tracking errors out."""
@@ -64,6 +76,11 @@ class TrajectoryNode(Node):
         self.error_bound = math.radians(self.run.error_bound_deg)
         self.e, self.edot = np.empty(3), np.empty(3)
         self.verdict: RunStatus | None = None       # set once an error broke the run
+        self._compile_kernels()
+        self.done = Latch()                         # set when the node must stop
+        self.exit_code = 0
+        self.last_step = -1                         # the newest step a sample came for
+        self.run_ended = False                      # a final /run/status was seen
 
         qos = lockstep_qos(bool(self.get_parameter("lockstep").value))
         self.error_pubs = [self.create_publisher(LimbError, topics.limb_error(i), qos,
@@ -77,6 +94,11 @@ class TrajectoryNode(Node):
         for i, err in zip(topics.LIMBS, self.error_msgs):
             err.header.frame_id = f"limb{i}"
         self.status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+        self.status_sub = self.create_subscription(RunStatus, topics.RUN_STATUS,
+                                                   self._on_status, STATUS_QOS)
+        self.simulator_check = self.create_timer(SIMULATOR_CHECK_PERIOD, self._check_simulator,
+                                                 clock=RclClock(clock_type=ClockType.STEADY_TIME))
+        guard_clock(self)
         self.reference_msg = PointStamped()
         self.reference_msg.header.frame_id = topics.BASE_FRAME
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
@@ -107,6 +129,8 @@ class TrajectoryNode(Node):
             if not self.ready:
                 return  # the simulator re-publishes this step until it is answered
         self.samples += 1
+        if k > self.last_step:
+            self.last_step = k
         stamp = msg.header.stamp
         e, edot = self.e, self.edot
         for i in range(3):
@@ -132,6 +156,38 @@ class TrajectoryNode(Node):
             pt.point.x, pt.point.y, pt.point.z = (float(v) for v in self.M_ref[k_ref])
             self.reference_pub.publish(pt)
 
+    def _compile_kernels(self) -> None:
+        """Compile the error kernels before any endpoint exists (seconds from a cold cache)."""
+        tracking_error(0.0, 0.0, 0.0, 0.0)
+        first_violation(self.e, self.edot, self.error_bound)
+
+    def _on_status(self, msg: RunStatus) -> None:
+        """A final status (the simulator's, or a verdict): the run ended, the simulator may go."""
+        if msg.state in (topics.RUN_COMPLETED, topics.RUN_UNSTABLE, topics.RUN_FAILED,
+                         topics.RUN_INTERRUPTED):
+            self.run_ended = True
+
+    def _check_simulator(self) -> None:
+        """The simulator gone mid-run (nothing publishes /joint_states, no final status): say
+        so, latch "failed" at the last step seen, and stop."""
+        if self.done or self.run_ended or self.samples == 0 or self.verdict is not None:
+            return
+        if self.count_publishers(topics.JOINT_STATES):
+            return
+        k = max(self.last_step, 0)
+        reason = (f"the simulator is gone: nothing publishes {topics.JOINT_STATES} since step "
+                  f"{k} (t = {k * self.run.period:.3f} s) and it never said the run ended "
+                  f"(killed?); the run was cut there")
+        status = RunStatus(state=topics.RUN_FAILED, step=k, limb=0, reason=reason)
+        status.header.stamp.sec, status.header.stamp.nanosec = topics.stamp_of_step(
+            k, self.period_ns)
+        status.header.frame_id = topics.BASE_FRAME
+        self.status_pub.publish(status)
+        self.get_logger().error(reason)
+        self.exit_code = 1
+        self.run_ended = True
+        self.done.set()
+
     def _publish_verdict(self, k: int, stamp, code: int, limb: int) -> None:
         """Answer step k with the run's end: "unstable" on /run/status (the runner's text)."""
         if self.verdict is None or self.verdict.step != k:
@@ -153,7 +209,10 @@ def main(args=None) -> int:
             node = TrajectoryNode()
             for warning in params_file_warnings(files, [node]):
                 node.get_logger().warning(warning)
-            spin_node(node, stop)
+            spin_node(node, stop, node.done)
+            if node.done:
+                node.status_pub.wait_for_all_acked(Duration(seconds=2.0))
+                return node.exit_code
     except (ConfigError, WorkspaceError) as exc:
         print(f"trajectory_node: bad configuration: {exc}", file=sys.stderr)
         return 2

@@ -133,6 +133,34 @@ def spin_node(node: Node, *latches: Latch):
     return executor
 
 
+def clock_is_valid(msg) -> bool:
+    """A rosgraph_msgs/Clock rclpy's time sources can take: a time not before 0 (a negative one
+    raises inside rclpy's own callback and ends the node)."""
+    return msg.clock.sec >= 0
+
+
+def guard_clock(node: Node) -> None:
+    """Make the /clock subscriptions of `node`'s time source drop a negative time with a warning
+    (another publisher's mistake) instead of ending the node; `node.dropped_clocks` counts
+    them. Call it before the node spins."""
+    node.dropped_clocks = 0
+    for sub in node.subscriptions:
+        if sub.topic_name == topics.CLOCK and not sub.raw:
+            take = sub.callback
+
+            def guarded(msg, take=take) -> None:
+                if clock_is_valid(msg):
+                    take(msg)
+                    return
+                node.dropped_clocks += 1
+                node.get_logger().warning(
+                    f"{topics.CLOCK}: ignored a negative time ({msg.clock.sec} s, "
+                    f"{msg.clock.nanosec} ns) from a publisher other than the simulator",
+                    throttle_duration_sec=5.0)
+
+            sub.callback = guarded
+
+
 def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     """Drive the sim-time clocks of nodes composed in one process from one /clock subscription.
 
@@ -152,6 +180,8 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     clocks = [n.get_clock() for n in on_sim_time]
 
     def set_time(msg: Clock) -> None:
+        if not clock_is_valid(msg):
+            return
         t = Time.from_msg(msg.clock)
         for clock in clocks:
             clock.set_ros_time_override(t)

@@ -64,6 +64,9 @@ class Harness:
         msg.header.frame_id = f"limb{self.limb}"
         msg.step, msg.limb = k, self.limb
         msg.error, msg.error_rate = e, edot
+        # a consistent message: the error is its reference minus its position (rates alike)
+        msg.position, msg.velocity = 0.25, -0.5
+        msg.reference, msg.reference_rate = e + 0.25, edot - 0.5
         self.error_pub.publish(msg)
 
     def step(self, k: int, e: float | None = None, edot: float | None = None) -> LimbCommand:
@@ -156,6 +159,35 @@ def test_non_finite_error_is_not_answered(context):
         expect(h.step(k), ref, k, "pid", 0)
     assert [c.step for c in h.commands] == list(range(20))
     assert all(math.isfinite(c.voltage) for c in h.commands)
+
+
+@pytest.mark.parametrize("garbage", ["error +0.5 rad", "rate +1 rad/s", "limb 2"])
+def test_an_inconsistent_error_message_is_rejected_and_never_reaches_the_controller(context,
+                                                                                    garbage):
+    """A garbage LimbError (its error not its reference minus its position, or another limb's)
+    before the real one of the same step: rejected and counted; the answer is the reference's."""
+    h = Harness(context)
+    ref = reference_for(h.node, "pid")
+    for k in range(5):
+        expect(h.step(k), ref, k, "pid", 0)
+    e, edot = error_of(5)
+    msg = LimbError(step=5, limb=1, error=e, error_rate=edot, position=0.25, velocity=-0.5,
+                    reference=e + 0.25, reference_rate=edot - 0.5)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = topics.stamp_of_step(5, PERIOD_NS)
+    if garbage == "error +0.5 rad":
+        msg.error += 0.5
+    elif garbage == "rate +1 rad/s":
+        msg.error_rate += 1.0
+    else:
+        msg.limb = 2
+    n = len(h.commands)
+    h.error_pub.publish(msg)
+    h.step(5)
+    expect(h.commands[n], ref, 5, "pid", 0)
+    assert h.node.rejected == 1
+    for k in range(6, 10):
+        expect(h.step(k), ref, k, "pid", 0)
+    assert [c.step for c in h.commands] == list(range(10))
 
 
 def test_rejected_requests_change_nothing(context):

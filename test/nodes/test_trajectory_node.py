@@ -175,3 +175,48 @@ def test_an_error_that_breaks_the_run_is_answered_with_the_runners_verdict(conte
         assert v.limb == int(words.split()[1])
         assert (v.header.stamp.sec, v.header.stamp.nanosec) == topics.stamp_of_step(12, PERIOD_NS)
     assert all(len(e) == 12 for e in h.errors.values()), "step 12 was answered with errors"
+
+
+def test_a_negative_clock_is_dropped_and_the_node_goes_on(context):
+    """A /clock going back to a negative time (another publisher's mistake) used to end the
+    node inside rclpy's time source; it is dropped, counted, and the next sample is answered."""
+    from rosgraph_msgs.msg import Clock
+
+    h = Harness(context)
+    clock_pub = h.peer.create_publisher(Clock, topics.CLOCK, 10)
+    bad = Clock()
+    bad.clock.sec = -5
+
+    def publish_and_spin():
+        clock_pub.publish(bad)
+        h.spin()
+
+    wait_until(lambda: h.node.dropped_clocks >= 1, publish_and_spin, 10.0,
+               "the negative /clock to be dropped")
+    ref = joint_reference_run(Rig(), Run(duration=DURATION))
+    h.publish(3, *sample(3, ref))
+    h.wait_for(1)
+    assert h.errors[1][0].step == 3
+
+
+def test_a_simulator_gone_mid_run_is_latched_as_failed_at_its_last_step(context):
+    """The simulator killed: nothing publishes /joint_states any more and no final status
+    came. The node latches "failed" at the last step it saw (a recorder's bag then says the run
+    was cut) and asks to stop with exit status 1."""
+    from maryland_msgs.msg import RunStatus
+    from maryland_sim.ros.qos import STATUS_QOS
+
+    h = Harness(context)
+    statuses = []
+    h.peer.create_subscription(RunStatus, topics.RUN_STATUS, statuses.append, STATUS_QOS)
+    ref = joint_reference_run(Rig(), Run(duration=DURATION))
+    for k in range(4):
+        h.publish(k, *sample(k, ref))
+    h.wait_for(4)
+    h.peer.destroy_publisher(h.joint_pub)
+    wait_until(lambda: h.node.done and statuses, h.spin, 10.0, "the node to notice")
+    st = statuses[-1]
+    assert h.node.exit_code == 1 and (st.state, st.step, st.limb) == ("failed", 3, 0)
+    assert st.reason == ("the simulator is gone: nothing publishes /joint_states since step 3 "
+                         "(t = 0.003 s) and it never said the run ended (killed?); the run "
+                         "was cut there")
