@@ -12,6 +12,14 @@ per-step record (`metrics.LimbSeries`) and reports it with `metrics.limb_report`
 function the offline closed-loop runner reports with, so equal runs give equal numbers by
 construction. Saturation is each command's own `saturated` flag.
 
+What the simulator applied, not what was sent: a command the simulator rejects
+(`loop.step.command_fault`: a wrong limb field, a non-finite voltage) is left out, as the
+simulator leaves it out, and a voltage beyond +/- V_max enters the figures clipped (effort and
+time saturated are those of the applied voltage), V_max being the bag's own (the controllers
+write exactly +/- V_max on a saturated step) or the rig's default. A bag whose /run/status
+topic holds no message (the run was cut: the simulator killed, the recording stopped early),
+and a free-running run whose commands were not all fresh, are warnings.
+
 Step bookkeeping per limb: a step recorded twice keeps its first message (in bag time order) and
 is counted as a duplicate; an identical repeat (the lockstep simulator re-publishes a step it
 waits on, and the nodes answer it identically) is a note, a repeat with other content a warning;
@@ -31,9 +39,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import re
+
 import numpy as np
 
 from maryland_sim.base import topics as rig_topics
+from maryland_sim.base.config import Rig
+from maryland_sim.loop.step import command_fault
 from maryland_sim.bags.bagio import BagError, RawTopic, bag_summary, decode_columns, open_bag
 from maryland_sim.loop.metrics import FIGURES, RAD2DEG, LimbSeries, limb_report
 
@@ -44,8 +56,10 @@ STATUS_TYPE = "maryland_msgs/msg/RunStatus"
 STATUS_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "state", "step", "limb", "reason")
 ERROR_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "error", "error_rate",
                 "reference", "position")
-COMMAND_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "voltage", "saturated",
-                  "controller_type", "controller_epoch")
+COMMAND_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "limb", "voltage",
+                  "saturated", "controller_type", "controller_epoch")
+#: The simulator's summary of a free-running run, in its final status reason.
+FRESH_PATTERN = re.compile(r"free-running: fresh ([0-9.]+) % of limb-steps")
 POINT_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "point.x", "point.y", "point.z")
 #: Saturation comes from each command's own `saturated` flag, so the figures need no voltage
 #: limit (limb_report uses its v_max only for series without that flag).
@@ -217,10 +231,14 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
     warnings, notes = list(bag.warnings), []
+    _status_warnings(bag, status, warnings)
+    v_max = _voltage_limit(cols, [topics.command_topic(i) for i in topics.limbs])
     aligned, stats = {}, {}
     for i in topics.limbs:
         e_t, c_t = topics.error_topic(i), topics.command_topic(i)
-        aligned[i], stats[i] = _align(cols[e_t], cols[c_t], raw[e_t], raw[c_t])
+        cols[c_t], raw_c = _applied_commands(f"limb {i}", i, cols[c_t], raw[c_t], v_max,
+                                             warnings)
+        aligned[i], stats[i] = _align(cols[e_t], cols[c_t], raw[e_t], raw_c)
         _bookkeeping_messages(f"limb {i}", stats[i], aligned[i], warnings, notes)
     T, source = _period(aligned, period, path, bag, warnings)
     series = {i: _series(f"limb {i}", aligned[i], cols[topics.error_topic(i)],
@@ -232,6 +250,71 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                    message_count=bag.message_count, period=T, period_source=source,
                    limbs=stats, platform=_platform_tracks(pcols), status=status)
     return series, info
+
+
+class _Subset:
+    """The messages of a raw topic at `index` (in order), for the repeat comparison."""
+
+    def __init__(self, raw, index: np.ndarray):
+        self.raw, self.index = raw, index
+        self.message = raw.message if isinstance(raw, RawTopic) else raw.__getitem__
+
+    def __getitem__(self, j: int) -> bytes:
+        return self.message(int(self.index[j]))
+
+
+def _voltage_limit(cols: dict, command_topics: list) -> float:
+    """V_max [V] of the recorded run: the |voltage| of its saturated commands (a controller
+    writes exactly +/- V_max when it clips), or the rig's default when none saturated."""
+    flagged = [np.abs(cols[t]["voltage"][cols[t]["saturated"].astype(bool)])
+               for t in command_topics]
+    flagged = np.concatenate(flagged) if flagged else np.empty(0)
+    flagged = flagged[np.isfinite(flagged)]
+    if flagged.size:
+        return float(np.median(flagged))
+    return float(Rig().motor.V_max)
+
+
+def _applied_commands(name: str, limb: int, cc: dict, raw_c, v_max: float, warnings: list):
+    """The commands of one limb as the simulator applied them: those it rejects left out, the
+    voltage clipped to +/- v_max (and then saturated). Returns (columns, raw messages)."""
+    faults = [command_fault(limb, int(m), float(v)) for m, v in zip(cc["limb"], cc["voltage"])]
+    bad = [j for j, f in enumerate(faults) if f]
+    if bad:
+        j = bad[0]
+        warnings.append(f"{name}: {len(bad)} command(s) the simulator rejects, left out (the "
+                        f"first for step {int(cc['step'][j])}: {faults[j]})")
+        keep = np.array([not f for f in faults], dtype=bool)
+        cc = {k: v[keep] for k, v in cc.items()}
+        raw_c = _Subset(raw_c, np.flatnonzero(keep))
+    beyond = np.abs(cc["voltage"]) > v_max
+    if np.any(beyond):
+        j = int(np.argmax(beyond))
+        warnings.append(f"{name}: {int(beyond.sum())} command(s) beyond +/- {v_max:g} V (the "
+                        f"first {float(cc['voltage'][j]):g} V for step {int(cc['step'][j])}); "
+                        f"the figures take them clipped, as the motor applies them")
+        cc = dict(cc)
+        cc["voltage"] = np.clip(cc["voltage"].astype(float), -v_max, v_max)
+        cc["saturated"] = cc["saturated"].astype(bool) | beyond
+    return cc, raw_c
+
+
+def _status_warnings(bag, status: dict | None, warnings: list) -> None:
+    """What the run's status says about the figures: a cut run, a free-running run whose
+    commands were not all fresh."""
+    topic = rig_topics.RUN_STATUS
+    if status is None:
+        # (a bag without the topic at all says "run: no /run/status recorded" in its table)
+        if topic in bag.topics:
+            warnings.append(f"{topic} holds no message: the run never ended in this bag (the "
+                            f"simulator was killed, or the recording stopped early); the "
+                            f"figures cover the steps recorded")
+        return
+    fresh = FRESH_PATTERN.search(status["reason"])
+    if fresh and float(fresh.group(1)) < 100.0:
+        warnings.append(f"free-running run: only {fresh.group(1)} % of the commands were "
+                        f"fresh, the rest held or 0 V (the simulator's count: "
+                        f"{status['reason']}); the figures are not a lockstep run's")
 
 
 def _run_status(bag) -> dict | None:
