@@ -452,8 +452,14 @@ class SimNode(Node):
 
     def _silence(self, timeout: float) -> str:
         """Why step k has no command from the limbs still missing: one reason per group."""
+        from rclpy.duration import Duration
         k = self.k
         groups: dict[str, list[str]] = {}
+        # DDS tells a killed peer only after its lease (seconds); a reader that did not take
+        # step k tells it at once: with every limb silent, the error stream stopped before the
+        # controllers (one limb answering means the trajectory node is there)
+        untaken = not any(self.have) and not self.joint_pub.wait_for_all_acked(
+            Duration(nanoseconds=200_000_000))
         for i in range(3):
             if self.have[i]:
                 continue
@@ -466,6 +472,10 @@ class SimNode(Node):
             elif self.answered[i] and self.count_publishers(topics.limb_error(limb)) == 0:
                 why = ("nothing publishes its error stream (/limb{L}/error): the trajectory "
                        "node is gone or not started (ros2 run maryland_sim trajectory_node)")
+            elif self.answered[i] and untaken:
+                why = (f"no error of step {k} reaches its controller: a subscriber of "
+                       f"{topics.JOINT_STATES} did not take step {k} (the trajectory node, "
+                       f"which publishes /limb{{L}}/error, is gone or hung?)")
             elif self.count_publishers(topics.limb_command(limb)) == 0:
                 why = ("the controller of limb {L} is dead or silent: nothing publishes "
                        "/limb{L}/command any more")
