@@ -15,7 +15,7 @@ error is never fed to the controller nor answered: the simulator then stops nami
 
 An error message is checked against itself before it reaches the controller: it must carry this
 limb (or 0), finite values, and an error equal to its reference minus its position (and the rate
-likewise, to `CONSISTENCY_TOLERANCE`); one that does not is rejected, counted (`rejected`) and
+likewise: `loop.step.error_fault`); one that does not is rejected, counted (`rejected`) and
 warned about, and the controller's state does not move, so a garbage message on the error topic
 never drives the plant. The kernels are compiled before the endpoints exist (a node compiling
 from a cold cache is one that is not there yet, never one that is silent).
@@ -23,7 +23,6 @@ from a cold cache is one that is not there yet, never one that is silent).
 
 from __future__ import annotations
 
-import math
 import re
 import sys
 
@@ -41,7 +40,7 @@ from maryland_sim.base.node_config import ControllerNodeOptions
 from maryland_sim.ros.parameters import (NODE_KWARGS, TypeReasons, adopt_schema, check_params_files,
                                          read_table, ros_init, params_file_warnings)
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
-from maryland_sim.loop.step import LimbLoop
+from maryland_sim.loop.step import LimbLoop, error_fault
 from maryland_sim.ros.spinning import StopSignal, guard_clock, spin_node
 
 #: Fixed at start-up; controller_type and the gains change at run time.
@@ -49,24 +48,6 @@ READ_ONLY = ("limb", "run.period", "rig.motor.V_max", "wait_for_subscribers", "l
 RUNTIME_SECTIONS = "pid.*, fopid.*, fofp_fopid.*, llfc.*, options.*"
 #: The controller's share of the rig and the run (the same declarations the simulator uses).
 SHARED = ("run.period", "rig.motor.V_max")
-#: How far an error may be from its reference minus its position [rad] (or the rates [rad/s]):
-#: the trajectory node computes it as exactly that difference.
-CONSISTENCY_TOLERANCE = 1e-9
-
-
-def error_fault(limb: int, msg: LimbError) -> str:
-    """Why an error message for `limb` must not reach the controller, or '' when it may."""
-    if msg.limb not in (0, limb):
-        return f"it carries limb {msg.limb}"
-    if not (math.isfinite(msg.error) and math.isfinite(msg.error_rate)):
-        return f"non-finite error ({msg.error}, {msg.error_rate})"
-    if abs(msg.error - (msg.reference - msg.position)) > CONSISTENCY_TOLERANCE:
-        return (f"its error {msg.error:.6g} rad is not its reference minus its position "
-                f"({msg.reference:.6g} - {msg.position:.6g} rad)")
-    if abs(msg.error_rate - (msg.reference_rate - msg.velocity)) > CONSISTENCY_TOLERANCE:
-        return (f"its error rate {msg.error_rate:.6g} rad/s is not its reference rate minus its "
-                f"velocity ({msg.reference_rate:.6g} - {msg.velocity:.6g} rad/s)")
-    return ""
 
 
 def node_table() -> dict:
@@ -198,7 +179,8 @@ class ControllerNode(Node):
             self.ready = self.command_pub.get_subscription_count() >= self.wait_for_subscribers
             if not self.ready:
                 return  # the simulator re-publishes this step until it is answered
-        fault = error_fault(self.limb, msg)
+        fault = error_fault(self.limb, msg.limb, msg.error, msg.error_rate, msg.reference,
+                            msg.reference_rate, msg.position, msg.velocity)
         if fault:
             self.rejected += 1
             self.get_logger().error(f"limb {self.limb} step {msg.step}: rejected an error "

@@ -45,7 +45,7 @@ import numpy as np
 
 from maryland_sim.base import topics as rig_topics
 from maryland_sim.base.config import Rig
-from maryland_sim.loop.step import command_fault
+from maryland_sim.loop.step import command_fault, error_fault
 from maryland_sim.bags.bagio import BagError, RawTopic, bag_summary, decode_columns, open_bag
 from maryland_sim.loop.metrics import FIGURES, RAD2DEG, LimbSeries, limb_report
 
@@ -54,8 +54,8 @@ COMMAND_TYPE = "maryland_msgs/msg/LimbCommand"
 POINT_TYPE = "geometry_msgs/msg/PointStamped"
 STATUS_TYPE = "maryland_msgs/msg/RunStatus"
 STATUS_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "state", "step", "limb", "reason")
-ERROR_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "error", "error_rate",
-                "reference", "position")
+ERROR_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "limb", "error",
+                "error_rate", "reference", "reference_rate", "position", "velocity")
 COMMAND_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "limb", "voltage",
                   "saturated", "controller_type", "controller_epoch")
 #: The simulator's summary of a free-running run, in its final status reason.
@@ -238,7 +238,8 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
         e_t, c_t = topics.error_topic(i), topics.command_topic(i)
         cols[c_t], raw_c = _applied_commands(f"limb {i}", i, cols[c_t], raw[c_t], v_max,
                                              warnings)
-        aligned[i], stats[i] = _align(cols[e_t], cols[c_t], raw[e_t], raw_c)
+        cols[e_t], raw_e = _taken_errors(f"limb {i}", i, cols[e_t], raw[e_t], warnings)
+        aligned[i], stats[i] = _align(cols[e_t], cols[c_t], raw_e, raw_c)
         _bookkeeping_messages(f"limb {i}", stats[i], aligned[i], warnings, notes)
     T, source = _period(aligned, period, path, bag, warnings)
     series = {i: _series(f"limb {i}", aligned[i], cols[topics.error_topic(i)],
@@ -297,6 +298,31 @@ def _applied_commands(name: str, limb: int, cc: dict, raw_c, v_max: float, warni
         cc["voltage"] = np.clip(cc["voltage"].astype(float), -v_max, v_max)
         cc["saturated"] = cc["saturated"].astype(bool) | beyond
     return cc, raw_c
+
+
+def _taken_errors(name: str, limb: int, ec: dict, raw_e, warnings: list):
+    """The error messages of one limb as its controller takes them: of a step recorded more
+    than once, a message its controller rejects (`loop.step.error_fault`: another limb's, or an
+    error that is not its reference minus its position) is left out when the step has one it
+    takes (a second publisher on the error topic). A step's only message stays, whatever it
+    holds. Returns (columns, raw messages)."""
+    steps = ec["step"].astype(np.int64)
+    if np.unique(steps).size == steps.size:
+        return ec, raw_e
+    fields = ("limb", "error", "error_rate", "reference", "reference_rate", "position",
+              "velocity")
+    faults = [error_fault(limb, int(m), *map(float, rest))
+              for m, *rest in zip(*(ec[f] for f in fields))]
+    rejected = np.array([bool(f) for f in faults], dtype=bool)
+    drop = rejected & np.isin(steps, steps[~rejected])
+    if not np.any(drop):
+        return ec, raw_e
+    j = int(np.argmax(drop))
+    warnings.append(f"{name}: {int(drop.sum())} error message(s) its controller rejects, left "
+                    f"out (the first for step {int(steps[j])}: {faults[j]}; another publisher "
+                    f"on the error topic?)")
+    keep = ~drop
+    return {k: v[keep] for k, v in ec.items()}, _Subset(raw_e, np.flatnonzero(keep))
 
 
 def _status_warnings(bag, status: dict | None, warnings: list) -> None:

@@ -62,6 +62,31 @@ def command_fault(limb: int, msg_limb: int, voltage: float) -> str:
     return ""
 
 
+#: How far an error may be from its reference minus its position [rad] (or the rates [rad/s]):
+#: the trajectory node computes it as exactly that difference (`tracking_error`).
+CONSISTENCY_TOLERANCE = 1e-9
+
+
+def error_fault(limb: int, msg_limb: int, error: float, error_rate: float, reference: float,
+                reference_rate: float, position: float, velocity: float) -> str:
+    """Why an error message received for `limb` must not reach its controller, or '' when it
+    may: the one rule the controller node rejects error messages by and the analysis leaves
+    them out by. It must carry its limb (or 0), finite values, and an error that is its
+    reference minus its position [rad] (the rate likewise [rad/s]) within
+    CONSISTENCY_TOLERANCE."""
+    if msg_limb not in (0, limb):
+        return f"it carries limb {msg_limb}"
+    if not (math.isfinite(error) and math.isfinite(error_rate)):
+        return f"non-finite error ({error}, {error_rate})"
+    if abs(error - (reference - position)) > CONSISTENCY_TOLERANCE:
+        return (f"its error {error:.6g} rad is not its reference minus its position "
+                f"({reference:.6g} - {position:.6g} rad)")
+    if abs(error_rate - (reference_rate - velocity)) > CONSISTENCY_TOLERANCE:
+        return (f"its error rate {error_rate:.6g} rad/s is not its reference rate minus its "
+                f"velocity ({reference_rate:.6g} - {velocity:.6g} rad/s)")
+    return ""
+
+
 @njit(**KERNEL_OPTIONS)
 def tracking_error(theta_ref, thetadot_ref, theta, thetadot):
     """(e [rad], de/dt [rad/s]) of one joint from its reference and its measured state."""

@@ -370,7 +370,10 @@ class SimNode(Node):
         if self.said.get(subject) == text:
             return
         self.said[subject] = text
-        (self.get_logger().error if error else self.get_logger().warning)(text)
+        if error:   # (rclpy wants one severity per call site)
+            self.get_logger().error(text)
+        else:
+            self.get_logger().warning(text)
 
     def _publisher_names(self, topic: str) -> list[str]:
         return sorted(endpoint_name(p) for p in self.get_publishers_info_by_topic(topic))
@@ -528,10 +531,13 @@ class SimNode(Node):
             if v != applied:
                 # a repeat answers identically: another voltage for the step is another source
                 names = self._publisher_names(topics.limb_command(limb))
-                self._fail(f"two different commands for step {msg.step} on "
-                           f"{topics.limb_command(limb)} ({applied:g} V, then {v:g} V) from "
-                           f"{', '.join(names)}: the simulator cannot tell whose command to "
-                           f"apply; stop all but the controller of limb {limb}", limb=limb)
+                what = (f"two different commands for step {msg.step} on "
+                        f"{topics.limb_command(limb)} ({applied:g} V, then {v:g} V) from "
+                        f"{', '.join(names)}")
+                self._fail(what + (": its commands must carry the step of the error they "
+                                   "answer, one command per step" if len(names) == 1 else
+                                   ": the simulator cannot tell whose command to apply; stop "
+                                   f"all but the controller of limb {limb}"), limb=limb)
                 return
             self.stats["duplicates"] += 1
             if msg.step != self.k:

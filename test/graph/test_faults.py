@@ -109,3 +109,141 @@ def test_a_negative_clock_from_a_peer_ends_no_node(graph, tmp_path, observer):
         assert graph.procs[name].poll() is None, f"{name} ended"
     assert "also publish(es) /clock" in graph.log("sim")
     assert rclpy.ok(context=observer.context)
+
+
+# ------------------------------------------------------------------ mistaken or hostile peers
+FAULTY = str(__import__("pathlib").Path(__file__).with_name("faulty_controller.py"))
+
+
+def start_with_faulty_limb_1(graph, bag, fault: str, step: int, duration: float,
+                             extra_sim: tuple = ()):
+    """The graph with the faulty outside PID on limb 1 (test/graph/faulty_controller.py), the
+    rig's PID on limbs 2 and 3, and a recorder."""
+    import sys
+
+    run = ["-p", f"run.duration:={duration}"]
+    wait = ["-p", "wait_for_subscribers:=2"]
+    graph.start("recorder", "recorder_node", "-p", f"output:={bag}")
+    graph.start_command("faulty", [sys.executable, FAULTY, fault, str(step), "--ros-args",
+                                   "-p", "limb:=1", "-p", "use_sim_time:=true"])
+    for limb in (2, 3):
+        graph.start(f"limb{limb}", "controller_node", *PARAM_FILES, *run, *wait,
+                    "-p", f"limb:={limb}", "-p", "controller_type:=pid")
+    graph.start("trajectory", "trajectory_node", *PARAM_FILES, *run, *wait)
+    graph.start("sim", "sim_node", *PARAM_FILES, *run, *wait, "-p", "sync_every:=250",
+                *extra_sim)
+
+
+def runner_pid(duration: float):
+    import dataclasses
+
+    from maryland_control.gains import load_controllers
+    from maryland_sim.base.config import load_rig, load_run
+    from maryland_sim.loop.runner import Runner
+    return Runner(load_rig(), dataclasses.replace(load_run(), duration=duration),
+                  load_controllers()).run_one(("pid", "pid", "pid"))
+
+
+def test_mistaken_commands_are_rejected_and_the_run_equals_the_runners(graph, tmp_path):
+    """Limb 1 sends a NaN, a wrong limb and step 2^64-1 before its real command of step 100:
+    each is rejected and counted, the run completes with the runner's SSE on every limb, and
+    the bag and `analyze` say what was rejected."""
+    bag = tmp_path / "bag"
+    start_with_faulty_limb_1(graph, bag, "garbage", 100, 0.5)
+    assert graph.wait("sim", 120) == 0, graph.log("sim")[-3000:]
+    graph.stop("recorder")
+    log = graph.log("sim")
+    assert "limb 1: rejected a command for step 100: its voltage is not finite (nan)" in log
+    expected = runner_pid(0.5)
+    series, info = analysis.load_bag(bag)
+    for limb in (1, 2, 3):
+        assert float((series[limb].error ** 2).sum()) == pytest.approx(
+            expected.totals[limb].sse_rad2, rel=1e-9), f"limb {limb}"
+    assert info.status["reason"] == "500 steps; rejected commands per limb 1/2/3: [3, 0, 0]"
+    assert any(w.startswith("limb 1: 2 command(s) the simulator rejects, left out (the first "
+                            "for step 100: its voltage is not finite (nan))")
+               for w in info.warnings), info.warnings
+
+
+def test_a_1e9_volt_command_counts_as_the_applied_24_volts(graph, tmp_path):
+    bag = tmp_path / "bag"
+    start_with_faulty_limb_1(graph, bag, "overvoltage", 100, 0.3)
+    assert graph.wait("sim", 120) == 0, graph.log("sim")[-3000:]
+    graph.stop("recorder")
+    assert "limb 1: command 1e+09 V for step 100 is beyond +/- 24 V; the motor applies it " \
+           "clipped" in graph.log("sim")
+    entry = analysis.analyze(bag)["bags"][0]
+    total = entry["limbs"]["1"]["total"]
+    assert total["effort"] < 24.0 ** 2 * 300 and total["saturated_time"] == pytest.approx(0.001)
+    assert "commands beyond +/- 24 V (applied clipped) per limb 1/2/3: [1, 0, 0]" \
+        in entry["status"]["reason"]
+
+
+def test_a_controller_that_always_answers_step_0_is_told_so(graph, tmp_path):
+    start_with_faulty_limb_1(graph, tmp_path / "bag", "step0", 0, 0.3,
+                             extra_sim=("-p", "command_timeout:=1.0"))
+    assert graph.wait("sim", 120) == 1
+    log = graph.log("sim")
+    # its answer to step 1 says step 0, with another voltage than its answer to step 0
+    assert ("two different commands for step 0 on /limb1/command (0 V, then" in log
+            and "from /outside_pid: its commands must carry the step of the error they answer, "
+                "one command per step" in log), log[-2000:]
+
+
+def test_a_best_effort_controller_is_named_as_a_qos_mismatch(graph, tmp_path):
+    start_with_faulty_limb_1(graph, tmp_path / "bag", "best_effort", 0, 0.3,
+                             extra_sim=("-p", "startup_timeout:=6.0"))
+    assert graph.wait("sim", 120) == 1
+    log = graph.log("sim")
+    assert ("/limb1/command: /outside_pid offers BEST_EFFORT; the simulator subscribes RELIABLE "
+            "VOLATILE: an incompatible QoS, its commands never arrive") in log, log[-2000:]
+    assert "after 6 s (startup_timeout): limb 1: /limb1/command: /outside_pid offers " \
+           "BEST_EFFORT" in log
+
+
+def test_a_second_command_publisher_stops_the_run_and_the_bag_says_why(graph, tmp_path,
+                                                                       observer):
+    from maryland_msgs.msg import LimbCommand
+    from maryland_sim.ros.qos import LOCKSTEP_QOS
+
+    bag = tmp_path / "bag"
+    start_separate(graph, "llfc", 60.0, bag)
+    wait_until(lambda: observer.sim_time >= 0.3, 90, "the graph reaching t = 0.3 s")
+    observer.node.create_publisher(LimbCommand, "/limb1/command", LOCKSTEP_QOS)
+    assert graph.wait("sim", 30) == 1
+    assert graph.stop("recorder") == 0
+    _, info = analysis.load_bag(bag)
+    assert info.status["state"] == "failed" and info.status["limb"] == 1
+    assert info.status["reason"].startswith(
+        "2 publishers on /limb1/command (/limb1_controller, /test_observer): the simulator "
+        "cannot tell whose command to apply; stop all but the controller of limb 1")
+
+
+def test_a_garbage_error_message_never_reaches_the_plant(graph, tmp_path, observer):
+    """A peer publishes LimbErrors whose error is 0.5 rad off their reference minus position on
+    /limb1/error: the controller rejects every one; the run equals the runner's."""
+    from maryland_msgs.msg import LimbError
+    from maryland_sim.ros.qos import LOCKSTEP_QOS
+
+    bag = tmp_path / "bag"
+    start_separate(graph, "pid", 1.0, bag)
+    pub = observer.node.create_publisher(LimbError, "/limb1/error", LOCKSTEP_QOS)
+    wait_until(lambda: observer.sim_time >= 0.1, 90, "the graph reaching t = 0.1 s")
+    sent = 0
+    while graph.procs["sim"].poll() is None and sent < 200:
+        k = int(round(observer.sim_time * 1000))
+        pub.publish(LimbError(step=k, limb=1, error=0.5, reference=0.0, position=0.0))
+        sent += 1
+        time.sleep(0.002)
+    assert graph.wait("sim", 120) == 0, graph.log("sim")[-2000:]
+    graph.stop("recorder")
+    assert "rejected an error message: its error 0.5 rad is not its reference minus its " \
+           "position" in graph.log("limb1")
+    expected = runner_pid(1.0)
+    series, info = analysis.load_bag(bag)
+    # the bag holds the garbage too: the analysis leaves it out as the controller did
+    assert any(w.startswith("limb 1: ") and "error message(s) its controller rejects, left out"
+               in w for w in info.warnings), info.warnings
+    for limb in (1, 2, 3):
+        assert float((series[limb].error ** 2).sum()) == pytest.approx(
+            expected.totals[limb].sse_rad2, rel=1e-9), f"limb {limb}"
