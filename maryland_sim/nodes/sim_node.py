@@ -459,10 +459,10 @@ class SimNode(Node):
         k = self.k
         groups: dict[str, list[str]] = {}
         # DDS tells a killed peer only after its lease (seconds); a reader that did not take
-        # step k tells it at once: with every limb silent, the error stream stopped before the
-        # controllers (one limb answering means the trajectory node is there)
-        untaken = not any(self.have) and not self.joint_pub.wait_for_all_acked(
-            Duration(nanoseconds=200_000_000))
+        # step k tells it at once (after `timeout` every live reader has): the error stream
+        # stopped before the controllers (killed between two limbs' errors, some limbs may have
+        # answered step k)
+        untaken = not self.joint_pub.wait_for_all_acked(Duration(nanoseconds=200_000_000))
         for i in range(3):
             if self.have[i]:
                 continue

@@ -5,6 +5,7 @@ compiling from a cold numba cache, a lone simulator, a peer publishing a negativ
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -33,12 +34,14 @@ def test_a_killed_trajectory_node_is_named_as_the_missing_error_stream(graph, tm
     assert graph.wait("sim", 60) == 1
     took = time.monotonic() - killed
     log = graph.log("sim")
-    assert "no command from limb 1, 2, 3 for step" in log, log[-2000:]
+    # killed between two limbs' errors, some limbs may have answered the last step
+    assert re.search(r"no command from limb [123, ]+ for step \d+", log), log[-2000:]
     # what the simulator can tell at once (a reader that did not take the step), or once DDS
     # has noticed the process is gone (nothing publishes the errors)
-    assert ("limb 1, 2, 3: no error of step" in log and "the trajectory node, which publishes "
-            "/limb1, 2, 3/error, is gone or hung?" in log) or \
-        ("limb 1, 2, 3: nothing publishes its error stream" in log), log[-2000:]
+    assert re.search(r"no error of step \d+ reaches its controller: a subscriber of "
+                     r"/joint_states did not take step \d+ \(the trajectory node, which "
+                     r"publishes /limb[123, ]+/error, is gone or hung\?\)", log) or \
+        "nothing publishes its error stream" in log, log[-2000:]
     assert "dead or silent" not in log
     assert took < 15.0, f"the simulator took {took:.1f} s to stop"
 
