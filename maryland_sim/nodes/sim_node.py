@@ -29,6 +29,21 @@ on /run/status instead of errors (the offline runner's error-bound rule and fail
 simulator takes it for the step it is at, stops there, publishes the verdict as the run's status
 and exits non-zero.
 
+Faults (README, "What happens when..."): a command it cannot apply (`loop.step.command_fault`:
+a wrong limb field, a non-finite voltage; or, lockstep, a step ahead of the rig) is rejected,
+counted (`rejected`) and warned about; lockstep then waits for a valid command of the step, so
+one mistaken message costs nothing and a stream of them ends the run as a silent controller
+would, naming the rejection. A voltage beyond +/- V_max is applied clipped and counted
+(`clipped`). Twice a second, on the timer, it looks at the graph: a second publisher of a
+command topic stops the run naming them (two different commands for one step stop it at
+once), a second /clock publisher and a QoS that cannot match are named, a recorder that goes
+away is said and noted in the final status (`notes`). A limb that has never answered is still
+starting and gets `startup_timeout`; on a timeout the reason names what it can tell: a rejected
+command, another step answered, a /joint_states reader that did not take the step (the
+trajectory node gone), a publisher gone, a QoS mismatch, or a dead or silent controller. The
+final status reason of a completed run carries the counts (and, free-running, the freshness
+summary the analysis reads).
+
 The node is the only source of /clock; its own timers run on the steady (wall) clock whatever
 `use_sim_time` says, so a `use_sim_time:=true` given to every node cannot stall it.
 """
