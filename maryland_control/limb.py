@@ -8,6 +8,8 @@ calls them through `LimbLoop`, so the switch rule and the flag cannot differ bet
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -15,6 +17,30 @@ from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_a
                                           controller_retune, controller_update, kind_code,
                                           output_clipped)
 from maryland_control.fractional import KERNEL_OPTIONS
+
+#: How far an error may be from its reference minus its position [rad] (or the rates [rad/s]):
+#: the trajectory node computes it as exactly that difference (`tracking_error`).
+CONSISTENCY_TOLERANCE = 1e-9
+
+
+def error_fault(limb: int, msg_limb: int, error: float, error_rate: float, reference: float,
+                reference_rate: float, position: float, velocity: float) -> str:
+    """Why an error message received for `limb` must not reach its controller, or '' when it
+    may: the one rule the controller node rejects error messages by and the analysis leaves
+    them out by. It must carry its limb (or 0), finite values, and an error that is its
+    reference minus its position [rad] (the rate likewise [rad/s]) within
+    CONSISTENCY_TOLERANCE."""
+    if msg_limb not in (0, limb):
+        return f"it carries limb {msg_limb}"
+    if not (math.isfinite(error) and math.isfinite(error_rate)):
+        return f"non-finite error ({error}, {error_rate})"
+    if abs(error - (reference - position)) > CONSISTENCY_TOLERANCE:
+        return (f"its error {error:.6g} rad is not its reference minus its position "
+                f"({reference:.6g} - {position:.6g} rad)")
+    if abs(error_rate - (reference_rate - velocity)) > CONSISTENCY_TOLERANCE:
+        return (f"its error rate {error_rate:.6g} rad/s is not its reference rate minus its "
+                f"velocity ({reference_rate:.6g} - {velocity:.6g} rad/s)")
+    return ""
 
 
 @njit(**KERNEL_OPTIONS)

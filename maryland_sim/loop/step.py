@@ -26,7 +26,8 @@ import math
 from numba import njit
 
 from maryland_control.fractional import KERNEL_OPTIONS
-from maryland_control.limb import LimbLoop, apply_switch, limb_step  # noqa: F401  (part of the step)
+from maryland_control.limb import (CONSISTENCY_TOLERANCE, LimbLoop, apply_switch,  # noqa: F401
+                                   error_fault, limb_step)  # (part of the step)
 
 # Why a run stopped early (a failure code).
 FAIL_NONE, FAIL_NOT_FINITE, FAIL_ERROR_BOUND = 0, 1, 2
@@ -47,6 +48,20 @@ def failure_message(code: int, limb: int, t: float, error_bound_deg: float) -> s
     if code == FAIL_ERROR_BOUND:
         text += f" ({error_bound_deg:g} deg)"
     return text
+
+
+def command_fault(limb: int, msg_limb: int, voltage: float) -> str:
+    """Why a command received for `limb` cannot be applied, or '' when it can: the one rule the
+    simulator rejects commands by and the analysis leaves them out by. A command must carry its
+    limb (or 0) and a finite voltage [V]; a voltage beyond +/- V_max is not a fault (the motor
+    applies it clipped)."""
+    if msg_limb not in (0, limb):
+        return f"it carries limb {msg_limb}"
+    if not math.isfinite(voltage):
+        return f"its voltage is not finite ({voltage})"
+    return ""
+
+
 
 
 @njit(**KERNEL_OPTIONS)
