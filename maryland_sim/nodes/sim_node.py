@@ -396,7 +396,7 @@ class SimNode(Node):
     def _qos_mismatch(self, i: int) -> str:
         """Why publishers of limb i's command topic do not match, or '' (they all match)."""
         sub = self.command_subs[i]
-        topic = topics.limb_command(i + 1)
+        topic = self.resolve_topic_name(topics.limb_command(i + 1))
         infos = self.get_publishers_info_by_topic(topic)
         if len(infos) <= sub.get_publisher_count():
             return ""
@@ -408,7 +408,7 @@ class SimNode(Node):
                 f"(publish RELIABLE, VOLATILE, KEEP_LAST as the rig does)")
 
     def _two_publishers(self, i: int, names: list[str]) -> str:
-        topic = topics.limb_command(i + 1)
+        topic = self.resolve_topic_name(topics.limb_command(i + 1))
         return (f"{len(names)} publishers on {topic} ({', '.join(names)}): the simulator cannot "
                 f"tell whose command to apply; stop all but the controller of limb {i + 1}")
 
@@ -430,7 +430,7 @@ class SimNode(Node):
         clocks = [n for n in self._publisher_names(topics.CLOCK)
                   if n != self.get_fully_qualified_name()]
         if clocks:
-            self._say("clock", f"{', '.join(clocks)} also publish(es) {topics.CLOCK}: the nodes "
+            self._say("clock", f"{', '.join(clocks)} also publish(es) {self.resolve_topic_name(topics.CLOCK)}: the nodes "
                                f"on sim time follow two clocks (the lockstep goes by the message "
                                f"stamps, so the run goes on); stop the other publisher")
         me = self.get_fully_qualified_name()
@@ -462,7 +462,7 @@ class SimNode(Node):
         have = self.joint_pub.get_subscription_count()
         if have < self.wait_for_subscribers:
             missing.append(f"{have} of {self.wait_for_subscribers} subscriptions of "
-                           f"{topics.JOINT_STATES} (start the trajectory node: ros2 run "
+                           f"{self.resolve_topic_name(topics.JOINT_STATES)} (start the trajectory node: ros2 run "
                            f"maryland_sim trajectory_node"
                            + ("; and the recorder: ros2 run maryland_sim recorder_node"
                               if self.wait_for_subscribers > 1 else "") + ")")
@@ -492,7 +492,7 @@ class SimNode(Node):
                        "node is gone or not started (ros2 run maryland_sim trajectory_node)")
             elif self.answered[i] and untaken:
                 why = (f"no error of step {k} reaches its controller: a subscriber of "
-                       f"{topics.JOINT_STATES} did not take step {k} (the trajectory node, "
+                       f"{self.resolve_topic_name(topics.JOINT_STATES)} did not take step {k} (the trajectory node, "
                        f"which publishes /limb{{L}}/error, is gone or hung?)")
             elif self.count_publishers(topics.limb_command(limb)) == 0:
                 why = ("the controller of limb {L} is dead or silent: nothing publishes "
@@ -547,7 +547,7 @@ class SimNode(Node):
                 # a repeat answers identically: another voltage for the step is another source
                 names = self._publisher_names(topics.limb_command(limb))
                 what = (f"two different commands for step {msg.step} on "
-                        f"{topics.limb_command(limb)} ({applied:g} V, then {v:g} V) from "
+                        f"{self.resolve_topic_name(topics.limb_command(limb))} ({applied:g} V, then {v:g} V) from "
                         f"{', '.join(names)}")
                 self._fail(what + (": its commands must carry the step of the error they "
                                    "answer, one command per step" if len(names) == 1 else

@@ -175,7 +175,7 @@ class TrajectoryNode(Node):
         if self.count_publishers(topics.JOINT_STATES):
             return
         k = max(self.last_step, 0)
-        reason = (f"the simulator is gone: nothing publishes {topics.JOINT_STATES} since step "
+        reason = (f"the simulator is gone: nothing publishes {self.resolve_topic_name(topics.JOINT_STATES)} since step "
                   f"{k} (t = {k * self.run.period:.3f} s) and it never said the run ended "
                   f"(killed?); the run was cut there")
         status = RunStatus(state=topics.RUN_FAILED, step=k, limb=0, reason=reason)

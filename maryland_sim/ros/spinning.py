@@ -143,9 +143,12 @@ def guard_clock(node: Node) -> None:
     """Make the /clock subscriptions of `node`'s time source drop a negative time with a warning
     (another publisher's mistake) instead of ending the node; `node.dropped_clocks` counts
     them. Call it before the node spins."""
+    from rosgraph_msgs.msg import Clock
+
     node.dropped_clocks = 0
     for sub in node.subscriptions:
-        if sub.topic_name == topics.CLOCK and not sub.raw:
+        # the TimeSource's own (/clock, or where a remap sends it), not a recorder's raw one
+        if sub.msg_type is Clock and not sub.raw:
             take = sub.callback
 
             def guarded(msg, take=take) -> None:
