@@ -7,6 +7,7 @@ ConfigError naming the file and the key, which `maryland` prints as one line (ex
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from maryland_sim.base.config import CONFIG_DIR, ConfigError
@@ -55,3 +56,25 @@ def check_controller_names(option: str, names) -> None:
         if name not in NAMES:
             raise ConfigError(f"{option}: {name!r} is not a controller; allowed: "
                               + ", ".join(NAMES))
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v

@@ -2,22 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
-from maryland_sim.cli.inputs import add_config_options, load_inputs
+from maryland_sim.cli.inputs import add_config_options, load_inputs, positive_int
 from maryland_sim.studies.study import DEFAULT_STUDY, load_study, run_study, write_report
-
-
-def _workers(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
 
 
 def register(subparsers) -> None:
@@ -35,7 +24,7 @@ def register(subparsers) -> None:
                    help="the study file's quick preset: short runs, small population, 2 seeds")
     p.add_argument("--out", type=Path, help="output folder (default results/study, "
                                             "results/study-quick with --quick)")
-    p.add_argument("--workers", type=_workers, default=1,
+    p.add_argument("--workers", type=positive_int, default=1,
                    help="local worker processes running tasks side by side (default 1: this "
                         "process, cases in parallel over the cores)")
     p.add_argument("--dask", metavar="ADDRESS",

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import math
 import sys
 from pathlib import Path
 from typing import Mapping
 
 from maryland_sim.base.config import ConfigError
-from maryland_sim.cli.inputs import add_config_options, load_inputs
+from maryland_sim.cli.inputs import add_config_options, load_inputs, positive_float, positive_int
 from maryland_sim.studies.tuning import (CONTROLLERS, DEFAULT_TUNING, OBJECTIVE_FIELDS, TuningError,
                                          TuningSettings, decision_space, fair_comparison,
                                          load_tuning, parse_objectives, tune, write_outputs)
@@ -19,26 +17,6 @@ from maryland_sim.studies.tuning import (CONTROLLERS, DEFAULT_TUNING, OBJECTIVE_
 # --------------------------------------------------------------------------------------------
 # CLI: maryland tune
 # --------------------------------------------------------------------------------------------
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
-
-
 def register(subparsers) -> None:
     """Add the ``tune`` subcommand to the ``maryland`` CLI."""
     p = subparsers.add_parser(
@@ -57,14 +35,14 @@ def register(subparsers) -> None:
                    help="objective to minimise, repeatable, e.g. --objective sse_rad2:1 "
                         "--objective effort:1 (FIGURE: " + ", ".join(OBJECTIVE_FIELDS)
                         + "; LIMB: 1, 2, 3 or all); replaces the tuning file's list")
-    p.add_argument("--population", type=_positive_int, help="individuals per generation")
-    p.add_argument("--generations", type=_positive_int, help="stop after N generations")
-    p.add_argument("--evaluations", type=_positive_int,
+    p.add_argument("--population", type=positive_int, help="individuals per generation")
+    p.add_argument("--generations", type=positive_int, help="stop after N generations")
+    p.add_argument("--evaluations", type=positive_int,
                    help="stop after the generation that reaches N evaluations")
-    p.add_argument("--wall-time", type=_positive_float, metavar="SECONDS",
+    p.add_argument("--wall-time", type=positive_float, metavar="SECONDS",
                    help="stop after the generation that passes this wall time")
     p.add_argument("--seed", type=int, help="random seed (same seed, same front)")
-    p.add_argument("--workers", type=_positive_int, default=1,
+    p.add_argument("--workers", type=positive_int, default=1,
                    help="local worker processes, each running a chunk of the population as one "
                         "batch (default 1: this process, cases in parallel over the cores); "
                         "with --dask: the number of chunks")
