@@ -40,7 +40,6 @@ def load_inputs(args):
     rig = load_rig(args.rig)
     run = load_run(args.run)
     if getattr(args, "duration", None) is not None:
-        import math
         if not (math.isfinite(args.duration) and args.duration > 0):
             raise ConfigError(f"--duration: expected a positive, finite number of seconds, "
                               f"got {args.duration}")
