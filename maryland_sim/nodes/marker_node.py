@@ -18,7 +18,6 @@ from geometry_msgs.msg import Point, PointStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
@@ -30,18 +29,9 @@ from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, in
     rig_points
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files,
                                          params_file_warnings, read_table, ros_init)
-from maryland_sim.ros.qos import lean_subscription_events
+from maryland_sim.ros.qos import MARKER_QOS, VIEWER_STATE_QOS, lean_subscription_events
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
-#: The picture is a view: joint states are taken best-effort, so a slow viewer never holds the
-#: lockstep simulator (which waits for its reliable readers' acknowledgements); the pictures
-#: themselves go out reliably, so a recorder gets every one.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
-MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
 #: (r, g, b, a) of each part.
 COLOURS = {"base": (0.2, 0.2, 0.2, 1.0), "links": (0.12, 0.47, 0.71, 1.0),
            "rods": (0.74, 0.74, 0.13, 1.0), "joints": (0.1, 0.1, 0.1, 1.0),
@@ -113,10 +103,10 @@ class MarkerNode(Node):
         self.pictures = 0             # marker arrays published
         self.pub = self.create_publisher(MarkerArray, topics.RIG_MARKERS, MARKER_QOS)
         self.joint_sub = self.create_subscription(
-            JointState, topics.JOINT_STATES, self._on_joint_state, STATE_QOS,
+            JointState, topics.JOINT_STATES, self._on_joint_state, VIEWER_STATE_QOS,
             event_callbacks=lean_subscription_events())
         self.reference_sub = self.create_subscription(
-            PointStamped, topics.PLATFORM_REFERENCE, self._on_reference, STATE_QOS,
+            PointStamped, topics.PLATFORM_REFERENCE, self._on_reference, VIEWER_STATE_QOS,
             event_callbacks=lean_subscription_events())
 
     def _on_reference(self, msg: PointStamped) -> None:

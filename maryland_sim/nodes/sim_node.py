@@ -564,15 +564,21 @@ class SimNode(Node):
         if all(self.have):
             self._advance()
 
+    def _graph_check_ends_run(self, now: float) -> bool:
+        """Run `_check_graph` when it is due (every GRAPH_CHECK_PERIOD s of wall time, from
+        either timer); True when the check ended the run."""
+        if now < self.next_graph_check:
+            return False
+        self.next_graph_check = now + GRAPH_CHECK_PERIOD
+        self._check_graph()
+        return self.finished
+
     def _watchdog(self) -> None:
         if self.finished:
             return
         now = time.monotonic()
-        if now >= self.next_graph_check:
-            self.next_graph_check = now + GRAPH_CHECK_PERIOD
-            self._check_graph()
-            if self.finished:
-                return
+        if self._graph_check_ends_run(now):
+            return
         if not self.started:
             if self._graph_ready():
                 self.started = True
@@ -622,11 +628,8 @@ class SimNode(Node):
         if self.finished:
             return
         now = time.monotonic()
-        if now >= self.next_graph_check:
-            self.next_graph_check = now + GRAPH_CHECK_PERIOD
-            self._check_graph()
-            if self.finished:
-                return
+        if self._graph_check_ends_run(now):
+            return
         if not self.started:
             ready = self._graph_ready()
             if not ready and now - self.step_wall <= self.command_timeout:

@@ -25,6 +25,16 @@ FREE_RUNNING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The picture is a view: joint states are taken best-effort, so a slow viewer never holds the
+#: lockstep simulator (which waits for its reliable readers' acknowledgements); the pictures
+#: themselves go out reliably, so a recorder gets every one.
+VIEWER_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
 
 def lockstep_qos(lockstep: bool) -> QoSProfile:
     """The QoS of the per-step topics in either mode."""

@@ -47,14 +47,14 @@ def warm_up_marker_node(domain_id: int, timeout: float = 60.0) -> None:
     from visualization_msgs.msg import MarkerArray
 
     from maryland_sim.model.kinematics import inverse_kinematics
-    from maryland_sim.nodes.marker_node import MARKER_QOS, STATE_QOS
+    from maryland_sim.ros.qos import MARKER_QOS, VIEWER_STATE_QOS
 
     rig = load_rig()
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     try:
         node = rclpy.create_node("marker_warm_up", context=context)
-        pub = node.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+        pub = node.create_publisher(JointState, topics.JOINT_STATES, VIEWER_STATE_QOS)
         got: list = []
         node.create_subscription(MarkerArray, topics.RIG_MARKERS, got.append, MARKER_QOS)
         executor = SingleThreadedExecutor(context=context)
