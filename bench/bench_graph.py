@@ -21,7 +21,11 @@ published once the whole graph is matched, to the last step; start-up is not cou
       `events`, the rig as it is (EventsExecutor, the sim's rcl timer); `single`, the
       SingleThreadedExecutor; `loop`, the tick driven from the spin loop by deadlines instead of
       an rcl timer (this script's --child-loop, the rig's nodes composed the same way); `fifo`,
-      the rig under SCHED_FIFO (`chrt -f 20`, where permitted).
+      the rig under SCHED_FIFO (`chrt -f 20`, where permitted); `separate`, the five nodes as
+      separate processes (sim, trajectory, 3 controllers), at every period of `--periods`
+      (ms), the fastest first: it prints the highest rate whose median holds the target.
+      `--busy N` keeps N more processes spinning on the CPU (a busy core) through the
+      free-running runs.
 
 It prints each figure beside its baseline from the same run: the composed rig against the
 separate processes (ratio) and every lockstep figure against real time (1,000 steps/s). Every
@@ -58,6 +62,7 @@ FRESH = re.compile(r"fresh ([\d.]+) % of limb-steps, all three fresh ([\d.]+) % 
                    r".*timer overruns (\d+)")
 
 FREE_VARIANTS = {"events": "rig as it is (EventsExecutor, rcl timer)",
+                 "separate": "separate processes",
                  "single": "SingleThreadedExecutor",
                  "loop": "EventsExecutor, tick from the spin loop",
                  "fifo": "rig as it is under SCHED_FIFO (chrt -f 20)"}
@@ -191,6 +196,36 @@ def separate(duration: float, record: bool, tmp: Path, env_extra=None) -> Result
 
 
 
+def separate_free(duration: float, period_ms: float, tmp: Path) -> Result:
+    """Free-running as separate processes at T = period_ms: sim, trajectory, 3 controllers."""
+    group = Group(tmp)
+    env = ros_env()
+    common = [f"run.period:={period_ms / 1e3}", "lockstep:=false"]
+    try:
+        for i in (1, 2, 3):
+            group.start(f"limb{i}", module("maryland_control.controller_node")
+                        + ros_args(f"limb:={i}", *common) + ["-r", f"__node:=limb{i}_controller"],
+                        env)
+        group.start("trajectory", module("maryland_sim.nodes.trajectory_node")
+                    + ros_args(f"run.duration:={duration}", *common), env)
+        sim = group.start("sim", module("maryland_sim.nodes.sim_node")
+                          + ros_args(f"run.duration:={duration}", *common), env)
+        return wait_done(group, sim, "sim", bound=120.0 + 20.0 * duration)
+    finally:
+        group.stop()
+
+
+def free_counts(res: Result) -> dict:
+    """The simulator's free-running counts, from its final log line."""
+    m = FRESH.search(res.line)
+    if m is None:
+        raise RuntimeError(f"no free-running counts in: {res.line}")
+    ints = lambda g: [int(v) for v in g.split(",")]  # noqa: E731
+    return dict(fresh_pct=float(m.group(1)), all_fresh_pct=float(m.group(2)),
+                fresh=ints(m.group(3)), late=ints(m.group(4)), missing=ints(m.group(5)),
+                held=ints(m.group(6)), fallback=ints(m.group(7)), overruns=int(m.group(8)))
+
+
 def free_running(duration: float, tmp: Path, variant: str) -> tuple[Result, dict]:
     extra = [f"run.duration:={duration}", "lockstep:=false"]
     if variant == "loop":
@@ -206,14 +241,13 @@ def free_running(duration: float, tmp: Path, variant: str) -> tuple[Result, dict
         res = wait_done(group, proc, "rig", bound=120.0 + 20.0 * duration)
     finally:
         group.stop()
-    m = FRESH.search(res.line)
-    if m is None:
-        raise RuntimeError(f"no free-running counts in: {res.line}")
-    ints = lambda g: [int(v) for v in g.split(",")]  # noqa: E731
-    counts = dict(fresh_pct=float(m.group(1)), all_fresh_pct=float(m.group(2)),
-                  fresh=ints(m.group(3)), late=ints(m.group(4)), missing=ints(m.group(5)),
-                  held=ints(m.group(6)), fallback=ints(m.group(7)), overruns=int(m.group(8)))
-    return res, counts
+    return res, free_counts(res)
+
+
+def start_busy(n: int) -> list[subprocess.Popen]:
+    """n processes that keep a core busy (a pure-Python spin), stopped by the caller."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                             stdin=subprocess.DEVNULL, start_new_session=True) for _ in range(n)]
 
 
 def child_loop(argv: list[str]) -> int:
@@ -263,6 +297,31 @@ def load() -> str:
         return "?"
 
 
+def free_variant(args, tmp: Path, variant: str, label: str, period: float) -> float:
+    """Run one free-running variant `--free-repeat` times at T = period [ms]; print each run
+    and the median fresh share [%] against the target, and return that median."""
+    fresh = []
+    for i in range(args.free_repeat):
+        out = tmp / f"free_{variant}_{period:g}_{i}"
+        out.mkdir()
+        if variant == "separate":
+            res = separate_free(args.free_duration, period, out)
+            c = free_counts(res)
+        else:
+            res, c = free_running(args.free_duration, out, variant)
+        fresh.append(c["fresh_pct"])
+        print(f"  free-running {1e3 / period:g} Hz, {label}: fresh {c['fresh_pct']:.2f} % of "
+              f"limb-steps, all three {c['all_fresh_pct']:.2f} % of steps; late "
+              f"{c['late']}, missing {c['missing']}, fallback {c['fallback']}; "
+              f"{res.rate:.0f} steps/s wall, {c['overruns']} overruns; load {load()}")
+    fresh.sort()
+    med = fresh[len(fresh) // 2]
+    print(f"  => {label} at {1e3 / period:g} Hz: median fresh {med:.2f} % (min {fresh[0]:.2f}, "
+          f"max {fresh[-1]:.2f}) against the 99 % target: "
+          f"{'met' if med >= 100 * FRESH_TARGET else 'NOT met'}")
+    return med
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=5.0, help="sim seconds per lockstep run")
@@ -271,6 +330,10 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="runs per configuration (best kept)")
     ap.add_argument("--free-repeat", type=int, default=3, help="free-running runs per variant")
     ap.add_argument("--only", choices=("lockstep", "free"), default=None)
+    ap.add_argument("--busy", type=int, default=0,
+                    help="processes spinning on the CPU beside the free-running runs")
+    ap.add_argument("--periods", default="1,2,5,10",
+                    help="free-running periods [ms] of the `separate` variant, comma-separated")
     ap.add_argument("--variants", default="events,fifo",
                     help="free-running variants, comma-separated, from: "
                          + ", ".join(f"{k} ({v})" for k, v in FREE_VARIANTS.items()))
@@ -312,25 +375,33 @@ def main(argv=None) -> int:
             if "fifo" in args.variants and not fifo_permitted():
                 variants = [(v, label) for v, label in variants if v != "fifo"]
                 print("  (SCHED_FIFO not permitted here: that variant is left out)")
-            for variant, label in variants:
-                fresh = []
-                for i in range(args.free_repeat):
-                    out = tmp / f"free_{variant}_{i}"
-                    out.mkdir()
-                    res, c = free_running(args.free_duration, out, variant)
-                    fresh.append(c["fresh_pct"])
-                    print(f"  free-running 1 kHz, {label}: fresh {c['fresh_pct']:.2f} % of "
-                          f"limb-steps, all three {c['all_fresh_pct']:.2f} % of steps; late "
-                          f"{c['late']}, missing {c['missing']}, fallback {c['fallback']}; "
-                          f"{res.rate:.0f} steps/s wall, {c['overruns']} overruns; load {load()}")
-                fresh.sort()
-                med = fresh[len(fresh) // 2]
-                print(f"  => {label}: median fresh {med:.2f} % (min {fresh[0]:.2f}, max "
-                      f"{fresh[-1]:.2f}) against the 99 % target: "
-                      f"{'met' if med >= 100 * FRESH_TARGET else 'NOT met'}")
-                if med < 100 * FRESH_TARGET:
-                    missed.append(f"free-running {label}: median fresh {med:.2f} % < "
-                                  f"{100 * FRESH_TARGET:g} %")
+            busy = start_busy(args.busy)
+            if busy:
+                print(f"  ({len(busy)} busy process(es) spinning beside the free-running runs)")
+            try:
+                for variant, label in variants:
+                    periods = ([float(p) for p in args.periods.split(",")]
+                               if variant == "separate" else [1.0])
+                    held = []
+                    for period in sorted(periods):
+                        med = free_variant(args, tmp, variant, label, period)
+                        if med >= 100 * FRESH_TARGET:
+                            held.append(period)
+                    if variant == "separate":
+                        best = min(held) if held else None
+                        print("  => separate processes hold >= 99 % fresh up to "
+                              + (f"{1e3 / best:g} Hz (T = {best:g} ms)" if best else
+                                 f"none of T = {args.periods} ms"))
+                        if best is None:
+                            missed.append("free-running separate processes: no period held "
+                                          "99 % fresh")
+                    elif not held:
+                        missed.append(f"free-running {label}: median fresh below "
+                                      f"{100 * FRESH_TARGET:g} %")
+            finally:
+                for p in busy:
+                    p.kill()
+                    p.wait()
     print(f"load average {load()} at the end")
     for m in missed:
         print(f"bench_graph: target missed: {m}", file=sys.stderr)

@@ -15,6 +15,7 @@
     resend_period: 0.25
     exit_when_done: true
     wait_for_graph: true
+    fresh_warning: 0.99
 /**/trajectory:
   ros__parameters:
     lockstep: true
@@ -49,6 +50,7 @@
     - limb2/command
     - limb3/command
     - run/status
+    - run/applied_commands
     - rig/markers
     qos_depth: 100000
     flush_period: 1.0

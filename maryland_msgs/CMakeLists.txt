@@ -9,6 +9,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LimbError.msg"
   "msg/LimbCommand.msg"
   "msg/RunStatus.msg"
+  "msg/AppliedCommands.msg"
   DEPENDENCIES std_msgs
 )
 

@@ -16,7 +16,12 @@ What the simulator applied, not what was sent: a command the simulator rejects
 (`loop.step.command_fault`: a wrong limb field, a non-finite voltage) is left out, as the
 simulator leaves it out, and a voltage beyond +/- V_max enters the figures clipped (effort and
 time saturated are those of the applied voltage), V_max being the bag's own (the controllers
-write exactly +/- V_max on a saturated step) or the rig's default. A bag whose /run/status
+write exactly +/- V_max on a saturated step) or the rig's default. Where the bag holds the
+simulator's own record (run/applied_commands, maryland_msgs/AppliedCommands), the figures take
+the voltage it applied at each step (clipped, or free-running an older command held, or 0 V),
+and each segment says whose commands were applied (`applied_from`); commands of another
+publisher than the limb's controller, or a recorded command that is not the one applied, are
+warnings. A bag whose /run/status
 topic holds no message (the run was cut: the simulator killed, the recording stopped early),
 and a free-running run whose commands were not all fresh, are warnings.
 
@@ -54,6 +59,12 @@ ERROR_TYPE = "maryland_msgs/msg/LimbError"
 COMMAND_TYPE = "maryland_msgs/msg/LimbCommand"
 POINT_TYPE = "geometry_msgs/msg/PointStamped"
 STATUS_TYPE = "maryland_msgs/msg/RunStatus"
+APPLIED_TYPE = "maryland_msgs/msg/AppliedCommands"
+APPLIED_FIELDS = ("step",) + tuple(f"{f}.{j}" for f in ("voltage", "clipped", "source",
+                                                         "command_step", "publisher")
+                                   for j in range(3))
+#: AppliedCommands.source: the command of the step, an older one held, the 0 V fallback.
+SOURCE_COMMAND, SOURCE_HELD, SOURCE_FALLBACK = 0, 1, 2
 STATUS_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "state", "step", "limb", "reason")
 ERROR_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "limb", "error",
                 "error_rate", "reference", "reference_rate", "position", "velocity")
@@ -91,6 +102,7 @@ class TopicNames:
     limbs: tuple = tuple(rig_topics.LIMBS)
     namespace: str | None = None
     status: str = rig_topics.RUN_STATUS
+    applied: str = rig_topics.APPLIED_COMMANDS
 
     def in_bag(self, bag_topics, path) -> "TopicNames":
         """These names resolved (absolute) in the bag's namespace: `namespace`, or the one
@@ -110,7 +122,7 @@ class TopicNames:
         namespace = "/" + namespace.strip("/")
         resolved: dict[str, str] = {
             key: rig_topics.resolve(getattr(self, key), namespace)
-            for key in ("error", "command", "position", "reference", "status")}
+            for key in ("error", "command", "position", "reference", "status", "applied")}
         return replace(self, namespace=namespace, **resolved)  # type: ignore[arg-type]
 
     def error_topic(self, i: int) -> str:
@@ -173,6 +185,8 @@ class BagInfo:
     limbs: dict                        # {limb: LimbStats}
     platform: dict = field(default_factory=dict)   # {"position"|"reference": (t, xyz (n,3))}
     status: dict | None = None         # the run's last /run/status: state, step, limb, reason, t
+    publishers: dict = field(default_factory=dict)  # {limb: publisher name per series step}
+                                                    # (from run/applied_commands, if recorded)
 
 
 @dataclass
@@ -258,6 +272,7 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
         pcols = {key: decode_columns(bag.typestore(POINT_TYPE), POINT_TYPE, raw[t], POINT_FIELDS,
                                      topic=t) for key, t in extra.items()}
         status = _run_status(bag, topics.status)
+        applied = _applied_record(bag, topics.applied)
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
     warnings: list[str] = list(bag.warnings)
@@ -275,12 +290,16 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     T, source = _period(aligned, period, path, bag, warnings)
     series = {i: _series(f"limb {i}", aligned[i], cols[topics.error_topic(i)],
                          cols[topics.command_topic(i)], T, warnings) for i in topics.limbs}
+    publishers = {} if applied is None else {
+        i: _take_applied(f"limb {i}", i, series[i], applied, status, warnings, notes)
+        for i in topics.limbs if 1 <= i <= 3}
     info = BagInfo(path=str(path), storage=bag.storage, files=[str(f) for f in bag.files],
                    recovered=bag.recovered, warnings=warnings, notes=notes,
                    topics={m.name: {"type": m.msgtype, "count": m.count}
                            for m in sorted(bag.topics.values(), key=lambda m: m.name)},
                    message_count=bag.message_count, period=T, period_source=source,
-                   limbs=stats, platform=_platform_tracks(pcols), status=status)
+                   limbs=stats, platform=_platform_tracks(pcols), status=status,
+                   publishers=publishers)
     return series, info
 
 
@@ -386,6 +405,76 @@ def _run_status(bag, topic: str) -> dict | None:
     return {"state": str(sc["state"][last]), "step": int(sc["step"][last]),
             "limb": int(sc["limb"][last]), "reason": str(sc["reason"][last]),
             "t": int(ns[last]) / 1e9}
+
+
+def _applied_record(bag, topic: str) -> dict | None:
+    """The simulator's record of what it applied at every step (run/applied_commands), as
+    columns, or None when the bag holds none (a bag of an older rig, or of other topics)."""
+    meta = bag.topics.get(topic)
+    if meta is None or meta.msgtype != APPLIED_TYPE or not meta.count:
+        return None
+    return decode_columns(bag.typestore(APPLIED_TYPE), APPLIED_TYPE, bag.read([topic])[topic],
+                          APPLIED_FIELDS, topic=topic)
+
+
+def _take_applied(name: str, limb: int, series: LimbSeries, rec: dict, status: dict | None,
+                  warnings: list, notes: list) -> np.ndarray:
+    """Put the voltages the simulator applied (its record `rec`) into limb's series in place of
+    the recorded commands, and return the publisher of the applied command at each series step
+    ('' where none: no record of the step, or the 0 V fallback). A step without a record at or
+    after the step the run ended at (`status`) was never integrated: a note; before it, a
+    warning."""
+    j = limb - 1
+    uniq, first = np.unique(rec["step"].astype(np.int64), return_index=True)
+    pos = np.clip(np.searchsorted(uniq, series.step), 0, uniq.size - 1)
+    found = uniq[pos] == series.step
+    at = first[pos]
+    applied = rec[f"voltage.{j}"][at].astype(float)
+    source = rec[f"source.{j}"][at].astype(np.int64)
+    clipped = rec[f"clipped.{j}"][at].astype(bool)
+    # the recorded command of a step applied as it came must be the applied voltage (clipped:
+    # at least as large, of the same sign)
+    sent = series.voltage
+    same = np.where(clipped, (np.sign(sent) == np.sign(applied)) & (np.abs(sent) >= np.abs(applied)),
+                    sent == applied)
+    differs = found & (source == SOURCE_COMMAND) & ~same
+    series.voltage = np.where(found, applied, sent)
+    series.saturated = series.saturated | (found & clipped)
+    publisher = np.where(found, rec[f"publisher.{j}"][at], "").astype(object)
+    end = status["step"] if status is not None else None
+    if np.any(~found):
+        k0 = int(series.step[np.argmax(~found)])
+        if end is not None and k0 >= end:
+            notes.append(f"{name}: step {k0}, where the run ended, was never integrated (no "
+                         f"record of it); its recorded command was not applied")
+        else:
+            warnings.append(f"{name}: {int(np.count_nonzero(~found))} step(s) with no record "
+                            f"of what the simulator applied (the first step {k0}); those take "
+                            f"the recorded command")
+    if np.any(differs):
+        k0 = int(series.step[np.argmax(differs)])
+        warnings.append(f"{name}: at {int(np.count_nonzero(differs))} step(s) the recorded "
+                        f"command is not the voltage the simulator applied (the first step "
+                        f"{k0}): another publisher's command was applied; the figures take "
+                        f"the applied voltage")
+    named = publisher[found & (source != SOURCE_FALLBACK)]
+    names, counts = np.unique(named.astype(str), return_counts=True)
+    if names.size > 1:
+        order = np.argsort(-counts, kind="stable")
+        main = names[order[0]]
+        others = ", ".join(f"{names[o]} at {counts[o]}" for o in order[1:])
+        warnings.append(f"{name}: the simulator applied the commands of {others} step(s), "
+                        f"besides those of {main} ({counts[order[0]]}); the segments name the "
+                        f"controller of the recorded commands, the figures take the applied "
+                        f"voltages")
+    held = int(np.count_nonzero(found & (source == SOURCE_HELD)))
+    fallback = int(np.count_nonzero(found & (source == SOURCE_FALLBACK)))
+    if held or fallback:
+        notes.append(f"{name}: free-running, {held} step(s) applied an older command held "
+                     f"and {fallback} 0 V (no command within command_timeout), as the "
+                     f"simulator recorded them")
+    publisher[found & (source == SOURCE_FALLBACK)] = ""
+    return publisher
 
 
 def _empty(bag, path: Path, what: str) -> AnalysisError:
@@ -563,16 +652,23 @@ def _figures(fig) -> dict:
             for k, v in fig.as_dict().items()}
 
 
-def limb_entry(series: LimbSeries, stats: LimbStats, period: float) -> dict:
-    """Report entry of one limb: total and per-segment figures, step bookkeeping."""
+def limb_entry(series: LimbSeries, stats: LimbStats, period: float,
+               publishers: np.ndarray | None = None) -> dict:
+    """Report entry of one limb: total and per-segment figures, step bookkeeping; with the
+    publisher of the applied command at each step, each segment's `applied_from` counts."""
     rep = limb_report(series, period, NO_VOLTAGE_LIMIT)
     segs = []
     for seg, fig in rep["segments"]:
-        segs.append({"controller": seg.controller, "epoch": seg.epoch,
-                     "start_step": int(series.step[seg.start]),
-                     "stop_step": int(series.step[seg.stop - 1]) + 1,
-                     "t_start": float(series.t[seg.start]), "t_end": float(series.t[seg.stop - 1]),
-                     "figures": _figures(fig)})
+        entry = {"controller": seg.controller, "epoch": seg.epoch,
+                 "start_step": int(series.step[seg.start]),
+                 "stop_step": int(series.step[seg.stop - 1]) + 1,
+                 "t_start": float(series.t[seg.start]), "t_end": float(series.t[seg.stop - 1]),
+                 "figures": _figures(fig)}
+        if publishers is not None:
+            names, counts = np.unique(publishers[seg.start:seg.stop].astype(str),
+                                      return_counts=True)
+            entry["applied_from"] = {str(n): int(c) for n, c in zip(names, counts) if n}
+        segs.append(entry)
     return {"total": _figures(rep["total"]), "segments": segs, "steps": asdict(stats)}
 
 
@@ -586,7 +682,8 @@ def analyze_bag(path: str | Path, topics: TopicNames = TopicNames(), *,
         "files": info.files, "recovered": info.recovered, "warnings": info.warnings,
         "notes": info.notes, "period": info.period, "period_source": info.period_source,
         "message_count": info.message_count, "topics": info.topics, "status": info.status,
-        "limbs": {str(i): limb_entry(series[i], info.limbs[i], info.period)
+        "limbs": {str(i): limb_entry(series[i], info.limbs[i], info.period,
+                                     info.publishers.get(i))
                   for i in series},
     }
     return BagAnalysis(series=series, info=info, report=entry)

@@ -1,8 +1,9 @@
 """The vectorised CDR decoder: many messages of one type into numpy columns.
 
-Messages made only of primitives, strings and nested messages (LimbError, LimbCommand,
-PointStamped, Clock, ...) are decoded straight from their fixed CDR layout, grouped by string
-lengths, without building one Python object per message; anything else goes through the
+Messages made only of primitives, strings, fixed-size arrays of them and nested messages
+(LimbError, LimbCommand, AppliedCommands, PointStamped, Clock, ...) are decoded straight from
+their fixed CDR layout (a fixed-size array is its elements in a row, field `name.0`, `name.1`,
+...), grouped by string lengths, without building one Python object per message; anything else goes through the
 typestore's `deserialize_cdr` (the two are tested equal on every padding case).
 """
 
@@ -24,8 +25,9 @@ _PRIMS = {
 
 
 def flat_layout(store, msgtype: str, prefix: str = "") -> list[tuple[str, str]] | None:
-    """[(dotted field, base type)] of a message made only of primitives, strings and nested
-    messages, in CDR order; None when it has arrays, sequences or bounded/wide strings."""
+    """[(dotted field, base type)] of a message made only of primitives, strings, fixed-size
+    arrays of those (one field per element: `name.0`, `name.1`, ...) and nested messages, in
+    CDR order; None when it has sequences, arrays of messages or bounded/wide strings."""
     try:
         _, fields = store.fielddefs[msgtype]
     except KeyError:
@@ -38,16 +40,27 @@ def flat_layout(store, msgtype: str, prefix: str = "") -> list[tuple[str, str]] 
                 return None
             out += sub
         elif node == Nodetype.BASE:
-            base, bound = detail
-            if base == "string" and not bound:
-                out.append((prefix + name, "string"))
-            elif base in _PRIMS:
-                out.append((prefix + name, base))
-            else:
+            base = _flat_base(detail)
+            if base is None:
                 return None
+            out.append((prefix + name, base))
+        elif node == Nodetype.ARRAY:
+            (elem_node, elem), count = detail
+            base = _flat_base(elem) if elem_node == Nodetype.BASE else None
+            if base is None:
+                return None
+            out += [(f"{prefix}{name}.{j}", base) for j in range(count)]
         else:
             return None
     return out
+
+
+def _flat_base(detail) -> str | None:
+    """The base type of a field the flat layout can hold (a primitive, an unbounded string)."""
+    base, bound = detail
+    if base == "string" and not bound:
+        return "string"
+    return base if base in _PRIMS else None
 
 
 class _NotFlat(Exception):
@@ -117,8 +130,9 @@ def decode_flat(raw: "RawTopic | Sequence[bytes]", layout: list[tuple[str, str]]
 
 
 def _getpath(obj, dotted: str):
+    """The field `dotted` of a message: nested names, and `name.j` for element j of an array."""
     for part in dotted.split("."):
-        obj = getattr(obj, part)
+        obj = obj[int(part)] if part.isdigit() else getattr(obj, part)
     return obj
 
 

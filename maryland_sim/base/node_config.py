@@ -60,6 +60,9 @@ class SimOptions:
                                       "command_timeout when free-running)")
     wait_for_subscribers: int = _wait("lockstep: matched /joint_states subscriptions to wait for "
                                       "before step 0")
+    fresh_warning: float = number(0.99, "free-running: warn while the run goes when fewer than "
+                                        "this fraction of the limb-steps of the last second had "
+                                        "a fresh command (0: never)", "", 0.0, 1.0)
 
 
 @dataclass(frozen=True)

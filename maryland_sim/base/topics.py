@@ -23,6 +23,8 @@ LIMB_ERROR = "limb{limb}/error"
 LIMB_COMMAND = "limb{limb}/command"
 RIG_MARKERS = "rig/markers"
 RUN_STATUS = "run/status"
+#: What the simulator applied at every step, and whose command it was.
+APPLIED_COMMANDS = "run/applied_commands"
 #: The `state` of a maryland_msgs/RunStatus: how a run ended.
 RUN_COMPLETED, RUN_UNSTABLE, RUN_FAILED, RUN_INTERRUPTED = ("completed", "unstable", "failed",
                                                             "interrupted")
@@ -64,6 +66,7 @@ RIG_TOPIC_TYPES: dict[str, str] = {
     **{LIMB_ERROR.format(limb=i): "maryland_msgs/msg/LimbError" for i in LIMBS},
     **{LIMB_COMMAND.format(limb=i): "maryland_msgs/msg/LimbCommand" for i in LIMBS},
     RUN_STATUS: "maryland_msgs/msg/RunStatus",
+    APPLIED_COMMANDS: "maryland_msgs/msg/AppliedCommands",
     RIG_MARKERS: "visualization_msgs/msg/MarkerArray",
 }
 #: The maryland_msgs interfaces (their .msg files), derived from the topics that carry them.

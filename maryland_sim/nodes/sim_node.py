@@ -42,7 +42,15 @@ starting and gets `startup_timeout`; on a timeout the reason names what it can t
 command, another step answered, a /joint_states reader that did not take the step (the
 trajectory node gone), a publisher gone, a QoS mismatch, or a dead or silent controller. The
 final status reason of a completed run carries the counts (and, free-running, the freshness
-summary the analysis reads).
+summary the analysis reads). Free-running, it warns as it runs when fewer than `fresh_warning`
+of a second's limb-steps had a fresh command.
+
+What it applied is recorded per step on run/applied_commands (maryland_msgs/AppliedCommands,
+while something subscribes): the voltage each motor got, whether it was the step's command, an
+older one held or the 0 V fallback, and the node that published it (each command's publisher
+gid, from its message info, named through the graph). A command of a limb from another
+publisher than the one before, while that one still publishes, stops the run before it is
+applied.
 
 The node is the only source of /clock; its own timers run on the steady (wall) clock whatever
 `use_sim_time` says, so a `use_sim_time:=true` given to every node cannot stall it.
@@ -53,10 +61,11 @@ from __future__ import annotations
 import sys
 import time
 from array import array
+from functools import partial
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
-from maryland_msgs.msg import LimbCommand, RunStatus
+from maryland_msgs.msg import AppliedCommands, LimbCommand, RunStatus
 from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -71,7 +80,7 @@ from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
                                          ros_init, params_file_warnings)
 from maryland_sim.ros.qos import CLOCK_QOS, STATUS_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
-from maryland_sim.ros.spinning import Latch, StopSignal, spin_node, spin_until
+from maryland_sim.ros.spinning import Latch, StopSignal, WithMessageInfo, spin_node, spin_until
 
 #: Wall seconds between two looks at the graph (publishers, subscribers, QoS): off the 1 kHz path.
 GRAPH_CHECK_PERIOD = 0.5
@@ -159,6 +168,7 @@ class SimNode(Node):
         self.wait_for_graph = opts.wait_for_graph
         self.wait_for_subscribers = opts.wait_for_subscribers
         self.sync_every = opts.sync_every
+        self.fresh_warning = opts.fresh_warning
 
         self.plant = Plant(self.rig, self.run)
         self.plant.reset()
@@ -187,15 +197,24 @@ class SimNode(Node):
         self.joint_msg.header.frame_id = topics.BASE_FRAME
         self.platform_msg = PointStamped()
         self.platform_msg.header.frame_id = topics.BASE_FRAME
+        self.applied_pub = self.create_publisher(AppliedCommands, topics.APPLIED_COMMANDS, qos,
+            event_callbacks=lean_publisher_events())
+        self.applied_msg = AppliedCommands()
+        self.applied_msg.header.frame_id = topics.BASE_FRAME
+        # (the message info carries the publisher's gid: whose command each one is)
         self.command_subs = [
             self.create_subscription(LimbCommand, topics.limb_command(i),
-                                     lambda msg, i=i: self._on_command(i, msg), qos,
+                                     WithMessageInfo(partial(self._on_command, i)), qos,
                                      event_callbacks=lean_subscription_events())
             for i in topics.LIMBS]
 
         # per-limb command bookkeeping
         self.u = np.zeros(3)                     # voltages held over the current step
         self.u_prev = np.zeros(3)                # lockstep: those of the step before
+        self.source = [AppliedCommands.SOURCE_FALLBACK] * 3   # how each voltage of u came
+        self.source_gid = [b"", b"", b""]        # publisher gid of the command held in u
+        self.source_step = [0, 0, 0]             # the step that command answers
+        self.publisher_of: dict[bytes, str] = {}   # gid -> node name, from the graph
         self.have = [False, False, False]        # lockstep: command of step k received
         self.answered = [False, False, False]    # a valid command ever came (else: starting)
         self.rejected = [0, 0, 0]                # commands rejected (command_fault, step ahead)
@@ -212,6 +231,7 @@ class SimNode(Node):
         self.stats = {"resends": 0, "duplicates": 0}     # lockstep
         self.command_stats = CommandStats()                  # free-running
         self.fresh = [False, False, False]       # free-running: command of step k taken
+        self.window = (0, 0)                     # free-running: (steps, fresh) at the window start
         self.last_tick_wall = 0.0
         self.step_wall = time.monotonic()
         self.last_publish_wall = 0.0
@@ -277,6 +297,8 @@ class SimNode(Node):
         """Integrate [t_k, t_k+1] with the held voltages and move to step k+1."""
         if self.lockstep:
             self.u_prev[:] = self.u
+        if self.applied_pub.get_subscription_count():
+            self._publish_applied()
         try:
             self.plant.step(self.u)
         except PlantFailure as exc:
@@ -303,6 +325,52 @@ class SimNode(Node):
         self.step_wall = time.monotonic()
         self._publish_state()
 
+    def _publish_applied(self) -> None:
+        """Publish what is applied over [t_k, t_k+1]: per limb the voltage (clipped), how it
+        came (command, held, fallback), the step its command answers and its publisher."""
+        m = self.applied_msg
+        m.header.stamp.sec, m.header.stamp.nanosec = topics.stamp_of_step(self.k, self.period_ns)
+        m.step = self.k
+        m.voltage = [min(max(float(v), -self.v_max), self.v_max) for v in self.u]
+        m.clipped = [bool(abs(v) > self.v_max) for v in self.u]
+        m.source = list(self.source)
+        m.command_step = list(self.source_step)
+        m.publisher = [self._publisher_name(i, gid) if gid else ""
+                       for i, gid in enumerate(self.source_gid)]
+        self.applied_pub.publish(m)
+
+    def _publisher_name(self, i: int, gid: bytes) -> str:
+        """Node name of the publisher `gid` of limb i's command topic ('?' if the graph no
+        longer knows it); the graph is asked only for a gid not seen before."""
+        name = self.publisher_of.get(gid)
+        if name is None:
+            for info in self.get_publishers_info_by_topic(topics.limb_command(i + 1)):
+                self.publisher_of[bytes(info.endpoint_gid)] = endpoint_name(info)
+            name = self.publisher_of.setdefault(gid, "?")
+        return name
+
+    def _take_source(self, i: int, step: int, info) -> bool:
+        """Note whose command limb i's voltage now is (the message info's publisher gid).
+        A command from another publisher than the one before, while that one still publishes
+        the topic, is a second source: the run stops before applying it (False)."""
+        gid_info = info.get("publisher_gid") if info else None
+        gid = bytes(gid_info["data"]) if gid_info else b""
+        before = self.source_gid[i]
+        if self.started and before and gid != before:
+            self.publisher_of.pop(before, None)       # ask the graph who is there now
+            old = self._publisher_name(i, before)
+            new = self._publisher_name(i, gid)
+            if before in self.publisher_of and old != "?":
+                topic = self.resolve_topic_name(topics.limb_command(i + 1))
+                self._fail(f"the command of limb {i + 1} for step {step} came from {new}, "
+                           f"those before from {old}: two publishers on {topic}; the simulator "
+                           f"cannot tell whose command to apply; stop all but the controller "
+                           f"of limb {i + 1}", limb=i + 1)
+                return False
+        self.source_gid[i] = gid
+        self.source_step[i] = step
+        return True
+
     def wait_until_received(self, timeout: float) -> bool:
         """Block until every subscriber has acknowledged what this node published (bounded)."""
         from rclpy.duration import Duration
@@ -311,7 +379,7 @@ class SimNode(Node):
         bound = Duration(nanoseconds=int(timeout * 1e9))
         return all(pub.wait_for_all_acked(bound)
                    for pub in (self.joint_pub, self.platform_pub, self.clock_pub,
-                               self.status_pub))
+                               self.applied_pub, self.status_pub))
 
     def interrupt(self) -> None:
         """Stop stepping at once (Ctrl-C): the run ends at the current step, not as a failure."""
@@ -518,7 +586,7 @@ class SimNode(Node):
         return (self.joint_pub.get_subscription_count() >= self.wait_for_subscribers
                 and all(s.get_publisher_count() == 1 for s in self.command_subs))
 
-    def _on_command(self, limb: int, msg: LimbCommand) -> None:
+    def _on_command(self, limb: int, msg: LimbCommand, info=None) -> None:
         if self.finished:
             return
         i = limb - 1
@@ -533,7 +601,7 @@ class SimNode(Node):
                 f"limb {limb}: command {v:g} V for step {msg.step} is beyond +/- "
                 f"{self.v_max:g} V; the motor applies it clipped", throttle_duration_sec=2.0)
         if not self.lockstep:
-            self._on_free_running_command(i, msg.step, v)
+            self._on_free_running_command(i, msg.step, v, info)
             return
         self.last_command_wall[i] = time.monotonic()
         if msg.step != self.k or self.have[i]:
@@ -558,7 +626,10 @@ class SimNode(Node):
             if msg.step != self.k:
                 self.other_step[i] = msg.step
             return
+        if not self._take_source(i, msg.step, info):
+            return
         self.u[i] = v
+        self.source[i] = AppliedCommands.SOURCE_COMMAND
         self.have[i] = True
         self.answered[i] = True
         if all(self.have):
@@ -606,7 +677,7 @@ class SimNode(Node):
                                        f"{timeout:g} s): " + self._silence(timeout))
 
     # -------------------------------------------------------------------------------- free-running
-    def _on_free_running_command(self, i: int, step: int, v: float) -> None:
+    def _on_free_running_command(self, i: int, step: int, v: float, info=None) -> None:
         stats = self.command_stats
         if step > self.k:
             stats.ahead[i] += 1
@@ -614,6 +685,8 @@ class SimNode(Node):
         if step <= self.last_command_step[i]:
             if not self.priming:         # (the start handshake re-sends step 0: answered again)
                 stats.stale[i] += 1      # a repeat, or older than what is held
+            return
+        if not self._take_source(i, step, info):
             return
         self.answered[i] = True
         if step == self.k:
@@ -667,17 +740,40 @@ class SimNode(Node):
         for i in range(3):
             if self.fresh[i]:
                 stats.fresh[i] += 1
+                self.source[i] = AppliedCommands.SOURCE_COMMAND
             elif (self.last_command_step[i] >= 0
                   and now - self.last_command_wall[i] <= self.command_timeout):
                 stats.held[i] += 1
+                self.source[i] = AppliedCommands.SOURCE_HELD
             else:
                 stats.fallback[i] += 1
                 self.u[i] = 0.0
+                self.source[i] = AppliedCommands.SOURCE_FALLBACK
+                self.source_gid[i], self.source_step[i] = b"", 0
         if all(self.fresh):
             stats.all_fresh += 1
         stats.steps += 1
         self.fresh = [False, False, False]
+        self._check_freshness()
         self._advance()
+
+    def _check_freshness(self) -> None:
+        """Free-running: over each second of steps, warn when the fresh share of limb-steps is
+        below `fresh_warning` (the run goes on; the final status carries the whole count)."""
+        stats = self.command_stats
+        window = max(1, int(round(1.0 / self.run.period)))
+        steps0, fresh0 = self.window
+        if stats.steps - steps0 < window:
+            return
+        share = (sum(stats.fresh) - fresh0) / (3 * (stats.steps - steps0))
+        self.window = (stats.steps, sum(stats.fresh))
+        if share < self.fresh_warning:
+            self.get_logger().warning(
+                f"free-running: only {100 * share:.2f} % of the limb-steps of steps "
+                f"{steps0}-{stats.steps - 1} had a fresh command (below fresh_warning = "
+                f"{100 * self.fresh_warning:g} %): the rest held an older one or 0 V; the run "
+                f"is not what lockstep would give (run slower: a longer run.period, or "
+                f"lockstep)", throttle_duration_sec=5.0)
 
 
 def main(args=None) -> int:

@@ -7,6 +7,7 @@ process from one /clock subscription.
 
 from __future__ import annotations
 
+import inspect
 import signal
 import threading
 from typing import Sequence
@@ -202,3 +203,26 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
         Clock, topics.CLOCK, set_time,
         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
         event_callbacks=lean_subscription_events())
+
+
+class WithMessageInfo:
+    """A subscription callback `callback(msg, info)` that gets each message's MessageInfo (its
+    publisher's gid, its timestamps) under both executors.
+
+    rclpy hands a callback whose signature takes two arguments the message and its info. The
+    stock executors call it with the two; this rclpy build's EventsExecutor calls it with the
+    (message, info) tuple as its one argument. This object's signature says two arguments, and
+    it takes either call.
+    """
+
+    __signature__ = inspect.Signature([
+        inspect.Parameter("msg", inspect.Parameter.POSITIONAL_OR_KEYWORD),
+        inspect.Parameter("info", inspect.Parameter.POSITIONAL_OR_KEYWORD)])
+
+    def __init__(self, callback):
+        self.callback = callback
+
+    def __call__(self, *args):
+        if len(args) == 1:                      # the EventsExecutor's (msg, info) tuple
+            args = tuple(args[0])
+        return self.callback(*args)

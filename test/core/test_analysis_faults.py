@@ -16,16 +16,31 @@ from maryland_sim.bags.typestore import message, rig_typestore
 N = 200
 
 
-def write_bag(path, series, extra=(), status=None, status_topic=True):
+def write_bag(path, series, extra=(), status=None, status_topic=True, applied=None):
     """A one-limb bag of `series`; `extra` (ns, cmd) commands written just before the real
     command of their step; `status` a RunStatus reason ('completed') or None (topic left
-    empty, or absent when not `status_topic`)."""
+    empty, or absent when not `status_topic`); `applied` the simulator's record of limb 1 as
+    (voltage, source, publisher) per step, or None (no run/applied_commands topic)."""
     msgs = list(series_messages(series, 1, PERIOD_NS))
+    types = rig_typestore().types
     with bagio.BagWriter(path) as bag:
         bag.add_topic("/limb1/error", A.ERROR_TYPE)
         bag.add_topic("/limb1/command", A.COMMAND_TYPE)
         if status_topic:
             bag.add_topic("/run/status", A.STATUS_TYPE)
+        if applied is not None:
+            bag.add_topic("/run/applied_commands", A.APPLIED_TYPE)
+            for k, (v, source, publisher) in enumerate(applied):
+                ns = k * PERIOD_NS
+                hdr = types["std_msgs/msg/Header"](
+                    stamp=types["builtin_interfaces/msg/Time"](sec=0, nanosec=ns), frame_id="base")
+                rec = message(A.APPLIED_TYPE, header=hdr, step=k,
+                              voltage=np.array([min(max(v, -24.0), 24.0), 0.0, 0.0]),
+                              clipped=np.array([abs(v) > 24.0, False, False]),
+                              source=np.array([source, 0, 0], dtype=np.uint8),
+                              command_step=np.array([k, k, k], dtype=np.uint64),
+                              publisher=[publisher, "/limb2_controller", "/limb3_controller"])
+                bag.write("/run/applied_commands", ns, bagio.serialize(rec, A.APPLIED_TYPE))
         for ns, err, cmd in msgs:
             bag.write("/limb1/error", ns, bagio.serialize(err, A.ERROR_TYPE))
             for step, bad in extra:
@@ -93,3 +108,53 @@ def test_a_free_running_run_that_was_not_all_fresh_is_a_warning(tmp_path):
             in info.warnings)
     _, fresh = load(write_bag(tmp_path / "bag2", series, status=f"{N} steps"))
     assert fresh.warnings == []
+
+
+def test_the_applied_record_gives_the_figures_and_names_another_publisher(tmp_path):
+    """Ten steps of limb 1 applied a peer's 10 V command instead of the controller's recorded
+    one: the figures take the applied voltage, the segment counts whose commands were applied,
+    and two warnings name the peer and the steps."""
+    series = synthetic_series(N, seed=7, limbs=(1,))[1]
+    applied = [(10.0, 0, "/intruder") if 50 <= k < 60 else (float(v), 0, "/limb1_controller")
+               for k, v in enumerate(series.voltage)]
+    got, info = load(write_bag(tmp_path / "bag", series, status_topic=False, applied=applied))
+    want = series.voltage.copy()
+    want[50:60] = 10.0
+    np.testing.assert_array_equal(got[1].voltage, want)
+    assert ("limb 1: at 10 step(s) the recorded command is not the voltage the simulator "
+            "applied (the first step 50): another publisher's command was applied; the figures "
+            "take the applied voltage") in info.warnings
+    assert ("limb 1: the simulator applied the commands of /intruder at 10 step(s), besides "
+            "those of /limb1_controller (190); the segments name the controller of the recorded "
+            "commands, the figures take the applied voltages") in info.warnings
+    entry = A.analyze(tmp_path / "bag", A.TopicNames(limbs=(1,)), period=PERIOD)["bags"][0]
+    seg, = entry["limbs"]["1"]["segments"]
+    assert seg["applied_from"] == {"/intruder": 10, "/limb1_controller": 190}
+    assert entry["limbs"]["1"]["total"]["effort"] == pytest.approx(float(np.sum(want ** 2)),
+                                                                   rel=1e-12)
+
+
+def test_the_applied_record_of_a_clean_run_changes_nothing_and_names_the_controller(tmp_path):
+    series = synthetic_series(N, seed=8, limbs=(1,))[1]
+    applied = [(float(v), 0, "/limb1_controller") for v in series.voltage]
+    got, info = load(write_bag(tmp_path / "bag", series, status_topic=False, applied=applied))
+    np.testing.assert_array_equal(got[1].voltage, series.voltage)
+    assert info.warnings == [] and info.notes == []
+    assert set(info.publishers[1]) == {"/limb1_controller"}
+
+
+def test_a_free_running_record_of_held_and_fallback_steps_is_what_the_figures_take(tmp_path):
+    """Free-running, a step may hold an older command or fall back to 0 V: the recorded command
+    of the step was never applied, the record's voltage was."""
+    series = synthetic_series(N, seed=9, limbs=(1,))[1]
+    v = series.voltage
+    applied = [(float(v[k - 1]), 1, "/limb1_controller") if k in (20, 21) else
+               (0.0, 2, "") if k == 30 else (float(v[k]), 0, "/limb1_controller")
+               for k in range(N)]
+    got, info = load(write_bag(tmp_path / "bag", series, status_topic=False, applied=applied))
+    assert got[1].voltage[20] == v[19] and got[1].voltage[21] == v[20] and got[1].voltage[30] == 0
+    assert info.warnings == []
+    assert info.notes == ["limb 1: free-running, 2 step(s) applied an older command held and 1 "
+                          "0 V (no command within command_timeout), as the simulator recorded "
+                          "them"]
+    assert (info.publishers[1] == "").sum() == 1

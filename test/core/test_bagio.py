@@ -8,7 +8,7 @@ import pytest
 from bag_helpers import PERIOD_NS, REPO, run_killed_writer, series_messages, synthetic_series
 
 from maryland_sim.bags import bagio
-from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, POINT_TYPE
+from maryland_sim.bags.analysis import APPLIED_TYPE, COMMAND_TYPE, ERROR_TYPE, POINT_TYPE
 
 STORE = bagio.rig_typestore()
 T = STORE.types
@@ -140,7 +140,8 @@ def _random_messages(rng, n):
     """LimbError/LimbCommand/PointStamped/Clock with frame ids and controller names of
     every length 0..11 (so every padding case of the CDR layout comes up)."""
     names = ["", "p", "pid", "llfc", "fopid", "fofp_fopid", "a_very_long_controller"]
-    out = {ERROR_TYPE: [], COMMAND_TYPE: [], POINT_TYPE: [], "rosgraph_msgs/msg/Clock": []}
+    out = {ERROR_TYPE: [], COMMAND_TYPE: [], POINT_TYPE: [], "rosgraph_msgs/msg/Clock": [],
+           APPLIED_TYPE: []}
     for k in range(n):
         frame = "x" * int(rng.integers(0, 12))
         ns = int(rng.integers(0, 2**31 - 1)) * 10**9 + int(rng.integers(0, 10**9))
@@ -159,6 +160,12 @@ def _random_messages(rng, n):
                 x=float(rng.normal()), y=float(rng.normal()), z=float(rng.normal()))))
         out["rosgraph_msgs/msg/Clock"].append(T["rosgraph_msgs/msg/Clock"](
             clock=T["builtin_interfaces/msg/Time"](sec=k, nanosec=ns % 10**9)))
+        # fixed-size arrays: strings of every length in every slot, so each padding comes up
+        out[APPLIED_TYPE].append(T[APPLIED_TYPE](
+            header=_hdr(ns, frame), step=k, voltage=rng.normal(size=3),
+            clipped=rng.integers(0, 2, 3).astype(bool), source=rng.integers(0, 3, 3).astype(np.uint8),
+            command_step=rng.integers(0, 2**63, 3).astype(np.uint64),
+            publisher=[names[(k + j) % len(names)] * (1 + j) for j in range(3)]))
     return out
 
 
@@ -167,13 +174,13 @@ def _flat_values(msg, layout):
     for name, _ in layout:
         v = msg
         for part in name.split("."):
-            v = getattr(v, part)
-        vals[name] = v
+            v = v[int(part)] if part.isdigit() else getattr(v, part)
+        vals[name] = v.item() if isinstance(v, np.generic) else v
     return vals
 
 
 @pytest.mark.parametrize("msgtype", [ERROR_TYPE, COMMAND_TYPE, POINT_TYPE,
-                                     "rosgraph_msgs/msg/Clock"])
+                                     "rosgraph_msgs/msg/Clock", APPLIED_TYPE])
 def test_fast_cdr_decoder_equals_typestore_decoder(msgtype):
     rng = np.random.default_rng(11)
     msgs = _random_messages(rng, 400)[msgtype]

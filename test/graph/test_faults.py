@@ -8,6 +8,7 @@ from __future__ import annotations
 import re
 import time
 
+import numpy as np
 import pytest
 import rclpy
 from rosgraph_msgs.msg import Clock
@@ -220,6 +221,45 @@ def test_a_second_command_publisher_stops_the_run_and_the_bag_says_why(graph, tm
     assert info.status["reason"].startswith(
         "2 publishers on /limb1/command (/limb1_controller, /test_observer): the simulator "
         "cannot tell whose command to apply; stop all but the controller of limb 1")
+
+
+def test_a_peers_commands_on_a_command_topic_stop_the_run_and_the_bag_says_whose_applied(
+        graph, tmp_path, observer):
+    """A peer publishes 10 V commands for limb 1, stamped with the rig's current step, as fast
+    as it can: the run stops naming both publishers, and the simulator's record in the bag
+    (run/applied_commands) says whose command each step applied; if any of the peer's was
+    applied, the analysis names it and the figures take its voltage."""
+    from maryland_msgs.msg import LimbCommand
+    from maryland_sim.ros.qos import LOCKSTEP_QOS
+
+    bag = tmp_path / "bag"
+    start_separate(graph, "llfc", 60.0, bag)
+    wait_until(lambda: observer.sim_time >= 0.3, 90, "the graph reaching t = 0.3 s")
+    pub = observer.node.create_publisher(LimbCommand, "/limb1/command", LOCKSTEP_QOS)
+    end = time.monotonic() + 10.0
+    while graph.procs["sim"].poll() is None and time.monotonic() < end:
+        k = int(round(observer.sim_time * 1000))
+        pub.publish(LimbCommand(step=k, limb=1, voltage=10.0, controller_type="llfc"))
+        time.sleep(0.0005)
+    assert graph.wait("sim", 30) == 1, graph.log("sim")[-2000:]
+    assert graph.stop("recorder") == 0
+    series, info = analysis.load_bag(bag)
+    assert info.status["state"] == "failed" and info.status["limb"] == 1, info.status
+    assert "/test_observer" in info.status["reason"] and "/limb1_controller" in \
+        info.status["reason"], info.status["reason"]
+    publishers = info.publishers[1]
+    foreign = int((publishers == "/test_observer").sum())
+    # the step the run stopped at has its command recorded but was never integrated
+    unapplied = series[1].step[publishers == ""]
+    assert np.all(unapplied >= info.status["step"]), (unapplied, info.status)
+    assert set(publishers) <= {"/limb1_controller", "/test_observer", ""}
+    assert int((publishers == "/limb1_controller").sum()) >= 300
+    if foreign:
+        assert any(w.startswith(f"limb 1: the simulator applied the commands of /test_observer "
+                                f"at {foreign} step(s)") for w in info.warnings), info.warnings
+        assert np.all(series[1].voltage[publishers == "/test_observer"] == 10.0)
+    for limb in (2, 3):
+        assert set(info.publishers[limb]) - {""} == {f"/limb{limb}_controller"}
 
 
 def test_a_garbage_error_message_never_reaches_the_plant(graph, tmp_path, observer):

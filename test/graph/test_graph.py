@@ -52,6 +52,11 @@ def assert_bag_equals_offline(bag, expected, steps):
         assert got == pytest.approx(want, rel=REL), f"limb {limb}"
         np.testing.assert_allclose(s.voltage, expected.series[limb].voltage, rtol=REL, atol=1e-12)
         assert np.array_equal(s.saturated, expected.series[limb].saturated), f"limb {limb}"
+        # the simulator's own record: every step applied its controller's command
+        applied_from, = set(info.publishers[limb])
+        assert applied_from.endswith(f"/limb{limb}_controller"), applied_from
+    applied = [t for t in info.topics if t.endswith("/run/applied_commands")]
+    assert len(applied) == 1 and info.topics[applied[0]]["count"] == steps, info.topics
     # the bag says how the run ended, as the runner does
     state = "completed" if expected.stable else "unstable"
     assert info.status is not None and info.status["state"] == state, info.status

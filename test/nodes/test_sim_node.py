@@ -8,6 +8,7 @@ condition, never on a sleep.
 """
 
 import math
+import re
 import time
 
 import numpy as np
@@ -184,13 +185,16 @@ def test_joint_states_equal_the_plant_stepped_offline(context, disturbance):
 
 
 # ------------------------------------------------------------------------------- free-running
-def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context):
+def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context, capfd):
     """sim, trajectory, real controllers on limbs 1 and 2 and a fake on limb 3 that answers the
     first 15 steps with 2 V and then falls silent, composed on one executor at 100 Hz.
 
     Asserted: every count adds up; every command limb 3 sent is counted once; the voltage
     applied to limb 3 follows the rule (2 V while its last command is younger than the timeout,
-    0 V after); nothing about how many commands were fresh (that is timing)."""
+    0 V after); the simulator's record of each step (run/applied_commands) is what it applied,
+    and says how (fresh or held command, 0 V fallback) and whose; limb 3's silence is warned
+    about as it runs. Nothing about how many commands were fresh (that is timing)."""
+    from maryland_msgs.msg import AppliedCommands
     from rclpy.experimental import EventsExecutor
 
     from maryland_msgs.msg import LimbError
@@ -215,6 +219,9 @@ def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context):
             pub.publish(cmd)
 
     fake.create_subscription(LimbError, topics.limb_error(3), answer, LOCKSTEP_QOS)
+    records = []
+    fake.create_subscription(AppliedCommands, topics.APPLIED_COMMANDS, records.append,
+                             LOCKSTEP_QOS)
     applied = []                      # (wall time, newest limb-3 command: wall, step; u)
     plant_step = sim.plant.step
 
@@ -257,6 +264,23 @@ def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context):
     assert held >= 1 and fallen >= 1
     # the real controllers' commands were applied as they came: finite, within the supply
     assert all(np.all(np.isfinite(u)) and np.all(np.abs(u) <= 24.0) for *_, u in applied)
+    # the record: one per step, the voltages the plant got, each limb's source and publisher
+    wait_until(lambda: len(records) == steps, lambda: ex.spin_once(timeout_sec=0.05), 10.0,
+               "every step's record")
+    assert [r.step for r in records] == list(range(steps))
+    for r, (*_, u) in zip(records, applied):
+        np.testing.assert_array_equal(r.voltage, u)
+        for i, name in enumerate(("/limb1_controller", "/limb2_controller", "/limb3_fake")):
+            fell_back = r.source[i] == AppliedCommands.SOURCE_FALLBACK
+            assert r.publisher[i] == ("" if fell_back else name), (r.step, i, r.publisher[i])
+            assert not fell_back or r.voltage[i] == 0.0
+            assert r.command_step[i] <= r.step
+    fresh = [sum(r.source[i] == AppliedCommands.SOURCE_COMMAND for r in records) for i in range(3)]
+    assert fresh == st.fresh
+    assert sum(r.source[2] == AppliedCommands.SOURCE_FALLBACK for r in records) == st.fallback[2]
+    # limb 3 silent: under 99 % fresh in the first second (100 steps), said while it ran
+    assert re.search(r"free-running: only [0-9.]+ % of the limb-steps of steps 0-99 had a "
+                     r"fresh command \(below fresh_warning = 99 %\)", capfd.readouterr().err)
 
 
 @pytest.mark.parametrize("where", ["step", "forward-kinematics"])
