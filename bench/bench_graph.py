@@ -169,13 +169,13 @@ def composed(duration: float, record: bool, tmp: Path, extra=(), env_extra=None)
         group.stop()
 
 
-def separate(duration: float, record: bool, tmp: Path, env_extra=None) -> Result:
+def separate(duration: float, record: bool, tmp: Path, env_extra=None, common=()) -> Result:
     """sim, trajectory, three controllers (and the recorder), each its own process; with the
     recorder, every lockstep publisher waits for it and the sim syncs every SYNC_EVERY steps,
-    as `rig` does."""
+    as `rig` does. `common` parameters go to all but the recorder."""
     group = Group(tmp)
     env = ros_env(**(env_extra or {}))
-    wait = ["wait_for_subscribers:=2"] if record else []
+    wait = (["wait_for_subscribers:=2"] if record else []) + list(common)
     try:
         if record:
             group.start("recorder", module("maryland_sim.nodes.recorder_node")
@@ -197,22 +197,11 @@ def separate(duration: float, record: bool, tmp: Path, env_extra=None) -> Result
 
 
 def separate_free(duration: float, period_ms: float, tmp: Path) -> Result:
-    """Free-running as separate processes at T = period_ms: sim, trajectory, 3 controllers."""
-    group = Group(tmp)
-    env = ros_env()
-    common = [f"run.period:={period_ms / 1e3}", "lockstep:=false"]
-    try:
-        for i in (1, 2, 3):
-            group.start(f"limb{i}", module("maryland_control.controller_node")
-                        + ros_args(f"limb:={i}", *common) + ["-r", f"__node:=limb{i}_controller"],
-                        env)
-        group.start("trajectory", module("maryland_sim.nodes.trajectory_node")
-                    + ros_args(f"run.duration:={duration}", *common), env)
-        sim = group.start("sim", module("maryland_sim.nodes.sim_node")
-                          + ros_args(f"run.duration:={duration}", *common), env)
-        return wait_done(group, sim, "sim", bound=120.0 + 20.0 * duration)
-    finally:
-        group.stop()
+    """Free-running as separate processes at T = period_ms: sim, trajectory, 3 controllers.
+    The RK4 sub-step stays 0.5 ms (the motors' electrical time constant is about 1 ms)."""
+    return separate(duration, False, tmp,
+                    common=(f"run.period:={period_ms / 1e3}", "lockstep:=false",
+                            f"run.substeps:={max(2, round(2 * period_ms))}"))
 
 
 def free_counts(res: Result) -> dict:
