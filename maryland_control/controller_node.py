@@ -116,7 +116,7 @@ class ControllerNode(Node):
         if "limb" not in given and not limb and not named:
             self.get_logger().warning(
                 f"no limb given: {self.get_fully_qualified_name()} drives limb {self.limb} "
-                f"(/limb{self.limb}/error -> /limb{self.limb}/command); give one with "
+                f"({self.error_sub.topic_name} -> {self.command_pub.topic_name}); give one with "
                 f"--ros-args -r __node:=limbN_controller -p limb:=N")
         self.get_logger().info(f"limb {self.limb}: {ctype}")
 

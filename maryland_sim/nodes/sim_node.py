@@ -546,6 +546,7 @@ class SimNode(Node):
         # stopped before the controllers (killed between two limbs' errors, some limbs may have
         # answered step k)
         untaken = not self.joint_pub.wait_for_all_acked(Duration(nanoseconds=200_000_000))
+        ns = self.get_namespace().rstrip("/")        # the limb topics as this rig names them
         for i in range(3):
             if self.have[i]:
                 continue
@@ -556,15 +557,15 @@ class SimNode(Node):
                 why = (f"it answers step {self.other_step[i]} instead of {k}: a command must "
                        f"carry the step of the error it answers")
             elif self.answered[i] and self.count_publishers(topics.limb_error(limb)) == 0:
-                why = ("nothing publishes its error stream (/limb{L}/error): the trajectory "
+                why = (f"nothing publishes its error stream ({ns}/limb{{L}}/error): the trajectory "
                        "node is gone or not started (ros2 run maryland_sim trajectory_node)")
             elif self.answered[i] and untaken:
                 why = (f"no error of step {k} reaches its controller: a subscriber of "
                        f"{self.resolve_topic_name(topics.JOINT_STATES)} did not take step {k} (the trajectory node, "
-                       f"which publishes /limb{{L}}/error, is gone or hung?)")
+                       f"which publishes {ns}/limb{{L}}/error, is gone or hung?)")
             elif self.count_publishers(topics.limb_command(limb)) == 0:
-                why = ("the controller of limb {L} is dead or silent: nothing publishes "
-                       "/limb{L}/command any more")
+                why = (f"the controller of limb {{L}} is dead or silent: nothing publishes "
+                       f"{ns}/limb{{L}}/command any more")
             elif self._qos_mismatch(i):
                 why = self._qos_mismatch(i)
             elif not self.answered[i]:
