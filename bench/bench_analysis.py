@@ -1,8 +1,9 @@
 """Speed of the bag analysis against rosbags' generic read-and-deserialize loop, in one run.
 
 Makes a synthetic 30 s recording at 1 kHz the way the recorder writes it (BagWriter, mcap):
-/limb{1,2,3}/error and /command, /joint_states, /platform/position and /platform/reference, one
-message per topic per step. Then, on the six topics the analysis needs:
+/limb{1,2,3}/error and /command, /joint_states, /platform/position and /platform/reference and
+the simulator's /run/applied_commands, one message per topic per step. Then, on the seven topics
+the analysis reads:
   - baseline: AnyReader over the bag and typestore.deserialize_cdr for each message;
   - ours: maryland_sim.bags.analysis.load_bag (open, read, decode, align by step);
 and prints messages per second of both and their ratio, plus the wall time of the full analysis
@@ -54,6 +55,8 @@ def make_recording(path: Path) -> int:
         bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
         bag.add_topic("/platform/position", A.POINT_TYPE)
         bag.add_topic("/platform/reference", A.POINT_TYPE)
+        bag.add_topic("/run/applied_commands", A.APPLIED_TYPE)
+        names = ["/limb1_controller", "/limb2_controller", "/limb3_controller"]
         for step in range(N):
             ns = step * PERIOD_NS
             stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
@@ -80,11 +83,18 @@ def make_recording(path: Path) -> int:
                 bag.write(f"/limb{i}/error", ns, bytes(store.serialize_cdr(e, A.ERROR_TYPE)))
                 bag.write(f"/limb{i}/command", ns,
                           bytes(store.serialize_cdr(c, A.COMMAND_TYPE)))
-            count += 9
+            applied = T[A.APPLIED_TYPE](
+                header=Header(stamp=stamp, frame_id="base"), step=step, voltage=u[step],
+                clipped=np.zeros(3, bool), source=np.zeros(3, np.uint8),
+                command_step=np.full(3, step, np.uint64), publisher=names)
+            bag.write("/run/applied_commands", ns,
+                      bytes(store.serialize_cdr(applied, A.APPLIED_TYPE)))
+            count += 10
     return count
 
 
-NEEDED = [f"/limb{i}/{w}" for i in (1, 2, 3) for w in ("error", "command")]
+NEEDED = [f"/limb{i}/{w}" for i in (1, 2, 3) for w in ("error", "command")] + [
+    "/run/applied_commands"]
 
 
 def generic_loop(path: Path) -> int:
@@ -103,7 +113,8 @@ def generic_loop(path: Path) -> int:
 
 def ours(path: Path) -> int:
     series, info = A.load_bag(path)
-    return sum(info.limbs[i].errors + info.limbs[i].commands for i in info.limbs)
+    assert all(len(p) == N for p in info.publishers.values())   # the applied record was read
+    return sum(info.limbs[i].errors + info.limbs[i].commands for i in info.limbs) + N
 
 
 def best(fn, *args):
@@ -121,12 +132,12 @@ def main() -> int:
         t0 = time.perf_counter()
         total = make_recording(bag)
         size = sum(f.stat().st_size for f in bag.iterdir())
-        print(f"recording: {DURATION:g} s at {RATE} Hz, {total} messages on 9 topics, "
+        print(f"recording: {DURATION:g} s at {RATE} Hz, {total} messages on 10 topics, "
               f"{size / 1e6:.1f} MB mcap (made in {time.perf_counter() - t0:.1f} s)")
 
         t_base, n_base = best(generic_loop, bag)
         t_ours, n_ours = best(ours, bag)
-        assert n_base == n_ours == 6 * N, (n_base, n_ours)
+        assert n_base == n_ours == 7 * N, (n_base, n_ours)
         rate_base, rate_ours = n_base / t_base, n_ours / t_ours
         ratio = rate_ours / rate_base
         print(f"generic loop (AnyReader + deserialize_cdr): {rate_base:12,.0f} msg/s "
