@@ -15,7 +15,7 @@ from typing import Any
 
 from maryland_sim.base.schema import ConfigError, spec
 
-GAIN_MAX = 1.0e4       # validity bound of any gain
+GAIN_MAX = 1.0e5       # validity bound of any gain (a PID's integral gain stays stable to about 1e4)
 ORDER_LOW, ORDER_HIGH = 0.01, 1.99   # fractional orders lam, mu, sigma: in (0, 2)
 
 

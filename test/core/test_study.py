@@ -123,6 +123,13 @@ def test_measures_closed_forms():
                                np.array([True, False]))
     assert [(h["gain"], h["side"]) for h in hits] == [("a", "upper")]
     assert hits[0]["unstable_share_near"] == 1.0 and hits[0]["stability_limits"]
+    # a gain searched in log10 on [1e-3, 1e5] is measured there: 500 is far from both bounds
+    # (linearly it would be within 1 % of the lower one), 9.9e4 is within 1 % of the upper
+    lo, hi, log = np.array([1e-3]), np.array([1e5]), np.array([True])
+    A = np.array([[500.0], [9.9e4]])
+    assert measures.bound_hits(("g",), A[0], lo, hi, A, np.ones(2, bool), log=log) == []
+    assert [h["side"] for h in measures.bound_hits(("g",), A[1], lo, hi, A, np.ones(2, bool),
+                                                   log=log)] == ["upper"]
 
 
 def test_bad_study_settings_are_named(tmp_path):

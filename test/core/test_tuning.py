@@ -139,7 +139,7 @@ def test_gains_outside_their_validity_range_raise(inputs, settings):
     spec = EvalSpec(rig, run, base, "llfc", ("k1", "k2", "ku"), settings.objectives)
     with pytest.raises(ConfigError, match=r"llfc\.ku: -1\.0 is outside the allowed range"):
         evaluate_chunk(spec, np.array([[0.5, 0.5, 2.0], [0.5, 0.5, -1.0]]))
-    with pytest.raises(ConfigError, match=r"llfc\.k2: expected a float in \[0\.0, 10000\.0\]"):
+    with pytest.raises(ConfigError, match=r"llfc\.k2: expected a float in \[0\.0, 100000\.0\]"):
         evaluate_chunk(spec, np.array([[0.5, np.nan, 2.0]]))
 
 
@@ -258,6 +258,12 @@ def test_every_controller_has_default_bounds():
     ({"bounds": {"llfc": {"ku": [0, 5]}}}, r"tuning\.bounds\.llfc\.ku: expected \[lower, upper\]"),
     ({"bounds": {"fopid": {"lam": [0.0, 1.0]}}},
      r"tuning\.bounds\.fopid\.lam: .* leaves the range"),
+    ({"log_scale": {"llfc": ["k1"]}, "bounds": {"llfc": {"k1": [0.0, 1.0]}}},
+     r"tuning\.log_scale\.llfc: k1 on a log scale needs a lower bound above 0"),
+    ({"log_scale": {"llfc": ["k9"]}, "bounds": {"llfc": {"k1": [0.1, 1.0]}}},
+     r"tuning\.log_scale\.llfc: k9 is not a decision variable of llfc; expected one of k1"),
+    ({"log_scale": {"llfc": "k1"}, "bounds": {"llfc": {"k1": [0.1, 1.0]}}},
+     r"tuning\.log_scale\.llfc: expected a list of gain names"),
     ({"objectives": ["sse_rad2:1", "sse_rad2:1"]}, r"tuning\.objectives: objective .* twice"),
     ({"populaton": 10}, r"tuning\.populaton: unknown key"),
     ({"population": 1}, r"tuning\.population"),
@@ -334,3 +340,21 @@ def test_termination_by_evaluations_or_wall_time(inputs, settings):
     s = settings_from_args(ns)
     assert (s.generations, s.evaluations, s.wall_time, s.seed, s.population) == (0, 40, 0.0, 3, 10)
     assert s.objectives == (Objective("iae", 0), Objective("effort", 2))
+
+
+def test_a_log_scale_gain_is_searched_uniformly_in_log10(inputs):
+    """k1 on [1e-3, 1e3] in log10: the first generation's k1 spread over the six decades
+    (about half below 1, where a linear search would put 0.1 %); every candidate in its
+    bounds, and the front's gains are gains, not their logarithms."""
+    rig, run, base = inputs
+    run = dataclasses.replace(run, duration=0.05)
+    s = build_tuning({"population": 40, "generations": 1, "seed": SEED,
+                      "bounds": {"llfc": {"k1": [1.0e-3, 1.0e3], "k2": [0.0, 0.2],
+                                          "ku": [0.0, 24.0]}},
+                      "log_scale": {"llfc": ["k1"]}})
+    r = tune(rig, run, base, "llfc", s, printer=None)
+    k1 = r.archive_X[:, 0]
+    assert np.all((k1 >= 1e-3) & (k1 <= 1e3)) and np.all(r.archive_X[:, 2] <= 24.0)
+    assert 0.3 < np.mean(k1 < 1.0) < 0.7, np.sort(k1)
+    assert np.all((r.X[:, 0] >= 1e-3) & (r.X[:, 0] <= 1e3))
+    assert r.gains.k1 == pytest.approx(r.X[r.chosen, 0])

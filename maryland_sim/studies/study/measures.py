@@ -96,18 +96,25 @@ def choose_log_knee(F: np.ndarray) -> int:
 
 
 def bound_hits(names: Sequence[str], x: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-               archive_X: np.ndarray, archive_stable: np.ndarray, validity=None) -> list:
+               archive_X: np.ndarray, archive_stable: np.ndarray, validity=None,
+               log=None) -> list:
     """Every gain of x within BOUND_MARGIN of the range from a bound, with the share of the
     archive's candidates near that bound that were unstable, and whether the bound is the end of
-    the range the controller accepts (`validity`: (low, high) arrays; None: unknown)."""
+    the range the controller accepts (`validity`: (low, high) arrays; None: unknown). A gain
+    searched on a log scale (`log`, per gain) is measured in log10, as the search saw it."""
     out = []
     v_lo, v_hi = validity if validity is not None else (np.full(len(names), np.nan),) * 2
-    span = upper - lower
+    log = np.zeros(len(names), dtype=bool) if log is None else np.asarray(log, dtype=bool)
+
+    def scaled(v, j):
+        return np.log10(v) if log[j] else v
+
     for j, n in enumerate(names):
+        span = scaled(upper[j], j) - scaled(lower[j], j)
         for side, bound in (("lower", lower[j]), ("upper", upper[j])):
-            if abs(x[j] - bound) > BOUND_MARGIN * span[j]:
+            if abs(scaled(x[j], j) - scaled(bound, j)) > BOUND_MARGIN * span:
                 continue
-            near = np.abs(archive_X[:, j] - bound) <= NEAR_BOUND * span[j]
+            near = np.abs(scaled(archive_X[:, j], j) - scaled(bound, j)) <= NEAR_BOUND * span
             share = (float(np.mean(~archive_stable[near])) if np.any(near) else float("nan"))
             out.append({"gain": n, "value": float(x[j]), "side": side, "bound": float(bound),
                         "near_candidates": int(np.count_nonzero(near)),

@@ -12,7 +12,7 @@ from maryland_sim.base.config import CONFIG_DIR, ConfigError, build, read_yaml, 
 from maryland_sim.base.schema import names, vector
 from maryland_sim.studies.tuning.objectives import OBJECTIVE_FIELDS, Objective, parse_objectives
 from maryland_sim.studies.tuning.settings import (CONTROLLERS, AlgorithmSettings, TuningSettings,
-                                                  check_bounds)
+                                                  check_bounds, check_log_scale)
 
 DEFAULT_STUDY = CONFIG_DIR / "study.yaml"
 
@@ -63,12 +63,15 @@ class StudySettings:
     algorithm: AlgorithmSettings = field(default_factory=AlgorithmSettings)
     bounds: Mapping = field(default_factory=dict, metadata=spec(
         "per controller: {gain: (lower, upper)}"))
+    log_scale: Mapping = field(default_factory=dict, metadata=spec(
+        "per controller: the gains searched uniformly in log10"))
 
     def tuning(self, seed: int) -> TuningSettings:
         """The search settings of one seed: the same budget and objectives for every controller."""
         return TuningSettings(population=self.population, generations=self.generations,
                               seed=int(seed), objectives=tuple(self.objectives),
-                              algorithm=self.algorithm, bounds=self.bounds)
+                              algorithm=self.algorithm, bounds=self.bounds,
+                              log_scale=self.log_scale)
 
 
 def _seeds(value: Any, key: str) -> tuple:
@@ -85,7 +88,8 @@ def build_study(doc: Mapping | None, prefix: str = "study") -> StudySettings:
     if doc is not None and not isinstance(doc, Mapping):
         raise ConfigError(f"{prefix}: expected a mapping of study settings, got {doc!r}")
     doc = dict(doc or {})
-    seeds, objectives, bounds = (doc.pop(k, None) for k in ("seeds", "objectives", "bounds"))
+    seeds, objectives, bounds, log_scale = (doc.pop(k, None) for k in (
+        "seeds", "objectives", "bounds", "log_scale"))
     s = build(StudySettings, doc, prefix)
     changes: dict = {}
     if seeds is not None:
@@ -98,6 +102,9 @@ def build_study(doc: Mapping | None, prefix: str = "study") -> StudySettings:
         changes["objectives"] = objs
     if bounds is not None:
         changes["bounds"] = check_bounds(bounds, f"{prefix}.bounds")
+    if log_scale is not None:
+        changes["log_scale"] = check_log_scale(log_scale, changes.get("bounds", s.bounds),
+                                               f"{prefix}.log_scale")
     s = dataclasses.replace(s, **changes)
     for c in s.controllers:
         if c not in CONTROLLERS:

@@ -30,6 +30,7 @@ from maryland_sim.studies.study.settings import StudySettings
 from maryland_sim.studies.study.tasks import Task, TaskStore, run_tasks
 from maryland_sim.studies.tuning.evaluation import candidate_config
 from maryland_sim.studies.tuning.executors import open_workers
+from maryland_sim.studies.tuning.settings import log_scaled
 
 CHOICES = ("equal_effort", "log_knee")
 GAIN_SETS = ("paper",) + CHOICES
@@ -128,7 +129,7 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
             names, lo, hi = entry["variables"], runs[0]["lower"], runs[0]["upper"]
             for name, row in rows.items():
                 hits = measures.bound_hits(names, X[row], lo, hi, archive_X, archive_stable,
-                                           validity_range(c, names))
+                                           validity_range(c, names), log_scaled(s.tuning(1), c))
                 for h in hits:
                     warnings.append(
                         f"{c} {name}: {h['gain']} = {h['value']:.6g} within 1 % of its "

@@ -27,7 +27,8 @@ from maryland_sim.studies.tuning.evaluation import (EvalSpec, candidate_config, 
                                                     evaluate)
 from maryland_sim.studies.tuning.executors import Workers, open_workers
 from maryland_sim.studies.tuning.front import stable_front
-from maryland_sim.studies.tuning.settings import TuningSettings, decision_space, load_tuning
+from maryland_sim.studies.tuning.settings import (SearchSpace, TuningSettings, decision_space,
+                                                  load_tuning, log_scaled)
 
 
 class TuningError(RuntimeError):
@@ -42,9 +43,13 @@ class GainsProblem(Problem):
     unstable ones.
     """
 
-    def __init__(self, spec: EvalSpec, xl, xu, workers: Workers | None = None):
+    def __init__(self, spec: EvalSpec, xl, xu, workers: Workers | None = None, log=None):
+        """`xl`, `xu`: the gains' bounds; `log`: which gains are searched in log10 (None:
+        none). pymoo works in that search space; the archive holds gains."""
+        log = np.zeros(len(xl), dtype=bool) if log is None else np.asarray(log, dtype=bool)
+        self.space = SearchSpace(np.asarray(xl, float), np.asarray(xu, float), log)
         super().__init__(n_var=len(xl), n_obj=len(spec.objectives), n_ieq_constr=0,
-                         xl=np.asarray(xl, float), xu=np.asarray(xu, float))
+                         xl=self.space.lower, xu=self.space.upper)
         self.spec = spec
         self.workers = workers
         self.archive_X: list = []
@@ -55,8 +60,9 @@ class GainsProblem(Problem):
         self.last_unstable = 0
         self.last_failures: list = []
 
-    def _evaluate(self, X, out, *args, **kwargs):
+    def _evaluate(self, Z, out, *args, **kwargs):
         w = self.workers
+        X = self.space.to_gains(Z)
         ev = evaluate(self.spec, X, None if w is None else w.executor, 1 if w is None else w.slots)
         self.archive_X.append(np.array(X, float))
         self.archive_F.append(ev.F.copy())
@@ -225,7 +231,7 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
     try:
         spec = EvalSpec(rig, run, base, controller, names, tuple(settings.objectives),
                         threads=pool.threads)
-        problem = GainsProblem(spec, xl, xu, pool)
+        problem = GainsProblem(spec, xl, xu, pool, log_scaled(settings, controller))
         if printer is not None:
             lim = ", ".join(f"{k} {v}" for k, v in (("generations", settings.generations),
                                                     ("evaluations", settings.evaluations),
@@ -244,7 +250,7 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
     algorithm = res.algorithm
     n_eval = int(algorithm.evaluator.n_eval)
     pop = res.pop if res.pop is not None else algorithm.pop
-    X, F = pop.get("X"), pop.get("F")
+    X, F = problem.space.to_gains(pop.get("X")), pop.get("F")
     stable = np.all(F <= spec.penalty_bounds(), axis=1)   # penalties are >= 2 B
     if not np.any(stable):
         raise TuningError(

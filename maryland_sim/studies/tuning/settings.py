@@ -53,6 +53,8 @@ class TuningSettings:
     algorithm: AlgorithmSettings = field(default_factory=AlgorithmSettings)
     bounds: Mapping = field(default_factory=dict, metadata=spec(
         "per controller: {gain: (lower, upper)}"))
+    log_scale: Mapping = field(default_factory=dict, metadata=spec(
+        "per controller: the gains searched uniformly in log10"))
 
     def replace(self, **changes) -> "TuningSettings":
         """A copy with some fields changed (None values are ignored)."""
@@ -99,6 +101,30 @@ def check_bounds(doc: Any, prefix: str) -> dict:
     return out
 
 
+def check_log_scale(doc: Any, bounds: Mapping, prefix: str) -> dict:
+    """{controller: (gain, ...)} from `doc`: the gains searched uniformly in log10 (gains whose
+    good values span decades), each one with bounds in `bounds` whose lower bound is above 0."""
+    if not isinstance(doc, Mapping):
+        raise ConfigError(f"{prefix}: expected a mapping of controller: [gain, ...], got {doc!r}")
+    out = {}
+    for ctrl, gains in doc.items():
+        key = f"{prefix}.{ctrl}"
+        if ctrl not in bounds:
+            raise ConfigError(f"{key}: no bounds for {ctrl}; log-scale gains need bounds")
+        if not isinstance(gains, (list, tuple)) or not all(isinstance(g, str) for g in gains):
+            raise ConfigError(f"{key}: expected a list of gain names, e.g. [\"kp\", \"ki\"], "
+                              f"got {gains!r}")
+        for g in gains:
+            if g not in bounds[ctrl]:
+                raise ConfigError(f"{key}: {g} is not a decision variable of {ctrl}; expected "
+                                  f"one of {', '.join(bounds[ctrl])}")
+            if not bounds[ctrl][g][0] > 0.0:
+                raise ConfigError(f"{key}: {g} on a log scale needs a lower bound above 0, its "
+                                  f"bounds are {list(bounds[ctrl][g])}")
+        out[ctrl] = tuple(gains)
+    return out
+
+
 def build_tuning(doc: Mapping | None, prefix: str = "tuning") -> TuningSettings:
     """TuningSettings from the nested mapping under ``tuning`` (missing keys take defaults)."""
     if doc is not None and not isinstance(doc, Mapping):
@@ -106,12 +132,16 @@ def build_tuning(doc: Mapping | None, prefix: str = "tuning") -> TuningSettings:
     doc = dict(doc or {})
     objectives = doc.pop("objectives", None)
     bounds = doc.pop("bounds", None)
+    log_scale = doc.pop("log_scale", None)
     settings = build(TuningSettings, doc, prefix)
     changes: dict[str, Any] = {}
     if objectives is not None:
         changes["objectives"] = parse_objectives(objectives, f"{prefix}.objectives")
     if bounds is not None:
         changes["bounds"] = check_bounds(bounds, f"{prefix}.bounds")
+    if log_scale is not None:
+        changes["log_scale"] = check_log_scale(log_scale, changes.get("bounds", settings.bounds),
+                                               f"{prefix}.log_scale")
     return dataclasses.replace(settings, **changes)
 
 
@@ -129,7 +159,8 @@ def load_tuning(path: str | Path | None = None) -> TuningSettings:
 
 
 class DecisionSpace(NamedTuple):
-    """The decision variables of one controller: gain names and their bounds (gain units)."""
+    """The decision variables of one controller: gain names and their bounds (gain units);
+    `log_scaled` says which of them the search takes on a log scale."""
 
     names: tuple
     lower: np.ndarray
@@ -148,3 +179,23 @@ def decision_space(settings: TuningSettings, controller: str) -> DecisionSpace:
     names = tuple(b)
     return DecisionSpace(names, np.array([b[n][0] for n in names]),
                          np.array([b[n][1] for n in names]))
+
+
+def log_scaled(settings: TuningSettings, controller: str) -> np.ndarray:
+    """Per decision variable of `decision_space(settings, controller)`: searched in log10."""
+    logs = settings.log_scale.get(controller, ())
+    return np.array([n in logs for n in settings.bounds[controller]], dtype=bool)
+
+
+class SearchSpace:
+    """The space NSGA-II searches for a controller: the gains, with the log-scaled ones as
+    log10 of the gain. `to_gains` maps search points (rows) back to gains."""
+
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, log: np.ndarray):
+        self.log = np.asarray(log, dtype=bool)
+        self.lower = np.where(self.log, np.log10(np.where(self.log, lower, 1.0)), lower)
+        self.upper = np.where(self.log, np.log10(np.where(self.log, upper, 1.0)), upper)
+
+    def to_gains(self, Z: np.ndarray) -> np.ndarray:
+        Z = np.asarray(Z, dtype=float)
+        return np.where(self.log, 10.0 ** Z, Z)
