@@ -22,7 +22,8 @@ from numba import njit
 
 from maryland_sim.base.config import P_BTHETA, P_G, P_GLINK, P_I1, P_MPLAT
 from maryland_sim.model.kinematics import (constraint_jacobians, constraint_values, fk_cs, forward_kinematics,
-                         gamma_cs, gamma_kernel, inverse_kinematics, jacobians_cs)
+                         gamma_cs, gamma_kernel, ik_kernel, inverse_kinematics,
+                         jacobians_cs)
 
 # Rows of the (WORK_ROWS, 3) scratch array of `forward_dynamics_ws`.
 _W_M, _W_MDOT, _W_ATH, _W_GAMMA, _W_ACC, _W_AM, _W_AMINV, _W_J, _W_MTH = 0, 1, 2, 3, 4, 5, 8, 11, 14
@@ -180,6 +181,38 @@ def static_torques(p, M) -> np.ndarray:
     -A_theta^T lambda + link gravity, lambda = A_M^-T m_P g z."""
     z = np.zeros(3)
     return inverse_dynamics(p, M, z, z)
+
+
+@njit(cache=True)
+def _static_rows_kernel(p, M, theta, AM, ath):
+    """IK and constraint Jacobians of every row of M (n, 3): theta (n, 3), AM (n, 3, 3),
+    ath (n, 3); returns the first row whose IK fails (its 1-based limb in `limb`), or -1."""
+    for k in range(M.shape[0]):
+        err = ik_kernel(p, M[k], theta[k])
+        if err != 0:
+            return k, err
+        constraint_jacobians(p, M[k], theta[k], AM[k], ath[k])
+    return -1, 0
+
+
+def static_torques_rows(p, M) -> np.ndarray:
+    """`static_torques` of every row of M (n, 3) [m]: tau (n, 3) [N m], equal to the bit to the
+    one-pose function (the same kernels, the same batched LAPACK solve, the same order of
+    operations: at rest Mdot = thetadot = gamma = 0, so thetaddot = 0 and
+    tau = (m_a/2 + m_b) g l1 cos theta - A_theta lambda). Raises WorkspaceError like it."""
+    M = np.ascontiguousarray(np.atleast_2d(M), dtype=np.float64)
+    n = M.shape[0]
+    theta, ath = np.empty((n, 3)), np.empty((n, 3))
+    AM = np.empty((n, 3, 3))
+    k, _ = _static_rows_kernel(p, M, theta, AM, ath)
+    if k >= 0:
+        inverse_kinematics(p, M[k])           # raises the one-pose WorkspaceError
+    # the one-pose path adds I_1 thetaddot and b_theta thetadot, both signed zeros here, which
+    # leave every sum unchanged
+    b = np.zeros((n, 3, 1))
+    b[:, 2, 0] = p[P_MPLAT] * (0.0 + p[P_G])
+    lam = np.linalg.solve(np.swapaxes(AM, 1, 2), b)[:, :, 0]
+    return p[P_GLINK] * np.cos(theta) - ath * lam
 
 
 def energy(p, theta, thetadot) -> float:

@@ -192,3 +192,64 @@ def test_new_gains_of_the_running_controller_keep_its_memories(runner, name):
     steps_with = np.max(np.abs(np.diff(s.voltage[k - 1:k + 50])))
     steps_without = np.max(np.abs(np.diff(p.voltage[k - 1:k + 50])))
     assert steps_with <= steps_without + 0.02      # V per 1 ms step
+
+
+# --- holding voltages (vectorised) and the closed loop's figures against the baseline ---------
+def _holding_voltages_one_pose_at_a_time(p, M):
+    """The loop `holding_voltages` was before it was vectorised (commit dfcdfd5)."""
+    from maryland_sim.base.config import P_KT, P_N, P_R
+    from maryland_sim.model.dynamics import static_torques
+
+    out = np.empty((M.shape[0], 3))
+    scale = p[P_R] / (p[P_N] * p[P_KT])
+    last = None
+    for k in range(M.shape[0]):
+        if last is None or not np.array_equal(M[k], M[last]):
+            out[k] = scale * static_torques(p, M[k])
+            last = k
+        else:
+            out[k] = out[last]
+    return out
+
+
+def test_holding_voltages_equal_the_one_pose_function_and_balance_the_statics():
+    from maryland_sim.base.config import P_KT, P_N, P_R
+    from maryland_sim.loop.runner import holding_voltages
+    from maryland_sim.model.dynamics import forward_dynamics
+    from maryland_sim.model.kinematics import inverse_kinematics
+
+    rig, run = Rig(), dataclasses.replace(Run(), duration=30.0)
+    p = rig.vector()
+    M = joint_reference_run(rig, run)["M_ref"][:run.steps]
+    M = np.concatenate([M[::7], np.repeat(M[::3001], 4, axis=0)])    # repeated poses too
+    new = holding_voltages(p, M)
+    old = _holding_voltages_one_pose_at_a_time(p, M)
+    assert np.array_equal(new, old)                  # the brief allows 1e-12; it is the bit
+    # physics: at rest at the pose, the current u_hold / R gives joint torques N K_t i that
+    # balance gravity: no joint accelerates
+    for k in range(0, M.shape[0], 499):
+        theta = inverse_kinematics(p, M[k])
+        tau = p[P_N] * p[P_KT] * new[k] / p[P_R]
+        assert np.abs(forward_dynamics(p, theta, np.zeros(3), tau)).max() < 1e-9
+    assert holding_voltages(p, np.empty((0, 3))).shape == (0, 3)
+
+
+def test_the_paper_runs_give_the_figures_of_the_baseline_to_the_bit():
+    """Every field of `totals`, four controllers, nominal and A_d = 0.5 N m, recorded and not,
+    on the paper's 30 s run, equal to those of commit dfcdfd5 (before the speed work; see
+    bench/closed_loop_figures.py)."""
+    import json
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    sys.path.insert(0, str(root / "bench"))
+    try:
+        from closed_loop_figures import figures
+    finally:
+        sys.path.remove(str(root / "bench"))
+    ref = json.loads((root / "test/core/data/closed_loop_figures.json").read_text())
+    now = figures()
+    assert sorted(now) == sorted(ref)
+    for key in ref:
+        assert now[key] == ref[key], key
