@@ -30,7 +30,7 @@ from maryland_sim.loop.step import (ACC_SIZE, FAIL_NONE, FAIL_NOT_FINITE, accumu
                                     apply_switch, failure_message, first_violation, limb_step,
                                     tracking_error)
 from maryland_sim.model.dynamics import static_torques_rows
-from maryland_sim.model.plant import step_kernel
+from maryland_sim.model.plant import STEP_OK, step_scratch, step_status_ws
 from maryland_sim.model.references import check_workspace, joint_reference_run
 
 @dataclass(frozen=True)
@@ -96,6 +96,8 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
         g = gains[b].copy()
         epoch = np.zeros(3, dtype=np.int64)
         nxt = np.zeros(3, dtype=np.int64)
+        ua = np.empty(3)
+        S, Wp = step_scratch()
         fail_step[b] = n
         for k in range(n):
             t = k * T
@@ -126,8 +128,9 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
                     out_theta[b, k, i] = x[i]
                     out_kind[b, k, i] = kind[i]
                     out_epoch[b, k, i] = epoch[i]
-            ok = step_kernel(p, x, u, t, T, substeps, dist_amp[b], dist_freq[b], dist_limb[b], xn)
-            if not ok:
+            status = step_status_ws(p, x, u, t, T, substeps, dist_amp[b], dist_freq[b],
+                                    dist_limb[b], xn, ua, S, Wp)
+            if status != STEP_OK:
                 fail_step[b] = k + 1
                 fail_limb[b] = 0
                 fail_code[b] = FAIL_NOT_FINITE

@@ -86,6 +86,13 @@ def _disturbance(t, dist_amp, dist_freq, dist_limb, tau_d):
 
 
 @njit(cache=True)
+def step_scratch():
+    """Scratch (S, W) of `step_status_ws`: S (7, 9) the RK4 states and stages, W
+    (WORK_ROWS + 2, 3) the dynamics' rows and tau, tau_d. Allocate once, reuse every step."""
+    return np.empty((7, STATE_SIZE)), np.empty((WORK_ROWS + 2, 3))
+
+
+@njit(cache=True)
 def step_status(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out, u_applied_out):
     """`step_kernel` returning a status code: STEP_OK, STEP_NOT_FINITE, STEP_NOT_ASSEMBLABLE or
     STEP_BAD_COMMAND (u not finite: nothing integrated), and writing the applied (clipped)
@@ -93,9 +100,17 @@ def step_status(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out, 
 
     x_out may be x itself.  On failure x_out holds x (the state at t).
     """
-    S = np.empty((7, STATE_SIZE))          # x0, xc, xs, k1..k4
+    S, W = step_scratch()
+    return step_status_ws(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out,
+                          u_applied_out, S, W)
+
+
+@njit(cache=True)
+def step_status_ws(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out,
+                   u_applied_out, S, W):
+    """`step_status` with caller-owned scratch S, W of `step_scratch` (nothing allocated: the
+    closed loop's hot path). The same operations, the same bits."""
     x0, xc, xs, k1, k2, k3, k4 = S[0], S[1], S[2], S[3], S[4], S[5], S[6]
-    W = np.empty((WORK_ROWS + 2, 3))       # dynamics scratch + tau, tau_d
     tau, td = W[WORK_ROWS], W[WORK_ROWS + 1]
     Wd = W[:WORK_ROWS]
     ua = u_applied_out
