@@ -41,7 +41,7 @@ from numba import njit
 # Options of every compiled kernel of this package: cached, fastmath off, and no NRT reference
 # counting (the kernels never allocate; otherwise numba increfs/decrefs the array arguments on
 # entry and exit of a branchy function, ~20 ns a call on the development machine).
-KERNEL_OPTIONS = dict(cache=True, _nrt=False)
+KERNEL_OPTIONS = dict(cache=True, _nrt=False, error_model='numpy')
 
 
 METHOD_OUSTALOUP = 0

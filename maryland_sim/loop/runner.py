@@ -75,7 +75,7 @@ class CaseResult:
     platform_reference: np.ndarray | None = None
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model='numpy', parallel=True)
 def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v_max,
                  kinds, gains, state, sw_step, sw_kind, sw_gains,
                  dist_amp, dist_freq, dist_limb, record,
@@ -318,7 +318,7 @@ def platform_positions(p: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _fk_rows(p, theta, out):
     M = np.empty(3)
     for k in range(theta.shape[0]):

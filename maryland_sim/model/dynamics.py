@@ -30,7 +30,7 @@ _W_M, _W_MDOT, _W_ATH, _W_GAMMA, _W_ACC, _W_AM, _W_AMINV, _W_J, _W_MTH = 0, 1, 2
 WORK_ROWS = 17
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def inv3(A, out):
     """Inverse of a 3x3 matrix by its adjugate into `out`; returns det A (out is garbage if 0)."""
     c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
@@ -52,7 +52,7 @@ def inv3(A, out):
     return det
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     """`forward_dynamics_kernel` with caller-owned scratch W (WORK_ROWS, 3): no allocation.
 
@@ -95,7 +95,7 @@ def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def forward_dynamics_kernel(p, theta, thetadot, tau, thetaddot_out):
     """Reduced forward dynamics: thetaddot_out [rad/s^2] from theta [rad], thetadot [rad/s] and
     joint torques tau [N m].  Returns False if the platform cannot be assembled (FK fails) or the
@@ -183,7 +183,7 @@ def static_torques(p, M) -> np.ndarray:
     return inverse_dynamics(p, M, z, z)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _static_rows_kernel(p, M, theta, AM, ath):
     """IK and constraint Jacobians of every row of M (n, 3): theta (n, 3), AM (n, 3, 3),
     ath (n, 3); returns the first row whose IK fails (its 1-based limb in `limb`), or -1."""

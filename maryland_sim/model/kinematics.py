@@ -45,7 +45,7 @@ class WorkspaceError(ValueError):
 # --------------------------------------------------------------------------------------------
 # numba kernels (no allocation)
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def ik_kernel(p, M, theta_out):
     """Closed-form inverse kinematics, knee-out branch.  M [m] -> theta_out [rad], in (-pi, pi].
 
@@ -69,7 +69,7 @@ def ik_kernel(p, M, theta_out):
     return 0
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def fk_cs(p, ct, st, M_out):
     """`fk_kernel` from ct_i = cos theta_i, st_i = sin theta_i (tuples or arrays)."""
     a, b, l1, l2 = p[P_A], p[P_B], p[P_L1], p[P_L2]
@@ -106,7 +106,7 @@ def fk_cs(p, ct, st, M_out):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def fk_kernel(p, theta, M_out):
     """Forward kinematics: intersection of the three spheres of radius l2 centred at
     P_i = V_i(theta_i) - b u_i, the root with the larger z.  theta [rad] -> M_out [m].
@@ -119,7 +119,7 @@ def fk_kernel(p, theta, M_out):
     return fk_cs(p, ct, st, M_out)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def jacobians_cs(p, M, ct, st, AM_out, Atheta_out):
     """`constraint_jacobians` from ct_i = cos theta_i, st_i = sin theta_i."""
     a, b, l1 = p[P_A], p[P_B], p[P_L1]
@@ -133,7 +133,7 @@ def jacobians_cs(p, M, ct, st, AM_out, Atheta_out):
         Atheta_out[i] = 2.0 * l1 * (cx * st[i] - M[2] * ct[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def constraint_jacobians(p, M, theta, AM_out, Atheta_out):
     """A = dGamma/dq = [A_M | A_theta] at (M [m], theta [rad]).
 
@@ -145,7 +145,7 @@ def constraint_jacobians(p, M, theta, AM_out, Atheta_out):
     jacobians_cs(p, M, ct, st, AM_out, Atheta_out)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def gamma_cs(p, M, ct, st, Mdot, thetadot, out):
     """`gamma_kernel` from ct_i = cos theta_i, st_i = sin theta_i."""
     a, b, l1 = p[P_A], p[P_B], p[P_L1]
@@ -159,7 +159,7 @@ def gamma_cs(p, M, ct, st, Mdot, thetadot, out):
         out[i] = 2.0 * (vx * vx + vy * vy + vz * vz) + 2.0 * l1 * thetadot[i] ** 2 * d_f
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def gamma_kernel(p, M, theta, Mdot, thetadot, out):
     """Velocity-product term gamma (3,) [m^2/s^2] so that Gamma'' = A q'' + gamma.
 
@@ -171,7 +171,7 @@ def gamma_kernel(p, M, theta, Mdot, thetadot, out):
     gamma_cs(p, M, ct, st, Mdot, thetadot, out)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def constraint_values(p, M, theta, out):
     """Gamma_i = |W_i - V_i|^2 - l2^2 [m^2] (zero on a consistent configuration)."""
     a, b, l1, l2 = p[P_A], p[P_B], p[P_L1], p[P_L2]
@@ -183,7 +183,7 @@ def constraint_values(p, M, theta, out):
         out[i] = dx * dx + dy * dy + dz * dz - l2 * l2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def joint_reference_sample(p, M, Mdot, theta_out, thetadot_out):
     """One reference sample: theta = IK(M) [rad], thetadot = -A_theta^-1 A_M Mdot [rad/s].
 
@@ -207,7 +207,7 @@ def joint_reference_sample(p, M, Mdot, theta_out, thetadot_out):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def joint_reference_kernel(p, M, Mdot, theta_out, thetadot_out):
     """`joint_reference_sample` over rows of M, Mdot (n,3).  Returns (index, limb) of the first
     failing sample, or (-1, 0)."""
@@ -218,7 +218,7 @@ def joint_reference_kernel(p, M, Mdot, theta_out, thetadot_out):
     return -1, 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def singularity_kernel(p, M, theta, out):
     """Dimensionless distances from singularity for rows of M, theta (n,3) -> out (n,2):
     out[:,0] = det(A_M) / (2 l2)^3 (triple product of the unit rod directions, 0 = direct

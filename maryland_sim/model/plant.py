@@ -28,6 +28,10 @@ STEP_OK, STEP_NOT_FINITE, STEP_NOT_ASSEMBLABLE, STEP_BAD_COMMAND = 0, 1, 2, 3
 # batches at least this large run on numba's thread pool (measured in bench/bench_plant.py:
 # on 2 cores, x1.4 at B = 4, x1.7-1.8 at B >= 8; slower than serial at B = 1)
 PARALLEL_MIN_BATCH = 4
+# The non-allocating kernels of the closed loop's step: no NRT reference counting of the array
+# views they take (as `maryland_control`'s kernels), numpy's error model (no zero-division check
+# before each division; IEEE results, never an exception). Neither changes a result's bits.
+HOT_KERNEL_OPTIONS = dict(cache=True, error_model='numpy', _nrt=False)
 
 
 class PlantFailure(RuntimeError):
@@ -42,7 +46,7 @@ class PlantFailure(RuntimeError):
         self.step = step
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def saturate_voltage(u, v_max):
     """Applied voltage (3,) [V]: the command u clipped to [-v_max, v_max] (NaN stays NaN)."""
     out = np.empty(u.shape[0])
@@ -51,7 +55,7 @@ def saturate_voltage(u, v_max):
     return out
 
 
-@njit(cache=True)
+@njit(**HOT_KERNEL_OPTIONS)
 def derivative_ws(p, x, u_applied, tau_d, xdot_out, W, tau):
     """`derivative_kernel` with caller-owned scratch W (WORK_ROWS, 3) and tau (3,)."""
     N, Kt, Bm = p[P_N], p[P_KT], p[P_BM]
@@ -66,7 +70,7 @@ def derivative_ws(p, x, u_applied, tau_d, xdot_out, W, tau):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def derivative_kernel(p, x, u_applied, tau_d, xdot_out):
     """State derivative xdot_out (9,) for state x (9,), applied voltage u_applied (3,) [V] (not
     clipped here) and disturbance torques tau_d (3,) [N m].  False if the platform cannot be
@@ -76,7 +80,7 @@ def derivative_kernel(p, x, u_applied, tau_d, xdot_out):
     return derivative_ws(p, x, u_applied, tau_d, xdot_out, W, tau)
 
 
-@njit(cache=True)
+@njit(**HOT_KERNEL_OPTIONS)
 def _disturbance(t, dist_amp, dist_freq, dist_limb, tau_d):
     tau_d[0] = 0.0
     tau_d[1] = 0.0
@@ -85,14 +89,14 @@ def _disturbance(t, dist_amp, dist_freq, dist_limb, tau_d):
         tau_d[dist_limb - 1] = dist_amp * math.sin(2.0 * math.pi * dist_freq * t)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def step_scratch():
     """Scratch (S, W) of `step_status_ws`: S (7, 9) the RK4 states and stages, W
     (WORK_ROWS + 2, 3) the dynamics' rows and tau, tau_d. Allocate once, reuse every step."""
     return np.empty((7, STATE_SIZE)), np.empty((WORK_ROWS + 2, 3))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def step_status(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out, u_applied_out):
     """`step_kernel` returning a status code: STEP_OK, STEP_NOT_FINITE, STEP_NOT_ASSEMBLABLE or
     STEP_BAD_COMMAND (u not finite: nothing integrated), and writing the applied (clipped)
@@ -105,7 +109,7 @@ def step_status(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out, 
                           u_applied_out, S, W)
 
 
-@njit(cache=True)
+@njit(**HOT_KERNEL_OPTIONS)
 def step_status_ws(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out,
                    u_applied_out, S, W):
     """`step_status` with caller-owned scratch S, W of `step_scratch` (nothing allocated: the
@@ -167,7 +171,7 @@ def step_status_ws(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_ou
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def step_kernel(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out):
     """Advance state x (9,) over one control period [t, t+T] [s] into x_out (may be x).
 
@@ -181,7 +185,7 @@ def step_kernel(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out):
                        ua) == STEP_OK
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def step_batch_serial_kernel(P, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, ok_out):
     """`step_batch_kernel` on one thread (njit-callable)."""
     P2 = P.reshape((-1, P.shape[-1]))
@@ -192,7 +196,7 @@ def step_batch_serial_kernel(P, X, U, t, T, substeps, dist_amp, dist_freq, dist_
                                 dist_freq[b], dist_limb[b], X[b], ua) == STEP_OK
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model='numpy', parallel=True)
 def step_batch_parallel_kernel(P, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, ok_out):
     """`step_batch_kernel` with the cases spread over numba's thread pool (prange)."""
     P2 = P.reshape((-1, P.shape[-1]))
