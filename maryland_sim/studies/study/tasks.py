@@ -9,7 +9,8 @@ being deterministic, gives the numbers of an uninterrupted one.
 
 Tasks run on a `concurrent.futures.Executor` (`tuning.executors.open_workers`: this process,
 local worker processes, or a dask cluster), one line per finished task with the time left
-estimated from the work done so far (a task's `cost` is its closed-loop case-seconds).
+estimated from the work done so far (a task's `cost` is its closed-loop case-seconds). The
+tasks to run are submitted longest first.
 """
 
 from __future__ import annotations
@@ -88,6 +89,9 @@ def run_tasks(tasks: Sequence[Task], store: TaskStore, executor: Executor,
                 f"{len(todo)} to run")
     if not todo:
         return values
+    # longest first (a stable sort: equal costs keep their order), so that the last tasks to
+    # finish are short ones and no worker idles long at the end of the list
+    todo.sort(key=lambda j: -tasks[j].cost)
     total = sum(tasks[j].cost for j in todo)
     t0, done_cost, n_done = time.perf_counter(), 0.0, 0
 

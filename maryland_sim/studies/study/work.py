@@ -69,6 +69,7 @@ def sweep(rig: Rig, run: Run, sets: Sequence[GainSet], amplitudes: Sequence[floa
     nominal = _records(runner.simulate(_cases(sets), record=False), sets, figures, 1)
     out = []
     for a in amplitudes:
+        set_threads(threads)
         res = runner.simulate(_cases(sets, disturbance_amplitude=float(a),
                                      disturbance_frequency=float(frequency),
                                      disturbance_limb=int(limb)), record=False)
@@ -93,9 +94,9 @@ def monte_carlo(rig: Rig, run: Run, sets: Sequence[GainSet], draws: Sequence[tup
                 figures: Sequence[str], threads: int) -> list:
     """Every gain set on every drawn rig ((index, factors) pairs): records of limb 1's figures
     with the draw's index and factors (None where unstable)."""
-    set_threads(threads)
     out = []
     for index, factors in draws:
+        set_threads(threads)                # per draw: idle cores at the tail are lent
         runner = Runner(drawn_rig(rig, dict(factors)), run)
         res = runner.simulate(_cases(sets), record=False)
         for rec in _records(res, sets, figures, 1):

@@ -42,6 +42,7 @@ import numpy as np
 from maryland_control.gains import GAINS_CLASSES, ControllersConfig
 from maryland_sim.base.config import Rig, Run, build
 from maryland_sim.loop.runner import Case, Runner
+from maryland_sim.studies.tuning.executors import idle_core_share
 
 PENALTY_LOW, PENALTY_HIGH = 2.0, 3.0   # penalty = B * (PENALTY_HIGH - completed fraction)
 RUNNER_CACHE_SIZE = 4                  # Runners a worker process keeps (one per rig/run/base)
@@ -106,7 +107,10 @@ def runner_for(spec_: EvalSpec) -> Runner:
 
 
 def set_threads(threads: int) -> None:
-    """Use `threads` numba threads in this process from now on (0: leave numba's default)."""
+    """Use `threads` numba threads in this process from now on (0: leave numba's default); in a
+    local worker process at the tail of a task list, the idle cores' too
+    (`executors.idle_core_share`)."""
+    threads = idle_core_share(threads)
     if threads and threads > 0:
         numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
 

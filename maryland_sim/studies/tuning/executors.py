@@ -9,6 +9,11 @@
 population is split into) and how many numba threads each task should use, so that the cores
 are shared out and not oversubscribed. A study that runs whole searches as tasks can submit
 them to the same executor.
+
+Local workers count their pool's running tasks in shared memory (`idle_core_share`): at the tail
+of a task list, when fewer tasks run than there are workers, a running task takes the idle
+cores' threads at its next batch instead of leaving them idle. (Results do not depend on the
+number of threads: every case of a batch is computed alone.)
 """
 
 from __future__ import annotations
@@ -20,6 +25,48 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from maryland_sim.base.config import ConfigError
+
+
+# In a local worker process: the shared count of its pool's running tasks, and the cores.
+_BUSY: Any = None
+_CORES = 0
+
+
+def _init_worker(busy: Any, cores: int) -> None:
+    global _BUSY, _CORES
+    _BUSY, _CORES = busy, int(cores)
+
+
+def _counted(fn: Callable, /, *args, **kwargs):
+    """fn(*args, **kwargs), counted among the pool's running tasks while it runs."""
+    with _BUSY.get_lock():
+        _BUSY.value += 1
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        with _BUSY.get_lock():
+            _BUSY.value -= 1
+
+
+def idle_core_share(threads: int) -> int:
+    """The numba threads a task may use now: `threads` (its share of the cores), or, in a local
+    worker process while fewer of its pool's tasks run than there are cores, the cores over the
+    running tasks. 0 (numba's default) stays 0; outside a local pool, `threads`."""
+    if _BUSY is None or threads <= 0:
+        return threads
+    return max(threads, _CORES // max(1, _BUSY.value))
+
+
+class _CountingProcessPool(ProcessPoolExecutor):
+    """A ProcessPoolExecutor whose workers count their running tasks (`idle_core_share`)."""
+
+    def __init__(self, max_workers: int, cores: int):
+        ctx = multiprocessing.get_context("spawn")
+        super().__init__(max_workers=max_workers, mp_context=ctx, initializer=_init_worker,
+                         initargs=(ctx.Value("i", 0), cores))
+
+    def submit(self, fn, /, *args, **kwargs):  # type: ignore[override]
+        return super().submit(_counted, fn, *args, **kwargs)
 
 
 class InlineExecutor(Executor):
@@ -79,11 +126,10 @@ def open_workers(workers: int = 1, dask: Any = None, threads: int = 0) -> Worker
         return _dask_workers(dask, workers if workers > 1 else None, threads or 1)
     if workers > 1:
         threads = threads or max(1, (os.cpu_count() or 1) // workers)
-        pool = ProcessPoolExecutor(max_workers=workers,
-                                   mp_context=multiprocessing.get_context("spawn"))
+        pool = _CountingProcessPool(workers, os.cpu_count() or 1)
         return Workers(pool, workers, threads,
                        f"{workers} local worker processes x {threads} thread(s), "
-                       f"one batch per worker",
+                       f"one batch per worker, idle cores lent to the running tasks",
                        lambda: pool.shutdown(wait=True, cancel_futures=True))
     where = f"{threads} thread(s)" if threads else "the cores"
     return Workers(InlineExecutor(), 1, threads,
