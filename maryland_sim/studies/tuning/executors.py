@@ -65,7 +65,7 @@ class _CountingProcessPool(ProcessPoolExecutor):
         super().__init__(max_workers=max_workers, mp_context=ctx, initializer=_init_worker,
                          initargs=(ctx.Value("i", 0), cores))
 
-    def submit(self, fn, /, *args, **kwargs):  # type: ignore[override]
+    def submit(self, fn, /, *args, **kwargs):
         return super().submit(_counted, fn, *args, **kwargs)
 
 
