@@ -8,7 +8,8 @@ in the manipulator's h (see `dynamics`).  Integration: classical RK4 with `subst
 sub-steps per control period T, the voltage held over the period (zero-order hold) and the
 disturbance tau_d = A_d sin(2 pi f_d t) on one joint evaluated at every RK stage time.
 
-The kernels are numba-compiled and allocate only a few scratch arrays per control period.
+The kernels are numba-compiled; `step_status` allocates its scratch per control period, while the
+closed loop (`runner._closed_loop`) passes its own to `step_status_ws` and allocates nothing per step.
 """
 
 from __future__ import annotations
