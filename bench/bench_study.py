@@ -14,9 +14,11 @@ searches (the controllers of the study, one seed each):
   processes (one numba thread each, `--workers`, default the cores), as `maryland study
   --workers N` runs them, also in a subprocess.
 
-The two alternate (today, study, today, study: `--rounds`), so that the load of a shared machine
-falls on both alike; each way's throughput is its case-seconds over its wall time summed over the
-rounds. The kernels are bit-exact to dfcdfd5, so both ways must find the same fronts (the same
+The two alternate (today, study, today, study, ...: `--rounds`, default 3), so that the load of
+a shared machine falls on both alike. Each round of each way is printed. The verdict compares
+each way's best round (its case-seconds over its wall time): other jobs on the machine only ever
+add wall time, so the fastest of a way's rounds is the one nearest its undisturbed speed (the
+rationale of `timeit`'s minimum); the ratio of the sums over all rounds is printed beside it. The kernels are bit-exact to dfcdfd5, so both ways must find the same fronts (the same
 seeds): the bench checks it. It prints both throughputs and their ratio against the target
 (1.5x); a miss, or different fronts, exits 1; no git history with dfcdfd5 exits 2.
 
@@ -117,8 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--generations", type=int, default=3, help="generations (default 3)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="worker processes of the study's way (default: the cores)")
-    ap.add_argument("--rounds", type=int, default=2,
-                    help="alternations today/study (default 2)")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="alternations today/study (default 3)")
     ap.add_argument("--child", choices=("today", "study"), help=argparse.SUPPRESS)
     ap.add_argument("--root", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
@@ -139,6 +141,7 @@ def main(argv=None) -> int:
         common = ["--duration", str(args.duration), "--population", str(args.population),
                   "--generations", str(args.generations), "--workers", str(args.workers)]
         totals = {"today": [0.0, 0.0], "study": [0.0, 0.0]}
+        best = {"today": 0.0, "study": 0.0}
         fronts: dict = {"today": [], "study": []}
         how = {}
         for k in range(args.rounds):
@@ -154,22 +157,24 @@ def main(argv=None) -> int:
                     r = pickle.load(f)
                 totals[way][0] += r["case_s"]
                 totals[way][1] += r["wall"]
+                best[way] = max(best[way], r["case_s"] / r["wall"])
                 fronts[way].append(r["F"])
                 how[way] = r["how"]
                 print(f"  round {k + 1} {way}: {r['case_s'] / r['wall']:8.0f} case-s per wall s "
                       f"({r['wall']:.1f} s)", flush=True)
-    cs = {w: c / t for w, (c, t) in totals.items()}
+    summed = {w: c / t for w, (c, t) in totals.items()}
     same = all(len(a) == len(b) and all(x.shape == y.shape and (x == y).all()
                                          for x, y in zip(a, b))
                for a, b in zip(fronts["today"], fronts["study"]))
-    ratio = cs["study"] / cs["today"]
+    ratio = best["study"] / best["today"]
     labels = {"today": f"today's runner ({how['today']}, {BASELINE}):",
               "study": f"the study ({how['study']}, this tree):"}
     width = max(map(len, labels.values()))
     for way in ("today", "study"):
-        print(f"{labels[way]:<{width}} {cs[way]:8.0f} case-s per wall s "
-              f"({totals[way][1]:.1f} s)")
-    print(f"ratio {ratio:.2f}x (target {TARGET}x): {'met' if ratio >= TARGET else 'MISSED'}; "
+        print(f"{labels[way]:<{width}} {best[way]:8.0f} case-s per wall s (best of "
+              f"{args.rounds}; all rounds {summed[way]:.0f} in {totals[way][1]:.1f} s)")
+    print(f"ratio {ratio:.2f}x (target {TARGET}x): {'met' if ratio >= TARGET else 'MISSED'} "
+          f"(all rounds summed: {summed['study'] / summed['today']:.2f}x); "
           f"the same fronts both ways: {same}")
     return 0 if ratio >= TARGET and same else 1
 

@@ -20,10 +20,10 @@ import math
 import numpy as np
 from numba import njit
 
-from maryland_sim.base.config import P_BTHETA, P_G, P_GLINK, P_I1, P_MPLAT
-from maryland_sim.model.kinematics import (constraint_jacobians, constraint_values, fk_cs, forward_kinematics,
-                         gamma_cs, gamma_kernel, ik_kernel, inverse_kinematics,
-                         jacobians_cs)
+from maryland_sim.base.config import P_A, P_B, P_BTHETA, P_G, P_GLINK, P_I1, P_L1, P_MPLAT
+from maryland_sim.model.kinematics import (COS_PHI, SIN_PHI, constraint_jacobians,
+                                           constraint_values, fk_cs, forward_kinematics,
+                                           gamma_kernel, ik_kernel, inverse_kinematics)
 
 # Rows of the (WORK_ROWS, 3) scratch array of `forward_dynamics_ws`.
 _W_M, _W_MDOT, _W_ATH, _W_GAMMA, _W_ACC, _W_AM, _W_AMINV, _W_J, _W_MTH = 0, 1, 2, 3, 4, 5, 8, 11, 14
@@ -53,45 +53,112 @@ def inv3(A, out):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
+def _inv3_s(a00, a01, a02, a10, a11, a12, a20, a21, a22):
+    """`inv3` on scalars, the same operations in the same order: (det, the inverse's nine
+    entries row by row); the entries are garbage if det is 0."""
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    r = 1.0 / det if det != 0.0 else 0.0
+    return (det, c00 * r, (a02 * a21 - a01 * a22) * r, (a01 * a12 - a02 * a11) * r,
+            c01 * r, (a00 * a22 - a02 * a20) * r, (a02 * a10 - a00 * a12) * r,
+            c02 * r, (a01 * a20 - a00 * a21) * r, (a00 * a11 - a01 * a10) * r)
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _limb_jac(a, b, l1, c, s, cti, sti, mx, my, mz):
+    """Row i of A_M and A_theta,ii as `jacobians_cs` computes them (the same operations)."""
+    r = b - a - l1 * cti
+    cx = mx * c + my * s + b - a
+    return (2.0 * (mx + r * c), 2.0 * (my + r * s), 2.0 * (mz - l1 * sti),
+            2.0 * l1 * (cx * sti - mz * cti))
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _limb_gamma(a, b, l1, c, s, cti, sti, mx, my, mz, vmx, vmy, vmz, tdi):
+    """gamma_i as `gamma_cs` computes it (the same operations)."""
+    r = b - a - l1 * cti
+    dx, dy, dz = mx + r * c, my + r * s, mz - l1 * sti
+    w = l1 * tdi
+    vx, vy, vz = vmx + w * sti * c, vmy + w * sti * s, vmz - w * cti
+    d_f = dx * cti * c + dy * cti * s + dz * sti
+    return 2.0 * (vx * vx + vy * vy + vz * vz) + 2.0 * l1 * tdi ** 2 * d_f
+
+
+@njit(cache=True, error_model='numpy', inline='always')
 def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     """`forward_dynamics_kernel` with caller-owned scratch W (WORK_ROWS, 3): no allocation.
 
-    On success W[0] holds M [m] and W[1] Mdot [m/s] of the state.
+    On success W[0] holds M [m] and W[1] Mdot [m/s] of the state. The arithmetic is that of
+    `fk_cs`, `jacobians_cs`, `inv3` and `gamma_cs`, operation for operation (the same bits),
+    on local scalars: the compiler keeps them in registers instead of storing and reloading
+    rows of W it cannot prove distinct from p and the state.
     """
-    M, Mdot, ath, gam, acc = W[_W_M], W[_W_MDOT], W[_W_ATH], W[_W_GAMMA], W[_W_ACC]
-    AM = W[_W_AM:_W_AM + 3]
-    AMi = W[_W_AMINV:_W_AMINV + 3]
-    J = W[_W_J:_W_J + 3]
-    Mth = W[_W_MTH:_W_MTH + 3]
+    M = W[_W_M]
     ct = (math.cos(theta[0]), math.cos(theta[1]), math.cos(theta[2]))
     st = (math.sin(theta[0]), math.sin(theta[1]), math.sin(theta[2]))
     if not fk_cs(p, ct, st, M):
         return False
-    jacobians_cs(p, M, ct, st, AM, ath)
-    if inv3(AM, AMi) == 0.0:
+    mx, my, mz = M[0], M[1], M[2]
+    a, b, l1 = p[P_A], p[P_B], p[P_L1]
+    td0, td1, td2 = thetadot[0], thetadot[1], thetadot[2]
+    m00, m01, m02, at0 = _limb_jac(a, b, l1, COS_PHI[0], SIN_PHI[0], ct[0], st[0], mx, my, mz)
+    m10, m11, m12, at1 = _limb_jac(a, b, l1, COS_PHI[1], SIN_PHI[1], ct[1], st[1], mx, my, mz)
+    m20, m21, m22, at2 = _limb_jac(a, b, l1, COS_PHI[2], SIN_PHI[2], ct[2], st[2], mx, my, mz)
+    det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = _inv3_s(m00, m01, m02, m10, m11, m12,
+                                                                m20, m21, m22)
+    if det == 0.0:
         return False
-    for r in range(3):                       # J = -A_M^-1 A_theta, Mdot = J thetadot
-        for c in range(3):
-            J[r, c] = -AMi[r, c] * ath[c]
-        Mdot[r] = J[r, 0] * thetadot[0] + J[r, 1] * thetadot[1] + J[r, 2] * thetadot[2]
-    gamma_cs(p, M, ct, st, Mdot, thetadot, gam)
-    for r in range(3):                       # acc = J' thetadot + g z = -A_M^-1 gamma + g z
-        acc[r] = -(AMi[r, 0] * gam[0] + AMi[r, 1] * gam[1] + AMi[r, 2] * gam[2])
-    acc[2] += p[P_G]
+    # J = -A_M^-1 A_theta, Mdot = J thetadot
+    j00, j01, j02 = -i00 * at0, -i01 * at1, -i02 * at2
+    j10, j11, j12 = -i10 * at0, -i11 * at1, -i12 * at2
+    j20, j21, j22 = -i20 * at0, -i21 * at1, -i22 * at2
+    vmx = j00 * td0 + j01 * td1 + j02 * td2
+    vmy = j10 * td0 + j11 * td1 + j12 * td2
+    vmz = j20 * td0 + j21 * td1 + j22 * td2
+    g0 = _limb_gamma(a, b, l1, COS_PHI[0], SIN_PHI[0], ct[0], st[0], mx, my, mz,
+                     vmx, vmy, vmz, td0)
+    g1 = _limb_gamma(a, b, l1, COS_PHI[1], SIN_PHI[1], ct[1], st[1], mx, my, mz,
+                     vmx, vmy, vmz, td1)
+    g2 = _limb_gamma(a, b, l1, COS_PHI[2], SIN_PHI[2], ct[2], st[2], mx, my, mz,
+                     vmx, vmy, vmz, td2)
+    # acc = J' thetadot + g z = -A_M^-1 gamma + g z
+    acc0 = -(i00 * g0 + i01 * g1 + i02 * g2)
+    acc1 = -(i10 * g0 + i11 * g1 + i12 * g2)
+    acc2 = -(i20 * g0 + i21 * g1 + i22 * g2)
+    acc2 += p[P_G]
     mP, I1, glink, bth = p[P_MPLAT], p[P_I1], p[P_GLINK], p[P_BTHETA]
-    rhs = thetaddot_out
-    for r in range(3):                       # rhs = tau - h; M_theta = I1 I + m_P J^T J
-        h = mP * (J[0, r] * acc[0] + J[1, r] * acc[1] + J[2, r] * acc[2])
-        h += glink * ct[r] + bth * thetadot[r]
-        rhs[r] = tau[r] - h
-        for c in range(3):
-            Mth[r, c] = mP * (J[0, r] * J[0, c] + J[1, r] * J[1, c] + J[2, r] * J[2, c])
-        Mth[r, r] += I1
-    if inv3(Mth, AMi) == 0.0:                # A_M^-1 no longer needed: reuse its rows
+    # rhs = tau - h; M_theta = I1 I + m_P J^T J
+    h0 = mP * (j00 * acc0 + j10 * acc1 + j20 * acc2)
+    h0 += glink * ct[0] + bth * td0
+    h1 = mP * (j01 * acc0 + j11 * acc1 + j21 * acc2)
+    h1 += glink * ct[1] + bth * td1
+    h2 = mP * (j02 * acc0 + j12 * acc1 + j22 * acc2)
+    h2 += glink * ct[2] + bth * td2
+    r0, r1, r2 = tau[0] - h0, tau[1] - h1, tau[2] - h2
+    thetaddot_out[0], thetaddot_out[1], thetaddot_out[2] = r0, r1, r2
+    t00 = mP * (j00 * j00 + j10 * j10 + j20 * j20)
+    t01 = mP * (j00 * j01 + j10 * j11 + j20 * j21)
+    t02 = mP * (j00 * j02 + j10 * j12 + j20 * j22)
+    t10 = mP * (j01 * j00 + j11 * j10 + j21 * j20)
+    t11 = mP * (j01 * j01 + j11 * j11 + j21 * j21)
+    t12 = mP * (j01 * j02 + j11 * j12 + j21 * j22)
+    t20 = mP * (j02 * j00 + j12 * j10 + j22 * j20)
+    t21 = mP * (j02 * j01 + j12 * j11 + j22 * j21)
+    t22 = mP * (j02 * j02 + j12 * j12 + j22 * j22)
+    t00 += I1
+    t11 += I1
+    t22 += I1
+    det, n00, n01, n02, n10, n11, n12, n20, n21, n22 = _inv3_s(t00, t01, t02, t10, t11, t12,
+                                                                t20, t21, t22)
+    if det == 0.0:
         return False
-    r0, r1, r2 = rhs[0], rhs[1], rhs[2]
-    for r in range(3):
-        thetaddot_out[r] = AMi[r, 0] * r0 + AMi[r, 1] * r1 + AMi[r, 2] * r2
+    thetaddot_out[0] = n00 * r0 + n01 * r1 + n02 * r2
+    thetaddot_out[1] = n10 * r0 + n11 * r1 + n12 * r2
+    thetaddot_out[2] = n20 * r0 + n21 * r1 + n22 * r2
+    Mdot = W[_W_MDOT]
+    Mdot[0], Mdot[1], Mdot[2] = vmx, vmy, vmz
     return True
 
 
