@@ -43,6 +43,17 @@ BASELINE = "dfcdfd5"
 PACKAGES = ("maryland_sim", "maryland_control", "config")
 
 
+def _warm_worker(spec) -> int:
+    """A study worker's warm-up: a tiny search (imports, numba cache load), then a pause so
+    that the other workers take the other warm-up tasks; returns the worker's process id."""
+    from maryland_sim.studies.study import work
+
+    rig, run, base, settings = spec
+    work.search(rig, run, base, "llfc", settings, 1)
+    time.sleep(0.5)
+    return os.getpid()
+
+
 def _child(args) -> int:
     """One way, timed, in this process: the code on sys.path[0] (this tree or the baseline)."""
     sys.path.insert(0, args.root)
@@ -70,10 +81,14 @@ def _child(args) -> int:
         how = "one search at a time, batch over the cores"
     else:
         with tempfile.TemporaryDirectory() as tmp, open_workers(args.workers) as pool:
-            # start the workers (spawn, import, numba cache load) outside the timing
-            list(pool.executor.map(work.search, [rig] * args.workers, [warm_run] * args.workers,
-                                   [base] * args.workers, ["llfc"] * args.workers,
-                                   [warm] * args.workers, [pool.threads] * args.workers))
+            # start every worker (spawn, import, numba cache load) outside the timing: warm-up
+            # tasks until each worker has run one (a fast worker could take them all)
+            seen: set = set()
+            for _ in range(10):
+                seen |= set(pool.executor.map(_warm_worker, [(rig, warm_run, base, warm)] *
+                                              args.workers))
+                if len(seen) >= args.workers:
+                    break
             tasks = [Task(f"search {c}", work.search, (rig, run, base, c, s, pool.threads),
                           work.search_cost(c, s, run) if hasattr(work, "search_cost") else 1.0)
                      for c, s in searches]
