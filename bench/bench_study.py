@@ -157,6 +157,7 @@ def main(argv=None) -> int:
                   "--generations", str(args.generations), "--workers", str(args.workers)]
         totals = {"today": [0.0, 0.0], "study": [0.0, 0.0]}
         best = {"today": 0.0, "study": 0.0}
+        last_today = float("nan")
         fronts: dict = {"today": [], "study": []}
         how = {}
         for k in range(args.rounds):
@@ -175,8 +176,12 @@ def main(argv=None) -> int:
                 best[way] = max(best[way], r["case_s"] / r["wall"])
                 fronts[way].append(r["F"])
                 how[way] = r["how"]
-                print(f"  round {k + 1} {way}: {r['case_s'] / r['wall']:8.0f} case-s per wall s "
-                      f"({r['wall']:.1f} s)", flush=True)
+                rate = r["case_s"] / r["wall"]
+                pair = (f"; study/today this round {rate / last_today:.2f}x" if way == "study"
+                        else "")
+                last_today = rate
+                print(f"  round {k + 1} {way}: {rate:8.0f} case-s per wall s "
+                      f"({r['wall']:.1f} s){pair}", flush=True)
     summed = {w: c / t for w, (c, t) in totals.items()}
     same = all(len(a) == len(b) and all(x.shape == y.shape and (x == y).all()
                                          for x, y in zip(a, b))
