@@ -41,34 +41,46 @@
         mutation_prob: 0.9
         mutation_eta: 20.0
         mutation_prob_var: 0.0
-      # Decision variables per controller, [lower, upper], wider than config/tuning.yaml so that
-      # the bounds do not decide the answer; the study warns of any chosen gain within 1 % of a
-      # bound and says whether candidates near that bound were unstable.
+      # Decision variables per controller, [lower, upper], wide enough that the bounds do not
+      # decide the answer: what limits the gains is the closed loop. A scan of the paper's 30 s
+      # run (README, "maryland study") finds a PID's tracking improving up to kp ~ 200 V/deg,
+      # kd ~ 1 V s/deg and ki ~ 1e4 V/(deg s), and chattering between the supply rails (or
+      # oscillating, for ki) beyond; an FOPID's ki oscillates from ~ 500, an LLFC chatters from
+      # k1 ~ 50, k2 ~ 0.5. The gains span decades, so they are searched on a log scale
+      # (`log_scale` below, lower bounds above 0); the fractional orders, within (0, 2), and
+      # the LLFC's output scaling ku (volts: beyond the 24 V supply it only saturates) on a
+      # linear one. The study warns of any chosen gain within 1 % of a bound (in log10 for a
+      # log-scale gain) and says whether candidates near that bound were unstable.
       bounds:
         pid:
-          kp: [0.0, 5.0]
-          ki: [0.0, 5.0]
-          kd: [0.0, 1.0]
+          kp: [0.01, 1000.0]
+          ki: [0.01, 100000.0]
+          kd: [0.0001, 10.0]
         fopid:
-          kp: [0.0, 5.0]
-          ki: [0.0, 30.0]          # a reduced run (20 x 5, 2 seeds) chose ki = 9.93 of 10
-          kd: [0.0, 1.0]
+          kp: [0.01, 1000.0]
+          ki: [0.01, 100000.0]
+          kd: [0.0001, 10.0]
           lam: [0.05, 1.5]
           mu: [0.05, 1.5]
         fofp_fopid:
-          k1: [0.0, 5.0]
-          k2: [0.0, 5.0]
+          k1: [0.01, 1000.0]
+          k2: [0.001, 100.0]
           sigma: [0.05, 1.5]
-          ku: [0.0, 20.0]
+          ku: [0.001, 100.0]
           lam: [0.05, 1.5]
           mu: [0.05, 1.5]
-          kp: [0.0, 5.0]
-          ki: [0.0, 30.0]
-          kd: [0.0, 1.0]
+          kp: [0.01, 1000.0]
+          ki: [0.01, 100000.0]
+          kd: [0.0001, 10.0]
         llfc:
-          k1: [0.0, 5.0]
-          k2: [0.0, 5.0]
-          ku: [0.0, 24.0]
+          k1: [0.01, 1000.0]
+          k2: [0.0001, 10.0]
+          ku: [0.0, 48.0]
+      log_scale:
+        pid: ["kp", "ki", "kd"]
+        fopid: ["kp", "ki", "kd"]
+        fofp_fopid: ["k1", "k2", "ku", "kp", "ki", "kd"]
+        llfc: ["k1", "k2"]
     # `maryland study --quick`: these values replace the ones above (a short end-to-end study).
     quick:
       seeds: [1, 2]
