@@ -42,11 +42,13 @@
         mutation_eta: 20.0
         mutation_prob_var: 0.0
       # Decision variables per controller, [lower, upper], wide enough that the bounds do not
-      # decide the answer: what limits the gains is the closed loop. A scan of the paper's 30 s
-      # run (README, "maryland study") finds a PID's tracking improving up to kp ~ 200 V/deg,
-      # kd ~ 1 V s/deg and ki ~ 1e4 V/(deg s), and chattering between the supply rails (or
-      # oscillating, for ki) beyond; an FOPID's ki oscillates from ~ 500, an LLFC chatters from
-      # k1 ~ 50, k2 ~ 0.5. The gains span decades, so they are searched on a log scale
+      # decide the answer: what limits the gains is the closed loop. `python
+      # scripts/gain_limits.py` raises one gain at a time on the paper's 30 s run: a PID's
+      # tracking improves up to kp ~ 200 V/deg, kd ~ 1 V s/deg, ki ~ 1e4 V/(deg s) (with
+      # kp 20) and the loop chatters between the supply rails (or oscillates, for ki) beyond;
+      # an FOPID's ki oscillates from ~ 500 (with kp 17), an LLFC chatters from k1 ~ 50,
+      # k2 ~ 0.5. Together the limits move (the study finds PIDs with kp 135, ki 1e5 that track),
+      # so the ranges reach far beyond. The gains span decades: they are searched on a log scale
       # (`log_scale` below, lower bounds above 0); the fractional orders, within (0, 2), and
       # the LLFC's output scaling ku (volts: beyond the 24 V supply it only saturates) on a
       # linear one. The study warns of any chosen gain within 1 % of a bound (in log10 for a
@@ -54,23 +56,23 @@
       bounds:
         pid:
           kp: [0.01, 1000.0]
-          ki: [0.01, 100000.0]
+          ki: [0.01, 1000000.0]
           kd: [0.0001, 10.0]
         fopid:
           kp: [0.01, 1000.0]
-          ki: [0.01, 100000.0]
+          ki: [0.01, 1000000.0]
           kd: [0.0001, 10.0]
-          lam: [0.05, 1.5]
-          mu: [0.05, 1.5]
+          lam: [0.05, 1.95]
+          mu: [0.05, 1.95]
         fofp_fopid:
           k1: [0.01, 1000.0]
           k2: [0.001, 100.0]
-          sigma: [0.05, 1.5]
+          sigma: [0.05, 1.95]
           ku: [0.001, 100.0]
-          lam: [0.05, 1.5]
-          mu: [0.05, 1.5]
+          lam: [0.05, 1.95]
+          mu: [0.05, 1.95]
           kp: [0.01, 1000.0]
-          ki: [0.01, 100000.0]
+          ki: [0.01, 1000000.0]
           kd: [0.0001, 10.0]
         llfc:
           k1: [0.01, 1000.0]

@@ -15,7 +15,7 @@ from typing import Any
 
 from maryland_sim.base.schema import ConfigError, spec
 
-GAIN_MAX = 1.0e5       # validity bound of any gain (a PID's integral gain stays stable to about 1e4)
+GAIN_MAX = 1.0e6       # validity bound of any gain (a high-gain PID stays stable with ki beyond 1e5)
 ORDER_LOW, ORDER_HIGH = 0.01, 1.99   # fractional orders lam, mu, sigma: in (0, 2)
 
 

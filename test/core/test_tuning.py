@@ -139,7 +139,7 @@ def test_gains_outside_their_validity_range_raise(inputs, settings):
     spec = EvalSpec(rig, run, base, "llfc", ("k1", "k2", "ku"), settings.objectives)
     with pytest.raises(ConfigError, match=r"llfc\.ku: -1\.0 is outside the allowed range"):
         evaluate_chunk(spec, np.array([[0.5, 0.5, 2.0], [0.5, 0.5, -1.0]]))
-    with pytest.raises(ConfigError, match=r"llfc\.k2: expected a float in \[0\.0, 100000\.0\]"):
+    with pytest.raises(ConfigError, match=r"llfc\.k2: expected a float in \[0\.0, 1000000\.0\]"):
         evaluate_chunk(spec, np.array([[0.5, np.nan, 2.0]]))
 
 

@@ -203,15 +203,15 @@ def test_rejected_requests_change_nothing(context):
     cases = [
         # (parameter, value, words the reason must contain). rclpy checks the descriptors
         # (range, read-only) before the node's on-set callback, and says why itself ...
-        ("llfc.ku", -1.0, ["llfc.ku out of range", "Min: 0.0, Max: 100000.0", "value: -1.0"]),
-        ("llfc.ku", 2.0e5, ["llfc.ku out of range", "Max: 100000.0", "value: 200000.0"]),
+        ("llfc.ku", -1.0, ["llfc.ku out of range", "Min: 0.0, Max: 1000000.0", "value: -1.0"]),
+        ("llfc.ku", 2.0e6, ["llfc.ku out of range", "Max: 1000000.0", "value: 2000000.0"]),
         ("pid.kp", math.nan, ["pid.kp out of range", "value: nan"]),
         ("fopid.lam", 2.5, ["fopid.lam out of range", "Min: 0.01, Max: 1.99", "value: 2.5"]),
         ("limb", 2, ["read-only parameter: limb"]),
         ("run.period", 0.002, ["read-only parameter: run.period"]),
         # ... a wrong type is answered in the loader's words (TypeReasons) ...
         ("controller_type", 3, ["controller_type: expected one of 'pid'", "got 3"]),
-        ("pid.kp", "big", ["pid.kp: expected a float in [0.0, 100000.0] (V/deg)", "'big'"]),
+        ("pid.kp", "big", ["pid.kp: expected a float in [0.0, 1000000.0] (V/deg)", "'big'"]),
         ("pid.kp", 1, ["pid.kp: expected a float", "write 1.0, not 1"]),
         ("limb", 2.0, ["read-only parameter: limb"]),
         # ... and the callback checks what no descriptor can: choices and cross-field checks,

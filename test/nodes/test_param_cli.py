@@ -57,7 +57,7 @@ def test_param_set_get_describe_and_rejections(controller, capsys):
     assert main(["param", "get", node, "controller_type"]) == 0
     assert capsys.readouterr().out.strip() == "controller_type: fopid"
     assert main(["param", "describe", node, "pid.kp"]) == 0
-    assert "pid.kp: proportional gain Kp [V/deg]; type double; range [0.0, 100000.0]" in \
+    assert "pid.kp: proportional gain Kp [V/deg]; type double; range [0.0, 1000000.0]" in \
         capsys.readouterr().out
     cases = [
         (["pid.kp", "-.inf"], 1, ["pid.kp out of range", "value: -inf", "allowed: pid.kp"]),
