@@ -10,6 +10,9 @@ searches (the controllers of the study, one seed each):
   `Runner.simulate` with the cases in parallel over the cores. `git archive dfcdfd5` of its
   packages and config goes into a temporary folder and runs in a subprocess with that folder
   first on its PYTHONPATH (its own numba cache, keyed on its sources);
+Both search with the study settings of dfcdfd5's config/study.yaml (linear bounds, which this tree
+reads alike; its own log-scale bounds are unknown to the baseline).
+
 - the study's: this tree's code, the same searches as independent tasks on local worker
   processes (one numba thread each, `--workers`, default the cores), as `maryland study
   --workers N` runs them, also in a subprocess.
@@ -67,7 +70,7 @@ def _child(args) -> int:
 
     rig, base = load_rig(), load_controllers()
     run = dataclasses.replace(load_run(), duration=args.duration)
-    study = dataclasses.replace(load_study(), population=args.population,
+    study = dataclasses.replace(load_study(args.study), population=args.population,
                                 generations=args.generations)
     searches = [(c, study.tuning(1)) for c in study.controllers]
     warm_run = dataclasses.replace(run, duration=0.05)
@@ -139,22 +142,28 @@ def main(argv=None) -> int:
     ap.add_argument("--child", choices=("today", "study"), help=argparse.SUPPRESS)
     ap.add_argument("--root", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
+    ap.add_argument("--study", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         return _child(args)
 
     sys.path.insert(0, str(ROOT))
     from maryland_sim.studies.study import load_study
-    study = load_study()
-    print(f"{len(study.controllers)} searches ({', '.join(study.controllers)}), population "
-          f"{args.population} x {args.generations} generations, {args.duration:g} s runs, "
-          f"{args.rounds} rounds (today's runner = commit {BASELINE})")
     base_root = _baseline_tree()
     if base_root is None:
         return 2
+    # both ways search the baseline's study settings (its linear bounds, which this tree reads
+    # alike; this tree's log-scale bounds are unknown to it), so they must find the same fronts
+    study_file = str(Path(base_root) / "config" / "study.yaml")
+    study = load_study(study_file)
+    print(f"{len(study.controllers)} searches ({', '.join(study.controllers)}), population "
+          f"{args.population} x {args.generations} generations, {args.duration:g} s runs, "
+          f"{args.rounds} rounds (today's runner = commit {BASELINE}; the search settings of "
+          f"its config/study.yaml)")
     with tempfile.TemporaryDirectory() as tmp:
         common = ["--duration", str(args.duration), "--population", str(args.population),
-                  "--generations", str(args.generations), "--workers", str(args.workers)]
+                  "--generations", str(args.generations), "--workers", str(args.workers),
+                  "--study", study_file]
         totals = {"today": [0.0, 0.0], "study": [0.0, 0.0]}
         best = {"today": 0.0, "study": 0.0}
         last_today = float("nan")
