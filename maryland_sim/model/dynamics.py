@@ -23,39 +23,19 @@ from numba import njit
 from maryland_sim.base.config import P_A, P_B, P_BTHETA, P_G, P_GLINK, P_I1, P_L1, P_MPLAT
 from maryland_sim.model.kinematics import (COS_PHI, SIN_PHI, constraint_jacobians,
                                            constraint_values, fk_cs, forward_kinematics,
-                                           gamma_kernel, ik_kernel, inverse_kinematics)
+                                           gamma_kernel, ik_kernel, inverse_kinematics,
+                                           limb_gamma, limb_jacobian_row)
 
-# Rows of the (WORK_ROWS, 3) scratch array of `forward_dynamics_ws`.
-_W_M, _W_MDOT, _W_ATH, _W_GAMMA, _W_ACC, _W_AM, _W_AMINV, _W_J, _W_MTH = 0, 1, 2, 3, 4, 5, 8, 11, 14
-WORK_ROWS = 17
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def inv3(A, out):
-    """Inverse of a 3x3 matrix by its adjugate into `out`; returns det A (out is garbage if 0)."""
-    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
-    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
-    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
-    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
-    if det == 0.0:
-        return det
-    r = 1.0 / det
-    out[0, 0] = c00 * r
-    out[1, 0] = c01 * r
-    out[2, 0] = c02 * r
-    out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) * r
-    out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) * r
-    out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) * r
-    out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) * r
-    out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) * r
-    out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) * r
-    return det
+# Rows of the (WORK_ROWS, 3) scratch array of `forward_dynamics_ws`: the platform's position and
+# velocity (the rest of its arithmetic is on local scalars).
+_W_M, _W_MDOT = 0, 1
+WORK_ROWS = 2
 
 
 @njit(cache=True, error_model='numpy', inline='always')
 def _inv3_s(a00, a01, a02, a10, a11, a12, a20, a21, a22):
-    """`inv3` on scalars, the same operations in the same order: (det, the inverse's nine
-    entries row by row); the entries are garbage if det is 0."""
+    """Inverse of a 3x3 matrix by its adjugate, on scalars: (det, the inverse's nine entries
+    row by row); the entries are garbage if det is 0."""
     c00 = a11 * a22 - a12 * a21
     c01 = a12 * a20 - a10 * a22
     c02 = a10 * a21 - a11 * a20
@@ -67,31 +47,12 @@ def _inv3_s(a00, a01, a02, a10, a11, a12, a20, a21, a22):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _limb_jac(a, b, l1, c, s, cti, sti, mx, my, mz):
-    """Row i of A_M and A_theta,ii as `jacobians_cs` computes them (the same operations)."""
-    r = b - a - l1 * cti
-    cx = mx * c + my * s + b - a
-    return (2.0 * (mx + r * c), 2.0 * (my + r * s), 2.0 * (mz - l1 * sti),
-            2.0 * l1 * (cx * sti - mz * cti))
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def _limb_gamma(a, b, l1, c, s, cti, sti, mx, my, mz, vmx, vmy, vmz, tdi):
-    """gamma_i as `gamma_cs` computes it (the same operations)."""
-    r = b - a - l1 * cti
-    dx, dy, dz = mx + r * c, my + r * s, mz - l1 * sti
-    w = l1 * tdi
-    vx, vy, vz = vmx + w * sti * c, vmy + w * sti * s, vmz - w * cti
-    d_f = dx * cti * c + dy * cti * s + dz * sti
-    return 2.0 * (vx * vx + vy * vy + vz * vz) + 2.0 * l1 * tdi ** 2 * d_f
-
-
-@njit(cache=True, error_model='numpy', inline='always')
 def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     """`forward_dynamics_kernel` with caller-owned scratch W (WORK_ROWS, 3): no allocation.
 
     On success W[0] holds M [m] and W[1] Mdot [m/s] of the state. The arithmetic is that of
-    `fk_cs`, `jacobians_cs`, `inv3` and `gamma_cs`, operation for operation (the same bits),
+    `fk_cs` and of the per-limb formulas `jacobians_cs` and `gamma_cs` use
+    (`kinematics.limb_jacobian_row`, `kinematics.limb_gamma`), operation for operation,
     on local scalars: the compiler keeps them in registers instead of storing and reloading
     rows of W it cannot prove distinct from p and the state.
     """
@@ -103,9 +64,9 @@ def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     mx, my, mz = M[0], M[1], M[2]
     a, b, l1 = p[P_A], p[P_B], p[P_L1]
     td0, td1, td2 = thetadot[0], thetadot[1], thetadot[2]
-    m00, m01, m02, at0 = _limb_jac(a, b, l1, COS_PHI[0], SIN_PHI[0], ct[0], st[0], mx, my, mz)
-    m10, m11, m12, at1 = _limb_jac(a, b, l1, COS_PHI[1], SIN_PHI[1], ct[1], st[1], mx, my, mz)
-    m20, m21, m22, at2 = _limb_jac(a, b, l1, COS_PHI[2], SIN_PHI[2], ct[2], st[2], mx, my, mz)
+    m00, m01, m02, at0 = limb_jacobian_row(a, b, l1, COS_PHI[0], SIN_PHI[0], ct[0], st[0], mx, my, mz)
+    m10, m11, m12, at1 = limb_jacobian_row(a, b, l1, COS_PHI[1], SIN_PHI[1], ct[1], st[1], mx, my, mz)
+    m20, m21, m22, at2 = limb_jacobian_row(a, b, l1, COS_PHI[2], SIN_PHI[2], ct[2], st[2], mx, my, mz)
     det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = _inv3_s(m00, m01, m02, m10, m11, m12,
                                                                 m20, m21, m22)
     if det == 0.0:
@@ -117,11 +78,11 @@ def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     vmx = j00 * td0 + j01 * td1 + j02 * td2
     vmy = j10 * td0 + j11 * td1 + j12 * td2
     vmz = j20 * td0 + j21 * td1 + j22 * td2
-    g0 = _limb_gamma(a, b, l1, COS_PHI[0], SIN_PHI[0], ct[0], st[0], mx, my, mz,
+    g0 = limb_gamma(a, b, l1, COS_PHI[0], SIN_PHI[0], ct[0], st[0], mx, my, mz,
                      vmx, vmy, vmz, td0)
-    g1 = _limb_gamma(a, b, l1, COS_PHI[1], SIN_PHI[1], ct[1], st[1], mx, my, mz,
+    g1 = limb_gamma(a, b, l1, COS_PHI[1], SIN_PHI[1], ct[1], st[1], mx, my, mz,
                      vmx, vmy, vmz, td1)
-    g2 = _limb_gamma(a, b, l1, COS_PHI[2], SIN_PHI[2], ct[2], st[2], mx, my, mz,
+    g2 = limb_gamma(a, b, l1, COS_PHI[2], SIN_PHI[2], ct[2], st[2], mx, my, mz,
                      vmx, vmy, vmz, td2)
     # acc = J' thetadot + g z = -A_M^-1 gamma + g z
     acc0 = -(i00 * g0 + i01 * g1 + i02 * g2)

@@ -120,17 +120,36 @@ def fk_kernel(p, theta, M_out):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
+def limb_jacobian_row(a, b, l1, c, s, cti, sti, mx, my, mz):
+    """Row i of A_M and the diagonal entry A_theta,ii of limb i (base direction (c, s),
+    cos/sin of its joint angle cti, sti) at M = (mx, my, mz), on scalars: (AM_i0, AM_i1, AM_i2,
+    Atheta_ii). The one formula of `jacobians_cs` and the dynamics' scalar path."""
+    r = b - a - l1 * cti
+    cx = mx * c + my * s + b - a
+    return (2.0 * (mx + r * c), 2.0 * (my + r * s), 2.0 * (mz - l1 * sti),
+            2.0 * l1 * (cx * sti - mz * cti))
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def limb_gamma(a, b, l1, c, s, cti, sti, mx, my, mz, vmx, vmy, vmz, tdi):
+    """gamma_i of limb i at M = (mx, my, mz), Mdot = (vmx, vmy, vmz) and joint rate tdi, on
+    scalars: the one formula of `gamma_cs` and the dynamics' scalar path."""
+    r = b - a - l1 * cti
+    dx, dy, dz = mx + r * c, my + r * s, mz - l1 * sti
+    w = l1 * tdi
+    vx, vy, vz = vmx + w * sti * c, vmy + w * sti * s, vmz - w * cti
+    d_f = dx * cti * c + dy * cti * s + dz * sti
+    return 2.0 * (vx * vx + vy * vy + vz * vz) + 2.0 * l1 * tdi ** 2 * d_f
+
+
+@njit(cache=True, error_model='numpy', inline='always')
 def jacobians_cs(p, M, ct, st, AM_out, Atheta_out):
     """`constraint_jacobians` from ct_i = cos theta_i, st_i = sin theta_i."""
     a, b, l1 = p[P_A], p[P_B], p[P_L1]
     for i in range(3):
-        c, s = COS_PHI[i], SIN_PHI[i]
-        r = b - a - l1 * ct[i]
-        AM_out[i, 0] = 2.0 * (M[0] + r * c)
-        AM_out[i, 1] = 2.0 * (M[1] + r * s)
-        AM_out[i, 2] = 2.0 * (M[2] - l1 * st[i])
-        cx = M[0] * c + M[1] * s + b - a
-        Atheta_out[i] = 2.0 * l1 * (cx * st[i] - M[2] * ct[i])
+        (AM_out[i, 0], AM_out[i, 1], AM_out[i, 2],
+         Atheta_out[i]) = limb_jacobian_row(a, b, l1, COS_PHI[i], SIN_PHI[i], ct[i], st[i],
+                                            M[0], M[1], M[2])
 
 
 @njit(cache=True, error_model='numpy')
@@ -150,13 +169,8 @@ def gamma_cs(p, M, ct, st, Mdot, thetadot, out):
     """`gamma_kernel` from ct_i = cos theta_i, st_i = sin theta_i."""
     a, b, l1 = p[P_A], p[P_B], p[P_L1]
     for i in range(3):
-        c, s = COS_PHI[i], SIN_PHI[i]
-        r = b - a - l1 * ct[i]
-        dx, dy, dz = M[0] + r * c, M[1] + r * s, M[2] - l1 * st[i]
-        w = l1 * thetadot[i]
-        vx, vy, vz = Mdot[0] + w * st[i] * c, Mdot[1] + w * st[i] * s, Mdot[2] - w * ct[i]
-        d_f = dx * ct[i] * c + dy * ct[i] * s + dz * st[i]
-        out[i] = 2.0 * (vx * vx + vy * vy + vz * vz) + 2.0 * l1 * thetadot[i] ** 2 * d_f
+        out[i] = limb_gamma(a, b, l1, COS_PHI[i], SIN_PHI[i], ct[i], st[i], M[0], M[1], M[2],
+                            Mdot[0], Mdot[1], Mdot[2], thetadot[i])
 
 
 @njit(cache=True, error_model='numpy')
