@@ -232,6 +232,7 @@ class SimNode(Node):
         self.command_stats = CommandStats()                  # free-running
         self.fresh = [False, False, False]       # free-running: command of step k taken
         self.window = (0, 0)                     # free-running: (steps, fresh) at the window start
+        self.window_steps = max(1, int(round(1.0 / self.run.period)))   # a second of steps
         self.last_tick_wall = 0.0
         self.step_wall = time.monotonic()
         self.last_publish_wall = 0.0
@@ -297,13 +298,13 @@ class SimNode(Node):
         """Integrate [t_k, t_k+1] with the held voltages and move to step k+1."""
         if self.lockstep:
             self.u_prev[:] = self.u
-        if self.applied_pub.get_subscription_count():
-            self._publish_applied()
         try:
-            self.plant.step(self.u)
+            applied = self.plant.step(self.u)
         except PlantFailure as exc:
             self._plant_failed(exc)
             return
+        if self.applied_pub.get_subscription_count():
+            self._publish_applied(applied)
         self.k += 1
         if self.k >= self.steps:
             # steps 0 .. steps-1 were published and answered; the run ends at t = duration
@@ -325,14 +326,15 @@ class SimNode(Node):
         self.step_wall = time.monotonic()
         self._publish_state()
 
-    def _publish_applied(self) -> None:
-        """Publish what is applied over [t_k, t_k+1]: per limb the voltage (clipped), how it
-        came (command, held, fallback), the step its command answers and its publisher."""
+    def _publish_applied(self, applied: np.ndarray) -> None:
+        """Publish what was applied over [t_k, t_k+1]: per limb the voltage the plant applied
+        (`applied`, its clipping of u), how it came (command, held, fallback), the step its
+        command answers and its publisher."""
         m = self.applied_msg
         m.header.stamp.sec, m.header.stamp.nanosec = topics.stamp_of_step(self.k, self.period_ns)
         m.step = self.k
-        m.voltage = [min(max(float(v), -self.v_max), self.v_max) for v in self.u]
-        m.clipped = [bool(abs(v) > self.v_max) for v in self.u]
+        m.voltage = applied
+        m.clipped = (applied != self.u).tolist()
         m.source = list(self.source)
         m.command_step = list(self.source_step)
         m.publisher = [self._publisher_name(i, gid) if gid else ""
@@ -360,12 +362,10 @@ class SimNode(Node):
             self.publisher_of.pop(before, None)       # ask the graph who is there now
             old = self._publisher_name(i, before)
             new = self._publisher_name(i, gid)
-            if before in self.publisher_of and old != "?":
-                topic = self.resolve_topic_name(topics.limb_command(i + 1))
+            if old != "?":                            # the one before still publishes
                 self._fail(f"the command of limb {i + 1} for step {step} came from {new}, "
-                           f"those before from {old}: two publishers on {topic}; the simulator "
-                           f"cannot tell whose command to apply; stop all but the controller "
-                           f"of limb {i + 1}", limb=i + 1)
+                           f"those before from {old}: "
+                           + self._two_publishers(i, sorted({old, new})), limb=i + 1)
                 return False
         self.source_gid[i] = gid
         self.source_step[i] = step
@@ -762,9 +762,8 @@ class SimNode(Node):
         """Free-running: over each second of steps, warn when the fresh share of limb-steps is
         below `fresh_warning` (the run goes on; the final status carries the whole count)."""
         stats = self.command_stats
-        window = max(1, int(round(1.0 / self.run.period)))
         steps0, fresh0 = self.window
-        if stats.steps - steps0 < window:
+        if stats.steps - steps0 < self.window_steps:
             return
         share = (sum(stats.fresh) - fresh0) / (3 * (stats.steps - steps0))
         self.window = (stats.steps, sum(stats.fresh))
