@@ -425,7 +425,7 @@ def _take_applied(name: str, limb: int, series: LimbSeries, rec: dict, status: d
     after the step the run ended at (`status`) was never integrated: a note; before it, a
     warning."""
     j = limb - 1
-    uniq, first = np.unique(rec["step"].astype(np.int64), return_index=True)
+    uniq, first, _ = _first_occurrences(rec["step"].astype(np.int64))
     pos = np.clip(np.searchsorted(uniq, series.step), 0, uniq.size - 1)
     found = uniq[pos] == series.step
     at = first[pos]
