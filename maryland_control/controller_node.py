@@ -40,6 +40,7 @@ from maryland_sim.base.config import ConfigError, Rig, Run, check_value, flatten
 from maryland_sim.base.node_config import ControllerNodeOptions
 from maryland_sim.ros.parameters import (NODE_KWARGS, TypeReasons, adopt_schema, check_params_files,
                                          read_table, ros_init, params_file_warnings)
+from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.spinning import StopSignal, guard_clock, spin_node
 
@@ -96,7 +97,7 @@ class ControllerNode(Node):
         self.epoch = 0
         self.pending: tuple[str, ControllersConfig] | None = None
         self.last_step = -1
-        self.last_msg: LimbCommand | None = None
+        self.last_msg: bytes | None = None      # the last command sent, serialized
         self.switch_steps: list[int] = []
         self.rejected = 0                       # error messages rejected (error_fault)
         self._compile_kernels(ctype)
@@ -104,13 +105,17 @@ class ControllerNode(Node):
         self.type_reasons = TypeReasons(self, self.table)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._queue)
-        self.command_msg = LimbCommand(limb=self.limb)
-        self.command_msg.header.frame_id = f"limb{self.limb}"
+        # the step's two messages go as their CDR bytes (`ros.cdr`: rclpy's message objects
+        # cost more than the rest of the step)
+        self.error_codec = MessageCodec(LimbError)
+        self.command_codec = MessageCodec(LimbCommand)
+        self.frame_id = f"limb{self.limb}"
         self.command_pub = self.create_publisher(LimbCommand, topics.limb_command(self.limb),
                                                  lockstep_qos(self.lockstep),
                                                  event_callbacks=lean_publisher_events())
         self.error_sub = self.create_subscription(LimbError, topics.limb_error(self.limb),
                                                   self._on_error, lockstep_qos(self.lockstep),
+                                                  raw=True,
                                                   event_callbacks=lean_subscription_events())
         guard_clock(self)
         if "limb" not in given and not limb and not named:
@@ -175,7 +180,8 @@ class ControllerNode(Node):
         self.get_logger().info(f"limb {self.limb}: {ctype} queued for the next step")
 
     # -------------------------------------------------------------------------- the step
-    def _on_error(self, msg: LimbError) -> None:
+    def _on_error(self, data: bytes) -> None:
+        msg = self.error_codec.decode(data)
         if msg.step == self.last_step and self.last_msg is not None:
             self.command_pub.publish(self.last_msg)  # a repeated step: same answer
             return
@@ -205,13 +211,9 @@ class ControllerNode(Node):
             self.switch_steps.append(int(msg.step))
             self.get_logger().info(f"limb {self.limb}: switched to {ctype} at step {msg.step}")
         u, saturated = self.controller.step(msg.error, msg.error_rate)
-        out = self.command_msg          # refilled every step: a publish serializes at once
-        out.header.stamp = msg.header.stamp
-        out.step = msg.step
-        out.voltage = u
-        out.saturated = saturated
-        out.controller_type = self.controller_type
-        out.controller_epoch = self.epoch
+        out = self.command_codec.encode(msg.header_stamp_sec, msg.header_stamp_nanosec,
+                                        self.frame_id, msg.step, self.limb, u, saturated,
+                                        self.controller_type, self.epoch)
         self.command_pub.publish(out)
         self.last_step, self.last_msg = msg.step, out
 

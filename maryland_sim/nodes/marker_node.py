@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from builtin_interfaces.msg import Duration as DurationMsg
+from builtin_interfaces.msg import Duration as DurationMsg, Time
 from geometry_msgs.msg import Point, PointStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -29,6 +29,7 @@ from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, in
     rig_points
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files,
                                          params_file_warnings, read_table, ros_init)
+from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.qos import MARKER_QOS, VIEWER_STATE_QOS, lean_subscription_events
 from maryland_sim.ros.spinning import StopSignal, spin_node
 
@@ -102,19 +103,24 @@ class MarkerNode(Node):
         self.samples = 0              # joint states taken
         self.pictures = 0             # marker arrays published
         self.pub = self.create_publisher(MarkerArray, topics.RIG_MARKERS, MARKER_QOS)
+        # joint states and references come every step: taken as CDR bytes (`ros.cdr`)
+        self.joint_codec = MessageCodec(JointState)
+        self.reference_codec = MessageCodec(PointStamped)
         self.joint_sub = self.create_subscription(
-            JointState, topics.JOINT_STATES, self._on_joint_state, VIEWER_STATE_QOS,
+            JointState, topics.JOINT_STATES, self._on_joint_state, VIEWER_STATE_QOS, raw=True,
             event_callbacks=lean_subscription_events())
         self.reference_sub = self.create_subscription(
             PointStamped, topics.PLATFORM_REFERENCE, self._on_reference, VIEWER_STATE_QOS,
-            event_callbacks=lean_subscription_events())
+            raw=True, event_callbacks=lean_subscription_events())
 
-    def _on_reference(self, msg: PointStamped) -> None:
-        self.reference = (msg.point.x, msg.point.y, msg.point.z)
+    def _on_reference(self, data: bytes) -> None:
+        msg = self.reference_codec.decode(data)
+        self.reference = (msg.point_x, msg.point_y, msg.point_z)
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
         self.samples += 1
-        t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        msg = self.joint_codec.decode(data)
+        t_ns = msg.header_stamp_sec * 1_000_000_000 + msg.header_stamp_nanosec
         if t_ns < self.next_ns or len(msg.position) != 3:
             return
         self.next_ns = t_ns + self.period_ns
@@ -123,8 +129,8 @@ class MarkerNode(Node):
             M = forward_kinematics(self.p, theta)
         except WorkspaceError:
             return                    # no picture of a rig that cannot be assembled
-        self.pub.publish(rig_markers(rig_points(self.p, M, theta), self.reference,
-                                     msg.header.stamp))
+        stamp = Time(sec=msg.header_stamp_sec, nanosec=msg.header_stamp_nanosec)
+        self.pub.publish(rig_markers(rig_points(self.p, M, theta), self.reference, stamp))
         self.pictures += 1
 
 

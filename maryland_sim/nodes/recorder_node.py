@@ -39,7 +39,6 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -53,7 +52,7 @@ from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
                                          ros_init, params_file_warnings)
-from maryland_sim.ros.spinning import StopSignal, make_executor, spin_until
+from maryland_sim.ros.spinning import StopSignal, create_steady_timer, make_executor, spin_until
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 TABLE = flatten(RecorderOptions(), "")
@@ -191,8 +190,7 @@ class RecorderNode(Node):
                 raw=True, event_callbacks=events))
         self._flush_timer = None
         if flush_period > 0:
-            self._flush_timer = self.create_timer(flush_period, self.flush,
-                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._flush_timer = create_steady_timer(self, flush_period, self.flush)
         self.context.on_shutdown(self.close)
         self.get_logger().info(f"recording {len(self.topic_types)} topics to {self.output} "
                                f"({storage})")

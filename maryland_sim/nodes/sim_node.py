@@ -60,13 +60,11 @@ from __future__ import annotations
 
 import sys
 import time
-from array import array
 from functools import partial
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import AppliedCommands, LimbCommand, RunStatus
-from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -79,8 +77,10 @@ from maryland_sim.loop.step import command_fault
 from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
                                          ros_init, params_file_warnings)
+from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.qos import CLOCK_QOS, STATUS_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
-from maryland_sim.ros.spinning import Latch, StopSignal, WithMessageInfo, spin_node, spin_until
+from maryland_sim.ros.spinning import (Latch, StopSignal, WithMessageInfo, create_steady_timer,
+                                      spin_node, spin_until)
 
 #: Wall seconds between two looks at the graph (publishers, subscribers, QoS): off the 1 kHz path.
 GRAPH_CHECK_PERIOD = 0.5
@@ -192,11 +192,12 @@ class SimNode(Node):
             event_callbacks=lean_publisher_events())
         self.platform_pub = self.create_publisher(PointStamped, topics.PLATFORM_POSITION, qos,
             event_callbacks=lean_publisher_events())
-        self.clock_msg = Clock()
-        self.joint_msg = JointState(name=list(topics.JOINT_NAMES))
-        self.joint_msg.header.frame_id = topics.BASE_FRAME
-        self.platform_msg = PointStamped()
-        self.platform_msg.header.frame_id = topics.BASE_FRAME
+        # the step's messages go as their CDR bytes (`ros.cdr`: rclpy's message objects cost
+        # more than the rest of the step)
+        self.clock_codec = MessageCodec(Clock)
+        self.joint_codec = MessageCodec(JointState)
+        self.platform_codec = MessageCodec(PointStamped)
+        self.command_codec = MessageCodec(LimbCommand)
         self.applied_pub = self.create_publisher(AppliedCommands, topics.APPLIED_COMMANDS, qos,
             event_callbacks=lean_publisher_events())
         self.applied_msg = AppliedCommands()
@@ -205,7 +206,7 @@ class SimNode(Node):
         self.command_subs = [
             self.create_subscription(LimbCommand, topics.limb_command(i),
                                      WithMessageInfo(partial(self._on_command, i)), qos,
-                                     event_callbacks=lean_subscription_events())
+                                     raw=True, event_callbacks=lean_subscription_events())
             for i in topics.LIMBS]
 
         # per-limb command bookkeeping
@@ -225,6 +226,7 @@ class SimNode(Node):
         self.next_graph_check = 0.0
         self.last_wait_note = time.monotonic()
         self.recorders: set[str] = set()         # nodes recording the commands, as last seen
+        self.recorder_count = -1                 # subscribers of limb 1's commands, as last seen
         self.said: dict[str, str] = {}           # graph warnings given, by subject
         self.last_command_wall = [time.monotonic()] * 3
         self.last_command_step = [-1, -1, -1]
@@ -241,12 +243,11 @@ class SimNode(Node):
         self.start_wall = time.monotonic()
         self.wall_time = 0.0
 
-        wall = RclClock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
-            self.watchdog = self.create_timer(min(self.resend_period, 0.05), self._watchdog,
-                                              clock=wall)
+            self.watchdog = create_steady_timer(self, min(self.resend_period, 0.05),
+                                                self._watchdog)
         else:
-            self.tick = self.create_timer(self.run.period, self._free_running_tick, clock=wall)
+            self.tick = create_steady_timer(self, self.run.period, self._free_running_tick)
         self.get_logger().info(
             f"{'lockstep' if self.lockstep else 'free-running'} run of {self.steps} steps at "
             f"T = {self.run.period * 1e3:g} ms, disturbance {self.run.disturbance.amplitude:g} N m "
@@ -269,7 +270,6 @@ class SimNode(Node):
     def _publish_state(self) -> None:
         """Publish /clock, /joint_states and /platform/position for the current step k.
 
-        The three messages are built once and refilled here (a publish serializes at once);
         /platform/position goes out only while something subscribes to it."""
         try:
             M = self.plant.platform_position()
@@ -277,21 +277,14 @@ class SimNode(Node):
             self._plant_failed(exc)
             return
         sec, nsec = topics.stamp_of_step(self.k, self.period_ns)
-        stamp = self.clock_msg.clock
-        stamp.sec, stamp.nanosec = sec, nsec
-        self.clock_pub.publish(self.clock_msg)
+        self.clock_pub.publish(self.clock_codec.encode(sec, nsec))
         x = self.plant.state
-        js = self.joint_msg
-        js.header.stamp = stamp
-        js.position = array("d", x[0:3])
-        js.velocity = array("d", x[3:6])
-        js.effort = array("d", self.plant.joint_torques())
-        self.joint_pub.publish(js)
+        self.joint_pub.publish(self.joint_codec.encode(
+            sec, nsec, topics.BASE_FRAME, topics.JOINT_NAMES, x[0:3], x[3:6],
+            self.plant.joint_torques()))
         if self.platform_pub.get_subscription_count():
-            pt = self.platform_msg
-            pt.header.stamp = stamp
-            pt.point.x, pt.point.y, pt.point.z = (float(v) for v in M)
-            self.platform_pub.publish(pt)
+            self.platform_pub.publish(self.platform_codec.encode(
+                sec, nsec, topics.BASE_FRAME, M[0], M[1], M[2]))
         self.last_publish_wall = time.monotonic()
 
     def _advance(self) -> None:
@@ -482,25 +475,40 @@ class SimNode(Node):
 
     def _check_graph(self) -> None:
         """Twice a second: more than one publisher of a command topic (the run stops) or of
-        /clock (a warning), a QoS that cannot match, a recorder that went away."""
+        /clock (a warning), a QoS that cannot match, a recorder that went away.
+
+        It counts endpoints first (a count is a tenth of the cost of the endpoint list, which
+        builds a Python object per endpoint with its QoS) and lists them only where a count
+        says something is wrong or the subscribers changed: the check runs on the executor
+        that free-running ticks at 1 kHz."""
         step = f"step {self.k} (t = {self.k * self.run.period:.3f} s)"
         for i in range(3):
-            names = self._publisher_names(topics.limb_command(i + 1))
-            if len(names) > 1:
-                if self.started:
-                    self._fail(self._two_publishers(i, names) + f"; stopped at {step}",
-                               limb=i + 1)
-                    return
-                self._say(f"publishers{i}", self._two_publishers(i, names))
-            mismatch = self._qos_mismatch(i)
-            if mismatch:
-                self._say(f"qos{i}", mismatch, error=True)
-        clocks = [n for n in self._publisher_names(topics.CLOCK)
-                  if n != self.get_fully_qualified_name()]
-        if clocks:
-            self._say("clock", f"{', '.join(clocks)} also publish(es) {self.resolve_topic_name(topics.CLOCK)}: the nodes "
-                               f"on sim time follow two clocks (the lockstep goes by the message "
-                               f"stamps, so the run goes on); stop the other publisher")
+            topic = topics.limb_command(i + 1)
+            publishers = self.count_publishers(topic)
+            if publishers > 1:
+                names = self._publisher_names(topic)
+                if len(names) > 1:
+                    if self.started:
+                        self._fail(self._two_publishers(i, names) + f"; stopped at {step}",
+                                   limb=i + 1)
+                        return
+                    self._say(f"publishers{i}", self._two_publishers(i, names))
+            if publishers > self.command_subs[i].get_publisher_count():
+                mismatch = self._qos_mismatch(i)
+                if mismatch:
+                    self._say(f"qos{i}", mismatch, error=True)
+        if self.count_publishers(topics.CLOCK) > 1:
+            clocks = [n for n in self._publisher_names(topics.CLOCK)
+                      if n != self.get_fully_qualified_name()]
+            if clocks:
+                self._say("clock", f"{', '.join(clocks)} also publish(es) "
+                                   f"{self.resolve_topic_name(topics.CLOCK)}: the nodes "
+                                   f"on sim time follow two clocks (the lockstep goes by the "
+                                   f"message stamps, so the run goes on); stop the other "
+                                   f"publisher")
+        subscribers = self.count_subscribers(topics.limb_command(1))
+        if subscribers == self.recorder_count:
+            return          # the same recorders as at the last look
         me = self.get_fully_qualified_name()
         recorders = {endpoint_name(s) for s in
                      self.get_subscriptions_info_by_topic(topics.limb_command(1))} - {me}
@@ -511,6 +519,7 @@ class SimNode(Node):
                 self.notes.append(note)
                 self.get_logger().error(note)
         self.recorders = recorders
+        self.recorder_count = subscribers
 
     def _waiting_for(self) -> list[str]:
         """What the start of the run still waits for, each with how to start it."""
@@ -587,9 +596,10 @@ class SimNode(Node):
         return (self.joint_pub.get_subscription_count() >= self.wait_for_subscribers
                 and all(s.get_publisher_count() == 1 for s in self.command_subs))
 
-    def _on_command(self, limb: int, msg: LimbCommand, info=None) -> None:
+    def _on_command(self, limb: int, data: bytes, info=None) -> None:
         if self.finished:
             return
+        msg = self.command_codec.decode(data)
         i = limb - 1
         v = msg.voltage
         fault = command_fault(limb, msg.limb, v)

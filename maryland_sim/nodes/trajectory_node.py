@@ -28,11 +28,11 @@ import math
 import sys
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import LimbError, RunStatus
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
-from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -44,9 +44,10 @@ from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
 from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
                                          ros_init, params_file_warnings)
+from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.qos import STATUS_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
-from maryland_sim.ros.spinning import Latch, StopSignal, guard_clock, spin_node
+from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer, guard_clock, spin_node
 
 #: Wall seconds between two looks at whether the simulator is still there.
 SIMULATOR_CHECK_PERIOD = 0.5
@@ -89,20 +90,20 @@ class TrajectoryNode(Node):
         self.reference_pub = self.create_publisher(PointStamped, topics.PLATFORM_REFERENCE,
                                                    qos,
             event_callbacks=lean_publisher_events())
-        # built once, refilled every step (a publish serializes at once)
-        self.error_msgs = [LimbError(limb=i) for i in topics.LIMBS]
-        for i, err in zip(topics.LIMBS, self.error_msgs):
-            err.header.frame_id = f"limb{i}"
+        # the step's messages go as their CDR bytes (`ros.cdr`: rclpy's message objects cost
+        # more than the rest of the step)
+        self.joint_codec = MessageCodec(JointState)
+        self.error_codec = MessageCodec(LimbError)
+        self.reference_codec = MessageCodec(PointStamped)
+        self.error_frames = [f"limb{i}" for i in topics.LIMBS]
         self.status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
         self.status_sub = self.create_subscription(RunStatus, topics.RUN_STATUS,
                                                    self._on_status, STATUS_QOS)
-        self.simulator_check = self.create_timer(SIMULATOR_CHECK_PERIOD, self._check_simulator,
-                                                 clock=RclClock(clock_type=ClockType.STEADY_TIME))
+        self.simulator_check = create_steady_timer(self, SIMULATOR_CHECK_PERIOD,
+                                                   self._check_simulator)
         guard_clock(self)
-        self.reference_msg = PointStamped()
-        self.reference_msg.header.frame_id = topics.BASE_FRAME
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
-                                                  self._on_joint_state, qos,
+                                                  self._on_joint_state, qos, raw=True,
             event_callbacks=lean_subscription_events())
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
@@ -110,8 +111,10 @@ class TrajectoryNode(Node):
         self.get_logger().info(f"reference '{self.run.reference.kind}' over {self.run.duration:g} s "
                                f"({len(self.theta_ref)} samples)")
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        k = topics.step_of_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec, self.period_ns)
+    def _on_joint_state(self, data: bytes) -> None:
+        msg = self.joint_codec.decode(data)
+        sec, nsec = msg.header_stamp_sec, msg.header_stamp_nanosec
+        k = topics.step_of_stamp(sec, nsec, self.period_ns)
         if len(msg.position) != 3 or len(msg.velocity) != 3:
             self.get_logger().error(f"/joint_states step {k}: expected 3 positions and velocities, "
                                     f"got {len(msg.position)} and {len(msg.velocity)}")
@@ -131,30 +134,23 @@ class TrajectoryNode(Node):
         self.samples += 1
         if k > self.last_step:
             self.last_step = k
-        stamp = msg.header.stamp
         e, edot = self.e, self.edot
         for i in range(3):
             e[i], edot[i] = tracking_error(self.theta_ref[k_ref, i], self.thetadot_ref[k_ref, i],
                                            msg.position[i], msg.velocity[i])
         code, limb = first_violation(e, edot, self.error_bound)
         if code != FAIL_NONE:
-            self._publish_verdict(k, stamp, code, limb)
+            self._publish_verdict(k, Time(sec=sec, nanosec=nsec), code, limb)
             return
-        for i, (pub, err) in enumerate(zip(self.error_pubs, self.error_msgs)):
-            err.header.stamp = stamp
-            err.step = k
-            err.error = float(e[i])
-            err.error_rate = float(edot[i])
-            err.reference = float(self.theta_ref[k_ref, i])
-            err.reference_rate = float(self.thetadot_ref[k_ref, i])
-            err.position = msg.position[i]
-            err.velocity = msg.velocity[i]
-            pub.publish(err)
+        theta_ref, thetadot_ref = self.theta_ref[k_ref], self.thetadot_ref[k_ref]
+        for i, pub in enumerate(self.error_pubs):
+            pub.publish(self.error_codec.encode(
+                sec, nsec, self.error_frames[i], k, i + 1, e[i], edot[i], theta_ref[i],
+                thetadot_ref[i], msg.position[i], msg.velocity[i]))
         if self.reference_pub.get_subscription_count():
-            pt = self.reference_msg
-            pt.header.stamp = stamp
-            pt.point.x, pt.point.y, pt.point.z = (float(v) for v in self.M_ref[k_ref])
-            self.reference_pub.publish(pt)
+            M = self.M_ref[k_ref]
+            self.reference_pub.publish(self.reference_codec.encode(
+                sec, nsec, topics.BASE_FRAME, M[0], M[1], M[2]))
 
     def _compile_kernels(self) -> None:
         """Compile the error kernels before any endpoint exists (seconds from a cold cache)."""

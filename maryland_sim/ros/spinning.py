@@ -179,15 +179,19 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     from rclpy.time import Time
     from rosgraph_msgs.msg import Clock
 
+    from maryland_sim.ros.cdr import MessageCodec
+
     on_sim_time = [n for n in nodes if n.get_parameter("use_sim_time").value]
     if not on_sim_time:
         return None
     clocks = [n.get_clock() for n in on_sim_time]
+    codec = MessageCodec(Clock)          # taken as CDR bytes: a /clock message every step
 
-    def set_time(msg: Clock) -> None:
-        if not clock_is_valid(msg):
+    def set_time(data: bytes) -> None:
+        sec, nanosec = codec.decode(data)
+        if sec < 0:                      # what clock_is_valid rejects
             return
-        t = Time.from_msg(msg.clock)
+        t = Time(seconds=sec, nanoseconds=nanosec)
         for clock in clocks:
             clock.set_ros_time_override(t)
 
@@ -201,8 +205,33 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     # subscribes with, so it matches any clock publisher
     return on_sim_time[0].create_subscription(
         Clock, topics.CLOCK, set_time,
-        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True,
         event_callbacks=lean_subscription_events())
+
+
+class TimerCallback:
+    """A timer callback `callback()` whose signature costs nothing to read.
+
+    rclpy's executors look at a timer callback's signature on every call, to hand it a
+    TimerInfo if it asks for one; `inspect.signature` of a bound method takes about 17 us,
+    a fiftieth of a 1 ms tick spent before the tick starts. This object's signature (no
+    arguments) is an attribute: about 1.6 us."""
+
+    __signature__ = inspect.Signature()
+
+    def __init__(self, callback):
+        self.callback = callback
+
+    def __call__(self):
+        return self.callback()
+
+
+def create_steady_timer(node: Node, period: float, callback):
+    """A timer of `node` every `period` s of wall time (the steady clock: it runs while sim
+    time stands), whose callback's signature is cheap to read (`TimerCallback`)."""
+    from rclpy.clock import Clock, ClockType
+    return node.create_timer(period, TimerCallback(callback),
+                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 class WithMessageInfo:

@@ -78,11 +78,12 @@ def test_composed_nodes_follow_clock_messages_step_by_step(rig_context):
     traj = nodes[1]
     original = traj._on_joint_state
 
-    def on_joint_state(msg):
+    def on_joint_state(data):
         # the trajectory node answers step k: the clocks say t_k by then
-        k = topics.step_of_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec, PERIOD_NS)
+        msg = traj.joint_codec.decode(data)
+        k = topics.step_of_stamp(msg.header_stamp_sec, msg.header_stamp_nanosec, PERIOD_NS)
         seen.append((k, [sim_time_ns(n) for n in others]))
-        original(msg)
+        original(data)
 
     traj.joint_sub.callback = on_joint_state
     executor = make_executor(rig_context)
