@@ -6,6 +6,7 @@ three input links, the parallelogram rods, the joints, the platform and its cent
 reference position of the centre. It publishes `rig/markers` once every `publish_period`
 seconds of sim time (default 1/30 s), stamped in sim time, so a live graph in RViz (fixed frame
 `base`) or a recorded mcap in Foxglove (display frame `base`) shows the manipulator moving.
+While nothing subscribes to `rig/markers` it draws nothing.
 """
 
 from __future__ import annotations
@@ -122,6 +123,10 @@ class MarkerNode(Node):
         msg = self.joint_codec.decode(data)
         t_ns = msg.header_stamp_sec * 1_000_000_000 + msg.header_stamp_nanosec
         if t_ns < self.next_ns or len(msg.position) != 3:
+            return
+        if not self.pub.get_subscription_count():
+            # nobody looks: a picture costs about 0.4 ms (building and converting it), which
+            # at 1 kHz free-running would make the step it falls in late
             return
         self.next_ns = t_ns + self.period_ns
         theta = np.asarray(msg.position, dtype=float)

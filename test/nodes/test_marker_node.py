@@ -58,3 +58,28 @@ def test_markers_draw_the_pose_once_per_publish_period(context):
     centre = first["centre"].pose.position
     assert np.allclose([centre.x, centre.y, centre.z], forward_kinematics(P, theta))
     assert first["links"].type == Marker.LINE_LIST and len(first["links"].points) == 6
+
+
+def test_nothing_is_drawn_while_nobody_looks_and_the_first_viewer_gets_a_picture(context):
+    """A picture costs about 0.4 ms of the spinning thread: without a subscriber to rig/markers
+    none is made; the first joint state after a viewer subscribes is drawn at once."""
+    node = MarkerNode(context=context)
+    peer = rclpy.create_node("peer", context=context)
+    pub = peer.create_publisher(JointState, topics.JOINT_STATES, LOCKSTEP_QOS)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    ex.add_node(peer)
+    spin = lambda: ex.spin_once(timeout_sec=0.01)   # noqa: E731
+    wait_until(lambda: pub.get_subscription_count() >= 1, spin, 10.0, "the joint state match")
+    theta = inverse_kinematics(P, np.array([0.0, 0.0, 0.3]))
+    for n, t_ms in enumerate((0, 40, 80), start=1):
+        pub.publish(joint_state(t_ms * 1_000_000, theta))
+        wait_until(lambda: node.samples >= n, spin, 10.0, f"joint state {n}")
+    assert node.pictures == 0
+    got: list[MarkerArray] = []
+    peer.create_subscription(MarkerArray, topics.RIG_MARKERS, got.append, MARKER_QOS)
+    wait_until(lambda: node.pub.get_subscription_count() >= 1, spin, 10.0, "the viewer match")
+    # 90 ms: within the period that began at 80 ms, which drew nothing, so it is drawn
+    pub.publish(joint_state(90 * 1_000_000, theta))
+    wait_until(lambda: len(got) >= 1, spin, 10.0, "the first picture")
+    assert node.pictures == 1 and got[0].markers[0].header.stamp.nanosec == 90_000_000
