@@ -56,7 +56,7 @@ def saturate_voltage(u, v_max):
     return out
 
 
-@njit(**HOT_KERNEL_OPTIONS)
+@njit(**HOT_KERNEL_OPTIONS, inline='always')
 def derivative_ws(p, x, u_applied, tau_d, xdot_out, W, tau):
     """`derivative_kernel` with caller-owned scratch W (WORK_ROWS, 3) and tau (3,)."""
     N, Kt, Bm = p[P_N], p[P_KT], p[P_BM]
