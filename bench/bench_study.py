@@ -21,7 +21,8 @@ The two alternate (today, study, today, study, ...: `--rounds`, default 3), so t
 a shared machine falls on both alike. Each round of each way is printed. The verdict compares
 each way's best round (its case-seconds over its wall time): other jobs on the machine only ever
 add wall time, so the fastest of a way's rounds is the one nearest its undisturbed speed (the
-rationale of `timeit`'s minimum); the ratio of the sums over all rounds is printed beside it. The kernels are bit-exact to dfcdfd5, so both ways must find the same fronts (the same
+rationale of `timeit`'s minimum); the ratio of the sums over all rounds, and the median of
+the rounds' own study/today ratios (each pair run back to back), are printed beside it. The kernels are bit-exact to dfcdfd5, so both ways must find the same fronts (the same
 seeds): the bench checks it. It prints both throughputs and their ratio against the target
 (1.5x); a miss, or different fronts, exits 1; no git history with dfcdfd5 exits 2.
 
@@ -167,6 +168,7 @@ def main(argv=None) -> int:
         totals = {"today": [0.0, 0.0], "study": [0.0, 0.0]}
         best = {"today": 0.0, "study": 0.0}
         last_today = float("nan")
+        paired: list[float] = []        # study/today of each round (run back to back)
         fronts: dict = {"today": [], "study": []}
         how = {}
         for k in range(args.rounds):
@@ -188,6 +190,8 @@ def main(argv=None) -> int:
                 rate = r["case_s"] / r["wall"]
                 pair = (f"; study/today this round {rate / last_today:.2f}x" if way == "study"
                         else "")
+                if way == "study":
+                    paired.append(rate / last_today)
                 last_today = rate
                 print(f"  round {k + 1} {way}: {rate:8.0f} case-s per wall s "
                       f"({r['wall']:.1f} s){pair}", flush=True)
@@ -203,7 +207,8 @@ def main(argv=None) -> int:
         print(f"{labels[way]:<{width}} {best[way]:8.0f} case-s per wall s (best of "
               f"{args.rounds}; all rounds {summed[way]:.0f} in {totals[way][1]:.1f} s)")
     print(f"ratio {ratio:.2f}x (target {TARGET}x): {'met' if ratio >= TARGET else 'MISSED'} "
-          f"(all rounds summed: {summed['study'] / summed['today']:.2f}x); "
+          f"(all rounds summed: {summed['study'] / summed['today']:.2f}x; median of the rounds' "
+          f"own ratios {sorted(paired)[len(paired) // 2]:.2f}x, not the verdict); "
           f"the same fronts both ways: {same}")
     return 0 if ratio >= TARGET and same else 1
 
