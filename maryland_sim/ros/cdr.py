@@ -15,6 +15,8 @@ encapsulation (big-endian CDR) are read through rclpy's own `deserialize_message
 
 A decoded message is a named tuple of the message's fields, flattened: nested fields are joined
 by '_' (`header_stamp_sec`, `point_x`); sequences and fixed arrays are tuples.
+A string that is not UTF-8 (a C++ publisher may send any bytes) decodes with U+FFFD in place of
+the bad bytes instead of raising inside a subscription callback.
 """
 
 from __future__ import annotations
@@ -130,7 +132,7 @@ class MessageCodec:
             elif kind == _STRING:
                 o += -o % 4
                 n = _U32.unpack_from(data, 4 + o)[0]
-                values.append(data[8 + o:7 + o + n].decode())
+                values.append(data[8 + o:7 + o + n].decode(errors="replace"))
                 o += 4 + n
             elif kind == _ARRAY:
                 st, size = step[2], step[3]
@@ -156,7 +158,7 @@ class MessageCodec:
                 for _ in range(n):
                     o += -o % 4
                     m = _U32.unpack_from(data, 4 + o)[0]
-                    strings.append(data[8 + o:7 + o + m].decode())
+                    strings.append(data[8 + o:7 + o + m].decode(errors="replace"))
                     o += 4 + m
                 values.append(tuple(strings))
         return self.Fields._make(values)

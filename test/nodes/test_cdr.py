@@ -116,3 +116,12 @@ def test_encode_wants_every_field():
         codec.encode(1)
     with pytest.raises(TypeError):
         codec.encode(clock_sec=1)
+
+
+def test_a_string_that_is_not_utf8_decodes_without_raising():
+    """A C++ publisher may put any bytes in a string; the callback must not raise on them."""
+    codec = MessageCodec(LimbCommand)
+    good = codec.encode(0, 0, "limb1", 7, 1, 2.0, False, "pid", 0)
+    bad = good.replace(b"pid\x00", b"p\xffd\x00")
+    got = codec.decode(bad)
+    assert got.controller_type == "p\ufffdd" and (got.step, got.voltage) == (7, 2.0)
