@@ -1,7 +1,7 @@
 """How the rig's processes spin: the executor, stop latches and signals, the shared /clock.
 
-The exit conditions of every spin loop are latches (`Latch`, `StopSignal`) whose `set()` wakes
-the executor at once; `share_clock_subscription` drives the sim time of nodes composed in one
+The exit conditions of every spin loop are latches (`Latch`, `StopSignal`): a callback's `set()`
+wakes the executor at once, a signal is seen within STOP_POLL_SEC; `share_clock_subscription` drives the sim time of nodes composed in one
 process from one /clock subscription.
 """
 
@@ -39,9 +39,9 @@ def make_executor(context=None):
 
 
 class Latch:
-    """A condition a spin loop waits on (`spin_until`). `set()` (from a callback or a signal
-    handler) ends the executor's current wait at once: rclpy's C++ loop does not look at a
-    timeout while events keep coming, so polling alone would not see it until the graph
+    """A condition a spin loop waits on (`spin_until`). `set()`, from a callback on the
+    executor's thread, ends the executor's current wait at once: rclpy's C++ loop does not look
+    at a timeout while events keep coming, so polling alone would not see it until the graph
     falls quiet."""
 
     def __init__(self):
@@ -71,14 +71,16 @@ class StopSignal(Latch):
 
     The handler runs between any two bytecodes of the main thread, perhaps while that thread
     holds a lock of rclpy's futures or executor, so it takes none itself: it only sets an
-    Event, and a helper thread wakes the spin loop."""
+    Event. Nothing on another thread touches the executor either (completing its future from
+    a helper thread goes through the executor's C++ task queue, which can deadlock against its
+    spinning thread: a node then ignores SIGINT and SIGTERM alike). `spin_until` looks at the
+    Event from a timer of its own, on the executor's thread, every STOP_POLL_SEC."""
 
     def __init__(self):
         super().__init__()
         self._signalled = threading.Event()
 
     def install(self) -> "StopSignal":
-        threading.Thread(target=self._wake_on_signal, name="stop-signal", daemon=True).start()
         signal.signal(signal.SIGINT, self._on_signal)
         signal.signal(signal.SIGTERM, self._on_signal)
         return self
@@ -87,13 +89,14 @@ class StopSignal(Latch):
         if self._signalled.is_set():
             raise KeyboardInterrupt
         self._signalled.set()
-
-    def _wake_on_signal(self) -> None:
-        self._signalled.wait()
-        self.set()
+        self.is_set = True
 
     def __bool__(self) -> bool:
         return self._signalled.is_set()
+
+
+#: Seconds between two looks of a spin loop at its latches from its own timer (`spin_until`).
+STOP_POLL_SEC = 0.05
 
 
 def spin_until(executor, *latches: Latch, context=None, poll_sec: float = 0.1) -> None:
@@ -101,7 +104,9 @@ def spin_until(executor, *latches: Latch, context=None, poll_sec: float = 0.1) -
 
     The events are taken inside rclpy's C++ loop (`spin_until_future_complete`) rather than one
     `spin_once` call per event: at 1 kHz with a dozen events a step, that Python round trip per
-    event is a tenth of a core. A latch's `set()` completes the future it spins on."""
+    event is a tenth of a core. A latch's `set()` completes the future it spins on; a latch set
+    off the executor's thread (a StopSignal's handler) is seen by a timer of the loop's own on
+    the executor's first node, within STOP_POLL_SEC."""
     import rclpy
 
     wake = [executor.create_future()]   # a new one per wait: each wait adds a done-callback
@@ -110,8 +115,15 @@ def spin_until(executor, *latches: Latch, context=None, poll_sec: float = 0.1) -
         if not wake[0].done():
             wake[0].set_result(None)
 
+    def look() -> None:
+        # a latch set off the executor's thread (a StopSignal): seen here, on it
+        if any(latches):
+            on_set()
+
     for latch in latches:
         latch._wakers.append(on_set)
+    nodes = list(executor.get_nodes())
+    timer = create_steady_timer(nodes[0], STOP_POLL_SEC, look) if nodes else None
     try:
         while rclpy.ok(context=context) and not any(latches):
             executor.spin_until_future_complete(wake[0], timeout_sec=poll_sec)
@@ -120,6 +132,8 @@ def spin_until(executor, *latches: Latch, context=None, poll_sec: float = 0.1) -
     finally:
         for latch in latches:
             latch._wakers.remove(on_set)
+        if timer is not None and timer in nodes[0].timers:   # (not when the node is gone)
+            nodes[0].destroy_timer(timer)
 
 
 def spin_node(node: Node, *latches: Latch):
