@@ -148,10 +148,10 @@ def spin_node(node: Node, *latches: Latch):
     return executor
 
 
-def clock_is_valid(msg) -> bool:
-    """A rosgraph_msgs/Clock rclpy's time sources can take: a time not before 0 (a negative one
-    raises inside rclpy's own callback and ends the node)."""
-    return msg.clock.sec >= 0
+def clock_is_valid(sec: int) -> bool:
+    """Whether rclpy's time sources can take a /clock time of `sec` whole seconds: a time not
+    before 0 (a negative one raises inside rclpy's own callback and ends the node)."""
+    return sec >= 0
 
 
 def guard_clock(node: Node) -> None:
@@ -167,7 +167,7 @@ def guard_clock(node: Node) -> None:
             take = sub.callback
 
             def guarded(msg, take=take) -> None:
-                if clock_is_valid(msg):
+                if clock_is_valid(msg.clock.sec):
                     take(msg)
                     return
                 node.dropped_clocks += 1
@@ -203,7 +203,7 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
 
     def set_time(data: bytes) -> None:
         sec, nanosec = codec.decode(data)
-        if sec < 0:                      # what clock_is_valid rejects
+        if not clock_is_valid(sec):
             return
         t = Time(seconds=sec, nanoseconds=nanosec)
         for clock in clocks:
