@@ -1,15 +1,14 @@
 """How the rig's processes spin: the executor, stop latches and signals, the shared /clock.
 
 The exit conditions of every spin loop are latches (`Latch`, `StopSignal`): a callback's `set()`
-wakes the executor at once, a signal is seen within STOP_POLL_SEC; `share_clock_subscription` drives the sim time of nodes composed in one
-process from one /clock subscription.
+wakes the executor at once, a signal is seen within STOP_POLL_SEC. `share_clock_subscription`
+drives the sim time of nodes composed in one process from one /clock subscription.
 """
 
 from __future__ import annotations
 
 import inspect
 import signal
-import threading
 from typing import Sequence
 
 from rclpy.node import Node
@@ -70,15 +69,12 @@ class StopSignal(Latch):
     interrupts at once (KeyboardInterrupt).
 
     The handler runs between any two bytecodes of the main thread, perhaps while that thread
-    holds a lock of rclpy's futures or executor, so it takes none itself: it only sets an
-    Event. Nothing on another thread touches the executor either (completing its future from
-    a helper thread goes through the executor's C++ task queue, which can deadlock against its
-    spinning thread: a node then ignores SIGINT and SIGTERM alike). `spin_until` looks at the
-    Event from a timer of its own, on the executor's thread, every STOP_POLL_SEC."""
-
-    def __init__(self):
-        super().__init__()
-        self._signalled = threading.Event()
+    holds a lock of rclpy's futures or executor, so it takes none itself: it only sets the
+    latch's flag (not `set()`, whose wakers complete a future). Nothing on another thread
+    touches the executor either (completing its future from a helper thread goes through the
+    executor's C++ task queue, which can deadlock against its spinning thread: a node then
+    ignores SIGINT and SIGTERM alike). `spin_until` looks at the flag from a timer of its own,
+    on the executor's thread, every STOP_POLL_SEC."""
 
     def install(self) -> "StopSignal":
         signal.signal(signal.SIGINT, self._on_signal)
@@ -86,13 +82,9 @@ class StopSignal(Latch):
         return self
 
     def _on_signal(self, signum, frame) -> None:
-        if self._signalled.is_set():
+        if self.is_set:
             raise KeyboardInterrupt
-        self._signalled.set()
         self.is_set = True
-
-    def __bool__(self) -> bool:
-        return self._signalled.is_set()
 
 
 #: Seconds between two looks of a spin loop at its latches from its own timer (`spin_until`).
