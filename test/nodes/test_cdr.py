@@ -60,12 +60,16 @@ def _random_message(rng: random.Random, msg_type):
     return msg
 
 
+def _random_messages(msg_type, seed: int, n: int = 200):
+    """n random messages of msg_type, the same for the same seed."""
+    rng = random.Random(seed)
+    return [_random_message(rng, msg_type) for _ in range(n)]
+
+
 @pytest.mark.parametrize("msg_type", TYPES, ids=lambda t: t.__name__)
 def test_what_it_encodes_rclpy_reads_as_the_same_message(msg_type):
     codec = MessageCodec(msg_type)
-    rng = random.Random(20261218)
-    for _ in range(200):
-        msg = _random_message(rng, msg_type)
+    for msg in _random_messages(msg_type, 20261218):
         fields = codec.from_message(msg)
         assert deserialize_message(codec.encode(*fields), msg_type) == msg
         assert deserialize_message(codec.encode(**fields._asdict()), msg_type) == msg
@@ -74,9 +78,7 @@ def test_what_it_encodes_rclpy_reads_as_the_same_message(msg_type):
 @pytest.mark.parametrize("msg_type", TYPES, ids=lambda t: t.__name__)
 def test_what_rclpy_serializes_it_decodes_into_the_fields(msg_type):
     codec = MessageCodec(msg_type)
-    rng = random.Random(7)
-    for _ in range(200):
-        msg = _random_message(rng, msg_type)
+    for msg in _random_messages(msg_type, 7):
         assert codec.decode(serialize_message(msg)) == codec.from_message(msg)
 
 
