@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
+import numba
 from numba import njit, prange
 
 from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate,
@@ -30,7 +31,7 @@ from maryland_sim.loop.step import (ACC_SIZE, FAIL_NONE, FAIL_NOT_FINITE, accumu
                                     apply_switch, failure_message, first_violation, limb_step,
                                     tracking_error)
 from maryland_sim.model.dynamics import static_torques_rows
-from maryland_sim.model.plant import STEP_OK, step_scratch, step_status_ws
+from maryland_sim.model.plant import LANES, STEP_OK, lane_scratch, step_lanes
 from maryland_sim.model.references import check_workspace, joint_reference_run
 
 @dataclass(frozen=True)
@@ -80,62 +81,134 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
                  kinds, gains, state, sw_step, sw_kind, sw_gains,
                  dist_amp, dist_freq, dist_limb, record,
                  out_e, out_edot, out_u, out_sat, out_theta, out_kind, out_epoch,
-                 acc, fail_step, fail_limb, fail_code):
-    """Advance every case of the batch through all steps of the run: the step of `loop.step`."""
+                 acc, fail_step, fail_limb, fail_code, groups, lanes):
+    """Advance every case of the batch through all steps of the run: the step of `loop.step`.
+
+    The cases are dealt to `groups` groups (g, g + groups, ...; the groups run on numba's
+    threads). A group steps `lanes` cases side by side through `plant.step_lanes`, each lane at
+    its own step; a lane whose case ends (its run done, or stopped) takes the group's next case
+    at once, so the lanes stay full until the group's cases run out. Each case's numbers are
+    those it has on its own.
+    """
     n = theta_ref.shape[0]
     B = kinds.shape[0]
     W = sw_step.shape[2]
-    for b in prange(B):
-        x = x0.copy()
-        xn = np.empty(9)
+    G = gains.shape[2]
+    for grp in prange(groups):
+        X = np.empty((9, lanes))
+        XN = np.empty((9, lanes))
+        U = np.zeros((3, lanes))
+        UA = np.empty((3, lanes))
+        t_lane = np.zeros(lanes)
+        amp = np.zeros(lanes)
+        freq = np.zeros(lanes)
+        dlimb = np.zeros(lanes, dtype=np.int64)
+        status = np.zeros(lanes, dtype=np.int64)
+        case = np.full(lanes, -1, dtype=np.int64)
+        k_lane = np.zeros(lanes, dtype=np.int64)
+        kind = np.zeros((lanes, 3), dtype=np.int64)
+        g = np.empty((lanes, 3, G))
+        epoch = np.zeros((lanes, 3), dtype=np.int64)
+        nxt = np.zeros((lanes, 3), dtype=np.int64)
         scratch = np.empty(state.shape[2])
         e = np.empty(3)
         ed = np.empty(3)
-        u = np.zeros(3)
-        kind = kinds[b].copy()
-        g = gains[b].copy()
-        epoch = np.zeros(3, dtype=np.int64)
-        nxt = np.zeros(3, dtype=np.int64)
-        ua = np.empty(3)
-        S, Wp = step_scratch()
-        fail_step[b] = n
-        for k in range(n):
-            t = k * T
-            for i in range(3):
-                e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], x[i], x[3 + i])
-            code, limb = first_violation(e, ed, e_bound)
-            if code != FAIL_NONE:
-                fail_step[b] = k
-                fail_limb[b] = limb
-                fail_code[b] = code
+        lane_work = lane_scratch(lanes)
+        for c in range(lanes):
+            X[:, c] = x0             # a lane without a case computes on a sane state
+        upcoming = np.int64(grp)      # (a prange index is unsigned: int64 + uint64 is a float)
+        while True:
+            # each lane's controllers at its step; a lane without a case takes the next one
+            busy = 0
+            for c in range(lanes):
+                while True:
+                    if case[c] < 0:
+                        if upcoming >= B:
+                            break
+                        b = upcoming
+                        upcoming += groups
+                        case[c] = b
+                        k_lane[c] = 0
+                        X[:, c] = x0
+                        U[:, c] = 0.0
+                        kind[c] = kinds[b]
+                        g[c] = gains[b]
+                        epoch[c] = 0
+                        nxt[c] = 0
+                        amp[c], freq[c], dlimb[c] = dist_amp[b], dist_freq[b], dist_limb[b]
+                        fail_step[b] = n
+                    b = case[c]
+                    k = k_lane[c]
+                    t = k * T
+                    for i in range(3):
+                        e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], X[i, c],
+                                                     X[3 + i, c])
+                    code, limb = first_violation(e, ed, e_bound)
+                    if code != FAIL_NONE:
+                        fail_step[b] = k
+                        fail_limb[b] = limb
+                        fail_code[b] = code
+                        _free_lane(c, case, X, U, amp, x0)
+                        continue
+                    for i in range(3):
+                        while nxt[c, i] < W and sw_step[b, i, nxt[c, i]] == k:
+                            j = nxt[c, i]
+                            kind[c, i] = apply_switch(kind[c, i], g[c, i], state[b, i], scratch,
+                                                      sw_kind[b, i, j], sw_gains[b, i, j], True,
+                                                      e[i], ed[i], T, v_max, U[i, c])
+                            g[c, i, :] = sw_gains[b, i, j, :]
+                            epoch[c, i] += 1
+                            nxt[c, i] += 1
+                        ui, sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T,
+                                            v_max)
+                        accumulate_figures(acc[b, i], t, e[i], ui, sat, u_hold[k, i], U[i, c])
+                        U[i, c] = ui
+                        if record:
+                            out_e[b, k, i] = e[i]
+                            out_edot[b, k, i] = ed[i]
+                            out_u[b, k, i] = ui
+                            out_sat[b, k, i] = sat
+                            out_theta[b, k, i] = X[i, c]
+                            out_kind[b, k, i] = kind[c, i]
+                            out_epoch[b, k, i] = epoch[c, i]
+                    t_lane[c] = t
+                    busy += 1
+                    break
+            if busy == 0:
                 break
-            for i in range(3):
-                while nxt[i] < W and sw_step[b, i, nxt[i]] == k:
-                    j = nxt[i]
-                    kind[i] = apply_switch(kind[i], g[i], state[b, i], scratch, sw_kind[b, i, j],
-                                           sw_gains[b, i, j], True, e[i], ed[i], T, v_max, u[i])
-                    g[i, :] = sw_gains[b, i, j, :]
-                    epoch[i] += 1
-                    nxt[i] += 1
-                ui, sat = limb_step(kind[i], g[i], state[b, i], e[i], ed[i], T, v_max)
-                accumulate_figures(acc[b, i], t, e[i], ui, sat, u_hold[k, i], u[i])
-                u[i] = ui
-                if record:
-                    out_e[b, k, i] = e[i]
-                    out_edot[b, k, i] = ed[i]
-                    out_u[b, k, i] = ui
-                    out_sat[b, k, i] = sat
-                    out_theta[b, k, i] = x[i]
-                    out_kind[b, k, i] = kind[i]
-                    out_epoch[b, k, i] = epoch[i]
-            status = step_status_ws(p, x, u, t, T, substeps, dist_amp[b], dist_freq[b],
-                                    dist_limb[b], xn, ua, S, Wp)
-            if status != STEP_OK:
-                fail_step[b] = k + 1
-                fail_limb[b] = 0
-                fail_code[b] = FAIL_NOT_FINITE
-                break
-            x[:] = xn
+            step_lanes(p, X, U, t_lane, T, substeps, amp, freq, dlimb, XN, UA, status,
+                       lane_work)
+            for c in range(lanes):
+                b = case[c]
+                if b < 0:
+                    continue
+                if status[c] != STEP_OK:
+                    fail_step[b] = k_lane[c] + 1
+                    fail_limb[b] = 0
+                    fail_code[b] = FAIL_NOT_FINITE
+                    _free_lane(c, case, X, U, amp, x0)
+                    continue
+                X[:, c] = XN[:, c]
+                k_lane[c] += 1
+                if k_lane[c] == n:
+                    _free_lane(c, case, X, U, amp, x0)
+
+
+@njit(cache=True, error_model='numpy')
+def _free_lane(c, case, X, U, amp, x0):
+    """Lane c's case has ended: the lane holds no case, at rest at x0 with no command or
+    disturbance, so that its garbage stays cheap to compute (no huge angles for sin and cos)."""
+    case[c] = -1
+    X[:, c] = x0
+    U[:, c] = 0.0
+    amp[c] = 0.0
+
+
+def lane_layout(cases: int, threads: int) -> tuple[int, int]:
+    """(groups, lanes) of a batch of `cases` on `threads` threads: a group per thread (at most
+    one per case), up to LANES lanes per group, no more lanes than a group has cases."""
+    groups = max(1, min(threads, cases))
+    return groups, max(1, min(LANES, -(-cases // groups)))
 
 
 class Runner:
@@ -245,7 +318,8 @@ class Runner:
                      self.u_hold, self.x0,
                      e_bound, self.v_max, kinds, gains, state, sw_step, sw_kind, sw_gains,
                      dist_amp, dist_freq, dist_limb, record, out_e, out_edot, out_u, out_sat,
-                     out_theta, out_kind, out_epoch, acc, fail_step, fail_limb, fail_code)
+                     out_theta, out_kind, out_epoch, acc, fail_step, fail_limb, fail_code,
+                     *lane_layout(B, numba.get_num_threads()))
         return [self._result(b, c, record, out_e, out_edot, out_u, out_sat, out_theta, out_kind,
                              out_epoch, acc, fail_step, fail_limb, fail_code)
                 for b, c in enumerate(cases)]

@@ -22,14 +22,9 @@ from numba import njit
 
 from maryland_sim.base.config import P_A, P_B, P_BTHETA, P_G, P_GLINK, P_I1, P_L1, P_MPLAT
 from maryland_sim.model.kinematics import (COS_PHI, SIN_PHI, constraint_jacobians,
-                                           constraint_values, fk_cs, forward_kinematics,
+                                           constraint_values, fk_scalar, forward_kinematics,
                                            gamma_kernel, ik_kernel, inverse_kinematics,
                                            limb_gamma, limb_jacobian_row)
-
-# Rows of the (WORK_ROWS, 3) scratch array of `forward_dynamics_ws`: the platform's position and
-# velocity (the rest of its arithmetic is on local scalars).
-_W_M, _W_MDOT = 0, 1
-WORK_ROWS = 2
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -47,30 +42,25 @@ def _inv3_s(a00, a01, a02, a10, a11, a12, a20, a21, a22):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
-    """`forward_dynamics_kernel` with caller-owned scratch W (WORK_ROWS, 3): no allocation.
+def forward_dynamics_scalar(p, ct0, ct1, ct2, st0, st1, st2, td0, td1, td2, tau0, tau1, tau2):
+    """The reduced forward dynamics on scalars, without a branch: (ok, thetaddot_0..2)
+    [rad/s^2] from ct_i = cos theta_i, st_i = sin theta_i, the joint rates td_i [rad/s] and the
+    joint torques tau_i [N m]. ok is False (the accelerations garbage) when the platform cannot
+    be assembled or the pose is a direct singularity.
 
-    On success W[0] holds M [m] and W[1] Mdot [m/s] of the state. The arithmetic is that of
-    `fk_cs` and of the per-limb formulas `jacobians_cs` and `gamma_cs` use
-    (`kinematics.limb_jacobian_row`, `kinematics.limb_gamma`), operation for operation,
-    on local scalars: the compiler keeps them in registers instead of storing and reloading
-    rows of W it cannot prove distinct from p and the state.
+    The one formula of the simulator's dynamics: `forward_dynamics_kernel` calls it for one
+    case, `plant.step_lanes` for several side by side (branch-free, so that the loop over the
+    cases vectorises). The per-limb terms are `kinematics.limb_jacobian_row` and
+    `kinematics.limb_gamma`, the formulas of `constraint_jacobians` and `gamma_kernel`.
     """
-    M = W[_W_M]
-    ct = (math.cos(theta[0]), math.cos(theta[1]), math.cos(theta[2]))
-    st = (math.sin(theta[0]), math.sin(theta[1]), math.sin(theta[2]))
-    if not fk_cs(p, ct, st, M):
-        return False
-    mx, my, mz = M[0], M[1], M[2]
+    ok, mx, my, mz = fk_scalar(p, ct0, ct1, ct2, st0, st1, st2)
     a, b, l1 = p[P_A], p[P_B], p[P_L1]
-    td0, td1, td2 = thetadot[0], thetadot[1], thetadot[2]
-    m00, m01, m02, at0 = limb_jacobian_row(a, b, l1, COS_PHI[0], SIN_PHI[0], ct[0], st[0], mx, my, mz)
-    m10, m11, m12, at1 = limb_jacobian_row(a, b, l1, COS_PHI[1], SIN_PHI[1], ct[1], st[1], mx, my, mz)
-    m20, m21, m22, at2 = limb_jacobian_row(a, b, l1, COS_PHI[2], SIN_PHI[2], ct[2], st[2], mx, my, mz)
+    m00, m01, m02, at0 = limb_jacobian_row(a, b, l1, COS_PHI[0], SIN_PHI[0], ct0, st0, mx, my, mz)
+    m10, m11, m12, at1 = limb_jacobian_row(a, b, l1, COS_PHI[1], SIN_PHI[1], ct1, st1, mx, my, mz)
+    m20, m21, m22, at2 = limb_jacobian_row(a, b, l1, COS_PHI[2], SIN_PHI[2], ct2, st2, mx, my, mz)
     det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = _inv3_s(m00, m01, m02, m10, m11, m12,
                                                                 m20, m21, m22)
-    if det == 0.0:
-        return False
+    ok = ok & (det != 0.0)
     # J = -A_M^-1 A_theta, Mdot = J thetadot
     j00, j01, j02 = -i00 * at0, -i01 * at1, -i02 * at2
     j10, j11, j12 = -i10 * at0, -i11 * at1, -i12 * at2
@@ -78,12 +68,9 @@ def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     vmx = j00 * td0 + j01 * td1 + j02 * td2
     vmy = j10 * td0 + j11 * td1 + j12 * td2
     vmz = j20 * td0 + j21 * td1 + j22 * td2
-    g0 = limb_gamma(a, b, l1, COS_PHI[0], SIN_PHI[0], ct[0], st[0], mx, my, mz,
-                     vmx, vmy, vmz, td0)
-    g1 = limb_gamma(a, b, l1, COS_PHI[1], SIN_PHI[1], ct[1], st[1], mx, my, mz,
-                     vmx, vmy, vmz, td1)
-    g2 = limb_gamma(a, b, l1, COS_PHI[2], SIN_PHI[2], ct[2], st[2], mx, my, mz,
-                     vmx, vmy, vmz, td2)
+    g0 = limb_gamma(a, b, l1, COS_PHI[0], SIN_PHI[0], ct0, st0, mx, my, mz, vmx, vmy, vmz, td0)
+    g1 = limb_gamma(a, b, l1, COS_PHI[1], SIN_PHI[1], ct1, st1, mx, my, mz, vmx, vmy, vmz, td1)
+    g2 = limb_gamma(a, b, l1, COS_PHI[2], SIN_PHI[2], ct2, st2, mx, my, mz, vmx, vmy, vmz, td2)
     # acc = J' thetadot + g z = -A_M^-1 gamma + g z
     acc0 = -(i00 * g0 + i01 * g1 + i02 * g2)
     acc1 = -(i10 * g0 + i11 * g1 + i12 * g2)
@@ -92,13 +79,12 @@ def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     mP, I1, glink, bth = p[P_MPLAT], p[P_I1], p[P_GLINK], p[P_BTHETA]
     # rhs = tau - h; M_theta = I1 I + m_P J^T J
     h0 = mP * (j00 * acc0 + j10 * acc1 + j20 * acc2)
-    h0 += glink * ct[0] + bth * td0
+    h0 += glink * ct0 + bth * td0
     h1 = mP * (j01 * acc0 + j11 * acc1 + j21 * acc2)
-    h1 += glink * ct[1] + bth * td1
+    h1 += glink * ct1 + bth * td1
     h2 = mP * (j02 * acc0 + j12 * acc1 + j22 * acc2)
-    h2 += glink * ct[2] + bth * td2
-    r0, r1, r2 = tau[0] - h0, tau[1] - h1, tau[2] - h2
-    thetaddot_out[0], thetaddot_out[1], thetaddot_out[2] = r0, r1, r2
+    h2 += glink * ct2 + bth * td2
+    r0, r1, r2 = tau0 - h0, tau1 - h1, tau2 - h2
     t00 = mP * (j00 * j00 + j10 * j10 + j20 * j20)
     t01 = mP * (j00 * j01 + j10 * j11 + j20 * j21)
     t02 = mP * (j00 * j02 + j10 * j12 + j20 * j22)
@@ -113,23 +99,23 @@ def forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W):
     t22 += I1
     det, n00, n01, n02, n10, n11, n12, n20, n21, n22 = _inv3_s(t00, t01, t02, t10, t11, t12,
                                                                 t20, t21, t22)
-    if det == 0.0:
-        return False
-    thetaddot_out[0] = n00 * r0 + n01 * r1 + n02 * r2
-    thetaddot_out[1] = n10 * r0 + n11 * r1 + n12 * r2
-    thetaddot_out[2] = n20 * r0 + n21 * r1 + n22 * r2
-    Mdot = W[_W_MDOT]
-    Mdot[0], Mdot[1], Mdot[2] = vmx, vmy, vmz
-    return True
+    ok = ok & (det != 0.0)
+    return (ok, n00 * r0 + n01 * r1 + n02 * r2, n10 * r0 + n11 * r1 + n12 * r2,
+            n20 * r0 + n21 * r1 + n22 * r2)
 
 
 @njit(cache=True, error_model='numpy')
 def forward_dynamics_kernel(p, theta, thetadot, tau, thetaddot_out):
     """Reduced forward dynamics: thetaddot_out [rad/s^2] from theta [rad], thetadot [rad/s] and
-    joint torques tau [N m].  Returns False if the platform cannot be assembled (FK fails) or the
-    pose is a direct singularity."""
-    W = np.empty((WORK_ROWS, 3))
-    return forward_dynamics_ws(p, theta, thetadot, tau, thetaddot_out, W)
+    joint torques tau [N m].  Returns False (thetaddot_out untouched) if the platform cannot be
+    assembled (FK fails) or the pose is a direct singularity."""
+    ok, a0, a1, a2 = forward_dynamics_scalar(
+        p, math.cos(theta[0]), math.cos(theta[1]), math.cos(theta[2]),
+        math.sin(theta[0]), math.sin(theta[1]), math.sin(theta[2]),
+        thetadot[0], thetadot[1], thetadot[2], tau[0], tau[1], tau[2])
+    if ok:
+        thetaddot_out[0], thetaddot_out[1], thetaddot_out[2] = a0, a1, a2
+    return ok
 
 
 def forward_dynamics(p, theta, thetadot, tau) -> np.ndarray:

@@ -70,14 +70,18 @@ def ik_kernel(p, M, theta_out):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def fk_cs(p, ct, st, M_out):
-    """`fk_kernel` from ct_i = cos theta_i, st_i = sin theta_i (tuples or arrays)."""
+def fk_scalar(p, ct0, ct1, ct2, st0, st1, st2):
+    """Forward kinematics on scalars, without a branch: (ok, Mx, My, Mz) [m] from
+    ct_i = cos theta_i, st_i = sin theta_i. When ok is False (the spheres do not meet, the
+    centres are collinear or the input is not finite) the position is garbage. The one formula
+    of `fk_kernel` and of the dynamics; branch-free so that a loop over cases (SIMD lanes,
+    `plant.step_lanes`) vectorises."""
     a, b, l1, l2 = p[P_A], p[P_B], p[P_L1], p[P_L2]
     # sphere centres P_i = (a - b + l1 cos theta_i) u_i + l1 sin theta_i z
-    r0, r1, r2 = a - b + l1 * ct[0], a - b + l1 * ct[1], a - b + l1 * ct[2]
-    x0, y0, z0 = r0 * COS_PHI[0], r0 * SIN_PHI[0], l1 * st[0]
-    x1, y1, z1 = r1 * COS_PHI[1], r1 * SIN_PHI[1], l1 * st[1]
-    x2, y2, z2 = r2 * COS_PHI[2], r2 * SIN_PHI[2], l1 * st[2]
+    r0, r1, r2 = a - b + l1 * ct0, a - b + l1 * ct1, a - b + l1 * ct2
+    x0, y0, z0 = r0 * COS_PHI[0], r0 * SIN_PHI[0], l1 * st0
+    x1, y1, z1 = r1 * COS_PHI[1], r1 * SIN_PHI[1], l1 * st1
+    x2, y2, z2 = r2 * COS_PHI[2], r2 * SIN_PHI[2], l1 * st2
     # circumcentre of the centres: C = P2 + ((|e|^2 f - |f|^2 e) x (e x f)) / (2 |e x f|^2)
     ex, ey, ez = x0 - x2, y0 - y2, z0 - z2
     fx, fy, fz = x1 - x2, y1 - y2, z1 - z2
@@ -87,23 +91,17 @@ def fk_cs(p, ct, st, M_out):
     n2 = nx * nx + ny * ny + nz * nz
     e2 = ex * ex + ey * ey + ez * ez
     f2 = fx * fx + fy * fy + fz * fz
-    if not (n2 > 1e-24 * (e2 * f2)) or not (n2 > 0.0):
-        return False
+    ok = (n2 > 1e-24 * (e2 * f2)) & (n2 > 0.0)
     wx, wy, wz = e2 * fx - f2 * ex, e2 * fy - f2 * ey, e2 * fz - f2 * ez
     inv = 0.5 / n2
     ox = (wy * nz - wz * ny) * inv
     oy = (wz * nx - wx * nz) * inv
     oz = (wx * ny - wy * nx) * inv
     h2 = l2 * l2 - (ox * ox + oy * oy + oz * oz)     # squared distance from the plane of centres
-    if not (h2 >= 0.0):
-        return False
-    h = math.sqrt(h2 / n2)
-    if nz < 0.0:
-        h = -h
-    M_out[0] = x2 + ox + h * nx
-    M_out[1] = y2 + oy + h * ny
-    M_out[2] = z2 + oz + h * nz
-    return True
+    ok = ok & (h2 >= 0.0)
+    h = math.sqrt((h2 if h2 >= 0.0 else 0.0) / n2)
+    h = -h if nz < 0.0 else h
+    return ok, x2 + ox + h * nx, y2 + oy + h * ny, z2 + oz + h * nz
 
 
 @njit(cache=True, error_model='numpy')
@@ -114,9 +112,11 @@ def fk_kernel(p, theta, M_out):
     Returns False (M_out untouched) when the spheres do not intersect, the centres are collinear
     or the input is not finite.
     """
-    ct = (math.cos(theta[0]), math.cos(theta[1]), math.cos(theta[2]))
-    st = (math.sin(theta[0]), math.sin(theta[1]), math.sin(theta[2]))
-    return fk_cs(p, ct, st, M_out)
+    ok, mx, my, mz = fk_scalar(p, math.cos(theta[0]), math.cos(theta[1]), math.cos(theta[2]),
+                               math.sin(theta[0]), math.sin(theta[1]), math.sin(theta[2]))
+    if ok:
+        M_out[0], M_out[1], M_out[2] = mx, my, mz
+    return ok
 
 
 @njit(cache=True, error_model='numpy', inline='always')

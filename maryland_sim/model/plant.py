@@ -8,8 +8,9 @@ in the manipulator's h (see `dynamics`).  Integration: classical RK4 with `subst
 sub-steps per control period T, the voltage held over the period (zero-order hold) and the
 disturbance tau_d = A_d sin(2 pi f_d t) on one joint evaluated at every RK stage time.
 
-The kernels are numba-compiled; `step_status` allocates its scratch per control period, while the
-closed loop (`runner._closed_loop`) passes its own to `step_status_ws` and allocates nothing per step.
+The kernels are numba-compiled. `step_lanes` is the one integrator: it advances several independent
+cases side by side, one per SIMD lane, with caller-owned scratch (the closed loop,
+`runner._closed_loop`, allocates nothing per step); `step_status` is it with one lane.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from maryland_sim.base.config import P_BM, P_KB, P_KT, P_L, P_N, P_R, P_VMAX, Rig, Run
-from maryland_sim.model.dynamics import WORK_ROWS, forward_dynamics_ws
+from maryland_sim.base.config import P_BM, P_KB, P_KT, P_L, P_N, P_R, P_SIZE, P_VMAX, Rig, Run
+from maryland_sim.model.dynamics import forward_dynamics_scalar
 from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
 
 STATE_SIZE = 9
@@ -29,6 +31,8 @@ STEP_OK, STEP_NOT_FINITE, STEP_NOT_ASSEMBLABLE, STEP_BAD_COMMAND = 0, 1, 2, 3
 # batches at least this large run on numba's thread pool (measured in bench/bench_plant.py:
 # on 2 cores, x1.4 at B = 4, x1.7-1.8 at B >= 8; slower than serial at B = 1)
 PARALLEL_MIN_BATCH = 4
+# Cases a closed loop steps side by side (`step_lanes`): one AVX2 register holds 4 float64.
+LANES = 4
 # The non-allocating kernels of the closed loop's step: no NRT reference counting of the array
 # views they take (as `maryland_control`'s kernels), numpy's error model (no zero-division check
 # before each division; IEEE results, never an exception). Neither changes a result's bits.
@@ -56,120 +60,187 @@ def saturate_voltage(u, v_max):
     return out
 
 
-@njit(**HOT_KERNEL_OPTIONS, inline='always')
-def derivative_ws(p, x, u_applied, tau_d, xdot_out, W, tau):
-    """`derivative_kernel` with caller-owned scratch W (WORK_ROWS, 3) and tau (3,)."""
-    N, Kt, Bm = p[P_N], p[P_KT], p[P_BM]
-    R, L, Kb = p[P_R], p[P_L], p[P_KB]
+@njit(**HOT_KERNEL_OPTIONS)
+def derivative_lanes(p, X, UA, TD, XD, OK, CS):
+    """State derivatives of L cases side by side, one per lane (column): X (9, L) states,
+    UA (3, L) applied voltages [V] (not clipped here), TD (3, L) disturbance torques [N m] ->
+    XD (9, L); OK (L,) is False where the platform cannot be assembled (that lane's XD is then
+    garbage). CS (6, L) is scratch: the angles' cosines and sines.
+
+    The angles' sin and cos are taken lane by lane (libm calls); the rest is one loop over the
+    lanes of branch-free arithmetic (`dynamics.forward_dynamics_scalar`), which the compiler
+    vectorises: each lane's operations, and so its bits, are those of a case on its own.
+    """
+    # the parameters as a tuple: loads the compiler hoists out of the loop over the lanes (reads
+    # of the array there might alias the lanes' stores, and then the loop is not vectorised)
+    q = to_fixed_tuple(p, P_SIZE)
+    N, Kt, Bm = q[P_N], q[P_KT], q[P_BM]
+    R, L, Kb = q[P_R], q[P_L], q[P_KB]
+    lanes = X.shape[1]
     for j in range(3):
-        tau[j] = N * Kt * x[6 + j] - N * N * Bm * x[3 + j] + tau_d[j]
-    if not forward_dynamics_ws(p, x[0:3], x[3:6], tau, xdot_out[3:6], W):
-        return False
+        for c in range(lanes):
+            CS[j, c] = math.cos(X[j, c])
+            CS[3 + j, c] = math.sin(X[j, c])
+    for c in range(lanes):
+        td0, td1, td2 = X[3, c], X[4, c], X[5, c]
+        tau0 = N * Kt * X[6, c] - N * N * Bm * td0 + TD[0, c]
+        tau1 = N * Kt * X[7, c] - N * N * Bm * td1 + TD[1, c]
+        tau2 = N * Kt * X[8, c] - N * N * Bm * td2 + TD[2, c]
+        ok, a0, a1, a2 = forward_dynamics_scalar(q, CS[0, c], CS[1, c], CS[2, c], CS[3, c],
+                                                 CS[4, c], CS[5, c], td0, td1, td2,
+                                                 tau0, tau1, tau2)
+        OK[c] = ok
+        XD[3, c], XD[4, c], XD[5, c] = a0, a1, a2
+    # (a loop of its own: with these stores and the voltages' loads in the loop above, the
+    # compiler would need more run-time alias checks than it allows, and not vectorise it)
     for j in range(3):
-        xdot_out[j] = x[3 + j]
-        xdot_out[6 + j] = (u_applied[j] - R * x[6 + j] - Kb * N * x[3 + j]) / L
-    return True
+        for c in range(lanes):
+            XD[j, c] = X[3 + j, c]
+            XD[6 + j, c] = (UA[j, c] - R * X[6 + j, c] - Kb * N * X[3 + j, c]) / L
 
 
 @njit(cache=True, error_model='numpy')
 def derivative_kernel(p, x, u_applied, tau_d, xdot_out):
     """State derivative xdot_out (9,) for state x (9,), applied voltage u_applied (3,) [V] (not
     clipped here) and disturbance torques tau_d (3,) [N m].  False if the platform cannot be
-    assembled at x."""
-    W = np.empty((WORK_ROWS, 3))
-    tau = np.empty(3)
-    return derivative_ws(p, x, u_applied, tau_d, xdot_out, W, tau)
+    assembled at x (xdot_out is then garbage)."""
+    X, XD = np.empty((STATE_SIZE, 1)), np.empty((STATE_SIZE, 1))
+    UA, TD, CS = np.empty((3, 1)), np.empty((3, 1)), np.empty((6, 1))
+    OK = np.empty(1, np.bool_)
+    X[:, 0] = x
+    UA[:, 0] = u_applied
+    TD[:, 0] = tau_d
+    derivative_lanes(p, X, UA, TD, XD, OK, CS)
+    xdot_out[:] = XD[:, 0]
+    return OK[0]
 
 
-@njit(**HOT_KERNEL_OPTIONS)
-def _disturbance(t, dist_amp, dist_freq, dist_limb, tau_d):
-    tau_d[0] = 0.0
-    tau_d[1] = 0.0
-    tau_d[2] = 0.0
-    if 1 <= dist_limb <= 3 and dist_amp != 0.0:
-        tau_d[dist_limb - 1] = dist_amp * math.sin(2.0 * math.pi * dist_freq * t)
+@njit(**HOT_KERNEL_OPTIONS, inline='always')
+def _disturbance_lanes(t, s, h, stage, dist_amp, dist_freq, dist_limb, TD):
+    """TD (3, L) [N m]: each lane's disturbance at its stage time of sub-step s (stage 0: the
+    sub-step's start t + s h, 1: its middle, 2: its end; t (L,) [s] the lanes' period starts)."""
+    for c in range(TD.shape[1]):
+        TD[0, c] = 0.0
+        TD[1, c] = 0.0
+        TD[2, c] = 0.0
+        limb, amp = dist_limb[c], dist_amp[c]
+        if 1 <= limb <= 3 and amp != 0.0:
+            ts = t[c] + s * h
+            if stage == 1:
+                ts = ts + 0.5 * h
+            elif stage == 2:
+                ts = ts + h
+            TD[limb - 1, c] = amp * math.sin(2.0 * math.pi * dist_freq[c] * ts)
 
 
 @njit(cache=True, error_model='numpy')
-def step_scratch():
-    """Scratch (S, W) of `step_status_ws`: S (7, 9) the RK4 states and stages, W
-    (WORK_ROWS + 2, 3) the dynamics' rows and tau, tau_d. Allocate once, reuse every step."""
-    return np.empty((7, STATE_SIZE)), np.empty((WORK_ROWS + 2, 3))
+def lane_scratch(lanes):
+    """Scratch of `step_lanes` for `lanes` lanes: (S (7, 9, L) the RK4 states and stages,
+    TD (3, L) disturbance torques, CS (6, L) cosines and sines, OK (L,) assembly flags).
+    Allocate once, reuse every step."""
+    return (np.empty((7, STATE_SIZE, lanes)), np.empty((3, lanes)), np.empty((6, lanes)),
+            np.empty(lanes, np.bool_))
+
+
+@njit(**HOT_KERNEL_OPTIONS)
+def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, UA, status,
+               scratch):
+    """Advance L independent cases side by side (one per lane) over one control period each.
+
+    X (9, L) states, lane c from t[c] to t[c] + T [s] with `substeps` equal RK4 sub-steps;
+    U (3, L) commands [V], clipped at +/- V_max into UA (3, L) and held over the period;
+    disturbance dist_amp[c] [N m] * sin(2 pi dist_freq[c] [Hz] tau) on joint dist_limb[c]
+    (1-based; 0 = none) at each stage time tau. X_out (9, L) may be X. status (L,) gets each
+    lane's code: STEP_OK, STEP_BAD_COMMAND (U not finite: nothing integrated),
+    STEP_NOT_ASSEMBLABLE or STEP_NOT_FINITE; a failed lane's X_out holds its state at t.
+    scratch: `lane_scratch(L)`. Nothing is allocated.
+
+    The one RK4 of the rig: `step_status` is this with one lane. A lane's arithmetic is that of
+    a case on its own, operation for operation, whatever the other lanes hold: a lane that has
+    failed (or holds no case) goes on computing garbage that no other lane sees.
+    """
+    S, TD, CS, OK = scratch
+    x0, xc, xs, k1, k2, k3, k4 = S[0], S[1], S[2], S[3], S[4], S[5], S[6]
+    lanes = X.shape[1]
+    v_max = p[P_VMAX]
+    for c in range(lanes):
+        status[c] = STEP_OK
+    for j in range(STATE_SIZE):
+        for c in range(lanes):
+            x0[j, c] = X[j, c]
+            xc[j, c] = X[j, c]
+    for j in range(3):
+        for c in range(lanes):
+            u = U[j, c]
+            UA[j, c] = v_max if u > v_max else (-v_max if u < -v_max else u)
+            if not math.isfinite(u):
+                status[c] = STEP_BAD_COMMAND
+    h = T / substeps
+    for s in range(substeps):
+        _disturbance_lanes(t, s, h, 0, dist_amp, dist_freq, dist_limb, TD)
+        derivative_lanes(p, xc, UA, TD, k1, OK, CS)
+        _mark_unassemblable(OK, status)
+        for j in range(STATE_SIZE):
+            for c in range(lanes):
+                xs[j, c] = xc[j, c] + 0.5 * h * k1[j, c]
+        _disturbance_lanes(t, s, h, 1, dist_amp, dist_freq, dist_limb, TD)
+        derivative_lanes(p, xs, UA, TD, k2, OK, CS)
+        _mark_unassemblable(OK, status)
+        for j in range(STATE_SIZE):
+            for c in range(lanes):
+                xs[j, c] = xc[j, c] + 0.5 * h * k2[j, c]
+        derivative_lanes(p, xs, UA, TD, k3, OK, CS)
+        _mark_unassemblable(OK, status)
+        for j in range(STATE_SIZE):
+            for c in range(lanes):
+                xs[j, c] = xc[j, c] + h * k3[j, c]
+        _disturbance_lanes(t, s, h, 2, dist_amp, dist_freq, dist_limb, TD)
+        derivative_lanes(p, xs, UA, TD, k4, OK, CS)
+        _mark_unassemblable(OK, status)
+        for j in range(STATE_SIZE):
+            for c in range(lanes):
+                xc[j, c] += h / 6.0 * (k1[j, c] + 2.0 * (k2[j, c] + k3[j, c]) + k4[j, c])
+        for c in range(lanes):
+            if status[c] == STEP_OK:
+                for j in range(STATE_SIZE):
+                    if not math.isfinite(xc[j, c]):
+                        status[c] = STEP_NOT_FINITE
+    for c in range(lanes):
+        if status[c] == STEP_OK:
+            for j in range(STATE_SIZE):
+                X_out[j, c] = xc[j, c]
+        else:
+            for j in range(STATE_SIZE):
+                if status[c] != STEP_BAD_COMMAND and not math.isfinite(x0[j, c]):
+                    status[c] = STEP_NOT_FINITE
+                X_out[j, c] = x0[j, c]
+
+
+@njit(**HOT_KERNEL_OPTIONS, inline='always')
+def _mark_unassemblable(OK, status):
+    """A lane still running whose dynamics could not be formed fails: STEP_NOT_ASSEMBLABLE."""
+    for c in range(OK.shape[0]):
+        if status[c] == STEP_OK and not OK[c]:
+            status[c] = STEP_NOT_ASSEMBLABLE
 
 
 @njit(cache=True, error_model='numpy')
 def step_status(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out, u_applied_out):
     """`step_kernel` returning a status code: STEP_OK, STEP_NOT_FINITE, STEP_NOT_ASSEMBLABLE or
     STEP_BAD_COMMAND (u not finite: nothing integrated), and writing the applied (clipped)
-    voltage into u_applied_out (3,).
+    voltage into u_applied_out (3,): `step_lanes` with one lane.
 
     x_out may be x itself.  On failure x_out holds x (the state at t).
     """
-    S, W = step_scratch()
-    return step_status_ws(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out,
-                          u_applied_out, S, W)
-
-
-@njit(**HOT_KERNEL_OPTIONS)
-def step_status_ws(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out,
-                   u_applied_out, S, W):
-    """`step_status` with caller-owned scratch S, W of `step_scratch` (nothing allocated: the
-    closed loop's hot path). The same operations, the same bits."""
-    x0, xc, xs, k1, k2, k3, k4 = S[0], S[1], S[2], S[3], S[4], S[5], S[6]
-    tau, td = W[WORK_ROWS], W[WORK_ROWS + 1]
-    Wd = W[:WORK_ROWS]
-    ua = u_applied_out
-    v_max = p[P_VMAX]
-    for j in range(STATE_SIZE):
-        x0[j] = x[j]
-        xc[j] = x[j]
-    for j in range(3):
-        ua[j] = v_max if u[j] > v_max else (-v_max if u[j] < -v_max else u[j])
-        if not math.isfinite(u[j]):
-            for i in range(STATE_SIZE):
-                x_out[i] = x0[i]
-            return STEP_BAD_COMMAND
-    h = T / substeps
-    status = STEP_OK
-    for s in range(substeps):
-        ts = t + s * h
-        _disturbance(ts, dist_amp, dist_freq, dist_limb, td)
-        if not derivative_ws(p, xc, ua, td, k1, Wd, tau):
-            status = STEP_NOT_ASSEMBLABLE
-            break
-        for j in range(STATE_SIZE):
-            xs[j] = xc[j] + 0.5 * h * k1[j]
-        _disturbance(ts + 0.5 * h, dist_amp, dist_freq, dist_limb, td)
-        if not derivative_ws(p, xs, ua, td, k2, Wd, tau):
-            status = STEP_NOT_ASSEMBLABLE
-            break
-        for j in range(STATE_SIZE):
-            xs[j] = xc[j] + 0.5 * h * k2[j]
-        if not derivative_ws(p, xs, ua, td, k3, Wd, tau):
-            status = STEP_NOT_ASSEMBLABLE
-            break
-        for j in range(STATE_SIZE):
-            xs[j] = xc[j] + h * k3[j]
-        _disturbance(ts + h, dist_amp, dist_freq, dist_limb, td)
-        if not derivative_ws(p, xs, ua, td, k4, Wd, tau):
-            status = STEP_NOT_ASSEMBLABLE
-            break
-        finite = True
-        for j in range(STATE_SIZE):
-            xc[j] += h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
-            finite = finite and math.isfinite(xc[j])
-        if not finite:
-            status = STEP_NOT_FINITE
-            break
-    if status == STEP_OK:
-        for j in range(STATE_SIZE):
-            x_out[j] = xc[j]
-    else:
-        for j in range(STATE_SIZE):
-            if not math.isfinite(x0[j]):
-                status = STEP_NOT_FINITE
-            x_out[j] = x0[j]
-    return status
+    X, U, UA = np.empty((STATE_SIZE, 1)), np.empty((3, 1)), np.empty((3, 1))
+    X[:, 0] = x
+    U[:, 0] = u
+    status = np.empty(1, np.int64)
+    step_lanes(p, X, U, np.full(1, t), T, substeps, np.full(1, dist_amp), np.full(1, dist_freq),
+               np.full(1, dist_limb), X, UA, status, lane_scratch(1))
+    x_out[:] = X[:, 0]
+    u_applied_out[:] = UA[:, 0]
+    return status[0]
 
 
 @njit(cache=True, error_model='numpy')

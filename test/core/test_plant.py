@@ -8,8 +8,10 @@ import pytest
 
 from maryland_sim.base.config import P_G, P_GLINK, P_I1, P_KT, P_N, P_R, P_VMAX, Rig, Run
 from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics
-from maryland_sim.model.plant import (PARALLEL_MIN_BATCH, Plant, PlantFailure, derivative_kernel,
-                                saturate_voltage, step_batch_kernel, step_kernel)
+from maryland_sim.model.plant import (PARALLEL_MIN_BATCH, STEP_BAD_COMMAND, STEP_NOT_ASSEMBLABLE,
+                                      STEP_NOT_FINITE, STEP_OK, Plant, PlantFailure,
+                                      derivative_kernel, lane_scratch, saturate_voltage,
+                                      step_batch_kernel, step_kernel, step_lanes, step_status)
 
 RIG = Rig()
 RUN = Run()
@@ -131,6 +133,56 @@ def test_step_failure_keeps_state():
     bad[:3] = (2.62, 0.323, 0.323)         # rods cannot meet
     assert not step_kernel(P, bad, np.zeros(3), 0.0, 1e-3, 2, 0.0, 0.0, 0, bad)
     np.testing.assert_array_equal(bad[:3], (2.62, 0.323, 0.323))
+
+
+def _lane_cases():
+    """Nine cases of one control period, each (x, u, t, amp, freq, limb): ordinary ones, with a
+    disturbance on each limb, and four that fail each their own way."""
+    rng = np.random.default_rng(5)
+    cases = []
+    for k in range(5):
+        x = home_state(thd=tuple(rng.normal(0, 0.3, 3)), i=tuple(rng.normal(1, 0.2, 3)))
+        cases.append((x, rng.uniform(-30, 30, 3), 0.01 * k, 0.3 * k, 0.5 + k, k % 4))
+    nan_u = rng.uniform(-5, 5, 3)
+    nan_u[1] = np.nan
+    apart = home_state()
+    apart[:3] = (2.62, 0.323, 0.323)        # rods cannot meet
+    nan_x = home_state()
+    nan_x[4] = np.nan
+    fast = home_state(thd=(1e160, 0.0, 0.0))  # its angles fly off within the period
+    for x, u in ((home_state(), nan_u), (apart, np.zeros(3)), (nan_x, np.zeros(3)),
+                 (fast, np.zeros(3))):
+        cases.append((x, u, 0.5, 0.0, 0.0, 0))
+    return cases
+
+
+@pytest.mark.parametrize("order", ["as listed", "reversed"])
+def test_lanes_step_each_case_as_it_steps_alone(order):
+    """step_lanes is the one integrator: a lane's state, applied voltage and status are those of
+    its case stepped on its own (step_status), to the bit, whatever its neighbours hold, failed
+    lanes included."""
+    cases = _lane_cases()[::1 if order == "as listed" else -1]
+    alone = []
+    for x, u, t, amp, freq, limb in cases:
+        out, ua = np.empty(9), np.empty(3)
+        alone.append((step_status(P, x, u, t, 1e-3, 2, amp, freq, limb, out, ua), out, ua))
+    L = len(cases)
+    X = np.stack([c[0] for c in cases], axis=1)
+    U = np.stack([c[1] for c in cases], axis=1)
+    t, amp, freq = (np.array([c[k] for c in cases]) for k in (2, 3, 4))
+    limb = np.array([c[5] for c in cases], np.int64)
+    X_out, UA, status = np.empty((9, L)), np.empty((3, L)), np.empty(L, np.int64)
+    step_lanes(P, X, U, t, 1e-3, 2, amp, freq, limb, X_out, UA, status, lane_scratch(L))
+    for c, (code, out, ua) in enumerate(alone):
+        assert status[c] == code
+        np.testing.assert_array_equal(X_out[:, c], out)
+        if code != STEP_BAD_COMMAND:
+            np.testing.assert_array_equal(UA[:, c], ua)
+    assert sorted(status) == sorted([STEP_OK] * 5 + [STEP_BAD_COMMAND, STEP_NOT_ASSEMBLABLE,
+                                                     STEP_NOT_ASSEMBLABLE, STEP_NOT_FINITE])
+    # a failed lane keeps its state at t
+    for c in np.flatnonzero(status != STEP_OK):
+        np.testing.assert_array_equal(X_out[:, c], X[:, c])
 
 
 @pytest.mark.parametrize("B", [3, max(PARALLEL_MIN_BATCH, 20)])

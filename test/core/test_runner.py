@@ -10,7 +10,8 @@ from maryland_control.gains import ControllersConfig, PIDGains
 from maryland_sim.base.config import Rig, Run
 from maryland_sim.model.plant import Plant
 from maryland_sim.model.references import joint_reference_run
-from maryland_sim.loop.runner import Case, Runner, Switch
+from maryland_sim.loop import runner as runner_module
+from maryland_sim.loop.runner import Case, Runner, Switch, lane_layout
 
 SHORT = dataclasses.replace(Run(), duration=2.0)
 # a 0.9 V supply, below the ~1.1 V that holds the platform: PID saturates from step ~140 on
@@ -39,6 +40,49 @@ def test_a_case_gives_the_same_bits_alone_and_in_a_batch(runner):
         alone = runner.simulate([case], record=True)[0]
         for limb in (1, 2, 3):
             assert np.array_equal(alone.series[limb].error, res.series[limb].error)
+
+
+def _mixed_cases():
+    """Cases that end at different steps: stable ones, with disturbances and a switch, and
+    unstable ones that stop early (at the error bound, or their state blowing up)."""
+    wild = dataclasses.replace(ControllersConfig(), pid=PIDGains(kp=0.15, ki=50.0, kd=0.04))
+    wilder = dataclasses.replace(ControllersConfig(), pid=PIDGains(kp=0.0, ki=50.0, kd=0.0))
+    cases = [Case((n, n, n), disturbance_amplitude=0.2 * k) for k, n in enumerate(NAMES)]
+    cases.insert(1, Case(("pid",) * 3, wild))
+    cases.insert(3, Case(("pid",) * 3, wilder))
+    cases.append(Case(("pid", "fopid", "llfc"), switches=(Switch(700, 1, "llfc"),)))
+    cases.append(Case(("pid",) * 3, wild, disturbance_amplitude=0.5))
+    return cases
+
+
+@pytest.mark.parametrize("layout", [(1, 1), (1, 3), (1, 4), (2, 4), (3, 2), (8, 1)])
+@pytest.mark.parametrize("record", [True, False])
+def test_every_case_has_its_own_bits_whatever_the_lanes(runner, monkeypatch, layout, record):
+    """The closed loop steps cases side by side in lanes, and a lane whose case ends takes the
+    next one: for any grouping and number of lanes, each case gives what it gives alone (the
+    series, the figures and its fate, to the bit)."""
+    cases = _mixed_cases()
+    alone = [runner.simulate([c], record=record)[0] for c in cases]
+    monkeypatch.setattr(runner_module, "lane_layout", lambda B, threads: layout)
+    batch = runner.simulate(cases, record=record)
+    assert sum(not r.stable for r in alone) >= 3          # cases do end at different steps
+    for a, b in zip(alone, batch):
+        assert (a.stable, a.failure, a.failure_time) == (b.stable, b.failure, b.failure_time)
+        for limb in (1, 2, 3):
+            assert a.totals[limb] == b.totals[limb]
+            if record:
+                assert np.array_equal(a.series[limb].error, b.series[limb].error)
+                assert np.array_equal(a.series[limb].voltage, b.series[limb].voltage)
+                assert np.array_equal(a.series[limb].epoch, b.series[limb].epoch)
+
+
+def test_lane_layout_fills_groups_without_idle_lanes():
+    assert lane_layout(1, 2) == (1, 1)
+    assert lane_layout(2, 2) == (2, 1)
+    assert lane_layout(6, 2) == (2, 3)
+    assert lane_layout(50, 1) == (1, runner_module.LANES)
+    assert lane_layout(50, 2) == (2, runner_module.LANES)
+    assert lane_layout(3, 8) == (3, 1)
 
 
 def test_accumulated_figures_equal_recorded_ones(runner):
