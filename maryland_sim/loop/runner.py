@@ -84,124 +84,158 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
                  acc, fail_step, fail_limb, fail_code, groups, lanes):
     """Advance every case of the batch through all steps of the run: the step of `loop.step`.
 
-    The cases are dealt to `groups` groups (g, g + groups, ...; the groups run on numba's
-    threads). A group steps `lanes` cases side by side through `plant.step_lanes`, each lane at
-    its own step; a lane whose case ends (its run done, or stopped) takes the group's next case
-    at once, so the lanes stay full until the group's cases run out. Each case's numbers are
-    those it has on its own.
+    The cases are dealt to `groups` groups (g, g + groups, ...), which run on numba's threads.
+    A group steps up to `lanes` cases side by side through `plant.step_lanes`, each lane at its
+    own step. When a lane's case ends (its run done, or stopped) the lane takes the group's
+    next case at once; once none is left, the group's last lane moves into the hole, so that
+    the cases in hand always fill the first lanes (what `step_lanes` computes). Each case's
+    numbers are those it has on its own.
     """
     n = theta_ref.shape[0]
-    B = kinds.shape[0]
     W = sw_step.shape[2]
-    G = gains.shape[2]
     for grp in prange(groups):
-        X = np.empty((9, lanes))
+        lane = _new_lanes(lanes, gains.shape[2], x0)
+        X, U, amp, freq, dlimb, case, k_lane, kind, g, epoch, nxt = lane
         XN = np.empty((9, lanes))
-        U = np.zeros((3, lanes))
         UA = np.empty((3, lanes))
         t_lane = np.zeros(lanes)
-        amp = np.zeros(lanes)
-        freq = np.zeros(lanes)
-        dlimb = np.zeros(lanes, dtype=np.int64)
         status = np.zeros(lanes, dtype=np.int64)
-        case = np.full(lanes, -1, dtype=np.int64)
-        k_lane = np.zeros(lanes, dtype=np.int64)
-        kind = np.zeros((lanes, 3), dtype=np.int64)
-        g = np.empty((lanes, 3, G))
-        epoch = np.zeros((lanes, 3), dtype=np.int64)
-        nxt = np.zeros((lanes, 3), dtype=np.int64)
         scratch = np.empty(state.shape[2])
         e = np.empty(3)
         ed = np.empty(3)
-        lane_work = lane_scratch(lanes)
-        for c in range(lanes):
-            X[:, c] = x0             # a lane without a case computes on a sane state
+        work = lane_scratch(lanes)
         upcoming = np.int64(grp)      # (a prange index is unsigned: int64 + uint64 is a float)
-        while True:
-            # each lane's controllers at its step; a lane without a case takes the next one
-            busy = 0
-            for c in range(lanes):
-                while True:
-                    if case[c] < 0:
-                        if upcoming >= B:
-                            break
-                        b = upcoming
-                        upcoming += groups
-                        case[c] = b
-                        k_lane[c] = 0
-                        X[:, c] = x0
-                        U[:, c] = 0.0
-                        kind[c] = kinds[b]
-                        g[c] = gains[b]
-                        epoch[c] = 0
-                        nxt[c] = 0
-                        amp[c], freq[c], dlimb[c] = dist_amp[b], dist_freq[b], dist_limb[b]
-                        fail_step[b] = n
-                    b = case[c]
-                    k = k_lane[c]
-                    t = k * T
-                    for i in range(3):
-                        e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], X[i, c],
-                                                     X[3 + i, c])
-                    code, limb = first_violation(e, ed, e_bound)
-                    if code != FAIL_NONE:
-                        fail_step[b] = k
-                        fail_limb[b] = limb
-                        fail_code[b] = code
-                        _free_lane(c, case, X, U, amp, x0)
-                        continue
-                    for i in range(3):
-                        while nxt[c, i] < W and sw_step[b, i, nxt[c, i]] == k:
-                            j = nxt[c, i]
-                            kind[c, i] = apply_switch(kind[c, i], g[c, i], state[b, i], scratch,
-                                                      sw_kind[b, i, j], sw_gains[b, i, j], True,
-                                                      e[i], ed[i], T, v_max, U[i, c])
-                            g[c, i, :] = sw_gains[b, i, j, :]
-                            epoch[c, i] += 1
-                            nxt[c, i] += 1
-                        ui, sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T,
-                                            v_max)
-                        accumulate_figures(acc[b, i], t, e[i], ui, sat, u_hold[k, i], U[i, c])
-                        U[i, c] = ui
-                        if record:
-                            out_e[b, k, i] = e[i]
-                            out_edot[b, k, i] = ed[i]
-                            out_u[b, k, i] = ui
-                            out_sat[b, k, i] = sat
-                            out_theta[b, k, i] = X[i, c]
-                            out_kind[b, k, i] = kind[c, i]
-                            out_epoch[b, k, i] = epoch[c, i]
-                    t_lane[c] = t
-                    busy += 1
-                    break
-            if busy == 0:
-                break
-            step_lanes(p, X, U, t_lane, T, substeps, amp, freq, dlimb, XN, UA, status,
-                       lane_work)
-            for c in range(lanes):
+        live = 0
+        while live < lanes and upcoming < kinds.shape[0]:
+            _start_case(lane, live, upcoming, x0, kinds, gains, dist_amp, dist_freq, dist_limb,
+                        fail_step, n)
+            upcoming += groups
+            live += 1
+        while live > 0:
+            # each lane's controllers at its step
+            c = 0
+            while c < live:
                 b = case[c]
-                if b < 0:
-                    continue
+                k = k_lane[c]
+                t = k * T
+                for i in range(3):
+                    e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], X[i, c],
+                                                 X[3 + i, c])
+                code, limb = first_violation(e, ed, e_bound)
+                if code != FAIL_NONE:
+                    fail_step[b] = k
+                    fail_limb[b] = limb
+                    fail_code[b] = code
+                    live, upcoming = _refill(lane, c, live, upcoming, groups, x0, kinds, gains,
+                                             dist_amp, dist_freq, dist_limb, fail_step, n)
+                    continue                  # lane c holds another case now (or none is left)
+                for i in range(3):
+                    while nxt[c, i] < W and sw_step[b, i, nxt[c, i]] == k:
+                        j = nxt[c, i]
+                        kind[c, i] = apply_switch(kind[c, i], g[c, i], state[b, i], scratch,
+                                                  sw_kind[b, i, j], sw_gains[b, i, j], True,
+                                                  e[i], ed[i], T, v_max, U[i, c])
+                        g[c, i, :] = sw_gains[b, i, j, :]
+                        epoch[c, i] += 1
+                        nxt[c, i] += 1
+                    ui, sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T, v_max)
+                    accumulate_figures(acc[b, i], t, e[i], ui, sat, u_hold[k, i], U[i, c])
+                    U[i, c] = ui
+                    if record:
+                        out_e[b, k, i] = e[i]
+                        out_edot[b, k, i] = ed[i]
+                        out_u[b, k, i] = ui
+                        out_sat[b, k, i] = sat
+                        out_theta[b, k, i] = X[i, c]
+                        out_kind[b, k, i] = kind[c, i]
+                        out_epoch[b, k, i] = epoch[c, i]
+                t_lane[c] = t
+                c += 1
+            if live == 0:
+                break
+            step_lanes(p, X, U, t_lane, T, substeps, amp, freq, dlimb, XN, UA, status, work,
+                       live)
+            # the step's outcome for every lane, then the ended lanes refilled (or closed up)
+            ended = 0
+            for c in range(live):
+                b = case[c]
                 if status[c] != STEP_OK:
                     fail_step[b] = k_lane[c] + 1
                     fail_limb[b] = 0
                     fail_code[b] = FAIL_NOT_FINITE
-                    _free_lane(c, case, X, U, amp, x0)
+                    case[c] = -1
+                    ended += 1
                     continue
-                X[:, c] = XN[:, c]
+                for j in range(9):
+                    X[j, c] = XN[j, c]
                 k_lane[c] += 1
                 if k_lane[c] == n:
-                    _free_lane(c, case, X, U, amp, x0)
+                    case[c] = -1
+                    ended += 1
+            c = 0
+            while ended > 0 and c < live:
+                if case[c] < 0:
+                    ended -= 1
+                    live, upcoming = _refill(lane, c, live, upcoming, groups, x0, kinds, gains,
+                                             dist_amp, dist_freq, dist_limb, fail_step, n)
+                    # lane c holds a new case, or the last lane (already settled), or nothing
+                else:
+                    c += 1
 
 
 @njit(cache=True, error_model='numpy')
-def _free_lane(c, case, X, U, amp, x0):
-    """Lane c's case has ended: the lane holds no case, at rest at x0 with no command or
-    disturbance, so that its garbage stays cheap to compute (no huge angles for sin and cos)."""
-    case[c] = -1
+def _new_lanes(lanes, gains_size, x0):
+    """What the closed loop keeps per lane, as a tuple: the plant state X (9, L) and the command
+    U (3, L) [V], the disturbance (amplitude [N m], frequency [Hz], limb), and the case index
+    (-1: none), its step k, its controllers' kinds, gains, switch epochs and next switches."""
+    X = np.empty((9, lanes))
+    for c in range(lanes):
+        X[:, c] = x0
+    return (X, np.zeros((3, lanes)), np.zeros(lanes), np.zeros(lanes),
+            np.zeros(lanes, dtype=np.int64), np.full(lanes, -1, dtype=np.int64),
+            np.zeros(lanes, dtype=np.int64), np.zeros((lanes, 3), dtype=np.int64),
+            np.zeros((lanes, 3, gains_size)), np.zeros((lanes, 3), dtype=np.int64),
+            np.zeros((lanes, 3), dtype=np.int64))
+
+
+@njit(cache=True, error_model='numpy')
+def _start_case(lane, c, b, x0, kinds, gains, dist_amp, dist_freq, dist_limb, fail_step, n):
+    """Lane c takes case b at its first step: at rest at x0, no command yet, its controllers."""
+    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt = lane
+    case[c] = b
+    k[c] = 0
     X[:, c] = x0
     U[:, c] = 0.0
-    amp[c] = 0.0
+    kind[c] = kinds[b]
+    g[c] = gains[b]
+    epoch[c] = 0
+    nxt[c] = 0
+    amp[c], freq[c], dlimb[c] = dist_amp[b], dist_freq[b], dist_limb[b]
+    fail_step[b] = n
+
+
+@njit(cache=True, error_model='numpy')
+def _refill(lane, c, live, upcoming, groups, x0, kinds, gains, dist_amp, dist_freq, dist_limb,
+            fail_step, n):
+    """Lane c's case has ended: it takes the group's next case (`upcoming`), or, none being
+    left, the last live lane moves into it. Returns (live, upcoming)."""
+    if upcoming < kinds.shape[0]:
+        _start_case(lane, c, upcoming, x0, kinds, gains, dist_amp, dist_freq, dist_limb,
+                    fail_step, n)
+        return live, upcoming + groups
+    last = live - 1
+    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt = lane
+    if c != last:
+        X[:, c] = X[:, last]
+        U[:, c] = U[:, last]
+        amp[c], freq[c], dlimb[c] = amp[last], freq[last], dlimb[last]
+        case[c], k[c] = case[last], k[last]
+        kind[c] = kind[last]
+        g[c] = g[last]
+        epoch[c] = epoch[last]
+        nxt[c] = nxt[last]
+    case[last] = -1
+    return last, upcoming
 
 
 def lane_layout(cases: int, threads: int) -> tuple[int, int]:

@@ -31,8 +31,10 @@ STEP_OK, STEP_NOT_FINITE, STEP_NOT_ASSEMBLABLE, STEP_BAD_COMMAND = 0, 1, 2, 3
 # batches at least this large run on numba's thread pool (measured in bench/bench_plant.py:
 # on 2 cores, x1.4 at B = 4, x1.7-1.8 at B >= 8; slower than serial at B = 1)
 PARALLEL_MIN_BATCH = 4
-# Cases a closed loop steps side by side (`step_lanes`): one AVX2 register holds 4 float64.
-LANES = 4
+# Cases a closed loop steps side by side (`step_lanes`). The compiled loop over the lanes takes 16
+# at a time (4 AVX2 registers of 4 float64): fewer run mostly through its scalar remainder
+# (bench/bench_plant.py prints the cost per case-step against the number of lanes).
+LANES = 16
 # The non-allocating kernels of the closed loop's step: no NRT reference counting of the array
 # views they take (as `maryland_control`'s kernels), numpy's error model (no zero-division check
 # before each division; IEEE results, never an exception). Neither changes a result's bits.
@@ -61,8 +63,8 @@ def saturate_voltage(u, v_max):
 
 
 @njit(**HOT_KERNEL_OPTIONS)
-def derivative_lanes(p, X, UA, TD, XD, OK, CS):
-    """State derivatives of L cases side by side, one per lane (column): X (9, L) states,
+def derivative_lanes(p, X, UA, TD, XD, OK, CS, live):
+    """State derivatives of the first `live` of L lanes (columns), a case each: X (9, L) states,
     UA (3, L) applied voltages [V] (not clipped here), TD (3, L) disturbance torques [N m] ->
     XD (9, L); OK (L,) is False where the platform cannot be assembled (that lane's XD is then
     garbage). CS (6, L) is scratch: the angles' cosines and sines.
@@ -76,12 +78,11 @@ def derivative_lanes(p, X, UA, TD, XD, OK, CS):
     q = to_fixed_tuple(p, P_SIZE)
     N, Kt, Bm = q[P_N], q[P_KT], q[P_BM]
     R, L, Kb = q[P_R], q[P_L], q[P_KB]
-    lanes = X.shape[1]
     for j in range(3):
-        for c in range(lanes):
+        for c in range(live):
             CS[j, c] = math.cos(X[j, c])
             CS[3 + j, c] = math.sin(X[j, c])
-    for c in range(lanes):
+    for c in range(live):
         td0, td1, td2 = X[3, c], X[4, c], X[5, c]
         tau0 = N * Kt * X[6, c] - N * N * Bm * td0 + TD[0, c]
         tau1 = N * Kt * X[7, c] - N * N * Bm * td1 + TD[1, c]
@@ -94,7 +95,7 @@ def derivative_lanes(p, X, UA, TD, XD, OK, CS):
     # (a loop of its own: with these stores and the voltages' loads in the loop above, the
     # compiler would need more run-time alias checks than it allows, and not vectorise it)
     for j in range(3):
-        for c in range(lanes):
+        for c in range(live):
             XD[j, c] = X[3 + j, c]
             XD[6 + j, c] = (UA[j, c] - R * X[6 + j, c] - Kb * N * X[3 + j, c]) / L
 
@@ -110,16 +111,16 @@ def derivative_kernel(p, x, u_applied, tau_d, xdot_out):
     X[:, 0] = x
     UA[:, 0] = u_applied
     TD[:, 0] = tau_d
-    derivative_lanes(p, X, UA, TD, XD, OK, CS)
+    derivative_lanes(p, X, UA, TD, XD, OK, CS, 1)
     xdot_out[:] = XD[:, 0]
     return OK[0]
 
 
 @njit(**HOT_KERNEL_OPTIONS, inline='always')
-def _disturbance_lanes(t, s, h, stage, dist_amp, dist_freq, dist_limb, TD):
+def _disturbance_lanes(t, s, h, stage, dist_amp, dist_freq, dist_limb, TD, live):
     """TD (3, L) [N m]: each lane's disturbance at its stage time of sub-step s (stage 0: the
     sub-step's start t + s h, 1: its middle, 2: its end; t (L,) [s] the lanes' period starts)."""
-    for c in range(TD.shape[1]):
+    for c in range(live):
         TD[0, c] = 0.0
         TD[1, c] = 0.0
         TD[2, c] = 0.0
@@ -144,8 +145,8 @@ def lane_scratch(lanes):
 
 @njit(**HOT_KERNEL_OPTIONS)
 def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, UA, status,
-               scratch):
-    """Advance L independent cases side by side (one per lane) over one control period each.
+               scratch, live):
+    """Advance the first `live` of L lanes, an independent case each, over one control period.
 
     X (9, L) states, lane c from t[c] to t[c] + T [s] with `substeps` equal RK4 sub-steps;
     U (3, L) commands [V], clipped at +/- V_max into UA (3, L) and held over the period;
@@ -153,7 +154,8 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
     (1-based; 0 = none) at each stage time tau. X_out (9, L) may be X. status (L,) gets each
     lane's code: STEP_OK, STEP_BAD_COMMAND (U not finite: nothing integrated),
     STEP_NOT_ASSEMBLABLE or STEP_NOT_FINITE; a failed lane's X_out holds its state at t.
-    scratch: `lane_scratch(L)`. Nothing is allocated.
+    scratch: `lane_scratch(L)`. Nothing is allocated; lanes from `live` on are not touched.
+    The cost is about that of `live` cases: keep the cases in the first lanes.
 
     The one RK4 of the rig: `step_status` is this with one lane. A lane's arithmetic is that of
     a case on its own, operation for operation, whatever the other lanes hold: a lane that has
@@ -161,51 +163,50 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
     """
     S, TD, CS, OK = scratch
     x0, xc, xs, k1, k2, k3, k4 = S[0], S[1], S[2], S[3], S[4], S[5], S[6]
-    lanes = X.shape[1]
     v_max = p[P_VMAX]
-    for c in range(lanes):
+    for c in range(live):
         status[c] = STEP_OK
     for j in range(STATE_SIZE):
-        for c in range(lanes):
+        for c in range(live):
             x0[j, c] = X[j, c]
             xc[j, c] = X[j, c]
     for j in range(3):
-        for c in range(lanes):
+        for c in range(live):
             u = U[j, c]
             UA[j, c] = v_max if u > v_max else (-v_max if u < -v_max else u)
             if not math.isfinite(u):
                 status[c] = STEP_BAD_COMMAND
     h = T / substeps
     for s in range(substeps):
-        _disturbance_lanes(t, s, h, 0, dist_amp, dist_freq, dist_limb, TD)
-        derivative_lanes(p, xc, UA, TD, k1, OK, CS)
-        _mark_unassemblable(OK, status)
+        _disturbance_lanes(t, s, h, 0, dist_amp, dist_freq, dist_limb, TD, live)
+        derivative_lanes(p, xc, UA, TD, k1, OK, CS, live)
+        _mark_unassemblable(OK, status, live)
         for j in range(STATE_SIZE):
-            for c in range(lanes):
+            for c in range(live):
                 xs[j, c] = xc[j, c] + 0.5 * h * k1[j, c]
-        _disturbance_lanes(t, s, h, 1, dist_amp, dist_freq, dist_limb, TD)
-        derivative_lanes(p, xs, UA, TD, k2, OK, CS)
-        _mark_unassemblable(OK, status)
+        _disturbance_lanes(t, s, h, 1, dist_amp, dist_freq, dist_limb, TD, live)
+        derivative_lanes(p, xs, UA, TD, k2, OK, CS, live)
+        _mark_unassemblable(OK, status, live)
         for j in range(STATE_SIZE):
-            for c in range(lanes):
+            for c in range(live):
                 xs[j, c] = xc[j, c] + 0.5 * h * k2[j, c]
-        derivative_lanes(p, xs, UA, TD, k3, OK, CS)
-        _mark_unassemblable(OK, status)
+        derivative_lanes(p, xs, UA, TD, k3, OK, CS, live)
+        _mark_unassemblable(OK, status, live)
         for j in range(STATE_SIZE):
-            for c in range(lanes):
+            for c in range(live):
                 xs[j, c] = xc[j, c] + h * k3[j, c]
-        _disturbance_lanes(t, s, h, 2, dist_amp, dist_freq, dist_limb, TD)
-        derivative_lanes(p, xs, UA, TD, k4, OK, CS)
-        _mark_unassemblable(OK, status)
+        _disturbance_lanes(t, s, h, 2, dist_amp, dist_freq, dist_limb, TD, live)
+        derivative_lanes(p, xs, UA, TD, k4, OK, CS, live)
+        _mark_unassemblable(OK, status, live)
         for j in range(STATE_SIZE):
-            for c in range(lanes):
+            for c in range(live):
                 xc[j, c] += h / 6.0 * (k1[j, c] + 2.0 * (k2[j, c] + k3[j, c]) + k4[j, c])
-        for c in range(lanes):
+        for c in range(live):
             if status[c] == STEP_OK:
                 for j in range(STATE_SIZE):
                     if not math.isfinite(xc[j, c]):
                         status[c] = STEP_NOT_FINITE
-    for c in range(lanes):
+    for c in range(live):
         if status[c] == STEP_OK:
             for j in range(STATE_SIZE):
                 X_out[j, c] = xc[j, c]
@@ -217,9 +218,9 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
 
 
 @njit(**HOT_KERNEL_OPTIONS, inline='always')
-def _mark_unassemblable(OK, status):
+def _mark_unassemblable(OK, status, live):
     """A lane still running whose dynamics could not be formed fails: STEP_NOT_ASSEMBLABLE."""
-    for c in range(OK.shape[0]):
+    for c in range(live):
         if status[c] == STEP_OK and not OK[c]:
             status[c] = STEP_NOT_ASSEMBLABLE
 
@@ -237,7 +238,7 @@ def step_status(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out, 
     U[:, 0] = u
     status = np.empty(1, np.int64)
     step_lanes(p, X, U, np.full(1, t), T, substeps, np.full(1, dist_amp), np.full(1, dist_freq),
-               np.full(1, dist_limb), X, UA, status, lane_scratch(1))
+               np.full(1, dist_limb), X, UA, status, lane_scratch(1), 1)
     x_out[:] = X[:, 0]
     u_applied_out[:] = UA[:, 0]
     return status[0]

@@ -171,8 +171,13 @@ def test_lanes_step_each_case_as_it_steps_alone(order):
     U = np.stack([c[1] for c in cases], axis=1)
     t, amp, freq = (np.array([c[k] for c in cases]) for k in (2, 3, 4))
     limb = np.array([c[5] for c in cases], np.int64)
-    X_out, UA, status = np.empty((9, L)), np.empty((3, L)), np.empty(L, np.int64)
-    step_lanes(P, X, U, t, 1e-3, 2, amp, freq, limb, X_out, UA, status, lane_scratch(L))
+    X_out, UA, status = np.empty((9, L + 2)), np.empty((3, L + 2)), np.full(L + 2, -7)
+    X, U = np.pad(X, ((0, 0), (0, 2))), np.pad(U, ((0, 0), (0, 2)))
+    t, amp, freq, limb = (np.pad(v, (0, 2)) for v in (t, amp, freq, limb))
+    # two lanes more than live ones: the kernel leaves them alone
+    step_lanes(P, X, U, t, 1e-3, 2, amp, freq, limb, X_out, UA, status, lane_scratch(L + 2), L)
+    assert list(status[L:]) == [-7, -7]
+    status = status[:L]
     for c, (code, out, ua) in enumerate(alone):
         assert status[c] == code
         np.testing.assert_array_equal(X_out[:, c], out)

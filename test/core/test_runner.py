@@ -55,12 +55,12 @@ def _mixed_cases():
     return cases
 
 
-@pytest.mark.parametrize("layout", [(1, 1), (1, 3), (1, 4), (2, 4), (3, 2), (8, 1)])
+@pytest.mark.parametrize("layout", [(1, 1), (1, 3), (1, 4), (2, 4), (3, 2), (8, 1), (1, 16)])
 @pytest.mark.parametrize("record", [True, False])
 def test_every_case_has_its_own_bits_whatever_the_lanes(runner, monkeypatch, layout, record):
-    """The closed loop steps cases side by side in lanes, and a lane whose case ends takes the
-    next one: for any grouping and number of lanes, each case gives what it gives alone (the
-    series, the figures and its fate, to the bit)."""
+    """The closed loop steps cases side by side in lanes; a lane whose case ends takes the
+    next one, or the last lane moves into it: for any grouping and number of lanes, each case
+    gives what it gives alone (the series, the figures and its fate, to the bit)."""
     cases = _mixed_cases()
     alone = [runner.simulate([c], record=record)[0] for c in cases]
     monkeypatch.setattr(runner_module, "lane_layout", lambda B, threads: layout)
