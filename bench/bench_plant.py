@@ -40,8 +40,9 @@ from maryland_control.controllers import (controller_activate, controller_update
 from maryland_control.gains import ControllersConfig, PIDGains  # noqa: E402
 from maryland_sim.loop.runner import Case, Runner  # noqa: E402
 from maryland_sim.model.dynamics import static_torques  # noqa: E402
-from maryland_sim.model.plant import (STATE_SIZE, derivative_kernel,  # noqa: E402
-                                step_batch_parallel_kernel, step_batch_serial_kernel, step_kernel)
+from maryland_sim.model.plant import (LANES, STATE_SIZE, derivative_kernel,  # noqa: E402
+                                      lane_scratch, step_batch_parallel_kernel,
+                                      step_batch_serial_kernel, step_kernel, step_lanes)
 from maryland_sim.model.references import joint_reference_run  # noqa: E402
 
 KP, KI, KD = 0.15, 0.05, 0.04          # paper PID gains, volts per degree (MODEL.md 6)
@@ -57,6 +58,26 @@ def run_constant(p, x, u, T, substeps, steps):
     for k in range(steps):
         if not step_kernel(p, x, u, k * T, T, substeps, 0.0, 0.0, 0, x):
             return k
+    return steps
+
+
+@njit
+def run_lanes(p, X, u, T, substeps, steps):
+    """Open loop, constant voltage u (3,), every lane of X (9, L) one case side by side
+    (`step_lanes`); returns the periods completed by all lanes."""
+    L = X.shape[1]
+    U = np.empty((3, L))
+    for c in range(L):
+        U[:, c] = u
+    t = np.zeros(L)
+    zeros, none = np.zeros(L), np.zeros(L, np.int64)
+    UA, status, work = np.empty((3, L)), np.empty(L, np.int64), lane_scratch(L)
+    for k in range(steps):
+        t[:] = k * T
+        step_lanes(p, X, U, t, T, substeps, zeros, zeros, none, X, UA, status, work, L)
+        for c in range(L):
+            if status[c] != 0:
+                return k
     return steps
 
 
@@ -249,6 +270,26 @@ def main() -> int:
           f"{base_b:7.3f} x   ratio {rate_c / base_b:8.0f}   ({t_c * 1e3:.1f} ms per 30 s run)")
     slowest = min(rate_a, rate_b, rate_c)
     print(f"  target >= {TARGET_RATE:g} x real time: {'met' if slowest >= TARGET_RATE else 'NOT met'}")
+
+    # lanes: the plant alone, L cases side by side; CPU time (this shared machine's other jobs
+    # add wall time, not CPU time), best of 3
+    span = 2.0
+    n_l = int(round(span / T))
+    print(f"\nlanes (plant alone, constant voltage, {span:g} s per case, step_lanes with L "
+          f"cases side by side; the closed loop uses {LANES}): CPU time per case-step")
+    per_step = {}
+    for L in (1, 2, 4, 8, 16, 32, 64):
+        X = np.tile(x0[:, None], (1, L))
+        run_lanes(p, X.copy(), u_hold, T, sub, 2)                       # warm up
+        best = math.inf
+        for _ in range(3):
+            X = np.tile(x0[:, None], (1, L))
+            c0 = time.process_time()
+            assert run_lanes(p, X, u_hold, T, sub, n_l) == n_l
+            best = min(best, time.process_time() - c0)
+        per_step[L] = best / (n_l * L)
+        print(f"  L = {L:2d}: {per_step[L] * 1e9:6.0f} ns   x{per_step[1] / per_step[L]:.2f} "
+              "against one lane")
 
     # batched: B independent closed-loop PID cases (e.g. a tuner's population), disturbance
     # amplitude swept over the paper's 0.1 .. 1.0 N m on limb 1

@@ -28,13 +28,12 @@ from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
 STATE_SIZE = 9
 # step status codes (see `step_status`)
 STEP_OK, STEP_NOT_FINITE, STEP_NOT_ASSEMBLABLE, STEP_BAD_COMMAND = 0, 1, 2, 3
-# batches at least this large run on numba's thread pool (measured in bench/bench_plant.py:
-# on 2 cores, x1.4 at B = 4, x1.7-1.8 at B >= 8; slower than serial at B = 1)
-PARALLEL_MIN_BATCH = 4
 # Cases a closed loop steps side by side (`step_lanes`). The compiled loop over the lanes takes 16
 # at a time (4 AVX2 registers of 4 float64): fewer run mostly through its scalar remainder
 # (bench/bench_plant.py prints the cost per case-step against the number of lanes).
 LANES = 16
+# batches of at least two chunks of LANES cases run on numba's thread pool, a chunk per thread
+PARALLEL_MIN_BATCH = 2 * LANES
 # The non-allocating kernels of the closed loop's step: no NRT reference counting of the array
 # views they take (as `maryland_control`'s kernels), numpy's error model (no zero-division check
 # before each division; IEEE results, never an exception). Neither changes a result's bits.
@@ -259,25 +258,47 @@ def step_kernel(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out):
 
 
 @njit(cache=True, error_model='numpy')
+def _step_batch_chunk(P2, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, ok_out, lo, hi):
+    """Cases lo..hi-1 of a batch through `step_lanes`: side by side when they share one
+    parameter vector (P2 of one row), one at a time when each has its own."""
+    width = hi - lo if P2.shape[0] == 1 else 1
+    Xl, Ul, XN, UA = (np.empty((STATE_SIZE, width)), np.empty((3, width)),
+                      np.empty((STATE_SIZE, width)), np.empty((3, width)))
+    tl = np.full(width, t)
+    status = np.empty(width, np.int64)
+    work = lane_scratch(width)
+    for first in range(lo, hi, width):
+        for c in range(width):
+            Xl[:, c] = X[first + c]
+            Ul[:, c] = U[first + c]
+        row = 0 if P2.shape[0] == 1 else first
+        step_lanes(P2[row], Xl, Ul, tl, T, substeps, dist_amp[first:first + width],
+                   dist_freq[first:first + width], dist_limb[first:first + width], XN, UA,
+                   status, work, width)
+        for c in range(width):
+            X[first + c] = XN[:, c]
+            ok_out[first + c] = status[c] == STEP_OK
+
+
+@njit(cache=True, error_model='numpy')
 def step_batch_serial_kernel(P, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, ok_out):
     """`step_batch_kernel` on one thread (njit-callable)."""
     P2 = P.reshape((-1, P.shape[-1]))
-    stride = 0 if P2.shape[0] == 1 else 1
-    ua = np.empty(3)
-    for b in range(X.shape[0]):
-        ok_out[b] = step_status(P2[b * stride], X[b], U[b], t, T, substeps, dist_amp[b],
-                                dist_freq[b], dist_limb[b], X[b], ua) == STEP_OK
+    B = X.shape[0]
+    for lo in range(0, B, LANES):
+        _step_batch_chunk(P2, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, ok_out, lo,
+                          min(B, lo + LANES))
 
 
 @njit(cache=True, error_model='numpy', parallel=True)
 def step_batch_parallel_kernel(P, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, ok_out):
-    """`step_batch_kernel` with the cases spread over numba's thread pool (prange)."""
+    """`step_batch_kernel` with chunks of LANES cases spread over numba's thread pool (prange)."""
     P2 = P.reshape((-1, P.shape[-1]))
-    stride = 0 if P2.shape[0] == 1 else 1
-    for b in prange(X.shape[0]):
-        ua = np.empty(3)
-        ok_out[b] = step_status(P2[b * stride], X[b], U[b], t, T, substeps, dist_amp[b],
-                                dist_freq[b], dist_limb[b], X[b], ua) == STEP_OK
+    B = X.shape[0]
+    for chunk in prange((B + LANES - 1) // LANES):
+        lo = chunk * LANES
+        _step_batch_chunk(P2, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, ok_out, lo,
+                          min(B, lo + LANES))
 
 
 def step_batch_kernel(P, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, ok_out,
