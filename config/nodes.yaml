@@ -57,6 +57,7 @@
 /**/markers:
   ros__parameters:
     publish_period: 0.03333333333333333
+    wait_for_viewers: 0
 /**/rig:
   ros__parameters:
     record: false

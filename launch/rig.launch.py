@@ -12,7 +12,9 @@ in a namespace, so rigs in different namespaces share a domain; every node follo
 clock (`-r /clock:=clock`, see maryland_sim/base/topics.py). With a recorder, every lockstep
 publisher waits for its subscription too and the simulator lets it catch up every 250 steps
 (what the composed `rig` does by default, `node_config.RECORDING_DEFAULTS`); the simulator
-waits for every joint_states subscriber (trajectory, recorder, marker node).
+waits for every joint_states subscriber (trajectory, recorder, marker node), and with a
+recorder the marker node subscribes only once the recorder's subscription of its pictures has
+matched (`wait_for_viewers`), so the bag has them from the run's first period.
 
 The launch ends when the simulator does, with its verdict: 0 when the run completed. A node
 that exits non-zero (the simulator on a failed run, a controller on bad input) ends the launch
@@ -98,6 +100,8 @@ def _rig(context):
     wait = PythonExpression(["2 if '", record, "' == 'true' else 1"])
     sim_wait = PythonExpression(["1 + ('", record, "' == 'true') + ('", markers,
                                  "' == 'true')"])
+    # with a recorder the marker node takes joint states once its subscription has matched
+    viewers = PythonExpression(["1 if '", record, "' == 'true' else 0"])
     sync = PythonExpression(["250 if '", record, "' == 'true' else 0"])
     graph = {"lockstep": LaunchConfiguration("lockstep"), "wait_for_subscribers": wait}
     common = {"namespace": namespace, "remappings": [("/clock", "clock")], "output": "screen",
@@ -122,7 +126,7 @@ def _rig(context):
                           "storage": LaunchConfiguration("storage")}] + mine,
              condition=IfCondition(record), **common),
         Node(package="maryland_sim", executable="marker_node", name="markers",
-             parameters=[params[0], params[3]] + mine,
+             parameters=[params[0], params[3], {"wait_for_viewers": viewers}] + mine,
              condition=IfCondition(markers), **common),
     ]
     last_lines: dict = {}

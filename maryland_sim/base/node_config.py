@@ -110,6 +110,11 @@ class MarkerOptions:
 
     publish_period: float = number(1.0 / 30.0, "sim time between two pictures of the rig", "s",
                                    1e-4, 10.0)
+    wait_for_viewers: int = number(0, "take /joint_states (a subscription a lockstep simulator "
+                                      "counts before step 0) only while at least this many "
+                                      "rig/markers subscriptions have matched, so a recorder "
+                                      "gets the run's first pictures (0: always; 1 with a "
+                                      "recorder in separate processes)", "", 0, 100)
 
 
 @dataclass(frozen=True)

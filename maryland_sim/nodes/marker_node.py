@@ -6,7 +6,13 @@ three input links, the parallelogram rods, the joints, the platform and its cent
 reference position of the centre. It publishes `rig/markers` once every `publish_period`
 seconds of sim time (default 1/30 s), stamped in sim time, so a live graph in RViz (fixed frame
 `base`) or a recorded mcap in Foxglove (display frame `base`) shows the manipulator moving.
-While nothing subscribes to `rig/markers` it draws nothing.
+While nothing subscribes to `rig/markers` it draws nothing. With `wait_for_viewers` N > 0 (1
+with a recorder) it holds its /joint_states subscription only while N subscriptions of
+`rig/markers` have matched its publisher and a /joint_states publisher is known: a lockstep
+simulator that counts that subscription starts the run only once the recorder's has matched
+(DDS discovers each pair of processes on its own, so the simulator seeing the recorder says
+nothing of this node seeing it), the subscription has matched the simulator as it was created,
+and the bag gets the pictures from the run's first period.
 """
 
 from __future__ import annotations
@@ -32,7 +38,10 @@ from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params
                                          params_file_warnings, read_table, ros_init)
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.qos import MARKER_QOS, VIEWER_STATE_QOS, lean_subscription_events
-from maryland_sim.ros.spinning import StopSignal, spin_node
+from maryland_sim.ros.spinning import StopSignal, create_steady_timer, spin_node
+
+#: Wall seconds between two looks at the matched viewers (with `wait_for_viewers`).
+VIEWER_CHECK_PERIOD = 0.05
 
 #: (r, g, b, a) of each part.
 COLOURS = {"base": (0.2, 0.2, 0.2, 1.0), "links": (0.12, 0.47, 0.71, 1.0),
@@ -107,12 +116,37 @@ class MarkerNode(Node):
         # joint states and references come every step: taken as CDR bytes (`ros.cdr`)
         self.joint_codec = MessageCodec(JointState)
         self.reference_codec = MessageCodec(PointStamped)
-        self.joint_sub = self.create_subscription(
-            JointState, topics.JOINT_STATES, self._on_joint_state, VIEWER_STATE_QOS, raw=True,
-            event_callbacks=lean_subscription_events())
-        self.reference_sub = self.create_subscription(
-            PointStamped, topics.PLATFORM_REFERENCE, self._on_reference, VIEWER_STATE_QOS,
-            raw=True, event_callbacks=lean_subscription_events())
+        self.joint_sub = self.reference_sub = None
+        self.wait_for_viewers = self.get_parameter("wait_for_viewers").value
+        if self.wait_for_viewers:
+            self.viewer_timer = create_steady_timer(self, VIEWER_CHECK_PERIOD,
+                                                    self._follow_viewers)
+            self._follow_viewers()
+        else:
+            self._subscribe(True)
+
+    def _follow_viewers(self) -> None:
+        """Subscribe while `wait_for_viewers` subscriptions of rig/markers have matched and a
+        publisher of /joint_states is known: a subscription created then matches it at once,
+        before the publisher (the simulator) counts the subscription, so no state of the run is
+        lost to a match still under way on this side (a best-effort reader drops what comes
+        before)."""
+        self._subscribe(self.pub.get_subscription_count() >= self.wait_for_viewers
+                        and self.count_publishers(topics.JOINT_STATES) > 0)
+
+    def _subscribe(self, on: bool) -> None:
+        """Create (on) or destroy the joint state and reference subscriptions."""
+        if on and self.joint_sub is None:
+            self.joint_sub = self.create_subscription(
+                JointState, topics.JOINT_STATES, self._on_joint_state, VIEWER_STATE_QOS,
+                raw=True, event_callbacks=lean_subscription_events())
+            self.reference_sub = self.create_subscription(
+                PointStamped, topics.PLATFORM_REFERENCE, self._on_reference, VIEWER_STATE_QOS,
+                raw=True, event_callbacks=lean_subscription_events())
+        elif not on and self.joint_sub is not None:
+            self.destroy_subscription(self.joint_sub)
+            self.destroy_subscription(self.reference_sub)
+            self.joint_sub = self.reference_sub = None
 
     def _on_reference(self, data: bytes) -> None:
         msg = self.reference_codec.decode(data)

@@ -3,7 +3,9 @@ mcap, and shown by rerun's web viewer in headless Chromium, checked on its scree
 
 The graph runs as separate processes (recorder_node, marker_node, sim, trajectory, three
 controllers); the simulator waits for three /joint_states readers (trajectory, recorder and the
-marker node), and the marker node has drawn once before the run starts.
+marker node), and the marker node has drawn once before the run starts; as with a recording
+launch, it takes joint states only while the recorder's subscription of its pictures has
+matched (`wait_for_viewers:=1`), so the run starts only once that has.
 """
 
 from __future__ import annotations
@@ -73,7 +75,9 @@ def warm_up_marker_node(domain_id: int, timeout: float = 60.0) -> None:
 
 
 def record_with_markers(graph, bag, duration: float) -> None:
-    graph.start("markers", "marker_node")
+    # as a recording launch starts it: it takes joint states (and the simulator, counting its
+    # subscription, starts) only while the recorder's subscription of rig/markers has matched
+    graph.start("markers", "marker_node", "-p", "wait_for_viewers:=1")
     warm_up_marker_node(int(graph.env["ROS_DOMAIN_ID"]))
     start_separate(graph, "llfc", duration, bag, extra_sim=("-p", "wait_for_subscribers:=3"))
     assert graph.wait("sim", 240) == 0, graph.log("sim")

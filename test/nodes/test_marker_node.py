@@ -1,11 +1,14 @@
 """marker_node in process on real DDS: the picture of the rig it publishes for RViz and Foxglove."""
 
+import time
+
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
@@ -83,3 +86,30 @@ def test_nothing_is_drawn_while_nobody_looks_and_the_first_viewer_gets_a_picture
     pub.publish(joint_state(90 * 1_000_000, theta))
     wait_until(lambda: len(got) >= 1, spin, 10.0, "the first picture")
     assert node.pictures == 1 and got[0].markers[0].header.stamp.nanosec == 90_000_000
+
+
+def test_with_wait_for_viewers_it_takes_joint_states_only_while_a_viewer_looks(context):
+    """wait_for_viewers:=1 (a recording launch): the /joint_states subscription, which a lockstep
+    simulator counts before step 0, exists only while a subscription of rig/markers has matched
+    the node's publisher, so a run cannot start before the recorder's has; it goes with the
+    viewer (a viewer that came and went before the recorder does not start the run)."""
+    node = MarkerNode(context=context,
+                      parameter_overrides=[Parameter("wait_for_viewers", value=1)])
+    peer = rclpy.create_node("peer", context=context)
+    pub = peer.create_publisher(JointState, topics.JOINT_STATES, LOCKSTEP_QOS)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    ex.add_node(peer)
+    spin = lambda: ex.spin_once(timeout_sec=0.01)   # noqa: E731
+    end = time.monotonic() + 0.5                     # ten looks at the viewers
+    while time.monotonic() < end:
+        spin()
+    assert pub.get_subscription_count() == 0
+    got: list[MarkerArray] = []
+    viewer = peer.create_subscription(MarkerArray, topics.RIG_MARKERS, got.append, MARKER_QOS)
+    wait_until(lambda: pub.get_subscription_count() == 1, spin, 10.0, "the joint state match")
+    pub.publish(joint_state(0, inverse_kinematics(P, np.array([0.0, 0.0, 0.3]))))
+    wait_until(lambda: len(got) >= 1, spin, 10.0, "the first picture")
+    peer.destroy_subscription(viewer)
+    wait_until(lambda: pub.get_subscription_count() == 0, spin, 10.0,
+               "the subscription gone with the viewer")
