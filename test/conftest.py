@@ -25,7 +25,14 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # confines a suite to its own range (two checkouts tested side by side on one machine).
 _range = os.environ.get("MARYLAND_TEST_DOMAINS", "")
 if _range:
-    _low, _high = (int(v) for v in _range.split("-"))
+    try:
+        _low, _high = (int(v) for v in _range.split("-"))
+    except ValueError:
+        raise pytest.UsageError(f"MARYLAND_TEST_DOMAINS={_range!r}: expected LOW-HIGH, two "
+                                "domain ids, e.g. 60-99") from None
+    if not 1 <= _low <= _high <= 100:
+        raise pytest.UsageError(f"MARYLAND_TEST_DOMAINS={_range}: the test domains are 1..100 "
+                                f"(LOW <= HIGH), got {_low}-{_high}")
     _domains = itertools.cycle(range(_low - 1, _high))
 else:
     _domains = itertools.count((os.getpid() % 10) * 10)
