@@ -63,16 +63,21 @@ def test_markers_draw_the_pose_once_per_publish_period(context):
     assert first["links"].type == Marker.LINE_LIST and len(first["links"].points) == 6
 
 
-def test_nothing_is_drawn_while_nobody_looks_and_the_first_viewer_gets_a_picture(context):
-    """A picture costs about 0.4 ms of the spinning thread: without a subscriber to rig/markers
-    none is made; the first joint state after a viewer subscribes is drawn at once."""
-    node = MarkerNode(context=context)
+def marker_node_and_peer(context, overrides=()):
+    """(a MarkerNode, a peer node, the peer's joint-state publisher, a spin of both once)."""
+    node = MarkerNode(context=context, parameter_overrides=list(overrides))
     peer = rclpy.create_node("peer", context=context)
     pub = peer.create_publisher(JointState, topics.JOINT_STATES, LOCKSTEP_QOS)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(node)
     ex.add_node(peer)
-    spin = lambda: ex.spin_once(timeout_sec=0.01)   # noqa: E731
+    return node, peer, pub, lambda: ex.spin_once(timeout_sec=0.01)
+
+
+def test_nothing_is_drawn_while_nobody_looks_and_the_first_viewer_gets_a_picture(context):
+    """A picture costs about 0.4 ms of the spinning thread: without a subscriber to rig/markers
+    none is made; the first joint state after a viewer subscribes is drawn at once."""
+    node, peer, pub, spin = marker_node_and_peer(context)
     wait_until(lambda: pub.get_subscription_count() >= 1, spin, 10.0, "the joint state match")
     theta = inverse_kinematics(P, np.array([0.0, 0.0, 0.3]))
     for n, t_ms in enumerate((0, 40, 80), start=1):
@@ -93,14 +98,8 @@ def test_with_wait_for_viewers_it_takes_joint_states_only_while_a_viewer_looks(c
     simulator counts before step 0, exists only while a subscription of rig/markers has matched
     the node's publisher, so a run cannot start before the recorder's has; it goes with the
     viewer (a viewer that came and went before the recorder does not start the run)."""
-    node = MarkerNode(context=context,
-                      parameter_overrides=[Parameter("wait_for_viewers", value=1)])
-    peer = rclpy.create_node("peer", context=context)
-    pub = peer.create_publisher(JointState, topics.JOINT_STATES, LOCKSTEP_QOS)
-    ex = SingleThreadedExecutor(context=context)
-    ex.add_node(node)
-    ex.add_node(peer)
-    spin = lambda: ex.spin_once(timeout_sec=0.01)   # noqa: E731
+    node, peer, pub, spin = marker_node_and_peer(
+        context, [Parameter("wait_for_viewers", value=1)])
     end = time.monotonic() + 0.5                     # ten looks at the viewers
     while time.monotonic() < end:
         spin()
