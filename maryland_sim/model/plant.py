@@ -61,6 +61,18 @@ def saturate_voltage(u, v_max):
     return out
 
 
+@njit(**HOT_KERNEL_OPTIONS, inline='always')
+def _joint_torque(N, Kt, Bm, current, rate, tau_d):
+    """tau = N Kt i - N^2 Bm thetadot + tau_d [N m] of one joint."""
+    return N * Kt * current - N * N * Bm * rate + tau_d
+
+
+@njit(**HOT_KERNEL_OPTIONS, inline='always')
+def _current_rate(R, L, Kb, N, u, current, rate):
+    """di/dt [A/s] of one motor: (u - R i - Kb N thetadot) / L."""
+    return (u - R * current - Kb * N * rate) / L
+
+
 @njit(**HOT_KERNEL_OPTIONS)
 def derivative_lanes(p, X, UA, TD, XD, OK, CS, live):
     """State derivatives of the first `live` of L lanes (columns), a case each: X (9, L) states,
@@ -70,25 +82,40 @@ def derivative_lanes(p, X, UA, TD, XD, OK, CS, live):
 
     The angles' sin and cos are taken lane by lane (libm calls); the rest is one loop over the
     lanes of branch-free arithmetic (`dynamics.forward_dynamics_scalar`), which the compiler
-    vectorises: each lane's operations, and so its bits, are those of a case on its own.
+    vectorises: each lane's operations, and so its bits, are those of a case on its own. One
+    lane alone (the simulator node's plant) takes a straight path through the same formulas:
+    the vectorised loops' remainders cost it about half as much again.
     """
     # the parameters as a tuple: loads the compiler hoists out of the loop over the lanes (reads
     # of the array there might alias the lanes' stores, and then the loop is not vectorised)
     q = to_fixed_tuple(p, P_SIZE)
     N, Kt, Bm = q[P_N], q[P_KT], q[P_BM]
     R, L, Kb = q[P_R], q[P_L], q[P_KB]
+    if live == 1:
+        t0, t1, t2 = X[0, 0], X[1, 0], X[2, 0]
+        td0, td1, td2 = X[3, 0], X[4, 0], X[5, 0]
+        ok, a0, a1, a2 = forward_dynamics_scalar(
+            q, math.cos(t0), math.cos(t1), math.cos(t2), math.sin(t0), math.sin(t1),
+            math.sin(t2), td0, td1, td2, _joint_torque(N, Kt, Bm, X[6, 0], td0, TD[0, 0]),
+            _joint_torque(N, Kt, Bm, X[7, 0], td1, TD[1, 0]),
+            _joint_torque(N, Kt, Bm, X[8, 0], td2, TD[2, 0]))
+        OK[0] = ok
+        XD[0, 0], XD[1, 0], XD[2, 0] = td0, td1, td2
+        XD[3, 0], XD[4, 0], XD[5, 0] = a0, a1, a2
+        for j in range(3):
+            XD[6 + j, 0] = _current_rate(R, L, Kb, N, UA[j, 0], X[6 + j, 0], X[3 + j, 0])
+        return
     for j in range(3):
         for c in range(live):
             CS[j, c] = math.cos(X[j, c])
             CS[3 + j, c] = math.sin(X[j, c])
     for c in range(live):
         td0, td1, td2 = X[3, c], X[4, c], X[5, c]
-        tau0 = N * Kt * X[6, c] - N * N * Bm * td0 + TD[0, c]
-        tau1 = N * Kt * X[7, c] - N * N * Bm * td1 + TD[1, c]
-        tau2 = N * Kt * X[8, c] - N * N * Bm * td2 + TD[2, c]
-        ok, a0, a1, a2 = forward_dynamics_scalar(q, CS[0, c], CS[1, c], CS[2, c], CS[3, c],
-                                                 CS[4, c], CS[5, c], td0, td1, td2,
-                                                 tau0, tau1, tau2)
+        ok, a0, a1, a2 = forward_dynamics_scalar(
+            q, CS[0, c], CS[1, c], CS[2, c], CS[3, c], CS[4, c], CS[5, c], td0, td1, td2,
+            _joint_torque(N, Kt, Bm, X[6, c], td0, TD[0, c]),
+            _joint_torque(N, Kt, Bm, X[7, c], td1, TD[1, c]),
+            _joint_torque(N, Kt, Bm, X[8, c], td2, TD[2, c]))
         OK[c] = ok
         XD[3, c], XD[4, c], XD[5, c] = a0, a1, a2
     # (a loop of its own: with these stores and the voltages' loads in the loop above, the
@@ -96,7 +123,7 @@ def derivative_lanes(p, X, UA, TD, XD, OK, CS, live):
     for j in range(3):
         for c in range(live):
             XD[j, c] = X[3 + j, c]
-            XD[6 + j, c] = (UA[j, c] - R * X[6 + j, c] - Kb * N * X[3 + j, c]) / L
+            XD[6 + j, c] = _current_rate(R, L, Kb, N, UA[j, c], X[6 + j, c], X[3 + j, c])
 
 
 @njit(cache=True, error_model='numpy')
@@ -165,8 +192,8 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
     v_max = p[P_VMAX]
     for c in range(live):
         status[c] = STEP_OK
-    for j in range(STATE_SIZE):
-        for c in range(live):
+    for c in range(live):
+        for j in range(STATE_SIZE):
             x0[j, c] = X[j, c]
             xc[j, c] = X[j, c]
     for j in range(3):
@@ -180,25 +207,25 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
         _disturbance_lanes(t, s, h, 0, dist_amp, dist_freq, dist_limb, TD, live)
         derivative_lanes(p, xc, UA, TD, k1, OK, CS, live)
         _mark_unassemblable(OK, status, live)
-        for j in range(STATE_SIZE):
-            for c in range(live):
+        for c in range(live):
+            for j in range(STATE_SIZE):
                 xs[j, c] = xc[j, c] + 0.5 * h * k1[j, c]
         _disturbance_lanes(t, s, h, 1, dist_amp, dist_freq, dist_limb, TD, live)
         derivative_lanes(p, xs, UA, TD, k2, OK, CS, live)
         _mark_unassemblable(OK, status, live)
-        for j in range(STATE_SIZE):
-            for c in range(live):
+        for c in range(live):
+            for j in range(STATE_SIZE):
                 xs[j, c] = xc[j, c] + 0.5 * h * k2[j, c]
         derivative_lanes(p, xs, UA, TD, k3, OK, CS, live)
         _mark_unassemblable(OK, status, live)
-        for j in range(STATE_SIZE):
-            for c in range(live):
+        for c in range(live):
+            for j in range(STATE_SIZE):
                 xs[j, c] = xc[j, c] + h * k3[j, c]
         _disturbance_lanes(t, s, h, 2, dist_amp, dist_freq, dist_limb, TD, live)
         derivative_lanes(p, xs, UA, TD, k4, OK, CS, live)
         _mark_unassemblable(OK, status, live)
-        for j in range(STATE_SIZE):
-            for c in range(live):
+        for c in range(live):
+            for j in range(STATE_SIZE):
                 xc[j, c] += h / 6.0 * (k1[j, c] + 2.0 * (k2[j, c] + k3[j, c]) + k4[j, c])
         for c in range(live):
             if status[c] == STEP_OK:
@@ -225,6 +252,38 @@ def _mark_unassemblable(OK, status, live):
 
 
 @njit(cache=True, error_model='numpy')
+def one_lane_work():
+    """Scratch of `step_status_ws`: `step_lanes`'s arrays for one lane, carved out of three
+    allocations. Allocate once, reuse every step."""
+    n = STATE_SIZE
+    f = np.empty(n + 3 + 3 + 3 + 7 * n + 3 + 6)
+    i = np.empty(2, np.int64)
+    X, U, UA = f[0:n].reshape((n, 1)), f[n:n + 3].reshape((3, 1)), f[n + 3:n + 6].reshape((3, 1))
+    t, amp, freq = f[n + 6:n + 7], f[n + 7:n + 8], f[n + 8:n + 9]
+    S = f[n + 9:8 * n + 9].reshape((7, n, 1))
+    TD, CS = f[8 * n + 9:8 * n + 12].reshape((3, 1)), f[8 * n + 12:8 * n + 18].reshape((6, 1))
+    return X, U, UA, t, amp, freq, i[0:1], i[1:2], (S, TD, CS, np.empty(1, np.bool_))
+
+
+@njit(cache=True, error_model='numpy')
+def step_status_ws(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out,
+                   u_applied_out, work):
+    """`step_status` with its scratch `work` from `one_lane_work` (the Plant's, kept)."""
+    X, U, UA, tl, amp, freq, limb, status, scratch = work
+    for j in range(STATE_SIZE):
+        X[j, 0] = x[j]
+    for j in range(3):
+        U[j, 0] = u[j]
+    tl[0], amp[0], freq[0], limb[0] = t, dist_amp, dist_freq, dist_limb
+    step_lanes(p, X, U, tl, T, substeps, amp, freq, limb, X, UA, status, scratch, 1)
+    for j in range(STATE_SIZE):
+        x_out[j] = X[j, 0]
+    for j in range(3):
+        u_applied_out[j] = UA[j, 0]
+    return status[0]
+
+
+@njit(cache=True, error_model='numpy')
 def step_status(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out, u_applied_out):
     """`step_kernel` returning a status code: STEP_OK, STEP_NOT_FINITE, STEP_NOT_ASSEMBLABLE or
     STEP_BAD_COMMAND (u not finite: nothing integrated), and writing the applied (clipped)
@@ -232,15 +291,8 @@ def step_status(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out, 
 
     x_out may be x itself.  On failure x_out holds x (the state at t).
     """
-    X, U, UA = np.empty((STATE_SIZE, 1)), np.empty((3, 1)), np.empty((3, 1))
-    X[:, 0] = x
-    U[:, 0] = u
-    status = np.empty(1, np.int64)
-    step_lanes(p, X, U, np.full(1, t), T, substeps, np.full(1, dist_amp), np.full(1, dist_freq),
-               np.full(1, dist_limb), X, UA, status, lane_scratch(1), 1)
-    x_out[:] = X[:, 0]
-    u_applied_out[:] = UA[:, 0]
-    return status[0]
+    return step_status_ws(p, x, u, t, T, substeps, dist_amp, dist_freq, dist_limb, x_out,
+                          u_applied_out, one_lane_work())
 
 
 @njit(cache=True, error_model='numpy')
@@ -338,6 +390,7 @@ class Plant:
         self._k = 0
         self._last_u = np.zeros(3)
         self._u_next = np.zeros(3)
+        self._work = one_lane_work()
         self.reset()
 
     def reset(self) -> None:
@@ -385,8 +438,8 @@ class Plant:
             raise ValueError(f"command must have shape (3,), got {u.shape}")
         t = self.t
         amp, freq, limb = self._dist
-        status = step_status(self.vector, self._x, u, t, self.run.period, self.run.substeps,
-                             amp, freq, limb, self._x_next, self._u_next)
+        status = step_status_ws(self.vector, self._x, u, t, self.run.period, self.run.substeps,
+                                amp, freq, limb, self._x_next, self._u_next, self._work)
         if status != STEP_OK:
             if status == STEP_BAD_COMMAND:
                 bad = next(i for i in range(3) if not math.isfinite(u[i]))
