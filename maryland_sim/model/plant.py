@@ -205,25 +205,15 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
     h = T / substeps
     for s in range(substeps):
         _disturbance_lanes(t, s, h, 0, dist_amp, dist_freq, dist_limb, TD, live)
-        derivative_lanes(p, xc, UA, TD, k1, OK, CS, live)
-        _mark_unassemblable(OK, status, live)
-        for c in range(live):
-            for j in range(STATE_SIZE):
-                xs[j, c] = xc[j, c] + 0.5 * h * k1[j, c]
+        _stage(p, xc, UA, TD, k1, OK, CS, status, live)
+        _offset(xs, xc, 0.5 * h, k1, live)
         _disturbance_lanes(t, s, h, 1, dist_amp, dist_freq, dist_limb, TD, live)
-        derivative_lanes(p, xs, UA, TD, k2, OK, CS, live)
-        _mark_unassemblable(OK, status, live)
-        for c in range(live):
-            for j in range(STATE_SIZE):
-                xs[j, c] = xc[j, c] + 0.5 * h * k2[j, c]
-        derivative_lanes(p, xs, UA, TD, k3, OK, CS, live)
-        _mark_unassemblable(OK, status, live)
-        for c in range(live):
-            for j in range(STATE_SIZE):
-                xs[j, c] = xc[j, c] + h * k3[j, c]
+        _stage(p, xs, UA, TD, k2, OK, CS, status, live)
+        _offset(xs, xc, 0.5 * h, k2, live)
+        _stage(p, xs, UA, TD, k3, OK, CS, status, live)
+        _offset(xs, xc, h, k3, live)
         _disturbance_lanes(t, s, h, 2, dist_amp, dist_freq, dist_limb, TD, live)
-        derivative_lanes(p, xs, UA, TD, k4, OK, CS, live)
-        _mark_unassemblable(OK, status, live)
+        _stage(p, xs, UA, TD, k4, OK, CS, status, live)
         for c in range(live):
             for j in range(STATE_SIZE):
                 xc[j, c] += h / 6.0 * (k1[j, c] + 2.0 * (k2[j, c] + k3[j, c]) + k4[j, c])
@@ -244,11 +234,21 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
 
 
 @njit(**HOT_KERNEL_OPTIONS, inline='always')
-def _mark_unassemblable(OK, status, live):
-    """A lane still running whose dynamics could not be formed fails: STEP_NOT_ASSEMBLABLE."""
+def _stage(p, X, UA, TD, K, OK, CS, status, live):
+    """One RK4 stage: K = the derivative at X; a lane still running whose dynamics could not be
+    formed fails, STEP_NOT_ASSEMBLABLE."""
+    derivative_lanes(p, X, UA, TD, K, OK, CS, live)
     for c in range(live):
         if status[c] == STEP_OK and not OK[c]:
             status[c] = STEP_NOT_ASSEMBLABLE
+
+
+@njit(**HOT_KERNEL_OPTIONS, inline='always')
+def _offset(XS, XC, a, K, live):
+    """The next stage's state XS = XC + a K, lane by lane (a = h/2 or h [s])."""
+    for c in range(live):
+        for j in range(STATE_SIZE):
+            XS[j, c] = XC[j, c] + a * K[j, c]
 
 
 @njit(cache=True, error_model='numpy')
