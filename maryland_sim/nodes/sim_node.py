@@ -97,6 +97,10 @@ def start_hint(limb: int) -> str:
             f"-p limb:={limb}")
 
 
+#: The node name rmw gives an endpoint whose participant's discovery data has not come yet.
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+
+
 def endpoint_name(info) -> str:
     """Fully qualified node name of a TopicEndpointInfo."""
     ns = info.node_namespace.rstrip("/")
@@ -519,7 +523,10 @@ class SimNode(Node):
                 self.notes.append(note)
                 self.get_logger().error(note)
         self.recorders = recorders
-        self.recorder_count = subscribers
+        # a node's name comes with its participant's discovery data, which can arrive after its
+        # endpoints: until every name is known, list them again at the next look
+        known = not any(name.endswith(UNKNOWN_NODE_NAME) for name in recorders)
+        self.recorder_count = subscribers if known else -1
 
     def _waiting_for(self) -> list[str]:
         """What the start of the run still waits for, each with how to start it."""
