@@ -403,8 +403,8 @@ def holding_voltages(p: np.ndarray, M: np.ndarray) -> np.ndarray:
     u_hold,i = R tau_i / (N K_t), tau = `dynamics.static_torques` (at rest the motor current is
     u / R and the joint torque N K_t times it). Poses repeated in a row are computed once.
 
-    Vectorised over the poses, the same operations in the same order as `static_torques`
-    (`static_torques_rows`): the same numbers to the bit, about 100x faster on the 30 s run.
+    One compiled kernel over the poses (`dynamics.static_torques_rows`, which `static_torques`
+    calls for one pose), its 3x3 solve written out: the same numbers on every CPU.
     """
     M = np.asarray(M, float)
     out = np.empty((M.shape[0], 3))

@@ -192,41 +192,45 @@ def inverse_dynamics(p, M, Mdot, Mddot) -> np.ndarray:
 
 def static_torques(p, M) -> np.ndarray:
     """Joint torques tau (3,) [N m] holding the platform at rest at M [m]:
-    -A_theta^T lambda + link gravity, lambda = A_M^-T m_P g z."""
-    z = np.zeros(3)
-    return inverse_dynamics(p, M, z, z)
+    -A_theta^T lambda + link gravity, lambda = A_M^-T m_P g z (`static_torques_rows` of one
+    row). Raises WorkspaceError if M is outside the workspace."""
+    return static_torques_rows(p, np.asarray(M, dtype=np.float64).reshape(1, 3))[0]
 
 
 @njit(cache=True, error_model='numpy')
-def _static_rows_kernel(p, M, theta, AM, ath):
-    """IK and constraint Jacobians of every row of M (n, 3): theta (n, 3), AM (n, 3, 3),
-    ath (n, 3); returns the first row whose IK fails (its 1-based limb in `limb`), or -1."""
+def _static_rows_kernel(p, M, out):
+    """`static_torques` of every row of M (n, 3) into out (n, 3) [N m]; returns the first row
+    whose IK fails, or -1. The 3x3 solve A_M^T lambda = m_P g z is written out (the adjugate,
+    `_inv3_s`), so the figures do not depend on the CPU's LAPACK kernel."""
+    theta, AM, ath = np.empty(3), np.empty((3, 3)), np.empty(3)
+    gz = p[P_MPLAT] * (0.0 + p[P_G])
     for k in range(M.shape[0]):
-        err = ik_kernel(p, M[k], theta[k])
-        if err != 0:
-            return k, err
-        constraint_jacobians(p, M[k], theta[k], AM[k], ath[k])
-    return -1, 0
+        if ik_kernel(p, M[k], theta) != 0:
+            return k
+        constraint_jacobians(p, M[k], theta, AM, ath)
+        # the inverse of A_M^T is the transpose of A_M's inverse: lambda_i = inv(A_M)[2, i] g z
+        det, _, _, _, _, _, _, i20, i21, i22 = _inv3_s(AM[0, 0], AM[0, 1], AM[0, 2],
+                                                       AM[1, 0], AM[1, 1], AM[1, 2],
+                                                       AM[2, 0], AM[2, 1], AM[2, 2])
+        lam = (i20 * gz, i21 * gz, i22 * gz)
+        for i in range(3):
+            out[k, i] = (p[P_GLINK] * math.cos(theta[i]) - ath[i] * lam[i]) if det != 0.0 \
+                else math.nan
+    return -1
 
 
 def static_torques_rows(p, M) -> np.ndarray:
-    """`static_torques` of every row of M (n, 3) [m]: tau (n, 3) [N m], equal to the bit to the
-    one-pose function (the same kernels, the same batched LAPACK solve, the same order of
-    operations: at rest Mdot = thetadot = gamma = 0, so thetaddot = 0 and
-    tau = (m_a/2 + m_b) g l1 cos theta - A_theta lambda). Raises WorkspaceError like it."""
+    """`static_torques` of every row of M (n, 3) [m]: tau (n, 3) [N m]. At rest Mdot = thetadot =
+    gamma = 0, so thetaddot = 0 and tau = (m_a/2 + m_b) g l1 cos theta - A_theta lambda with
+    lambda = A_M^-T m_P g z: the static case of `inverse_dynamics`, in one compiled kernel
+    whose operations do not depend on the CPU (no LAPACK). NaN at a direct singularity; raises
+    WorkspaceError like `inverse_kinematics` for a pose outside the workspace."""
     M = np.ascontiguousarray(np.atleast_2d(M), dtype=np.float64)
-    n = M.shape[0]
-    theta, ath = np.empty((n, 3)), np.empty((n, 3))
-    AM = np.empty((n, 3, 3))
-    k, _ = _static_rows_kernel(p, M, theta, AM, ath)
+    out = np.empty((M.shape[0], 3))
+    k = _static_rows_kernel(p, M, out)
     if k >= 0:
         inverse_kinematics(p, M[k])           # raises the one-pose WorkspaceError
-    # the one-pose path adds I_1 thetaddot and b_theta thetadot, both signed zeros here, which
-    # leave every sum unchanged
-    b = np.zeros((n, 3, 1))
-    b[:, 2, 0] = p[P_MPLAT] * (0.0 + p[P_G])
-    lam = np.linalg.solve(np.swapaxes(AM, 1, 2), b)[:, :, 0]
-    return p[P_GLINK] * np.cos(theta) - ath * lam
+    return out
 
 
 def energy(p, theta, thetadot) -> float:

@@ -111,6 +111,9 @@ def test_static_torques_by_virtual_work():
         J = platform_jacobian(P, M, th)
         vw = J.T @ np.array([0.0, 0.0, P[P_MPLAT] * P[P_G]]) + P[P_GLINK] * np.cos(th)
         np.testing.assert_allclose(tau, vw, rtol=1e-12, atol=1e-13)
+        # the written-out 3x3 solve against the general path's LAPACK solve, at rest
+        np.testing.assert_allclose(tau, inverse_dynamics(P, M, np.zeros(3), np.zeros(3)),
+                                   rtol=1e-12, atol=1e-13)
 
         def U(t):
             return energy(P, t, np.zeros(3))

@@ -278,10 +278,24 @@ def test_holding_voltages_equal_the_one_pose_function_and_balance_the_statics():
     assert holding_voltages(p, np.empty((0, 3))).shape == (0, 3)
 
 
-def test_the_paper_runs_give_the_figures_of_the_baseline_to_the_bit():
-    """Every field of `totals`, four controllers, nominal and A_d = 0.5 N m, recorded and not,
-    on the paper's 30 s run, equal to those of commit dfcdfd5 (before the speed work; see
-    bench/closed_loop_figures.py)."""
+#: Relative tolerance against the stored figures, which were made on another machine. The loop
+#: is the same IEEE arithmetic everywhere except the C library's sin and cos (glibc picks a
+#: variant per CPU, each within 1 ulp) and, before the holding voltages' 3x3 solve was written
+#: out, LAPACK's per-CPU kernel (the written-out solve moved `effort_above_hold` by 1.1e-15 of
+#: itself and nothing else); the closed loop is stable, so a few ulp per step stay a few ulp of
+#: each figure: 1e-12 leaves a thousandfold margin above round-off and holds nothing more.
+STORED_FIGURES_RTOL = 1e-12
+
+
+def _as_number(value):
+    return float.fromhex(value) if isinstance(value, str) and "0x" in value else value
+
+
+def test_against_stored_numbers_the_paper_runs_give_the_baseline_figures_within_1e_12():
+    """Stored numbers, made on another machine (so never compared to the bit): every field of
+    `totals`, four controllers, nominal and A_d = 0.5 N m, recorded and not, on the paper's 30 s
+    run, equal to those of the code before the speed work (bench/closed_loop_figures.py) to
+    STORED_FIGURES_RTOL; the run's stability and failure exactly."""
     import json
     import sys
     from pathlib import Path
@@ -295,5 +309,15 @@ def test_the_paper_runs_give_the_figures_of_the_baseline_to_the_bit():
     ref = json.loads((root / "test/core/data/closed_loop_figures.json").read_text())
     now = figures()
     assert sorted(now) == sorted(ref)
-    for key in ref:
-        assert now[key] == ref[key], key
+    for key, run in ref.items():
+        assert (now[key]["stable"], now[key]["failure"]) == (run["stable"], run["failure"]), key
+        assert sorted(now[key]["totals"]) == sorted(run["totals"]), key
+        for limb, fields in run["totals"].items():
+            assert sorted(now[key]["totals"][limb]) == sorted(fields), (key, limb)
+            for name, stored in fields.items():
+                got, want = _as_number(now[key]["totals"][limb][name]), _as_number(stored)
+                if isinstance(want, float):
+                    assert got == pytest.approx(want, rel=STORED_FIGURES_RTOL, abs=0.0), \
+                        (key, limb, name)
+                else:
+                    assert got == want, (key, limb, name)
