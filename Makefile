@@ -1,11 +1,16 @@
 # The two commands of the README. Each runs the set-up first (seconds when nothing changed).
 #   make demo   the main job: the paper's run through the whole rig, SSE table and plots
-#   make test   lint (ruff), a type check of the core (mypy), then the test suite: what CI runs
+#   make test   lint (ruff), a type check (mypy), then the test suite in parallel: what CI runs
+#   make test-portable   the core tests again under another OpenBLAS kernel and under numba's
+#               generic CPU target (CI runs it after `make test`)
 VENV ?= .venv
 ENV := . $(VENV)/maryland.env
 OUT ?= results/demo
+# pytest-xdist workers (one per core); each test leases a DDS domain of its own (test/dds_domains.py)
+TEST_WORKERS ?= auto
+PYTEST := python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --timeout 900
 
-.PHONY: setup demo test lint bench
+.PHONY: setup demo test test-portable lint bench
 
 setup:
 	@bash scripts/setup.sh
@@ -13,8 +18,20 @@ setup:
 demo: setup
 	@$(ENV) && maryland demo --out $(OUT)
 
+# the kernels are compiled into numba's cache once, before the workers start
 test: setup lint
-	@$(ENV) && python -m pytest test -q -p no:cacheprovider
+	@$(ENV) && python -m maryland_sim.loop.precompile && $(PYTEST) --durations=15 test
+
+# OPENBLAS_CORETYPE is left alone where the machine sets it (older OpenBLAS builds need it)
+test-portable: setup
+	@$(ENV) && if [ -n "$${OPENBLAS_CORETYPE:-}" ]; then \
+	  echo "[test-portable] OPENBLAS_CORETYPE=$$OPENBLAS_CORETYPE is set by this machine: no other kernel"; \
+	else kernel=$$(python scripts/other_openblas_kernel.py) && \
+	  echo "[test-portable] the core tests under OPENBLAS_CORETYPE=$$kernel" && \
+	  OPENBLAS_CORETYPE=$$kernel $(PYTEST) test/core; fi
+	@$(ENV) && echo "[test-portable] the core tests under NUMBA_CPU_NAME=generic" && \
+	  export NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(VENV)/.numba-cache-generic && \
+	  python -m maryland_sim.loop.precompile && $(PYTEST) test/core
 
 lint: setup
 	@$(ENV) && python -m ruff check --quiet . && python -m mypy --no-error-summary

@@ -1,16 +1,18 @@
 """Shared test set-up.
 
 Every DDS participant a test starts stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)
-and gets a ROS_DOMAIN_ID of its own from `ros_domain_id`, so tests never hear each other or
-anything off the machine.
+and gets a ROS_DOMAIN_ID of its own from `ros_domain_id` (`dds_domains.py`: a domain no other
+test and no participant on this machine is on), so tests never hear each other or anything off
+the machine, in one pytest process, across pytest-xdist workers and across suites.
 """
 
-import itertools
 import os
 import sys
 from pathlib import Path
 
 import pytest
+
+from dds_domains import DomainPoolError, lease_domain, pool_from_env
 
 REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
@@ -20,33 +22,29 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(REPO / "config" / "fastdds_profile.xml"))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-# Domain ids 1..100 are handed out in turn; the start depends on the process id so that two
-# suites running at once on one machine are unlikely to collide. MARYLAND_TEST_DOMAINS=LOW-HIGH
-# confines a suite to its own range (two checkouts tested side by side on one machine).
-_range = os.environ.get("MARYLAND_TEST_DOMAINS", "")
-if _range:
-    try:
-        _low, _high = (int(v) for v in _range.split("-"))
-    except ValueError:
-        raise pytest.UsageError(f"MARYLAND_TEST_DOMAINS={_range!r}: expected LOW-HIGH, two "
-                                "domain ids, e.g. 60-99") from None
-    if not 1 <= _low <= _high <= 100:
-        raise pytest.UsageError(f"MARYLAND_TEST_DOMAINS={_range}: the test domains are 1..100 "
-                                f"(LOW <= HIGH), got {_low}-{_high}")
-    _domains = itertools.cycle(range(_low - 1, _high))
-else:
-    _domains = itertools.count((os.getpid() % 10) * 10)
+try:
+    _pool = pool_from_env(os.environ.get("MARYLAND_TEST_DOMAINS", ""))
+except DomainPoolError as exc:
+    raise pytest.UsageError(str(exc)) from None
 
-
-#: The default domain of .venv/maryland.env, where a user's own graph may be running.
-USER_DOMAIN = 42
+#: How long the participants a test started may take to leave its domain once it has ended.
+DOMAIN_EMPTY_TIMEOUT = 10.0
 
 
 @pytest.fixture
-def ros_domain_id() -> int:
-    """A ROS_DOMAIN_ID no other test in this session uses (never the user's default domain)."""
-    domain = 1 + next(_domains) % 100
-    return domain if domain != USER_DOMAIN else 1 + next(_domains) % 100
+def ros_domain_id():
+    """A ROS_DOMAIN_ID that no other test on this machine uses and that no participant is on
+    (`dds_domains`); after the test, every participant it started must have left it."""
+    lease = lease_domain(_pool)
+    try:
+        yield lease.domain
+        left = lease.leftovers(DOMAIN_EMPTY_TIMEOUT)
+        if left:
+            pytest.fail(f"ROS_DOMAIN_ID {lease.domain}: a participant the test started is still "
+                        f"on the domain {DOMAIN_EMPTY_TIMEOUT:g} s after it ended: "
+                        + "; ".join(f"pid {pid} {cmd}" for pid, cmd in left.items()))
+    finally:
+        lease.release()
 
 
 @pytest.fixture

@@ -7,8 +7,10 @@ rclpy = pytest.importorskip("rclpy")
 
 @pytest.fixture
 def context(ros_domain_id):
-    """An initialised rclpy Context, localhost-only on a domain no other test uses."""
+    """An initialised rclpy Context, localhost-only on a domain no other test uses; at the end
+    every node of it is destroyed and its participant deleted (shutdown, then destroy)."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_domain_id)
     yield ctx
     ctx.try_shutdown()
+    ctx.destroy()

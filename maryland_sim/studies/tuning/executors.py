@@ -149,10 +149,11 @@ def _dask_workers(dask: Any, chunks: int | None, threads: int) -> Workers:
     else:
         client = dask
     nthreads = sum(client.nthreads().values())
+    address = client.scheduler.address if client.scheduler is not None else str(dask)
     if nthreads < 1:
         if own:
             client.close()
-        raise ConfigError(f"--dask {client.scheduler.address}: the dask cluster has no workers")
+        raise ConfigError(f"--dask {address}: the dask cluster has no workers")
     slots = int(chunks) if chunks else nthreads
     # pure=False: a task is a computation to run, not a value to deduplicate by its arguments
     executor = client.get_executor(pure=False)
@@ -163,5 +164,5 @@ def _dask_workers(dask: Any, chunks: int | None, threads: int) -> Workers:
             client.close()
 
     return Workers(executor, slots, threads,
-                   f"dask cluster {client.scheduler.address} "
+                   f"dask cluster {address} "
                    f"({len(client.nthreads())} workers), {slots} batches per generation", close)
