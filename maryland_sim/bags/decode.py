@@ -2,9 +2,10 @@
 
 Messages made only of primitives, strings, fixed-size arrays of them and nested messages
 (LimbError, LimbCommand, AppliedCommands, PointStamped, Clock, ...) are decoded straight from
-their fixed CDR layout (a fixed-size array is its elements in a row, field `name.0`, `name.1`,
-...), grouped by string lengths, without building one Python object per message; anything else goes through the
-typestore's `deserialize_cdr` (the two are tested equal on every padding case).
+their CDR layout, the one `bags/cdr_layout.py` plans for the node codec too (a fixed-size
+array is its elements in a row, field `name.0`, `name.1`, ...), grouped by string lengths,
+without building one Python object per message; anything else goes through the typestore's
+`deserialize_cdr` (the two are tested equal on every padding case).
 """
 
 from __future__ import annotations
@@ -12,69 +13,76 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
-from rosbags.interfaces import Nodetype
 
+from maryland_sim.bags.cdr_layout import LENGTH_ALIGN, PRIMITIVES, Kind, LayoutError, plan
 from maryland_sim.bags.raw import BagError, RawTopic
 
-_PRIMS = {
-    "bool": ("u1", 1), "byte": ("u1", 1), "char": ("u1", 1), "octet": ("u1", 1),
-    "int8": ("i1", 1), "uint8": ("u1", 1), "int16": ("<i2", 2), "uint16": ("<u2", 2),
-    "int32": ("<i4", 4), "uint32": ("<u4", 4), "int64": ("<i8", 8), "uint64": ("<u8", 8),
-    "float32": ("<f4", 4), "float64": ("<f8", 8),
-}
+
+class FlatLayout(list):
+    """[(dotted field, base type)] of a flat message in CDR order (a fixed-size array is one
+    field per element: `name.0`, `name.1`, ...), with `items`, the same fields as the
+    vectorised decoder walks them: ("run", segment, names) for primitives in a row, ("array",
+    field, names) for a fixed-size array of primitives, ("string", name) for one string."""
+
+    def __init__(self, pairs, items):
+        super().__init__(pairs)
+        self.items = items
 
 
-def flat_layout(store, msgtype: str, prefix: str = "") -> list[tuple[str, str]] | None:
-    """[(dotted field, base type)] of a message made only of primitives, strings, fixed-size
-    arrays of those (one field per element: `name.0`, `name.1`, ...) and nested messages, in
-    CDR order; None when it has sequences, arrays of messages or bounded/wide strings."""
+def flat_layout(store, msgtype: str) -> FlatLayout | None:
+    """The flat layout of `msgtype` (planned by `bags.cdr_layout`): a message made only of
+    primitives, unbounded strings, fixed-size arrays of those and nested messages; None when
+    it has sequences, arrays of messages or bounded/wide strings, or is not in `store`."""
     try:
-        _, fields = store.fielddefs[msgtype]
-    except KeyError:
+        layout = plan(store, msgtype)
+    except LayoutError:
         return None
-    out: list[tuple[str, str]] = []
-    for name, (node, detail) in fields:
-        if node == Nodetype.NAME:
-            sub = flat_layout(store, detail, f"{prefix}{name}.")
-            if sub is None:
-                return None
-            out += sub
-        elif node == Nodetype.BASE:
-            base = _flat_base(detail)
-            if base is None:
-                return None
-            out.append((prefix + name, base))
-        elif node == Nodetype.ARRAY:
-            (elem_node, elem), count = detail
-            base = _flat_base(elem) if elem_node == Nodetype.BASE else None
-            if base is None:
-                return None
-            out += [(f"{prefix}{name}.{j}", base) for j in range(count)]
-        else:
+    pairs: list[tuple[str, str]] = []
+    items: list[tuple] = []
+    for seg in layout.segments:
+        f = seg.first
+        name = ".".join(f.path)
+        if seg.kind == Kind.SEQUENCE or f.string_bound:
             return None
-    return out
-
-
-def _flat_base(detail) -> str | None:
-    """The base type of a field the flat layout can hold (a primitive, an unbounded string)."""
-    base, bound = detail
-    if base == "string" and not bound:
-        return "string"
-    return base if base in _PRIMS else None
+        if seg.kind == Kind.RUN:
+            names = tuple(".".join(g.path) for g in seg.fields)
+            items.append(("run", seg, names))
+            pairs += [(n, g.base) for n, g in zip(names, seg.fields)]
+        elif seg.kind == Kind.STRING:
+            items.append(("string", name))
+            pairs.append((name, "string"))
+        else:
+            names = tuple(f"{name}.{j}" for j in range(f.count))
+            pairs += [(n, f.base) for n in names]
+            if f.is_string:
+                items += [("string", n) for n in names]
+            else:
+                items.append(("array", f, names))
+    return FlatLayout(pairs, items)
 
 
 class _NotFlat(Exception):
     pass
 
 
-def _walk(rows: np.ndarray, mat: np.ndarray, pos: int, layout, i: int, out: dict) -> None:
-    """Fill `out` for the messages `rows` (matrix `mat`, one message per row) from field i on,
-    every row having field i at payload offset `pos`."""
+def _column(mat: np.ndarray, at: int, base: str) -> np.ndarray:
+    """The primitive `base` at byte `at` of every row of `mat`, as one column."""
+    size = PRIMITIVES[base][1]
+    col = np.ascontiguousarray(mat[:, at:at + size])
+    if base == "bool":
+        return col.view("u1").ravel().astype(bool)
+    return col.view(_np_type(base).newbyteorder("<")).ravel()
+
+
+def _walk(rows: np.ndarray, mat: np.ndarray, pos: int, items, i: int, out: dict) -> None:
+    """Fill `out` for the messages `rows` (matrix `mat`, one message per row) from item i on,
+    every row having item i at payload offset `pos`."""
     width = mat.shape[1] - 4
-    while i < len(layout):
-        name, base = layout[i]
-        if base == "string":
-            pos += -pos % 4
+    while i < len(items):
+        item = items[i]
+        if item[0] == "string":
+            name = item[1]
+            pos += -pos % LENGTH_ALIGN
             if pos + 4 > width:
                 raise _NotFlat
             lens = np.ascontiguousarray(mat[:, 4 + pos:8 + pos]).view("<u4").ravel()
@@ -92,14 +100,23 @@ def _walk(rows: np.ndarray, mat: np.ndarray, pos: int, layout, i: int, out: dict
                     out[name][rows[sel]] = vals[inv.ravel()]
                 else:
                     out[name][rows[sel]] = ""
-                _walk(rows[sel], sub, pos + 4 + slen, layout, i + 1, out)
+                _walk(rows[sel], sub, pos + 4 + slen, items, i + 1, out)
             return
-        fmt, size = _PRIMS[base]
-        pos += -pos % size
-        if pos + size > width:
-            raise _NotFlat
-        col = np.ascontiguousarray(mat[:, 4 + pos:4 + pos + size]).view(fmt).ravel()
-        out[name][rows] = col.astype(bool) if base == "bool" else col
+        if item[0] == "run":
+            _, seg, names = item
+            offsets, size = seg.offsets(pos % 8)
+            if pos + size > width:
+                raise _NotFlat
+            for name, f, off in zip(names, seg.fields, offsets):
+                out[name][rows] = _column(mat, 4 + pos + off, f.base)
+        else:
+            _, f, names = item
+            pos += -pos % f.size
+            size = f.count * f.size
+            if pos + size > width:
+                raise _NotFlat
+            for j, name in enumerate(names):
+                out[name][rows] = _column(mat, 4 + pos + j * f.size, f.base)
         pos += size
         i += 1
 
@@ -109,10 +126,10 @@ def _np_type(base: str):
         return object
     if base == "bool":
         return bool
-    return np.dtype(_PRIMS[base][0]).newbyteorder("=")
+    return np.dtype("<" + PRIMITIVES[base][0]).newbyteorder("=")
 
 
-def decode_flat(raw: "RawTopic | Sequence[bytes]", layout: list[tuple[str, str]]) -> dict | None:
+def decode_flat(raw: "RawTopic | Sequence[bytes]", layout: FlatLayout) -> dict | None:
     """Columns {field: array} of little-endian CDR messages of a flat layout, or None when some
     message does not fit it (another encapsulation, or a length that does not add up)."""
     if not isinstance(raw, RawTopic):
@@ -123,7 +140,7 @@ def decode_flat(raw: "RawTopic | Sequence[bytes]", layout: list[tuple[str, str]]
         for rows, mat in raw.groups:
             if mat.shape[1] < 4 or np.any(mat[:, 0] != 0) or np.any(mat[:, 1] != 1):
                 return None                     # CDR_LE (0x0001) only
-            _walk(rows, mat, 0, layout, 0, out)
+            _walk(rows, mat, 0, layout.items, 0, out)
     except _NotFlat:
         return None
     return out
