@@ -5,7 +5,7 @@ rosbags' generated (de)serializers (`Typestore.serialize_cdr`, `Typestore.deseri
 
 For each message the nodes publish or take every step (Clock, JointState, PointStamped,
 LimbError, LimbCommand) it times, in this one process, the best of `--repeat` rounds of
-`--number` calls, in microseconds per message:
+`--number` calls (the rounds of the five interleaved), in microseconds per message:
 
   pack    MessageCodec.encode(*fields)            rosbags: build the message object (its
                                                   nested Header and Time too) and serialize_cdr
@@ -74,15 +74,21 @@ def _cases():
     ]
 
 
-def _us(fn, repeat: int, number: int) -> float:
-    """Best of `repeat` rounds of `number` calls of fn, in microseconds per call."""
-    return min(timeit.repeat(fn, repeat=repeat, number=number)) / number * 1e6
+def _us(fns, repeat: int, number: int) -> list[float]:
+    """For each of fns, the best of `repeat` rounds of `number` calls, in microseconds per call;
+    the rounds of the different fns interleaved, so a change of the machine's load falls on
+    all of them alike."""
+    best = [float("inf")] * len(fns)
+    for _ in range(repeat):
+        for j, fn in enumerate(fns):
+            best[j] = min(best[j], timeit.timeit(fn, number=number))
+    return [b / number * 1e6 for b in best]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--number", type=int, default=20000)
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--number", type=int, default=10000)
     args = ap.parse_args(argv)
     store = rig_typestore()
     r, n = args.repeat, args.number
@@ -96,11 +102,12 @@ def main(argv=None) -> int:
         obj = build(fields)
         assert bytes(store.serialize_cdr(obj, name)) == data, label
         assert codec.decode(data) == fields, label
-        pack = _us(lambda: codec.encode(*fields), r, n)
-        rb_pack = _us(lambda: store.serialize_cdr(build(fields), name), r, n)
-        rb_ser = _us(lambda: store.serialize_cdr(obj, name), r, n)
-        unpack = _us(lambda: codec.decode(data), r, n)
-        rb_unpack = _us(lambda: store.deserialize_cdr(data, name), r, n)
+        pack, rb_pack, rb_ser, unpack, rb_unpack = _us([
+            lambda: codec.encode(*fields),
+            lambda: store.serialize_cdr(build(fields), name),
+            lambda: store.serialize_cdr(obj, name),
+            lambda: codec.decode(data),
+            lambda: store.deserialize_cdr(data, name)], r, n)
         worst = max(worst, rb_pack / pack, rb_unpack / unpack)
         print(f"{label:<13}{pack:>11.2f}{rb_pack:>9.2f}{rb_pack / pack:>7.2f}{rb_ser:>8.2f}"
               f"{rb_ser / pack:>7.2f}{unpack:>14.2f}{rb_unpack:>9.2f}{rb_unpack / unpack:>7.2f}")

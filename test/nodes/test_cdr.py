@@ -96,9 +96,9 @@ def test_fields_are_flattened_in_wire_order():
     assert (got.step, got.voltage, got.header_frame_id) == (12345, -3.5, "limb2")
 
 
-def test_big_endian_bytes_are_read_through_rclpy():
-    """CDR_BE (encapsulation 00 00) is legal CDR that rmw_fastrtps does not write; it is read
-    by rclpy's deserializer, which takes either byte order."""
+def test_big_endian_bytes_are_decoded():
+    """CDR_BE (encapsulation 00 00) is legal CDR that rmw_fastrtps does not write; it decodes
+    with the same layout, read the other way round."""
     codec = MessageCodec(Clock)
     # Clock {sec 1, nanosec 2} in big-endian plain CDR
     data = b"\x00\x00\x00\x00" + (1).to_bytes(4, "big") + (2).to_bytes(4, "big")
