@@ -20,7 +20,8 @@ from ruamel.yaml import YAML
 
 from maryland_sim.base import topics as rig_topics
 from maryland_sim.bags import analysis
-from maryland_sim.bags.analysis import COMMAND_TYPE, ERROR_TYPE, POINT_TYPE, TopicNames
+from maryland_sim.bags.analysis import (APPLIED_TYPE, COMMAND_TYPE, ERROR_TYPE, POINT_TYPE,
+                                        STATUS_TYPE, TopicNames)
 from maryland_sim.bags.bagio import BagWriter, rig_typestore
 from maryland_sim.loop.metrics import LimbSeries
 
@@ -270,3 +271,38 @@ def run_killed_writer(path: Path, storage: str, n_flushed: int, n_more: int,
         p.stdout.close()
         p.stderr.close()
     assert p.returncode == -signal.SIGKILL
+
+
+def add_run_record(bag, steps: int, period_ns: int, applied: dict, reason: str | None) -> None:
+    """The simulator's own topics in an open BagWriter: /run/applied_commands with, for each
+    step k < steps, `applied[i][k]` = (voltage [V], publisher) of limbs i = 1, 2, 3 (source
+    SOURCE_COMMAND, not clipped), and with `reason` the run's final /run/status 'completed' at
+    step `steps` (the topic is left out when `reason` is None)."""
+    from maryland_sim.bags.typestore import message
+
+    store = rig_typestore()
+    types = store.types
+
+    def header(ns: int):
+        return types["std_msgs/msg/Header"](
+            stamp=types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
+                                                      nanosec=ns % 1_000_000_000),
+            frame_id=rig_topics.BASE_FRAME)
+
+    applied_topic = rig_topics.resolve(rig_topics.APPLIED_COMMANDS, "/")
+    status_topic = rig_topics.resolve(rig_topics.RUN_STATUS, "/")
+    bag.add_topic(applied_topic, APPLIED_TYPE)
+    for k in range(steps):
+        rec = message(APPLIED_TYPE, header=header(k * period_ns), step=k,
+                      voltage=np.array([applied[i][k][0] for i in (1, 2, 3)]),
+                      clipped=np.zeros(3, dtype=bool), source=np.zeros(3, dtype=np.uint8),
+                      command_step=np.full(3, k, dtype=np.uint64),
+                      publisher=[applied[i][k][1] for i in (1, 2, 3)])
+        bag.write(applied_topic, k * period_ns,
+                  bytes(store.serialize_cdr(rec, APPLIED_TYPE)))
+    if reason is not None:
+        bag.add_topic(status_topic, STATUS_TYPE)
+        st = message(STATUS_TYPE, header=header(steps * period_ns), state="completed",
+                     step=steps, limb=0, reason=reason)
+        bag.write(status_topic, steps * period_ns,
+                  bytes(store.serialize_cdr(st, STATUS_TYPE)))
