@@ -8,6 +8,7 @@ same configuration.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -97,10 +98,10 @@ def main_job(args) -> int:
     print("\n[demo] the bag against the offline closed-loop runner (same configuration):")
     worst = 0.0
     for limb in (1, 2, 3):
-        a = result.report["limbs"][str(limb)]["total"]["sse_rad2"]
+        a = result.report.limbs[limb].total.sse_rad2
         b = offline.totals[limb].sse_rad2
         rel = abs(a - b) / max(abs(b), 1e-300)
-        worst = max(worst, rel)
+        worst = max(worst, rel if math.isfinite(rel) else math.inf)   # a NaN SSE disagrees
         print(f"  limb {limb}: SSE bag {a:.12e} rad^2, offline {b:.12e} rad^2, "
               f"relative difference {rel:.1e}")
     print("\n[demo] wrote " + ", ".join(str(p) for p in paths))

@@ -202,9 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID of the demo's graph (default: one of its own, 60..99)")
     p.set_defaults(func=cmd_demo)
 
-    from maryland_sim.bags import analysis
-    from maryland_sim.cli import param, study, tune
-    for module in (analysis, tune, param, study):
+    from maryland_sim.cli import analyze, param, study, tune
+    for module in (analyze, tune, param, study):
         module.register(sub)
     return parser
 

@@ -19,10 +19,10 @@ import numpy as np
 from ruamel.yaml import YAML
 
 from maryland_sim.base import topics as rig_topics
-from maryland_sim.bags import analysis
 from maryland_sim.bags.analysis import (APPLIED_TYPE, COMMAND_TYPE, ERROR_TYPE, POINT_TYPE,
                                         STATUS_TYPE, TopicNames)
 from maryland_sim.bags.bagio import BagWriter, rig_typestore
+from maryland_sim.cli import analyze as analyze_command
 from maryland_sim.loop.metrics import LimbSeries
 
 REPO = Path(__file__).resolve().parents[2]
@@ -33,7 +33,7 @@ PERIOD_NS = 1_000_000
 def analyze_cli(argv) -> int:
     """`maryland analyze ARGV` through the subcommand register() adds to the maryland CLI."""
     parser = argparse.ArgumentParser(prog="maryland")
-    analysis.register(parser.add_subparsers(dest="command"))
+    analyze_command.register(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["analyze", *map(str, argv)])
     return args.func(args)
 
@@ -43,7 +43,7 @@ def analyze_cli_fails(argv, capsys, *needles) -> str:
     stderr (no traceback) holding every needle; returns that line."""
     code = analyze_cli(argv)
     err = capsys.readouterr().err
-    assert code == analysis.EXIT_BAD_INPUT, err
+    assert code == analyze_command.EXIT_BAD_INPUT, err
     assert "Traceback" not in err and err.count("\n") == 1, err
     for needle in needles:
         assert needle in err, err

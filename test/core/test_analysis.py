@@ -33,10 +33,10 @@ def _assert_report_equals(entry, series, v_max=24.0):
     """Every figure of every limb and segment equal to limb_report on the original series."""
     for i, ref in _expected(series, v_max).items():
         limb = entry["limbs"][str(i)]
-        assert limb["total"] == A._figures(ref["total"])
+        assert limb["total"] == A.figure_values(ref["total"])
         assert [(s["controller"], s["epoch"], s["start_step"], s["stop_step"], s["figures"])
                 for s in limb["segments"]] == \
-            [(seg.controller, seg.epoch, seg.start, seg.stop, A._figures(fig))
+            [(seg.controller, seg.epoch, seg.start, seg.stop, A.figure_values(fig))
              for seg, fig in ref["segments"]]
         assert limb["total"]["sse_rad2"] == _sse(series[i].error)
 
@@ -45,12 +45,13 @@ def _assert_report_equals(entry, series, v_max=24.0):
 def test_exact_figures_per_limb_and_segment(tmp_path, storage):
     series = synthetic_series(2000, seed=1, switch_at=1234)
     write_series_bag(tmp_path / "bag", series, PERIOD, storage=storage)
-    entry = A.analyze(tmp_path / "bag")["bags"][0]
+    report = A.analyze(tmp_path / "bag")
+    entry = report.to_json_dict()["bags"][0]
     assert entry["warnings"] == [] and not entry["recovered"]
     assert entry["period"] == PERIOD and entry["period_source"] == "stamps"
     _assert_report_equals(entry, series)
-    seg = entry["limbs"]["1"]["segments"]
-    assert [(s["controller"], s["start_step"], s["stop_step"]) for s in seg] == \
+    seg = report.bags[0].limbs[1].segments
+    assert [(s.controller, s.start_step, s.stop_step) for s in seg] == \
         [("pid", 0, 1234), ("llfc", 1234, 2000)]
     got, info = A.load_bag(tmp_path / "bag")
     for i in series:                               # the rebuilt series is the original one
@@ -64,7 +65,7 @@ def test_exact_figures_per_limb_and_segment(tmp_path, storage):
 def test_bag_written_like_ros2_bag_record(tmp_path, storage):
     series = synthetic_series(1500, seed=7, switch_at=700)
     path = ros2_bag_record_style(tmp_path / "rosbag2_2025_12_13-10_00_00", series, storage)
-    entry = A.analyze(path)["bags"][0]
+    entry = A.analyze(path).to_json_dict()["bags"][0]
     assert entry["warnings"] == []
     assert "/rosout" in entry["topics"]            # listed, not needed
     _assert_report_equals(entry, series)
@@ -79,9 +80,9 @@ def test_runner_series_round_trip_through_a_bag(tmp_path):
     run = dataclasses.replace(load_run(), duration=0.4)
     result = Runner(load_rig(), run).run_one(("pid", "fopid", "llfc"))
     write_series_bag(tmp_path / "bag", result.series, run.period)
-    entry = A.analyze(tmp_path / "bag")["bags"][0]
+    entry = A.analyze(tmp_path / "bag").to_json_dict()["bags"][0]
     for i, rep in result.reports.items():
-        from_bag, from_runner = dict(entry["limbs"][str(i)]["total"]), A._figures(rep["total"])
+        from_bag, from_runner = dict(entry["limbs"][str(i)]["total"]), A.figure_values(rep["total"])
         assert from_bag.pop("effort_above_hold") is None
         assert from_runner.pop("effort_above_hold") > 0.0
         assert from_bag == from_runner
@@ -326,11 +327,13 @@ def test_period_option_topic_formats_and_stamp_checks(tmp_path):
 def test_register_adds_the_analyze_subcommand():
     import argparse
 
+    from maryland_sim.cli import analyze as analyze_command
+
     parser = argparse.ArgumentParser(prog="maryland")
     sub = parser.add_subparsers(dest="command")
-    A.register(sub)
+    analyze_command.register(sub)
     args = parser.parse_args(["analyze", "x", "--no-plots", "--json", "--limbs", "1", "2"])
-    assert args.func is A.run and args.bags == ["x"] and args.limbs == [1, 2]
+    assert args.func is analyze_command.run and args.bags == ["x"] and args.limbs == [1, 2]
     assert parser.parse_args(["analyze", "x", "--recover"]).recover
     for gone in (["--v-max", "12"], ["--rig", "rig.yaml"]):    # they changed no figure
         with pytest.raises(SystemExit):
@@ -391,7 +394,7 @@ def test_a_namespaced_bag_is_found_or_chosen_with_namespace(tmp_path, capsys):
     write_series_bag(tmp_path / "rig1", one, PERIOD, topics=A.TopicNames(namespace="/rig1"))
     with bagio.open_bag(tmp_path / "rig1") as bag:
         assert "/rig1/limb1/error" in bag.topics and "/limb1/error" not in bag.topics
-    _assert_report_equals(A.analyze(tmp_path / "rig1")["bags"][0], one)
+    _assert_report_equals(A.analyze(tmp_path / "rig1").to_json_dict()["bags"][0], one)
     # both rigs in one bag (a recorder in the root namespace given both rigs' topics)
     both = tmp_path / "both"
     with bagio.BagWriter(both, "mcap") as bag:
@@ -400,5 +403,6 @@ def test_a_namespaced_bag_is_found_or_chosen_with_namespace(tmp_path, capsys):
     analyze_cli_fails([both, "--out", tmp_path / "o"], capsys, "several rigs", "/rig1, /rig2",
                       "--namespace")
     for ns, series in (("/rig1", one), ("rig2", two)):
-        _assert_report_equals(A.analyze(both, A.TopicNames(namespace=ns))["bags"][0], series)
+        report = A.analyze(both, A.TopicNames(namespace=ns))
+        _assert_report_equals(report.to_json_dict()["bags"][0], series)
     assert analyze_cli([both, "--namespace", "/rig2", "--no-plots", "--out", tmp_path / "o"]) == 0

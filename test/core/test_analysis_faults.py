@@ -81,10 +81,10 @@ def test_a_command_beyond_v_max_counts_with_the_applied_voltage(tmp_path):
     assert got[1].voltage[10] == 24.0 and got[1].saturated[10]
     assert "limb 1: 1 command(s) beyond +/- 24 V (the first 1e+09 V for step 10); the figures " \
            "take them clipped, as the motor applies them" in info.warnings
-    entry = A.analyze(tmp_path / "bag", A.TopicNames(limbs=(1,)), period=PERIOD)["bags"][0]
-    total = entry["limbs"]["1"]["total"]
-    assert total["effort"] == pytest.approx(float(np.sum(np.clip(v, -24, 24) ** 2)), rel=1e-12)
-    assert total["saturated_time"] == pytest.approx(PERIOD)
+    entry = A.analyze(tmp_path / "bag", A.TopicNames(limbs=(1,)), period=PERIOD).bags[0]
+    total = entry.limbs[1].total
+    assert total.effort == pytest.approx(float(np.sum(np.clip(v, -24, 24) ** 2)), rel=1e-12)
+    assert total.saturated_time == pytest.approx(PERIOD)
 
 
 def test_a_bag_whose_run_status_holds_nothing_says_the_run_was_cut(tmp_path):
@@ -102,7 +102,7 @@ def test_a_free_running_run_that_was_not_all_fresh_is_a_warning(tmp_path):
     reason = (f"{N} steps free-running: fresh 49.75 % of limb-steps, all three fresh 20.00 % of "
               f"steps; per limb 1/2/3: ...")
     _, info = load(write_bag(tmp_path / "bag", series, status=reason))
-    assert info.status["reason"] == reason
+    assert info.status.reason == reason
     assert (f"free-running run: only 49.75 % of the commands were fresh, the rest held or 0 V "
             f"(the simulator's count: {reason}); the figures are not a lockstep run's"
             in info.warnings)
@@ -127,11 +127,10 @@ def test_the_applied_record_gives_the_figures_and_names_another_publisher(tmp_pa
     assert ("limb 1: the simulator applied the commands of /intruder at 10 step(s), besides "
             "those of /limb1_controller (190); the segments name the controller of the recorded "
             "commands, the figures take the applied voltages") in info.warnings
-    entry = A.analyze(tmp_path / "bag", A.TopicNames(limbs=(1,)), period=PERIOD)["bags"][0]
-    seg, = entry["limbs"]["1"]["segments"]
-    assert seg["applied_from"] == {"/intruder": 10, "/limb1_controller": 190}
-    assert entry["limbs"]["1"]["total"]["effort"] == pytest.approx(float(np.sum(want ** 2)),
-                                                                   rel=1e-12)
+    entry = A.analyze(tmp_path / "bag", A.TopicNames(limbs=(1,)), period=PERIOD).bags[0]
+    seg, = entry.limbs[1].segments
+    assert seg.applied_from == {"/intruder": 10, "/limb1_controller": 190}
+    assert entry.limbs[1].total.effort == pytest.approx(float(np.sum(want ** 2)), rel=1e-12)
 
 
 def test_the_applied_record_of_a_clean_run_changes_nothing_and_names_the_controller(tmp_path):

@@ -69,15 +69,14 @@ def test_flipped_bit_in_a_payload_is_an_error_and_recover_drops_its_chunk(tmp_pa
     analyze_cli_fails([path] + out, capsys, str(file), "fails its CRC check", "add --recover")
     assert analyze_cli([path, "--recover", "--json"] + out) == 0
     text = capsys.readouterr().out
-    entry = A.analyze(path, A.TopicNames(limbs=(1,)), recover=True)["bags"][0]
-    assert entry["recovered"]
+    entry = A.analyze(path, A.TopicNames(limbs=(1,)), recover=True).bags[0]
+    assert entry.recovered
     assert any("fails its CRC check (the data is damaged): its 200 messages were dropped" in w
-               for w in entry["warnings"]), entry["warnings"]
-    assert any("limb 1: 100 missing step(s)" in w and "500-599" in w for w in entry["warnings"])
+               for w in entry.warnings), entry.warnings
+    assert any("limb 1: 100 missing step(s)" in w and "500-599" in w for w in entry.warnings)
     keep = np.r_[0:500, 600:N]
     # the figures add up step by step, in step order (loop.step.accumulate_figures)
-    assert entry["limbs"]["1"]["total"]["sse_rad2"] == sum(float(e) ** 2
-                                                          for e in series[1].error[keep])
+    assert entry.limbs[1].total.sse_rad2 == sum(float(e) ** 2 for e in series[1].error[keep])
     assert '"recovered": true' in text
 
 

@@ -57,10 +57,10 @@ def test_a_killed_simulator_is_latched_in_the_bag_and_the_trajectory_node_exits(
     log = graph.log("trajectory")
     assert "the simulator is gone: nothing publishes /joint_states since step" in log, log[-2000:]
     assert graph.stop("recorder") == 0
-    entry = analysis.analyze(bag)["bags"][0]
-    st = entry["status"]
-    assert st["state"] == "failed" and "the simulator is gone" in st["reason"]
-    assert st["step"] >= 300
+    entry = analysis.analyze(bag).bags[0]
+    st = entry.status
+    assert st.state == "failed" and "the simulator is gone" in st.reason
+    assert st.step >= 300
     assert "run: failed at step" in analysis.format_bag(entry)
 
 
@@ -163,7 +163,7 @@ def test_mistaken_commands_are_rejected_and_the_run_equals_the_runners(graph, tm
     for limb in (1, 2, 3):
         assert float((series[limb].error ** 2).sum()) == pytest.approx(
             expected.totals[limb].sse_rad2, rel=1e-9), f"limb {limb}"
-    assert info.status["reason"] == "500 steps; rejected commands per limb 1/2/3: [3, 0, 0]"
+    assert info.status.reason == "500 steps; rejected commands per limb 1/2/3: [3, 0, 0]"
     assert any(w.startswith("limb 1: 2 command(s) the simulator rejects, left out (the first "
                             "for step 100: its voltage is not finite (nan))")
                for w in info.warnings), info.warnings
@@ -176,11 +176,11 @@ def test_a_1e9_volt_command_counts_as_the_applied_24_volts(graph, tmp_path):
     graph.stop("recorder")
     assert "limb 1: command 1e+09 V for step 100 is beyond +/- 24 V; the motor applies it " \
            "clipped" in graph.log("sim")
-    entry = analysis.analyze(bag)["bags"][0]
-    total = entry["limbs"]["1"]["total"]
-    assert total["effort"] < 24.0 ** 2 * 300 and total["saturated_time"] == pytest.approx(0.001)
+    entry = analysis.analyze(bag).bags[0]
+    total = entry.limbs[1].total
+    assert total.effort < 24.0 ** 2 * 300 and total.saturated_time == pytest.approx(0.001)
     assert "commands beyond +/- 24 V (applied clipped) per limb 1/2/3: [1, 0, 0]" \
-        in entry["status"]["reason"]
+        in entry.status.reason
 
 
 def test_a_controller_that_always_answers_step_0_is_told_so(graph, tmp_path):
@@ -217,8 +217,8 @@ def test_a_second_command_publisher_stops_the_run_and_the_bag_says_why(graph, tm
     assert graph.wait("sim", 30) == 1
     assert graph.stop("recorder") == 0
     _, info = analysis.load_bag(bag)
-    assert info.status["state"] == "failed" and info.status["limb"] == 1
-    assert info.status["reason"].startswith(
+    assert info.status.state == "failed" and info.status.limb == 1
+    assert info.status.reason.startswith(
         "2 publishers on /limb1/command (/limb1_controller, /test_observer): the simulator "
         "cannot tell whose command to apply; stop all but the controller of limb 1")
 
@@ -244,14 +244,14 @@ def test_a_peers_commands_on_a_command_topic_stop_the_run_and_the_bag_says_whose
     assert graph.wait("sim", 30) == 1, graph.log("sim")[-2000:]
     assert graph.stop("recorder") == 0
     series, info = analysis.load_bag(bag)
-    assert info.status["state"] == "failed" and info.status["limb"] == 1, info.status
-    assert "/test_observer" in info.status["reason"] and "/limb1_controller" in \
-        info.status["reason"], info.status["reason"]
+    assert info.status.state == "failed" and info.status.limb == 1, info.status
+    assert "/test_observer" in info.status.reason and "/limb1_controller" in \
+        info.status.reason, info.status.reason
     publishers = info.publishers[1]
     foreign = int((publishers == "/test_observer").sum())
     # the step the run stopped at has its command recorded but was never integrated
     unapplied = series[1].step[publishers == ""]
-    assert np.all(unapplied >= info.status["step"]), (unapplied, info.status)
+    assert np.all(unapplied >= info.status.step), (unapplied, info.status)
     assert set(publishers) <= {"/limb1_controller", "/test_observer", ""}
     assert int((publishers == "/limb1_controller").sum()) >= 300
     if foreign:

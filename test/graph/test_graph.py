@@ -59,11 +59,11 @@ def assert_bag_equals_offline(bag, expected, steps):
     assert len(applied) == 1 and info.topics[applied[0]]["count"] == steps, info.topics
     # the bag says how the run ended, as the runner does
     state = "completed" if expected.stable else "unstable"
-    assert info.status is not None and info.status["state"] == state, info.status
-    assert info.status["step"] == steps
+    assert info.status is not None and info.status.state == state, info.status
+    assert info.status.step == steps
     if not expected.stable:
-        assert info.status["reason"] == expected.failure
-        assert info.status["limb"] == expected.failure_limb
+        assert info.status.reason == expected.failure
+        assert info.status.limb == expected.failure_limb
     return series, info
 
 
@@ -195,8 +195,8 @@ def test_a_killed_controller_stops_the_simulator_naming_the_limb(graph, tmp_path
     assert len(series[2]) > 100 and np.all(np.isfinite(series[2].error))
     assert info.limbs[1].missing == 0
     # the bag says the run failed, and why
-    assert info.status["state"] == "failed" and "limb 2" in info.status["reason"]
-    assert "dead or silent" in info.status["reason"]
+    assert info.status.state == "failed" and "limb 2" in info.status.reason
+    assert "dead or silent" in info.status.reason
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -220,7 +220,7 @@ def test_a_signal_mid_run_stops_the_rig_at_a_step_with_its_bag_closed(graph, tmp
     # the step it stopped at may have its errors but not yet its commands: nothing else is odd
     assert all("without a command" in w for w in info.warnings), info.warnings
     stopped_at = int(log.split("interrupted at step ")[1].split()[0])
-    assert info.status["state"] == "interrupted" and info.status["step"] == stopped_at
+    assert info.status.state == "interrupted" and info.status.step == stopped_at
     for limb in (1, 2, 3):
         # every step up to the one it stopped at, the last perhaps without its command
         assert info.limbs[limb].missing == 0
@@ -302,9 +302,9 @@ def test_an_unstable_run_stops_at_the_runners_step_with_its_message(graph, tmp_p
     assert "run complete" not in log
     series, info = assert_bag_equals_offline(bag, expected, k)
 
-    entry = analysis.analyze(bag)["bags"][0]
-    assert entry["status"]["state"] == "unstable" and entry["status"]["step"] == k
-    assert entry["status"]["reason"] == expected.failure
+    entry = analysis.analyze(bag).bags[0]
+    assert entry.status.state == "unstable" and entry.status.step == k
+    assert entry.status.reason == expected.failure
     assert f"run: unstable at step {k} (t = {expected.failure_time:.3f} s): " \
            f"{expected.failure}" in analysis.format_bag(entry)
 
@@ -340,7 +340,7 @@ def test_a_live_swap_while_saturated_gives_the_runners_voltages_and_flags(graph,
     expected = Runner(rig, run, load_controllers()).run_one(
         ("pid", "pid", "pid"), switches=[Switch(k, 1, "llfc")])
     assert expected.stable
-    assert info.status["state"] == "completed" and info.status["step"] == run.steps
+    assert info.status.state == "completed" and info.status.step == run.steps
     for limb in (1, 2, 3):
         s, want = series[limb], expected.series[limb]
         np.testing.assert_allclose(s.voltage, want.voltage, rtol=REL, atol=1e-12)

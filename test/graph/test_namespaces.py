@@ -30,7 +30,7 @@ def assert_namespaced_bag_equals_offline(bag, namespace: str, run, expected) -> 
     want = {topics.resolve(t, namespace) for t in topics.RIG_TOPIC_TYPES}
     assert names == want, f"topics outside {namespace}: {sorted(names - want)}"
     series, info = load_bag(bag)                 # the namespace is found in the bag
-    assert info.status is not None and info.status["state"] == "completed", info.status
+    assert info.status is not None and info.status.state == "completed", info.status
     for limb in topics.LIMBS:
         s = series[limb]
         assert len(s) == run.steps and info.limbs[limb].missing == 0, f"limb {limb}"
