@@ -158,9 +158,9 @@ def _lane_cases():
 
 @pytest.mark.parametrize("order", ["as listed", "reversed"])
 def test_lanes_step_each_case_as_it_steps_alone(order):
-    """step_lanes is the one integrator: a lane's state, applied voltage and status are those of
-    its case stepped on its own (step_status), to the bit, whatever its neighbours hold, failed
-    lanes included."""
+    """Same machine, same run: step_lanes is the one integrator: a lane's state, applied voltage and
+    status are those of its case stepped on its own (step_status), to the bit, whatever its
+    neighbours hold, failed lanes included."""
     cases = _lane_cases()[::1 if order == "as listed" else -1]
     alone = []
     for x, u, t, amp, freq, limb in cases:
@@ -193,6 +193,7 @@ def test_lanes_step_each_case_as_it_steps_alone(order):
 @pytest.mark.parametrize("B", [3, max(PARALLEL_MIN_BATCH, 20)])
 @pytest.mark.parametrize("per_case_params", [False, True])
 def test_batch_matches_single_cases(B, per_case_params):
+    """Same machine, same run (compared to the bit)."""
     rng = np.random.default_rng(21)
     X = np.tile(home_state(), (B, 1))
     X[:, 3:6] = rng.normal(0, 0.3, (B, 3))
@@ -298,6 +299,7 @@ def test_plant_failure_names_time_and_reason():
 
 
 def test_plant_matches_step_kernel_bit_for_bit():
+    """Same machine, same run (compared to the bit)."""
     plant = Plant(RIG, RUN)
     x = plant.state
     for k in range(20):

@@ -1,4 +1,6 @@
-"""The closed-loop runner: deterministic, batch-independent, equal to the node path step for step."""
+"""The closed-loop runner: deterministic, batch-independent, equal to the node path step for
+step (same machine, same run: to the bit), and equal to stored figures made on another machine
+(to a stated tolerance)."""
 
 import dataclasses
 
@@ -26,6 +28,7 @@ def runner():
 
 
 def test_same_inputs_same_outputs_to_the_bit(runner):
+    """Same machine, same run (compared to the bit)."""
     a = runner.run_one(("llfc", "pid", "fopid"), disturbance_amplitude=0.5)
     b = runner.run_one(("llfc", "pid", "fopid"), disturbance_amplitude=0.5)
     for limb in (1, 2, 3):
@@ -34,6 +37,7 @@ def test_same_inputs_same_outputs_to_the_bit(runner):
 
 
 def test_a_case_gives_the_same_bits_alone_and_in_a_batch(runner):
+    """Same machine, same run (compared to the bit)."""
     cases = [Case((n, n, n), disturbance_amplitude=0.1 * k) for k, n in enumerate(NAMES * 2)]
     batch = runner.simulate(cases, record=True)
     for case, res in zip(cases[::3], batch[::3]):
@@ -58,9 +62,9 @@ def _mixed_cases():
 @pytest.mark.parametrize("layout", [(1, 1), (1, 3), (1, 4), (2, 4), (3, 2), (8, 1), (1, 16)])
 @pytest.mark.parametrize("record", [True, False])
 def test_every_case_has_its_own_bits_whatever_the_lanes(runner, monkeypatch, layout, record):
-    """The closed loop steps cases side by side in lanes; a lane whose case ends takes the
-    next one, or the last lane moves into it: for any grouping and number of lanes, each case
-    gives what it gives alone (the series, the figures and its fate, to the bit)."""
+    """Same machine, same run: the closed loop steps cases side by side in lanes; a lane whose case
+    ends takes the next one, or the last lane moves into it: for any grouping and number of lanes,
+    each case gives what it gives alone (the series, the figures and its fate, to the bit)."""
     cases = _mixed_cases()
     alone = [runner.simulate([c], record=record)[0] for c in cases]
     monkeypatch.setattr(runner_module, "lane_layout", lambda B, threads: layout)
@@ -86,8 +90,9 @@ def test_lane_layout_fills_groups_without_idle_lanes():
 
 
 def test_accumulated_figures_equal_recorded_ones(runner):
-    """One definition of the figures: the unrecorded run's sums equal figures_of_merit on the
-    recorded series to the bit, for stable, saturated and unstable runs alike."""
+    """Same machine, same run: one definition of the figures: the unrecorded run's sums equal
+    figures_of_merit on the recorded series to the bit, for stable, saturated and unstable runs
+    alike."""
     cases = [Case((n, n, n)) for n in NAMES]
     rec = runner.simulate(cases, record=True)
     acc = runner.simulate(cases, record=False)
@@ -110,7 +115,8 @@ def test_accumulated_figures_equal_recorded_ones(runner):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_runner_equals_the_node_path_step_for_step(runner, name):
-    """Plant + controller classes stepped in Python (what the nodes do) give the runner's bits."""
+    """Same machine, same run: plant + controller classes stepped in Python (what the nodes do) give
+    the runner's bits."""
     rig, run = Rig(), SHORT
     cfg = ControllersConfig()
     plant = Plant(rig, run)
@@ -136,10 +142,10 @@ def test_runner_equals_the_node_path_step_for_step(runner, name):
 
 
 def test_the_node_path_step_functions_give_the_runners_bits_and_flags():
-    """What the nodes run (trajectory: tracking_error + first_violation; controller: LimbLoop's
-    switch and step) reproduces the runner's errors, voltages and saturated flags, through a
-    switch made while saturated: there the LLFC's first output is the last command, V_max, not
-    clipped, so that step is not saturated."""
+    """Same machine, same run: what the nodes run (trajectory: tracking_error + first_violation;
+    controller: LimbLoop's switch and step) reproduces the runner's errors, voltages and saturated
+    flags, through a switch made while saturated: there the LLFC's first output is the last command,
+    V_max, not clipped, so that step is not saturated."""
     from maryland_control.controllers import gains_vector
     from maryland_sim.loop.step import FAIL_NONE, LimbLoop, first_violation, tracking_error
 
@@ -257,6 +263,7 @@ def _holding_voltages_one_pose_at_a_time(p, M):
 
 
 def test_holding_voltages_equal_the_one_pose_function_and_balance_the_statics():
+    """Same machine, same run (compared to the bit)."""
     from maryland_sim.base.config import P_KT, P_N, P_R
     from maryland_sim.loop.runner import holding_voltages
     from maryland_sim.model.dynamics import forward_dynamics
