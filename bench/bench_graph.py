@@ -251,9 +251,9 @@ def child_loop(argv: list[str]) -> int:
     with rclpy.init(args=argv):
         nodes = build_nodes(record=False)
         sim = nodes[0]
-        if sim.lockstep:
+        if sim.options.lockstep:
             raise SystemExit("--child-loop is for lockstep:=false")
-        sim.tick.cancel()
+        sim.timer.cancel()
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
@@ -264,7 +264,7 @@ def child_loop(argv: list[str]) -> int:
             if now < deadline:
                 executor.spin_once(timeout_sec=deadline - now)
                 continue
-            sim._free_running_tick()
+            sim._on_timer()
             deadline += period
             if deadline < now:
                 deadline = now + period - (now - deadline) % period

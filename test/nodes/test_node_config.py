@@ -244,7 +244,7 @@ def test_recorder_output_in_a_params_file_records(tmp_path, ros_domain_id, monke
         assert names[-2:] == ["recorder", "markers"] and (tmp_path / "bag").is_dir()
         sim, traj = nodes[0], nodes[1]
         # recording defaults; the simulator waits for trajectory, recorder and markers
-        assert sim.wait_for_subscribers == 3 and sim.sync_every == 250
+        assert sim.options.wait_for_subscribers == 3 and sim.options.sync_every == 250
         assert nodes[2].wait_for_subscribers == 2
         assert traj.wait_for_subscribers == 3                               # the user's value
     finally:
@@ -263,7 +263,7 @@ def test_without_output_or_record_the_rig_does_not_record(tmp_path, ros_domain_i
                                                  "limb2_controller", "limb3_controller",
                                                  "markers"]
         # the simulator waits for the trajectory and the marker node, the others for one
-        assert nodes[0].wait_for_subscribers == 2 and nodes[0].sync_every == 10
+        assert nodes[0].options.wait_for_subscribers == 2 and nodes[0].options.sync_every == 10
         assert nodes[1].wait_for_subscribers == 1
         assert not (tmp_path / "results").exists()
         for n in nodes:

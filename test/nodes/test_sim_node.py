@@ -108,7 +108,7 @@ def test_a_limb_that_does_not_answer_is_named(context, publish):
     assert "limb 2" in sim.failure and "limb 1" not in sim.failure
     assert "limb 3" not in sim.failure
     if publish == (1, 2, 3):                  # it started, re-sent step 0, then gave up
-        assert sim.started and sim.stats["resends"] >= 1
+        assert sim.started and sim.stepping.stats["resends"] >= 1
         assert set(fake.received) == {0} and len(fake.received) >= 2
         assert "for step 0" in sim.failure and "dead or silent" in sim.failure
     else:                                     # it never started
@@ -226,7 +226,8 @@ def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context, 
     plant_step = sim.plant.step
 
     def step(u):
-        applied.append((time.monotonic(), sim.last_command_wall[2], sim.last_command_step[2],
+        applied.append((time.monotonic(), sim.stepping.inboxes[2].last_command_wall,
+                        sim.stepping.inboxes[2].last_command_step,
                         np.array(u)))
         return plant_step(u)
 
@@ -238,7 +239,7 @@ def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context, 
           "the free-running run to end")
 
     steps = int(round(duration / period))
-    st = sim.command_stats
+    st = sim.stepping.command_stats
     assert sim.exit_code == 0 and sim.k == steps and st.steps == steps == len(applied)
     for i in range(3):
         assert st.fresh[i] + st.held[i] + st.fallback[i] == steps
@@ -371,3 +372,12 @@ def test_a_completed_run_latches_its_status(context):
     st = _latched_status(context, spin)
     assert (st.state, st.step, st.limb, st.reason) == ("completed", n, 0, f"{n} steps")
     assert sim.rejected == sim.clipped == [0, 0, 0] and not sim.notes
+
+
+def test_the_inbox_sources_are_the_applied_commands_constants():
+    from maryland_msgs.msg import AppliedCommands
+
+    from maryland_sim.nodes.sim import inbox
+    assert (inbox.SOURCE_COMMAND, inbox.SOURCE_HELD, inbox.SOURCE_FALLBACK) == (
+        AppliedCommands.SOURCE_COMMAND, AppliedCommands.SOURCE_HELD,
+        AppliedCommands.SOURCE_FALLBACK)
