@@ -28,9 +28,6 @@ import sys
 
 from maryland_msgs.msg import LimbCommand, LimbError
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from maryland_control.controllers import gains_vector
 from maryland_control.limb import LimbLoop, error_fault
@@ -38,11 +35,11 @@ from maryland_control.gains import ControllersConfig, from_parameters, parameter
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, check_value, flatten
 from maryland_sim.base.node_config import ControllerNodeOptions
-from maryland_sim.ros.parameters import (NODE_KWARGS, TypeReasons, adopt_schema, check_params_files,
-                                         read_table, ros_init, params_file_warnings)
 from maryland_sim.ros.cdr import MessageCodec
+from maryland_sim.ros.parameters import TypeReasons, adopt_schema, read_table
+from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
-from maryland_sim.ros.spinning import StopSignal, guard_clock, spin_node
+from maryland_sim.ros.spinning import guard_clock
 
 #: Fixed at start-up; controller_type and the gains change at run time.
 READ_ONLY = ("limb", "run.period", "run.duration", "rig.motor.V_max", "wait_for_subscribers",
@@ -59,7 +56,7 @@ def node_table() -> dict:
             **parameter_table()}
 
 
-class ControllerNode(Node):
+class ControllerNode(RigNode):
     """A decentralised per-limb controller: its limb's error in, its motor voltage out."""
 
     def __init__(self, limb: int | None = None, node_name: str | None = None, *, defaults=None,
@@ -67,10 +64,8 @@ class ControllerNode(Node):
         """`limb`: the limb's default (a given limb:= wins) and, without `node_name`, the name
         limb{limb}_controller; a `-r __node:=` remap wins over both names. Without either, the
         node is /limb_controller; a node named limbN_controller defaults to limb N."""
-        overrides = list(kwargs.pop("parameter_overrides", []))
-        overrides.insert(0, Parameter("use_sim_time", value=True))
         name = node_name or (f"limb{limb}_controller" if limb else "limb_controller")
-        super().__init__(name, parameter_overrides=overrides, **NODE_KWARGS, **kwargs)
+        super().__init__(name, **kwargs)
         self.table = node_table()
         named = re.fullmatch(r"limb([123])_controller", self.get_name())
         defaults = dict(defaults or {})
@@ -89,9 +84,6 @@ class ControllerNode(Node):
         ctype = values["controller_type"]
         self.config: ControllersConfig = from_parameters(read_table(self, self.gain_table))
         self.controller_type = ctype
-        # compile the step kernel now, on a throwaway loop: on a cold numba cache (a fresh
-        # install) compiling it at step 0 outlasts the simulator's command_timeout
-        LimbLoop(ctype, self._gains(ctype, self.config), self.period, self.v_max).step(0.0, 0.0)
         self.controller = LimbLoop(ctype, self._gains(ctype, self.config), self.period,
                                    self.v_max)
         self.epoch = 0
@@ -100,7 +92,7 @@ class ControllerNode(Node):
         self.last_msg: bytes | None = None      # the last command sent, serialized
         self.switch_steps: list[int] = []
         self.rejected = 0                       # error messages rejected (error_fault)
-        self._compile_kernels(ctype)
+        self.warm_up()
 
         self.type_reasons = TypeReasons(self, self.table)
         self.add_on_set_parameters_callback(self._validate)
@@ -125,9 +117,11 @@ class ControllerNode(Node):
                 f"--ros-args -r __node:=limbN_controller -p limb:=N")
         self.get_logger().info(f"limb {self.limb}: {ctype}")
 
-    def _compile_kernels(self, ctype: str) -> None:
+    def warm_up(self) -> None:
         """Run a scratch copy of the controller once (an update and a switch) before any
-        endpoint exists: numba compiles from a cold cache take seconds."""
+        endpoint exists: on a cold numba cache (a fresh install) compiling at step 0 would
+        outlast the simulator's command_timeout."""
+        ctype = self.controller_type
         scratch = LimbLoop(ctype, self._gains(ctype, self.config), self.period, self.v_max)
         scratch.step(0.0, 0.0)
         scratch.switch(ctype, self._gains(ctype, self.config), True, 0.0, 0.0)
@@ -224,21 +218,7 @@ def main(args=None) -> int:
     The node's name comes from the remap (default /limb_controller); a node named
     limbN_controller drives limb N unless limb:= says otherwise. Bad input ends with one line
     and exit 2."""
-    argv = sys.argv if args is None else args
-    try:
-        files = check_params_files(argv)
-        with ros_init(argv):
-            stop = StopSignal().install()
-            node = ControllerNode()
-            for warning in params_file_warnings(files, [node]):
-                node.get_logger().warning(warning)
-            spin_node(node, stop)
-    except ConfigError as exc:
-        print(f"controller_node: bad configuration: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    return 0
+    return run_node("controller_node", ControllerNode, args)
 
 
 if __name__ == "__main__":

@@ -22,23 +22,20 @@ import sys
 import numpy as np
 from builtin_interfaces.msg import Duration as DurationMsg, Time
 from geometry_msgs.msg import Point, PointStamped
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from maryland_sim.base import topics
-from maryland_sim.base.config import ConfigError, Rig, build_section, flatten
+from maryland_sim.base.config import Rig, build_section, flatten
 from maryland_sim.base.node_config import MarkerOptions
 from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, inverse_kinematics, \
     rig_points
-from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files,
-                                         params_file_warnings, read_table, ros_init)
 from maryland_sim.ros.cdr import MessageCodec
+from maryland_sim.ros.parameters import adopt_schema, read_table
+from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import MARKER_QOS, VIEWER_STATE_QOS, lean_subscription_events
-from maryland_sim.ros.spinning import StopSignal, create_steady_timer, spin_node
+from maryland_sim.ros.spinning import create_steady_timer
 
 #: Wall seconds between two looks at the matched viewers (with `wait_for_viewers`).
 VIEWER_CHECK_PERIOD = 0.05
@@ -88,25 +85,18 @@ def rig_markers(pts: dict, reference, stamp, frame: str = topics.BASE_FRAME) -> 
     return MarkerArray(markers=markers)
 
 
-class MarkerNode(Node):
+class MarkerNode(RigNode):
     """Joint states in, a picture of the rig out (`rig/markers`), every publish_period of sim time."""
 
     def __init__(self, node_name: str = "markers", **kwargs):
         """`node_name`: the node's name (a `-r __node:=` remap wins)."""
-        kwargs.setdefault("parameter_overrides", [])
-        kwargs["parameter_overrides"] = [Parameter("use_sim_time", value=True),
-                                         *kwargs["parameter_overrides"]]
-        super().__init__(node_name, **NODE_KWARGS, **kwargs)
+        super().__init__(node_name, **kwargs)
         table = {**flatten(Rig(), "rig"), **flatten(MarkerOptions(), "")}
         adopt_schema(self, table, read_only=table)
         values = read_table(self, table)
         self.rig = build_section(values, "rig")
         self.p = self.rig.vector()
-        # compile the kinematics kernels now, at the home pose, so the first picture of a run
-        # does not wait for them (and miss the start of the run)
-        home = np.asarray(self.rig.home, dtype=float)
-        theta_home = inverse_kinematics(self.p, home)
-        rig_points(self.p, forward_kinematics(self.p, theta_home), theta_home)
+        self.warm_up()
         self.period_ns = int(round(self.get_parameter("publish_period").value * 1e9))
         self.next_ns = 0
         self.reference = None
@@ -124,6 +114,13 @@ class MarkerNode(Node):
             self._follow_viewers()
         else:
             self._subscribe(True)
+
+    def warm_up(self) -> None:
+        """Compile the kinematics kernels now, at the home pose, so the first picture of a run
+        does not wait for them (and miss the start of the run)."""
+        home = np.asarray(self.rig.home, dtype=float)
+        theta_home = inverse_kinematics(self.p, home)
+        rig_points(self.p, forward_kinematics(self.p, theta_home), theta_home)
 
     def _follow_viewers(self) -> None:
         """Subscribe while `wait_for_viewers` subscriptions of rig/markers have matched and a
@@ -175,21 +172,7 @@ class MarkerNode(Node):
 
 def main(args=None) -> int:
     """`ros2 run maryland_sim marker_node` beside a running rig; bad input is one line, exit 2."""
-    argv = sys.argv if args is None else args
-    try:
-        files = check_params_files(argv)
-        with ros_init(argv):
-            stop = StopSignal().install()
-            node = MarkerNode()
-            for warning in params_file_warnings(files, [node]):
-                node.get_logger().warning(warning)
-            spin_node(node, stop)
-    except ConfigError as exc:
-        print(f"marker_node: bad configuration: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    return 0
+    return run_node("marker_node", MarkerNode, args)
 
 
 if __name__ == "__main__":

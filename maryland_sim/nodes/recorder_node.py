@@ -40,8 +40,7 @@ from datetime import datetime
 from pathlib import Path
 
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.executors import Executor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -50,15 +49,14 @@ from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, BagError, BagWriter, known_
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions
-from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
-                                         ros_init, params_file_warnings)
-from maryland_sim.ros.spinning import StopSignal, create_steady_timer, make_executor, spin_until
+from maryland_sim.ros.parameters import adopt_schema, read_table
+from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.spinning import StopSignal, create_steady_timer
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 TABLE = flatten(RecorderOptions(), "")
 #: Topics whose publishers latch (transient local): recorded as such.
 LATCHED_TOPICS = (topics.RUN_STATUS,)
-EXIT_BAD_INPUT = 2
 
 
 class RecorderError(ConfigError):
@@ -119,7 +117,7 @@ def message_class(msgtype: str):
                             f"{name}); is its package built and on the path?") from None
 
 
-class RecorderNode(Node):
+class RecorderNode(RigNode):
     """Records the configured topics into a bag. Pass parameters as keyword overrides
     (`RecorderNode(output=..., storage="sqlite3", topics=[...])`) or `parameter_overrides`;
     call `close()` when done (also done on context shutdown)."""
@@ -129,10 +127,10 @@ class RecorderNode(Node):
         """`start=False` declares and checks the parameters only (`options`); `start()` then
         opens the bag and subscribes."""
         # on sim time like every node of the rig: bag receive times are the simulator's clock
-        params = [Parameter("use_sim_time", value=True)] + list(parameter_overrides or [])
+        params = list(parameter_overrides or [])
         params += [Parameter(k, value=v) for k, v in overrides.items()]
         super().__init__(node_name, context=context, parameter_overrides=params,
-                         cli_args=cli_args, namespace=namespace, **NODE_KWARGS)
+                         cli_args=cli_args, namespace=namespace)
         self.label = self.get_name()       # for the last words, when the node may be gone
         self._lock = threading.Lock()
         self._bag: BagWriter | None = None
@@ -275,36 +273,17 @@ class RecorderNode(Node):
         except Exception:  # noqa: BLE001 - logging may be gone after shutdown
             pass
 
+    def after_spin(self, executor: Executor, stop: StopSignal) -> int:
+        """Stopped by a signal: take what is still queued before the bag is closed."""
+        if stop:
+            self.drain(executor)
+        return 0
+
 
 def main(args=None) -> int:
     """`ros2 run maryland_sim recorder_node --ros-args -p output:=BAG`: record until SIGINT or
     SIGTERM, take what is still queued, close the bag. Bad input: one line, exit 2."""
-    argv = sys.argv if args is None else args
-    node = None
-    try:
-        files = check_params_files(argv)
-        with ros_init(argv):
-            stop = StopSignal().install()
-            node = RecorderNode()
-            for warning in params_file_warnings(files, [node]):
-                node.get_logger().warning(warning)
-            executor = make_executor()
-            executor.add_node(node)
-            try:
-                spin_until(executor, stop)
-                if stop:
-                    node.drain(executor)
-            finally:
-                node.close()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        print(f"recorder_node: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    finally:
-        if node is not None:
-            node.close()
-    return 0
+    return run_node("recorder_node", RecorderNode, args, bad_input_label="error")
 
 
 if __name__ == "__main__":

@@ -21,16 +21,17 @@ the clock too (/rig1/clock, see `base.topics`).
 from __future__ import annotations
 
 import sys
+from typing import Sequence
 
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor
 from rclpy.node import Node
 
 from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RECORDING_DEFAULTS, RigOptions
 from maryland_sim.model.kinematics import WorkspaceError
-from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
-                                         ros_init, params_file_warnings)
-from maryland_sim.ros.spinning import StopSignal, make_executor, share_clock_subscription, spin_until
+from maryland_sim.ros.parameters import NODE_KWARGS, adopt_schema, read_table
+from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.spinning import Latch, StopSignal, share_clock_subscription
 
 
 #: With a recorder, the simulator lets it catch up every this many steps (its QoS depth is 1000).
@@ -81,50 +82,42 @@ def build_nodes(record: bool | None = None, context=None):
     return nodes
 
 
+class ComposedRig:
+    """The rig's nodes and its `/rig` parameter node as one process (a `process.NodeProcess`):
+    the run's end ends the spin; a signal interrupts the run; the recorder takes what is still
+    queued before its bag is closed."""
+
+    def __init__(self):
+        self.rig_node, options = rig_options()
+        self.nodes: list[RigNode] = build_nodes(record=True if options.record else None)
+        self.sim = self.nodes[0]
+
+    def process_nodes(self) -> Sequence[Node]:
+        return [*self.nodes, self.rig_node]
+
+    def warn(self, text: str) -> None:
+        self.rig_node.get_logger().warning(text)
+
+    def end_latches(self) -> Sequence[Latch]:
+        return self.sim.end_latches()
+
+    def after_spin(self, executor: Executor, stop: StopSignal) -> int:
+        if stop:
+            self.sim.interrupt()
+        # let the last messages reach the recorder before its bag is closed
+        for node in self.nodes:
+            if hasattr(node, "drain"):
+                node.drain(executor)
+        return self.sim.exit_code
+
+    def close(self) -> None:
+        for node in self.nodes:
+            node.close()
+
+
 def main(args=None) -> int:
     """`ros2 run maryland_sim rig --ros-args --params-file ... -p output:=run.mcap`."""
-    argv = sys.argv if args is None else args
-    code = 0
-    nodes = []
-    try:
-        files = check_params_files(argv)
-        with ros_init(argv):
-            stop = StopSignal().install()
-            rig_node, options = rig_options()
-            nodes = build_nodes(record=True if options.record else None)
-            for warning in params_file_warnings(files, nodes + [rig_node]):
-                rig_node.get_logger().warning(warning)
-            sim = nodes[0]
-            executor = make_executor()
-            for node in nodes + [rig_node]:
-                executor.add_node(node)
-            try:
-                spin_until(executor, stop, sim.run_over)
-                if stop:
-                    sim.interrupt()
-                # let the last messages reach the recorder before its bag is closed
-                recorder = next((n for n in nodes if hasattr(n, "drain")), None)
-                if recorder is not None:
-                    recorder.drain(executor)
-            finally:
-                for node in nodes:
-                    close = getattr(node, "close", None)
-                    if close is not None:
-                        close()
-            code = sim.exit_code
-    except (ConfigError, WorkspaceError) as exc:
-        for node in nodes:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-        print(f"rig: bad configuration: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        for node in nodes:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-    return code
+    return run_node("rig", ComposedRig, args, bad_input=(ConfigError, WorkspaceError))
 
 
 if __name__ == "__main__":

@@ -53,29 +53,29 @@ from __future__ import annotations
 import sys
 import time
 from functools import partial
+from typing import Sequence
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import AppliedCommands, LimbCommand, RunStatus
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.executors import Executor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from maryland_sim.base import topics
-from maryland_sim.base.config import ConfigError, Rig, Run, build, build_section, flatten
+from maryland_sim.base.config import Rig, Run, build, build_section, flatten
 from maryland_sim.base.node_config import SimOptions
 from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.nodes.sim.free_running import FreeRunningStepping
 from maryland_sim.nodes.sim.lockstep import LockstepStepping
 from maryland_sim.nodes.sim.monitor import GraphMonitor
 from maryland_sim.ros.cdr import MessageCodec
-from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files,
-                                         params_file_warnings, read_table, ros_init)
+from maryland_sim.ros.parameters import adopt_schema, read_table
+from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import (CLOCK_QOS, STATUS_QOS, lean_publisher_events,
                                   lean_subscription_events, lockstep_qos)
 from maryland_sim.ros.spinning import (Latch, StopSignal, WithMessageInfo, create_steady_timer,
-                                       spin_node, spin_until)
+                                       spin_until)
 
 #: Wall seconds a failed run waits for its last messages to be acknowledged (a dead reader
 #: never acknowledges; a completed run waits up to 10 s for a recorder).
@@ -88,13 +88,15 @@ def publisher_gid(info) -> bytes:
     return bytes(gid_info["data"]) if gid_info else b""
 
 
-class SimNode(Node):
+class SimNode(RigNode):
     """The simulated rig: plant and motors stepped in lockstep with the controllers."""
+
+    SIM_TIME = False     # the only source of /clock: its timers run on the steady clock
 
     def __init__(self, node_name: str = "sim", *, defaults=None, **kwargs):
         """`node_name`: the node's name (a `-r __node:=` remap wins); `defaults`: other defaults
         of the node's own parameters (a recording rig's), beneath what files and -p give."""
-        super().__init__(node_name, **NODE_KWARGS, **kwargs)
+        super().__init__(node_name, **kwargs)
         self.table = {**flatten(Rig(), "rig"), **flatten(Run(), "run"), **flatten(SimOptions(), "")}
         adopt_schema(self, self.table, read_only=self.table, defaults=defaults)
         values = read_table(self, self.table)
@@ -105,7 +107,7 @@ class SimNode(Node):
 
         self.plant = Plant(self.rig, self.run)
         self.plant.reset()
-        self._compile_kernels()
+        self.warm_up()
         self.v_max = self.rig.motor.V_max
         self.period_ns = int(round(self.run.period * 1e9))
         self.steps = self.run.steps
@@ -155,7 +157,7 @@ class SimNode(Node):
                                      raw=True, event_callbacks=lean_subscription_events())
             for i in topics.LIMBS]
 
-    def _compile_kernels(self) -> None:
+    def warm_up(self) -> None:
         """Compile the plant's kernels before any endpoint exists (a cold numba cache takes
         seconds): a node still compiling is not yet in the graph, never one that is silent."""
         scratch = Plant(self.rig, self.run)
@@ -336,34 +338,28 @@ class SimNode(Node):
         parts += self.notes
         return "".join(f"; {p}" for p in parts)
 
+    # -------------------------------------------------------------------------------- process
+    def end_latches(self) -> Sequence[Latch]:
+        return (self.run_over,)
+
+    def after_spin(self, executor: Executor, stop: StopSignal) -> int:
+        """Interrupted: latch it. Otherwise stay up until Ctrl-C unless `exit_when_done` (or a
+        failure), and let the last steps reach a recorder before this participant goes."""
+        if stop:
+            self.interrupt()
+        if not (stop or self.options.exit_when_done or self.exit_code):
+            spin_until(executor, stop, context=self.context)  # stays up until Ctrl-C
+        if not stop:
+            # the last steps must reach a recorder before this participant goes away
+            self.wait_until_received(10.0)
+        return self.exit_code
+
+
 def main(args=None) -> int:
     """`ros2 run maryland_sim sim_node`: run the simulator until the run's end or Ctrl-C.
 
     Bad input (a params file, a -p value) ends with one line on stderr and exit 2."""
-    argv = sys.argv if args is None else args
-    code = 0
-    try:
-        files = check_params_files(argv)
-        with ros_init(argv):
-            stop = StopSignal().install()
-            node = SimNode()
-            for warning in params_file_warnings(files, [node]):
-                node.get_logger().warning(warning)
-            executor = spin_node(node, stop, node.run_over)
-            if stop:
-                node.interrupt()
-            if not (stop or node.options.exit_when_done or node.exit_code):
-                spin_until(executor, stop, context=node.context)  # stays up until Ctrl-C
-            if not stop:
-                # the last steps must reach a recorder before this participant goes away
-                node.wait_until_received(10.0)
-            code = node.exit_code
-    except ConfigError as exc:
-        print(f"sim_node: bad configuration: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    return code
+    return run_node("sim_node", SimNode, args)
 
 
 if __name__ == "__main__":

@@ -26,15 +26,14 @@ from __future__ import annotations
 
 import math
 import sys
+from typing import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
 from maryland_msgs.msg import LimbError, RunStatus
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.parameter import Parameter
+from rclpy.executors import Executor
 from sensor_msgs.msg import JointState
 
 from maryland_sim.base import topics
@@ -42,26 +41,25 @@ from maryland_sim.base.config import ConfigError, Rig, Run, build_section, flatt
 from maryland_sim.base.node_config import TrajectoryOptions
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
-from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
-                                         ros_init, params_file_warnings)
-from maryland_sim.ros.cdr import MessageCodec
-from maryland_sim.ros.qos import STATUS_QOS, lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
-from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer, guard_clock, spin_node
+from maryland_sim.ros.cdr import MessageCodec
+from maryland_sim.ros.parameters import adopt_schema, read_table
+from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
+                                  lockstep_qos)
+from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer, guard_clock
 
 #: Wall seconds between two looks at whether the simulator is still there.
 SIMULATOR_CHECK_PERIOD = 0.5
 
-class TrajectoryNode(Node):
+
+class TrajectoryNode(RigNode):
     """Reference streamer: joint states in, per-limb tracking errors out."""
 
     def __init__(self, node_name: str = "trajectory", *, defaults=None, **kwargs):
         """`node_name`: the node's name (a `-r __node:=` remap wins); `defaults`: other defaults
         of its own parameters (a recording rig's), beneath what files and -p give."""
-        kwargs.setdefault("parameter_overrides", [])
-        kwargs["parameter_overrides"] = [Parameter("use_sim_time", value=True),
-                                         *kwargs["parameter_overrides"]]
-        super().__init__(node_name, **NODE_KWARGS, **kwargs)
+        super().__init__(node_name, **kwargs)
         table = {**flatten(Rig(), "rig"), **flatten(Run(), "run"),
                  **flatten(TrajectoryOptions(), "")}
         adopt_schema(self, table, read_only=table, defaults=defaults)
@@ -77,7 +75,7 @@ class TrajectoryNode(Node):
         self.error_bound = math.radians(self.run.error_bound_deg)
         self.e, self.edot = np.empty(3), np.empty(3)
         self.verdict: RunStatus | None = None       # set once an error broke the run
-        self._compile_kernels()
+        self.warm_up()
         self.done = Latch()                         # set when the node must stop
         self.exit_code = 0
         self.last_step = -1                         # the newest step a sample came for
@@ -152,7 +150,7 @@ class TrajectoryNode(Node):
             self.reference_pub.publish(self.reference_codec.encode(
                 sec, nsec, topics.BASE_FRAME, M[0], M[1], M[2]))
 
-    def _compile_kernels(self) -> None:
+    def warm_up(self) -> None:
         """Compile the error kernels before any endpoint exists (seconds from a cold cache)."""
         tracking_error(0.0, 0.0, 0.0, 0.0)
         first_violation(self.e, self.edot, self.error_bound)
@@ -195,26 +193,22 @@ class TrajectoryNode(Node):
         self.status_pub.publish(self.verdict)
 
 
+    # ------------------------------------------------------------------------ process
+    def end_latches(self) -> Sequence[Latch]:
+        return (self.done,)
+
+    def after_spin(self, executor: Executor, stop: StopSignal) -> int:
+        """Stopped by itself (the simulator gone): its verdict reaches the readers first."""
+        if self.done:
+            self.status_pub.wait_for_all_acked(Duration(seconds=2.0))
+            return self.exit_code
+        return 0
+
+
 def main(args=None) -> int:
     """`ros2 run maryland_sim trajectory_node`; bad input ends with one line and exit 2."""
-    argv = sys.argv if args is None else args
-    try:
-        files = check_params_files(argv)
-        with ros_init(argv):
-            stop = StopSignal().install()
-            node = TrajectoryNode()
-            for warning in params_file_warnings(files, [node]):
-                node.get_logger().warning(warning)
-            spin_node(node, stop, node.done)
-            if node.done:
-                node.status_pub.wait_for_all_acked(Duration(seconds=2.0))
-                return node.exit_code
-    except (ConfigError, WorkspaceError) as exc:
-        print(f"trajectory_node: bad configuration: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    return 0
+    return run_node("trajectory_node", TrajectoryNode, args,
+                    bad_input=(ConfigError, WorkspaceError))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,116 @@
+"""One node process: the base class of the rig's nodes (`RigNode`) and `run_node`, the `main` of
+every node executable and of the composed `rig`.
+
+`run_node` checks the --params-file inputs as the offline tools do, initialises rclpy with the
+rig's signal handling (`parameters.ros_init`, a `with rclpy.init(...)`), builds the process's
+nodes, warns about params-file sections that apply to none of them, spins them on one executor
+until Ctrl-C, SIGTERM or one of the process's own latches, lets the process finish (a recorder
+drains, the simulator waits for its readers) and closes it. Bad input ends with one line on
+stderr and exit 2; a second signal or an external shutdown ends it quietly.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, Protocol, Sequence
+
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from maryland_sim.base.config import ConfigError
+from maryland_sim.ros.parameters import (NODE_KWARGS, check_params_files, params_file_warnings,
+                                         ros_init)
+from maryland_sim.ros.spinning import Latch, StopSignal, make_executor, spin_until
+
+#: The exit status of a node given bad input (a params file, a -p value).
+EXIT_BAD_INPUT = 2
+
+
+class NodeProcess(Protocol):
+    """What `run_node` runs: a `RigNode`, or several composed (`rig`)."""
+
+    def process_nodes(self) -> Sequence[Node]:
+        """The nodes to spin, in the order the executor takes them."""
+
+    def warn(self, text: str) -> None:
+        """Log a start-up warning (a params-file section that applies to no node)."""
+
+    def end_latches(self) -> Sequence[Latch]:
+        """Latches that end the spin besides a signal (the run's end)."""
+
+    def after_spin(self, executor: Executor, stop: StopSignal) -> int:
+        """What the process does once the spin has ended (`stop`: a signal ended it); the exit
+        status."""
+
+    def close(self) -> None:
+        """Release what the process holds (a bag); also after an error."""
+
+
+class RigNode(Node):
+    """A node of the rig: created with the rig's node options (`NODE_KWARGS`), on sim time by
+    default (`SIM_TIME`: a use_sim_time given by the user still wins), with its numba kernels
+    compiled before any endpoint exists (`warm_up`, which each node calls once, after reading
+    its parameters and before creating its publishers and subscriptions: a cold numba cache
+    takes seconds, and a node still compiling must be one that is not there yet, never one
+    that is silent). As a `NodeProcess` it is a process of one node."""
+
+    #: Whether the node's clock follows /clock unless use_sim_time is given.
+    SIM_TIME = True
+
+    def __init__(self, node_name: str, *, parameter_overrides: Sequence[Parameter] = (),
+                 **kwargs):
+        overrides = list(parameter_overrides)
+        if self.SIM_TIME:
+            # first, so that a use_sim_time among the given overrides wins
+            overrides.insert(0, Parameter("use_sim_time", value=True))
+        super().__init__(node_name, parameter_overrides=overrides, **NODE_KWARGS, **kwargs)
+
+    def warm_up(self) -> None:
+        """Compile the node's kernels (nothing by default)."""
+
+    # ------------------------------------------------------------------------ NodeProcess
+    def process_nodes(self) -> Sequence[Node]:
+        return [self]
+
+    def warn(self, text: str) -> None:
+        self.get_logger().warning(text)
+
+    def end_latches(self) -> Sequence[Latch]:
+        return ()
+
+    def after_spin(self, executor: Executor, stop: StopSignal) -> int:
+        return 0
+
+    def close(self) -> None:
+        """Nothing to release by default."""
+
+
+def run_node(program: str, build: Callable[[], NodeProcess], args: list[str] | None = None, *,
+             bad_input: tuple[type[Exception], ...] = (ConfigError,),
+             bad_input_label: str = "bad configuration") -> int:
+    """Run the process `build()` makes, for the executable `program` with the command line
+    `args` (default sys.argv); returns its exit status. `bad_input`: the exceptions that mean
+    bad input, said as `program: bad_input_label: message`, exit 2."""
+    argv = sys.argv if args is None else args
+    try:
+        files = check_params_files(argv)
+        with ros_init(argv):
+            stop = StopSignal().install()
+            process = build()
+            try:
+                nodes = process.process_nodes()
+                for warning in params_file_warnings(files, nodes):
+                    process.warn(warning)
+                executor = make_executor(nodes[0].context)
+                for node in nodes:
+                    executor.add_node(node)
+                spin_until(executor, stop, *process.end_latches(), context=nodes[0].context)
+                return process.after_spin(executor, stop)
+            finally:
+                process.close()
+    except bad_input as exc:
+        print(f"{program}: {bad_input_label}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
