@@ -33,7 +33,7 @@ setup(
         "console_scripts": [
             "sim_node = maryland_sim.nodes.sim_node:main",
             "trajectory_node = maryland_sim.nodes.trajectory_node:main",
-            "controller_node = maryland_control.controller_node:main",
+            "controller_node = maryland_sim.nodes.controller_node:main",
             "recorder_node = maryland_sim.nodes.recorder_node:main",
             "marker_node = maryland_sim.nodes.marker_node:main",
             "rig = maryland_sim.nodes.rig:main",

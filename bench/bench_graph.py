@@ -181,7 +181,7 @@ def separate(duration: float, record: bool, tmp: Path, env_extra=None, common=()
             group.start("recorder", module("maryland_sim.nodes.recorder_node")
                         + ros_args(f"output:={tmp / 'bag_separate'}", files=False), env)
         for i in (1, 2, 3):
-            group.start(f"limb{i}", module("maryland_control.controller_node")
+            group.start(f"limb{i}", module("maryland_sim.nodes.controller_node")
                         + ros_args(f"limb:={i}", *wait) + ["-r", f"__node:=limb{i}_controller"],
                         env)
         group.start("trajectory", module("maryland_sim.nodes.trajectory_node")

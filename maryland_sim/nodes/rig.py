@@ -58,7 +58,7 @@ def build_nodes(record: bool | None = None, context=None):
     """Create the rig's nodes (sim first) in `context` (default: the global one). `record`
     None: record when the recorder's `output` is set (`main` passes True when /rig's `record`
     is)."""
-    from maryland_control.controller_node import ControllerNode
+    from maryland_sim.nodes.controller_node import ControllerNode
     from maryland_sim.nodes.marker_node import MarkerNode
     from maryland_sim.nodes.recorder_node import RecorderNode
     from maryland_sim.nodes.sim_node import SimNode

@@ -22,8 +22,7 @@ LAYERS = [
     ("bags", ["maryland_sim.bags"]),
     ("studies", ["maryland_sim.studies"]),
     ("ros", ["maryland_sim.ros"]),
-    ("nodes", ["maryland_control.controller_node", "maryland_control.examples",
-               "maryland_sim.nodes"]),
+    ("nodes", ["maryland_control.examples", "maryland_sim.nodes"]),
     ("cli", ["maryland_sim.cli"]),
     ("package", ["maryland_sim"]),
 ]

@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 
 from spinning import wait_until  # noqa: E402
-from maryland_control.controller_node import ControllerNode  # noqa: E402
+from maryland_sim.nodes.controller_node import ControllerNode  # noqa: E402
 from maryland_control.controllers import make_controller  # noqa: E402
 from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
 from maryland_sim.base import topics  # noqa: E402

@@ -12,8 +12,8 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from maryland_control import controller_node  # noqa: E402
-from maryland_control.controller_node import ControllerNode  # noqa: E402
+from maryland_sim.nodes import controller_node  # noqa: E402
+from maryland_sim.nodes.controller_node import ControllerNode  # noqa: E402
 from maryland_control.controllers import CONTROLLERS  # noqa: E402
 from maryland_control.gains import load_controllers  # noqa: E402
 from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES  # noqa: E402
@@ -134,7 +134,7 @@ def test_a_node_itself_rejects_what_rcl_passes(tmp_path, ros_domain_id, case_id,
 
 @pytest.mark.parametrize("module, text, words", [
     ("maryland_sim.nodes.trajectory_node", "/**:\n\tros__parameters:\n", "not valid YAML"),
-    ("maryland_control.controller_node", "/**:\n  ros__parameters: 5\n",
+    ("maryland_sim.nodes.controller_node", "/**:\n  ros__parameters: 5\n",
      "expected a mapping of parameters, got 5"),
     ("maryland_sim.nodes.rig", params("rig: {masses: {m_pp: 5.0}}"),
      "rig.masses.m_pp: unknown key"),

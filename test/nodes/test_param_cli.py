@@ -37,7 +37,7 @@ def test_values_no_parameter_holds_are_refused(words, message):
 def controller(ros_env, tmp_path, monkeypatch):
     """A controller_node process named limb1_controller on the test's domain."""
     monkeypatch.setenv("ROS_DOMAIN_ID", ros_env["ROS_DOMAIN_ID"])
-    proc = subprocess.Popen([sys.executable, "-m", "maryland_control.controller_node",
+    proc = subprocess.Popen([sys.executable, "-m", "maryland_sim.nodes.controller_node",
                              "--ros-args", "-r", "__node:=limb1_controller", "-p", "limb:=1"],
                             env=ros_env, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)

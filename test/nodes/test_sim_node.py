@@ -23,7 +23,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from spinning import wait_until  # noqa: E402
-from maryland_control.controller_node import ControllerNode  # noqa: E402
+from maryland_sim.nodes.controller_node import ControllerNode  # noqa: E402
 from maryland_msgs.msg import LimbCommand  # noqa: E402
 from maryland_sim.base import topics  # noqa: E402
 from maryland_sim.base.config import Rig, Run, Disturbance  # noqa: E402
