@@ -39,7 +39,6 @@ from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import TypeReasons, adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
-from maryland_sim.ros.spinning import guard_clock
 
 #: Fixed at start-up; controller_type and the gains change at run time.
 READ_ONLY = ("limb", "run.period", "run.duration", "rig.motor.V_max", "wait_for_subscribers",
@@ -109,7 +108,7 @@ class ControllerNode(RigNode):
                                                   self._on_error, lockstep_qos(self.lockstep),
                                                   raw=True,
                                                   event_callbacks=lean_subscription_events())
-        guard_clock(self)
+        self.guard_clock()
         if "limb" not in given and not limb and not named:
             self.get_logger().warning(
                 f"no limb given: {self.get_fully_qualified_name()} drives limb {self.limb} "

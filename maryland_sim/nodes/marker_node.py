@@ -22,6 +22,7 @@ import sys
 import numpy as np
 from builtin_interfaces.msg import Duration as DurationMsg, Time
 from geometry_msgs.msg import Point, PointStamped
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
@@ -99,14 +100,15 @@ class MarkerNode(RigNode):
         self.warm_up()
         self.period_ns = int(round(self.get_parameter("publish_period").value * 1e9))
         self.next_ns = 0
-        self.reference = None
+        self.reference: tuple[float, float, float] | None = None
         self.samples = 0              # joint states taken
         self.pictures = 0             # marker arrays published
         self.pub = self.create_publisher(MarkerArray, topics.RIG_MARKERS, MARKER_QOS)
         # joint states and references come every step: taken as CDR bytes (`ros.cdr`)
         self.joint_codec = MessageCodec(JointState)
         self.reference_codec = MessageCodec(PointStamped)
-        self.joint_sub = self.reference_sub = None
+        self.joint_sub: Subscription | None = None
+        self.reference_sub: Subscription | None = None
         self.wait_for_viewers = self.get_parameter("wait_for_viewers").value
         if self.wait_for_viewers:
             self.viewer_timer = create_steady_timer(self, VIEWER_CHECK_PERIOD,
@@ -141,8 +143,9 @@ class MarkerNode(RigNode):
                 PointStamped, topics.PLATFORM_REFERENCE, self._on_reference, VIEWER_STATE_QOS,
                 raw=True, event_callbacks=lean_subscription_events())
         elif not on and self.joint_sub is not None:
-            self.destroy_subscription(self.joint_sub)
-            self.destroy_subscription(self.reference_sub)
+            for sub in (self.joint_sub, self.reference_sub):
+                if sub is not None:
+                    self.destroy_subscription(sub)
             self.joint_sub = self.reference_sub = None
 
     def _on_reference(self, data: bytes) -> None:

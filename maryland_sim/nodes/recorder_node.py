@@ -37,6 +37,7 @@ import sys
 import threading
 import time
 from datetime import datetime
+from functools import partial
 from pathlib import Path
 
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -81,11 +82,12 @@ def parse_topics(entries) -> dict[str, str]:
             raise RecorderError(f"topics: {entry!r}: expected a topic name like limb1/error "
                                 f"(relative: in the recorder's namespace) or /rig1/limb1/error")
         if not msgtype:
-            msgtype = rig_topic_type(name)
-            if msgtype is None:
+            rig_type = rig_topic_type(name)
+            if rig_type is None:
                 raise RecorderError(
                     f"topics: {name} is not a topic of the rig; give its type as "
                     f"'{name}:pkg/msg/Type', or choose among {', '.join(DEFAULT_TOPICS)}")
+            msgtype = rig_type
         if msgtype.count("/") != 2 or "/msg/" not in msgtype:
             raise RecorderError(f"topics: {entry!r}: expected the type as pkg/msg/Type, "
                                 f"e.g. std_msgs/msg/Float64")
@@ -178,9 +180,7 @@ class RecorderNode(RigNode):
         self._subs = []
         for topic, cls in classes.items():
             events = SubscriptionEventCallbacks(
-                incompatible_qos=lambda info, t=topic: self.get_logger().warning(
-                    f"{t}: a publisher offers an incompatible QoS (the recorder subscribes "
-                    f"reliable); its messages are not recorded"),
+                incompatible_qos=partial(self._incompatible_qos, topic),
                 use_default_callbacks=False)    # one event per subscription: cheaper waits
             self._subs.append(self.create_subscription(
                 cls, topic, lambda data, t=topic: self._on_message(t, data),
@@ -193,11 +193,23 @@ class RecorderNode(RigNode):
         self.get_logger().info(f"recording {len(self.topic_types)} topics to {self.output} "
                                f"({storage})")
 
+    def _incompatible_qos(self, topic: str, info) -> None:
+        self.get_logger().warning(
+            f"{topic}: a publisher offers an incompatible QoS (the recorder subscribes "
+            f"reliable); its messages are not recorded")
+
     # ----------------------------------------------------------------------------- data
+    @property
+    def bag(self) -> BagWriter:
+        """The open bag (RecorderError before `start`)."""
+        if self._bag is None:
+            raise RecorderError("the recorder has not started: no bag is open")
+        return self._bag
+
     @property
     def counts(self) -> dict[str, int]:
         """{topic: messages recorded so far} of every configured topic."""
-        written = self._bag.counts
+        written = self.bag.counts
         return {t: written.get(t, 0) for t in self.topic_types}
 
     def offered_qos(self, topic: str) -> list:
@@ -216,7 +228,7 @@ class RecorderNode(RigNode):
     def _add_topic(self, topic: str) -> None:
         """Add `topic` to the bag with the QoS its publishers offer (at its first message, when
         they are known)."""
-        self._bag.add_topic(topic, self.topic_types[topic], self.offered_qos(topic))
+        self.bag.add_topic(topic, self.topic_types[topic], self.offered_qos(topic))
 
     def _on_message(self, topic: str, data: bytes) -> None:
         stamp = self.get_clock().now().nanoseconds
@@ -224,9 +236,10 @@ class RecorderNode(RigNode):
             if self.closed:
                 self.dropped += 1
                 return
-            if topic not in self._bag.counts:
+            bag = self.bag
+            if topic not in bag.counts:
                 self._add_topic(topic)
-            self._bag.write(topic, stamp, data)
+            bag.write(topic, stamp, data)
             self.received += 1
 
     def flush(self) -> None:

@@ -57,11 +57,11 @@ from typing import Sequence
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
-from maryland_msgs.msg import AppliedCommands, LimbCommand, RunStatus
 from rclpy.executors import Executor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from maryland_msgs.msg import AppliedCommands, LimbCommand, RunStatus
 from maryland_sim.base import topics
 from maryland_sim.base.config import Rig, Run, build, build_section, flatten
 from maryland_sim.base.node_config import SimOptions
@@ -72,10 +72,15 @@ from maryland_sim.nodes.sim.monitor import GraphMonitor
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
-from maryland_sim.ros.qos import (CLOCK_QOS, STATUS_QOS, lean_publisher_events,
-                                  lean_subscription_events, lockstep_qos)
-from maryland_sim.ros.spinning import (Latch, StopSignal, WithMessageInfo, create_steady_timer,
-                                       spin_until)
+from maryland_sim.ros.qos import (
+    CLOCK_QOS,
+    STATUS_QOS,
+    lean_publisher_events,
+    lean_subscription_events,
+    lockstep_qos,
+)
+from maryland_sim.ros.rclpy_compat import WithMessageInfo
+from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer, spin_until
 
 #: Wall seconds a failed run waits for its last messages to be acknowledged (a dead reader
 #: never acknowledges; a completed run waits up to 10 s for a recorder).

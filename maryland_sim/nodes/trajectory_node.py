@@ -47,7 +47,7 @@ from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
                                   lockstep_qos)
-from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer, guard_clock
+from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer
 
 #: Wall seconds between two looks at whether the simulator is still there.
 SIMULATOR_CHECK_PERIOD = 0.5
@@ -99,7 +99,7 @@ class TrajectoryNode(RigNode):
                                                    self._on_status, STATUS_QOS)
         self.simulator_check = create_steady_timer(self, SIMULATOR_CHECK_PERIOD,
                                                    self._check_simulator)
-        guard_clock(self)
+        self.guard_clock()
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
                                                   self._on_joint_state, qos, raw=True,
             event_callbacks=lean_subscription_events())

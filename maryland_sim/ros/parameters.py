@@ -23,12 +23,11 @@ from __future__ import annotations
 import math
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, TypedDict
 
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -38,9 +37,16 @@ from maryland_sim.base.config import ConfigError, check_parameter_files, check_p
 from maryland_sim.base.schema import allowed, check_value, node_pattern_matches, \
     read_parameter_file
 from maryland_sim.ros.dds import use_rig_profile
+from maryland_sim.ros.rclpy_compat import RCLError
+
+class NodeKwargs(TypedDict):
+    """Keyword arguments of rclpy's Node that every node of the rig passes."""
+
+    automatically_declare_parameters_from_overrides: bool
+
 
 #: Keyword arguments every node of the rig passes to rclpy's Node (see the module doc).
-NODE_KWARGS = {"automatically_declare_parameters_from_overrides": True}
+NODE_KWARGS = NodeKwargs(automatically_declare_parameters_from_overrides=True)
 
 
 def descriptor(name: str, value: Any, meta: Mapping, read_only: bool = False) -> ParameterDescriptor:
@@ -197,7 +203,7 @@ def ros_init(argv):
     use_rig_profile()
     try:
         manager = rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    except _rclpy.RCLError as exc:
+    except RCLError as exc:
         text = str(exc).split(", at /")[0].replace("failed to initialize rcl: ", "")
         raise ConfigError(f"the ROS arguments were rejected: {text}") from None
     with manager:

@@ -21,7 +21,7 @@ from rclpy.parameter import Parameter
 from maryland_sim.base.config import ConfigError
 from maryland_sim.ros.parameters import (NODE_KWARGS, check_params_files, params_file_warnings,
                                          ros_init)
-from maryland_sim.ros.spinning import Latch, StopSignal, make_executor, spin_until
+from maryland_sim.ros.spinning import Latch, StopSignal, guard_clock, make_executor, spin_until
 
 #: The exit status of a node given bad input (a params file, a -p value).
 EXIT_BAD_INPUT = 2
@@ -65,9 +65,18 @@ class RigNode(Node):
             # first, so that a use_sim_time among the given overrides wins
             overrides.insert(0, Parameter("use_sim_time", value=True))
         super().__init__(node_name, parameter_overrides=overrides, **NODE_KWARGS, **kwargs)
+        self.dropped_clocks = 0          # negative /clock times dropped (`guard_clock`)
 
     def warm_up(self) -> None:
         """Compile the node's kernels (nothing by default)."""
+
+    def guard_clock(self) -> None:
+        """Drop a negative /clock time with a warning instead of ending the node (counted in
+        `dropped_clocks`); call it once the node is on its final use_sim_time, before it spins."""
+        guard_clock(self, self._dropped_clock)
+
+    def _dropped_clock(self) -> None:
+        self.dropped_clocks += 1
 
     # ------------------------------------------------------------------------ NodeProcess
     def process_nodes(self) -> Sequence[Node]:

@@ -7,9 +7,8 @@ drives the sim time of nodes composed in one process from one /clock subscriptio
 
 from __future__ import annotations
 
-import inspect
 import signal
-from typing import Sequence
+from typing import Callable, Sequence
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -17,6 +16,8 @@ from rclpy.subscription import Subscription
 
 from maryland_sim.base import topics
 from maryland_sim.ros.qos import lean_subscription_events
+from maryland_sim.ros.rclpy_compat import (TimerCallback, events_executor, set_ros_time,
+                                           time_source_subscriptions, wrap_callback)
 
 
 def make_executor(context=None):
@@ -33,8 +34,7 @@ def make_executor(context=None):
     from rclpy.executors import SingleThreadedExecutor
     if os.environ.get("MARYLAND_EXECUTOR", "events") == "single":
         return SingleThreadedExecutor(context=context)
-    from rclpy.experimental import EventsExecutor
-    return EventsExecutor(context=context)
+    return events_executor(context)
 
 
 class Latch:
@@ -146,29 +146,26 @@ def clock_is_valid(sec: int) -> bool:
     return sec >= 0
 
 
-def guard_clock(node: Node) -> None:
+def guard_clock(node: Node, on_dropped: Callable[[], None]) -> None:
     """Make the /clock subscriptions of `node`'s time source drop a negative time with a warning
-    (another publisher's mistake) instead of ending the node; `node.dropped_clocks` counts
-    them. Call it before the node spins."""
+    (another publisher's mistake) instead of ending the node; `on_dropped()` is called for each.
+    Call it before the node spins."""
     from rosgraph_msgs.msg import Clock
 
-    node.dropped_clocks = 0
-    for sub in node.subscriptions:
-        # the TimeSource's own (/clock, or where a remap sends it), not a recorder's raw one
-        if sub.msg_type is Clock and not sub.raw:
-            take = sub.callback
+    def guard(take):
+        def guarded(msg) -> None:
+            if clock_is_valid(msg.clock.sec):
+                take(msg)
+                return
+            on_dropped()
+            node.get_logger().warning(
+                f"{topics.CLOCK}: ignored a negative time ({msg.clock.sec} s, "
+                f"{msg.clock.nanosec} ns) from a publisher other than the simulator",
+                throttle_duration_sec=5.0)
+        return guarded
 
-            def guarded(msg, take=take) -> None:
-                if clock_is_valid(msg.clock.sec):
-                    take(msg)
-                    return
-                node.dropped_clocks += 1
-                node.get_logger().warning(
-                    f"{topics.CLOCK}: ignored a negative time ({msg.clock.sec} s, "
-                    f"{msg.clock.nanosec} ns) from a publisher other than the simulator",
-                    throttle_duration_sec=5.0)
-
-            sub.callback = guarded
+    for sub in time_source_subscriptions(node, Clock):
+        wrap_callback(sub, guard)
 
 
 def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
@@ -199,14 +196,11 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
             return
         t = Time(seconds=sec, nanoseconds=nanosec)
         for clock in clocks:
-            clock.set_ros_time_override(t)
+            set_ros_time(clock, t)
 
     for node in on_sim_time:
-        for sub in list(node.subscriptions):
-            # the TimeSource's own (/clock, or where a remap sends it); a raw subscription (the
-            # recorder's) records the clock
-            if sub.msg_type is Clock and not sub.raw:
-                node.destroy_subscription(sub)
+        for sub in time_source_subscriptions(node, Clock):
+            node.destroy_subscription(sub)
     # the rig's own clock (`clock`, in the nodes' namespace) with the QoS rclpy's TimeSource
     # subscribes with, so it matches any clock publisher
     return on_sim_time[0].create_subscription(
@@ -215,49 +209,9 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
         event_callbacks=lean_subscription_events())
 
 
-class TimerCallback:
-    """A timer callback `callback()` whose signature costs nothing to read.
-
-    rclpy's executors look at a timer callback's signature on every call, to hand it a
-    TimerInfo if it asks for one; `inspect.signature` of a bound method takes about 17 us,
-    a fiftieth of a 1 ms tick spent before the tick starts. This object's signature (no
-    arguments) is an attribute: about 1.6 us."""
-
-    __signature__ = inspect.Signature()
-
-    def __init__(self, callback):
-        self.callback = callback
-
-    def __call__(self):
-        return self.callback()
-
-
 def create_steady_timer(node: Node, period: float, callback):
     """A timer of `node` every `period` s of wall time (the steady clock: it runs while sim
     time stands), whose callback's signature is cheap to read (`TimerCallback`)."""
     from rclpy.clock import Clock, ClockType
     return node.create_timer(period, TimerCallback(callback),
                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-
-
-class WithMessageInfo:
-    """A subscription callback `callback(msg, info)` that gets each message's MessageInfo (its
-    publisher's gid, its timestamps) under both executors.
-
-    rclpy hands a callback whose signature takes two arguments the message and its info. The
-    stock executors call it with the two; this rclpy build's EventsExecutor calls it with the
-    (message, info) tuple as its one argument. This object's signature says two arguments, and
-    it takes either call.
-    """
-
-    __signature__ = inspect.Signature([
-        inspect.Parameter("msg", inspect.Parameter.POSITIONAL_OR_KEYWORD),
-        inspect.Parameter("info", inspect.Parameter.POSITIONAL_OR_KEYWORD)])
-
-    def __init__(self, callback):
-        self.callback = callback
-
-    def __call__(self, *args):
-        if len(args) == 1:                      # the EventsExecutor's (msg, info) tuple
-            args = tuple(args[0])
-        return self.callback(*args)

@@ -8,7 +8,7 @@ from spinning import wait_until
 from std_msgs.msg import String
 
 from maryland_sim.ros.qos import LOCKSTEP_QOS
-from maryland_sim.ros.spinning import WithMessageInfo
+from maryland_sim.ros.rclpy_compat import WithMessageInfo
 
 
 @pytest.mark.parametrize("executor_class", [EventsExecutor, SingleThreadedExecutor])
