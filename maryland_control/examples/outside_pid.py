@@ -38,12 +38,12 @@ class OutsidePID(Node):
 
     def __init__(self):
         super().__init__("outside_pid")
-        self.limb = self.declare_parameter("limb", 1).value
-        self.kp = self.declare_parameter("kp", 0.15).value          # V/deg
-        self.ki = self.declare_parameter("ki", 0.05).value          # V/(deg s)
-        self.kd = self.declare_parameter("kd", 0.04).value          # V s/deg
-        self.period = self.declare_parameter("period", 0.001).value  # s
-        self.v_max = self.declare_parameter("v_max", 24.0).value    # V
+        self.limb: int = self.declare_parameter("limb", 1).value
+        self.kp: float = self.declare_parameter("kp", 0.15).value          # V/deg
+        self.ki: float = self.declare_parameter("ki", 0.05).value          # V/(deg s)
+        self.kd: float = self.declare_parameter("kd", 0.04).value          # V s/deg
+        self.period: float = self.declare_parameter("period", 0.001).value  # s
+        self.v_max: float = self.declare_parameter("v_max", 24.0).value    # V
         self.integral = 0.0
         self.answered: dict[int, LimbCommand] = {}
         self.pub = self.create_publisher(LimbCommand, f"limb{self.limb}/command", QOS)

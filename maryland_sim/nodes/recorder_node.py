@@ -37,11 +37,11 @@ import sys
 import threading
 import time
 from datetime import datetime
+from functools import partial
 from pathlib import Path
 
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.executors import Executor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -50,15 +50,14 @@ from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, BagError, BagWriter, known_
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions
-from maryland_sim.ros.parameters import (NODE_KWARGS, adopt_schema, check_params_files, read_table,
-                                         ros_init, params_file_warnings)
-from maryland_sim.ros.spinning import StopSignal, create_steady_timer, make_executor, spin_until
+from maryland_sim.ros.parameters import adopt_schema, read_table
+from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.spinning import StopSignal, create_steady_timer
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 TABLE = flatten(RecorderOptions(), "")
 #: Topics whose publishers latch (transient local): recorded as such.
 LATCHED_TOPICS = (topics.RUN_STATUS,)
-EXIT_BAD_INPUT = 2
 
 
 class RecorderError(ConfigError):
@@ -83,11 +82,12 @@ def parse_topics(entries) -> dict[str, str]:
             raise RecorderError(f"topics: {entry!r}: expected a topic name like limb1/error "
                                 f"(relative: in the recorder's namespace) or /rig1/limb1/error")
         if not msgtype:
-            msgtype = rig_topic_type(name)
-            if msgtype is None:
+            rig_type = rig_topic_type(name)
+            if rig_type is None:
                 raise RecorderError(
                     f"topics: {name} is not a topic of the rig; give its type as "
                     f"'{name}:pkg/msg/Type', or choose among {', '.join(DEFAULT_TOPICS)}")
+            msgtype = rig_type
         if msgtype.count("/") != 2 or "/msg/" not in msgtype:
             raise RecorderError(f"topics: {entry!r}: expected the type as pkg/msg/Type, "
                                 f"e.g. std_msgs/msg/Float64")
@@ -119,7 +119,7 @@ def message_class(msgtype: str):
                             f"{name}); is its package built and on the path?") from None
 
 
-class RecorderNode(Node):
+class RecorderNode(RigNode):
     """Records the configured topics into a bag. Pass parameters as keyword overrides
     (`RecorderNode(output=..., storage="sqlite3", topics=[...])`) or `parameter_overrides`;
     call `close()` when done (also done on context shutdown)."""
@@ -129,10 +129,10 @@ class RecorderNode(Node):
         """`start=False` declares and checks the parameters only (`options`); `start()` then
         opens the bag and subscribes."""
         # on sim time like every node of the rig: bag receive times are the simulator's clock
-        params = [Parameter("use_sim_time", value=True)] + list(parameter_overrides or [])
+        params = list(parameter_overrides or [])
         params += [Parameter(k, value=v) for k, v in overrides.items()]
         super().__init__(node_name, context=context, parameter_overrides=params,
-                         cli_args=cli_args, namespace=namespace, **NODE_KWARGS)
+                         cli_args=cli_args, namespace=namespace)
         self.label = self.get_name()       # for the last words, when the node may be gone
         self._lock = threading.Lock()
         self._bag: BagWriter | None = None
@@ -180,9 +180,7 @@ class RecorderNode(Node):
         self._subs = []
         for topic, cls in classes.items():
             events = SubscriptionEventCallbacks(
-                incompatible_qos=lambda info, t=topic: self.get_logger().warning(
-                    f"{t}: a publisher offers an incompatible QoS (the recorder subscribes "
-                    f"reliable); its messages are not recorded"),
+                incompatible_qos=partial(self._incompatible_qos, topic),
                 use_default_callbacks=False)    # one event per subscription: cheaper waits
             self._subs.append(self.create_subscription(
                 cls, topic, lambda data, t=topic: self._on_message(t, data),
@@ -195,11 +193,23 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording {len(self.topic_types)} topics to {self.output} "
                                f"({storage})")
 
+    def _incompatible_qos(self, topic: str, info) -> None:
+        self.get_logger().warning(
+            f"{topic}: a publisher offers an incompatible QoS (the recorder subscribes "
+            f"reliable); its messages are not recorded")
+
     # ----------------------------------------------------------------------------- data
+    @property
+    def bag(self) -> BagWriter:
+        """The open bag (RecorderError before `start`)."""
+        if self._bag is None:
+            raise RecorderError("the recorder has not started: no bag is open")
+        return self._bag
+
     @property
     def counts(self) -> dict[str, int]:
         """{topic: messages recorded so far} of every configured topic."""
-        written = self._bag.counts
+        written = self.bag.counts
         return {t: written.get(t, 0) for t in self.topic_types}
 
     def offered_qos(self, topic: str) -> list:
@@ -218,7 +228,7 @@ class RecorderNode(Node):
     def _add_topic(self, topic: str) -> None:
         """Add `topic` to the bag with the QoS its publishers offer (at its first message, when
         they are known)."""
-        self._bag.add_topic(topic, self.topic_types[topic], self.offered_qos(topic))
+        self.bag.add_topic(topic, self.topic_types[topic], self.offered_qos(topic))
 
     def _on_message(self, topic: str, data: bytes) -> None:
         stamp = self.get_clock().now().nanoseconds
@@ -226,9 +236,10 @@ class RecorderNode(Node):
             if self.closed:
                 self.dropped += 1
                 return
-            if topic not in self._bag.counts:
+            bag = self.bag
+            if topic not in bag.counts:
                 self._add_topic(topic)
-            self._bag.write(topic, stamp, data)
+            bag.write(topic, stamp, data)
             self.received += 1
 
     def flush(self) -> None:
@@ -275,36 +286,17 @@ class RecorderNode(Node):
         except Exception:  # noqa: BLE001 - logging may be gone after shutdown
             pass
 
+    def after_spin(self, executor: Executor, stop: StopSignal) -> int:
+        """Stopped by a signal: take what is still queued before the bag is closed."""
+        if stop:
+            self.drain(executor)
+        return 0
+
 
 def main(args=None) -> int:
     """`ros2 run maryland_sim recorder_node --ros-args -p output:=BAG`: record until SIGINT or
     SIGTERM, take what is still queued, close the bag. Bad input: one line, exit 2."""
-    argv = sys.argv if args is None else args
-    node = None
-    try:
-        files = check_params_files(argv)
-        with ros_init(argv):
-            stop = StopSignal().install()
-            node = RecorderNode()
-            for warning in params_file_warnings(files, [node]):
-                node.get_logger().warning(warning)
-            executor = make_executor()
-            executor.add_node(node)
-            try:
-                spin_until(executor, stop)
-                if stop:
-                    node.drain(executor)
-            finally:
-                node.close()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        print(f"recorder_node: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    finally:
-        if node is not None:
-            node.close()
-    return 0
+    return run_node("recorder_node", RecorderNode, args, bad_input_label="error")
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ import time
 from collections import namedtuple
 from dataclasses import dataclass, field
 from operator import attrgetter
-from typing import Callable
+from typing import Any, Callable
 
 from maryland_sim.bags.cdr_layout import SUPPORTED, Kind, Layout, LayoutError, plan
 
@@ -99,7 +99,8 @@ class MessageCodec:
             raise ValueError(f"{msg_type.__name__}: {exc}") from None
         self._layout = layout
         self.fields = tuple("_".join(f.path) for f in layout.fields)
-        self.Fields = namedtuple(msg_type.__name__ + "Fields", self.fields)  # type: ignore[misc]
+        # a named tuple type made at run time: its fields are the message's, known only here
+        self.Fields: Any = namedtuple(msg_type.__name__ + "Fields", self.fields)  # type: ignore[misc]
         self._getters = [attrgetter(".".join(f.path)) for f in layout.fields]
         self._tuples = [f.count != 0 for f in layout.fields]
         # steps: (kind, first field index, field name, then by kind:

@@ -12,8 +12,8 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from maryland_control import controller_node  # noqa: E402
-from maryland_control.controller_node import ControllerNode  # noqa: E402
+from maryland_sim.nodes import controller_node  # noqa: E402
+from maryland_sim.nodes.controller_node import ControllerNode  # noqa: E402
 from maryland_control.controllers import CONTROLLERS  # noqa: E402
 from maryland_control.gains import load_controllers  # noqa: E402
 from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES  # noqa: E402
@@ -134,7 +134,7 @@ def test_a_node_itself_rejects_what_rcl_passes(tmp_path, ros_domain_id, case_id,
 
 @pytest.mark.parametrize("module, text, words", [
     ("maryland_sim.nodes.trajectory_node", "/**:\n\tros__parameters:\n", "not valid YAML"),
-    ("maryland_control.controller_node", "/**:\n  ros__parameters: 5\n",
+    ("maryland_sim.nodes.controller_node", "/**:\n  ros__parameters: 5\n",
      "expected a mapping of parameters, got 5"),
     ("maryland_sim.nodes.rig", params("rig: {masses: {m_pp: 5.0}}"),
      "rig.masses.m_pp: unknown key"),
@@ -244,7 +244,7 @@ def test_recorder_output_in_a_params_file_records(tmp_path, ros_domain_id, monke
         assert names[-2:] == ["recorder", "markers"] and (tmp_path / "bag").is_dir()
         sim, traj = nodes[0], nodes[1]
         # recording defaults; the simulator waits for trajectory, recorder and markers
-        assert sim.wait_for_subscribers == 3 and sim.sync_every == 250
+        assert sim.options.wait_for_subscribers == 3 and sim.options.sync_every == 250
         assert nodes[2].wait_for_subscribers == 2
         assert traj.wait_for_subscribers == 3                               # the user's value
     finally:
@@ -263,7 +263,7 @@ def test_without_output_or_record_the_rig_does_not_record(tmp_path, ros_domain_i
                                                  "limb2_controller", "limb3_controller",
                                                  "markers"]
         # the simulator waits for the trajectory and the marker node, the others for one
-        assert nodes[0].wait_for_subscribers == 2 and nodes[0].sync_every == 10
+        assert nodes[0].options.wait_for_subscribers == 2 and nodes[0].options.sync_every == 10
         assert nodes[1].wait_for_subscribers == 1
         assert not (tmp_path / "results").exists()
         for n in nodes:
