@@ -5,7 +5,7 @@ and what is allowed (range, choices, list length). That one declaration serves t
 the YAML loader (`build` checks a nested mapping against it, naming the dotted key), the nodes
 (`maryland_sim.ros.parameters` makes ROS parameter descriptors from the same metadata) and the
 validation of a live `ros2 param set` (the nodes call `build` again). The engine is written here
-here on pydantic v2 (a trial, see docs/DESIGN.md section 7), and the rig needs its own wording
+rather than taken from a library: the venv has no pydantic, and the rig needs its own wording
 anyway (one line naming the key and the allowed values, units and range), the ROS descriptors
 and the ROS 2 file layout, which no validation library knows.
 
@@ -28,12 +28,7 @@ from dataclasses import field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-import functools
-from typing import Annotated, Literal
-
-import pydantic
 import yaml
-from pydantic import BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError
 
 #: Longest value a message shows in full; longer ones are cut (a 100 kB value is not echoed).
 SHOWN_CHARS = 60
@@ -110,131 +105,62 @@ def allowed(meta: Mapping, ftype: str) -> str:
     return f"{article} {ftype}{rng}" + (f" ({meta['unit']})" if meta.get("unit") else "")
 
 
-# --- the trial: check_value / _check_list / build on pydantic v2 (strict, extra='forbid')
-def _list_words(meta: Mapping) -> str:
-    kind = "strings" if meta.get("strings") else "floats"
-    n, fewest = meta.get("length"), meta.get("min_length", 1)
+def _in_range(value, meta: Mapping) -> bool:
     lo, hi = meta.get("low"), meta.get("high")
-    rng = f" in [{lo}, {hi}]" if lo is not None and hi is not None else ""
-    unit = f" ({meta['unit']})" if meta.get("unit") else ""
-    return (f"{n} {kind} (x, y, z)" if n == 3 else f"{n} {kind}" if n else
-            f"a list of at least {fewest} {kind}") + rng + unit
-
-
-_KINDS = {"float": float, "int": int, "str": str, "bool": bool}
-
-
-def _not_an_int(value):
-    """pydantic's strict float takes an int; the rig's files say 1.0 (ROS types 1 an integer)."""
-    if isinstance(value, int):
-        raise ValueError("an integer for a float")
-    return value
-
-
-_ONLY_FLOAT = Annotated[float, BeforeValidator(_not_an_int)]
-
-
-def _annotation(ftype: str, meta: Mapping) -> Any:
-    """The pydantic type of one field: strict, finite, within its range or choices."""
-    bounds = {"ge": meta.get("low"), "le": meta.get("high")}
-    if ftype not in _KINDS and ftype != "tuple":
-        return Any                  # a field its owner checks itself (tuning bounds)
-    if ftype == "tuple":
-        item = (Annotated[str, Field(strict=True)] if meta.get("strings") else
-                Annotated[_ONLY_FLOAT, Field(strict=True, allow_inf_nan=False, **bounds)])
-        n = meta.get("length")
-        return Annotated[list[item], Field(strict=True, min_length=n or meta.get("min_length", 1),
-                                           max_length=n)]
-    if meta.get("choices"):
-        return Literal[tuple(meta["choices"])]
-    kind = _KINDS[ftype]
-    extra = bounds if kind in (int, float) else {}
-    if kind is float:
-        extra["allow_inf_nan"] = False
-    return Annotated[_ONLY_FLOAT if kind is float else kind, Field(strict=True, **extra)]
-
-
-@functools.cache
-def _model(cls) -> type[pydantic.BaseModel]:
-    """A pydantic model of config dataclass `cls` (sections nested), every field optional."""
-    fields: dict[str, Any] = {
-        f.name: (_model(f.default_factory) if _is_section(f) else
-                 _annotation(field_type(f), f.metadata), None) for f in dataclasses.fields(cls)}
-    return pydantic.create_model(cls.__name__, __config__=ConfigDict(extra="forbid", strict=True),
-                                 **fields)
-
-
-@functools.cache
-def _adapter(ftype: str, meta_items: tuple) -> TypeAdapter:
-    return TypeAdapter(_annotation(ftype, dict(meta_items)))
-
-
-def _plain_lists(value):
-    """Tuples as lists and None sections dropped, the shape the strict models take."""
-    if isinstance(value, Mapping):
-        return {k: _plain_lists(v) for k, v in value.items()}
-    return list(value) if isinstance(value, tuple) else value
-
-
-def _reason(key: str, value: Any, ftype: str, meta: Mapping, error: Mapping) -> ConfigError:
-    """Today's one-line wording for pydantic's first error on one field."""
-    what = _list_words(meta) if ftype == "tuple" else allowed(meta, ftype)
-    bad = error["input"]
-    if error["type"] in ("greater_than_equal", "less_than_equal") and math.isfinite(bad):
-        return ConfigError(f"{key}: {bad!r} is outside the allowed range; expected {what}")
-    if error["type"] in ("too_short", "too_long"):
-        return ConfigError(f"{key}: expected {what}, got {len(value)}")
-    floats = ftype == "float" or (ftype == "tuple" and not meta.get("strings"))
-    hint = (f" (write {float(bad)!r}, not {bad!r})"
-            if floats and isinstance(bad, int) and not isinstance(bad, bool) else "")
-    shown = show(list(value)) if isinstance(value, (list, tuple)) else show(value)
-    return ConfigError(f"{key}: expected {what}, got {shown}{hint}")
+    return not ((lo is not None and value < lo) or (hi is not None and value > hi))
 
 
 def check_value(key: str, value: Any, ftype: str, meta: Mapping) -> Any:
     """Check one value against its field's type and metadata; raises ConfigError naming `key`."""
-    items = tuple((k, v) for k, v in meta.items())
-    try:
-        out = _adapter(ftype, items).validate_python(_plain_lists(value))
-    except ValidationError as exc:
-        raise _reason(key, value, ftype, meta, exc.errors()[0]) from None
-    return tuple(out) if ftype == "tuple" else out
+    words = allowed(meta, ftype)
+    if ftype == "float":
+        if isinstance(value, bool) or not isinstance(value, float):
+            hint = (f" (write {float(value)!r}, not {value!r})"
+                    if isinstance(value, int) and not isinstance(value, bool) else "")
+            raise ConfigError(f"{key}: expected {words}, got {show(value)}{hint}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: expected {words}, got {value!r}")
+    elif ftype == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected {words}, got {show(value)}")
+    elif ftype == "str":
+        if not isinstance(value, str) or (meta.get("choices") and value not in meta["choices"]):
+            raise ConfigError(f"{key}: expected {words}, got {show(value)}")
+        return value
+    elif ftype == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {show(value)}")
+        return value
+    elif ftype == "tuple":
+        return _check_list(key, value, meta)
+    if not _in_range(value, meta):
+        raise ConfigError(f"{key}: {value!r} is outside the allowed range; expected {words}")
+    return value
 
 
-def _error(cls, mapping: Mapping, prefix: str, error: Mapping) -> ConfigError:
-    """The one-line message of pydantic's error `error` on `mapping`, by dotted key."""
-    names = [p for p in error["loc"] if isinstance(p, str)]
-    owner, where, value = cls, prefix, mapping
-    for name in names:
-        fields = {f.name: f for f in dataclasses.fields(owner)}
-        key = dotted(where, name)
-        if name not in fields:
-            return ConfigError(f"{key}: unknown key; allowed keys of "
-                               f"{where or NODE_PARAMETERS} are " + ", ".join(fields))
-        f, value = fields[name], value[name]
-        if not _is_section(f):
-            if isinstance(value, Mapping):
-                return ConfigError(f"{key}: a parameter, not a section; expected "
-                                   f"{allowed(f.metadata, field_type(f))}, got {show(dict(value))}")
-            return _reason(key, value, field_type(f), f.metadata, error)
-        owner, where = f.default_factory, key
-        if not isinstance(value, Mapping):
-            break
-    return ConfigError(f"{where}: expected a mapping of {owner.__name__} fields "
-                       f"({', '.join(f.name for f in dataclasses.fields(owner))}), "
-                       f"got {show(value)}")
-
-
-NODE_PARAMETERS = "the node's parameters"
-
-
-def _dataclass(cls, model: pydantic.BaseModel):
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        if f.name in model.model_fields_set and (v := getattr(model, f.name)) is not None:
-            kwargs[f.name] = (_dataclass(f.default_factory, v) if _is_section(f) else
-                              tuple(v) if isinstance(v, list) else v)
-    return cls(**kwargs)
+def _check_list(key: str, value: Any, meta: Mapping) -> tuple:
+    strings = bool(meta.get("strings"))
+    kind = "strings" if strings else "floats"
+    n, fewest = meta.get("length"), meta.get("min_length", 1)
+    lo, hi = meta.get("low"), meta.get("high")
+    rng = f" in [{lo}, {hi}]" if lo is not None and hi is not None else ""
+    unit = f" ({meta['unit']})" if meta.get("unit") else ""
+    what = (f"{n} {kind} (x, y, z)" if n == 3 else f"{n} {kind}" if n else
+            f"a list of at least {fewest} {kind}") + rng + unit
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{key}: expected {what}, got {show(value)}")
+    for x in value:
+        ok = isinstance(x, str) if strings else (isinstance(x, float) and not isinstance(x, bool)
+                                                 and math.isfinite(x))
+        if not ok:
+            hint = (f" (write {float(x)!r}, not {x!r})"
+                    if isinstance(x, int) and not isinstance(x, bool) and not strings else "")
+            raise ConfigError(f"{key}: expected {what}, got {show(list(value))}{hint}")
+        if not strings and not _in_range(x, meta):
+            raise ConfigError(f"{key}: {x!r} is outside the allowed range; expected {what}")
+    if (n is not None and len(value) != n) or len(value) < fewest:
+        raise ConfigError(f"{key}: expected {what}, got {len(value)}")
+    return tuple(value)
 
 
 def build(cls, mapping: Mapping | None, prefix: str):
@@ -243,18 +169,29 @@ def build(cls, mapping: Mapping | None, prefix: str):
     `prefix` is the dotted name of the section (``rig.geometry``); "" for a node's own top-level
     parameters."""
     mapping = {} if mapping is None else mapping
+    where = prefix or "the node's parameters"
     if not isinstance(mapping, Mapping):
-        raise ConfigError(
-            f"{prefix}: expected a mapping of {cls.__name__} fields "
-            f"({', '.join(f.name for f in dataclasses.fields(cls))}), got {show(mapping)}")
-    try:
-        model = _model(cls).model_validate(_plain_lists(mapping))
-    except ValidationError as exc:
-        errors = sorted(exc.errors(), key=lambda e: (e["type"] != "extra_forbidden",
-                                                     e["loc"] if e["type"] == "extra_forbidden"
-                                                     else ()))
-        raise _error(cls, mapping, prefix, errors[0]) from None
-    return _dataclass(cls, model)
+        raise ConfigError(f"{prefix}: expected a mapping of {cls.__name__} fields "
+                          f"({', '.join(f.name for f in dataclasses.fields(cls))}), "
+                          f"got {show(mapping)}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(mapping) - set(fields))
+    if unknown:
+        raise ConfigError(f"{dotted(prefix, unknown[0])}: unknown key; allowed keys of {where} "
+                          f"are " + ", ".join(fields))
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in mapping:
+            continue
+        key, value = dotted(prefix, name), mapping[name]
+        if _is_section(f):
+            kwargs[name] = build(f.default_factory, value, key)
+        elif isinstance(value, Mapping):
+            raise ConfigError(f"{key}: a parameter, not a section; expected "
+                              f"{allowed(f.metadata, field_type(f))}, got {show(dict(value))}")
+        else:
+            kwargs[name] = check_value(key, value, field_type(f), f.metadata)
+    return cls(**kwargs)
 
 
 def dotted(prefix: str, name: str) -> str:
