@@ -5,9 +5,9 @@ and what is allowed (range, choices, list length). That one declaration serves t
 the YAML loader (`build` checks a nested mapping against it, naming the dotted key), the nodes
 (`maryland_sim.ros.parameters` makes ROS parameter descriptors from the same metadata) and the
 validation of a live `ros2 param set` (the nodes call `build` again). The engine is written here
-rather than taken from a library: the venv has no pydantic, and the rig needs its own wording
-anyway (one line naming the key and the allowed values, units and range), the ROS descriptors
-and the ROS 2 file layout, which no validation library knows.
+rather than taken from a library: on pydantic v2 the same one-line messages (the key, the
+allowed values, units and range) took more code than this, not less, and the ROS descriptors
+and the ROS 2 file layout are no validation library's (docs/DESIGN.md section 7 has the trial).
 
 Parameter files are read as rcl reads them (`read_parameter_file`): a mapping of node sections
 (``/**``, ``sim``, ``/ns/limb1_controller``, namespaces nesting node names), each holding
