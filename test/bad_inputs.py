@@ -35,6 +35,27 @@ CASES = [
      ["/**: 'params' beside 'ros__parameters'"], False),
     ("mixed list", params("rig: {home: [0.0, 0, 0.3]}"), "rig",
      ["rig.home: a list holds values of one type"], False),
+    # -- files that say nothing: refused, never run on the defaults
+    ("empty file", "", "rig", ["an empty file (nothing but blanks or comments)"], True),
+    ("comment-only file", "# the rig\n# (nothing set)\n", "run",
+     ["an empty file (nothing but blanks or comments)"], True),
+    ("cut after the node name", "# the rig\n/**:\n", "controllers",
+     ["/**: an empty section"], False),
+    ("cut after a section", params("rig:\n  gravity: 9.8\n  masses:"), "rig",
+     ["rig.masses: no value"], False),
+    ("empty node section", "rig: {}\n", "rig", ["rig: an empty section"], True),
+    ("empty wildcard section", "/**: {}\n", "run", ["/**: an empty section"], True),
+    ("empty namespace section", "/rig1:\n  sim: {}\n", "rig", ["/rig1/sim: an empty section"],
+     True),
+    # rcl reads it, but rclpy's Node refuses the empty value (a ValueError) before a node's own
+    # code runs: only the mains, which check the file first, can say it in one line
+    ("empty parameter section", params("rig: {}"), "rig", ["rig: an empty section"], False),
+    # -- paths the file system cannot take
+    ("100 kB output path", params("output: " + "x" * 100_000), "run",
+     ["output: a path of 100000 bytes, longer than PATH_MAX (4096 bytes)", "(100002 chars)"],
+     True),
+    ("over-long path component", params("output: results/" + "b" * 300), "run",
+     ["output: a path component of 300 bytes, longer than NAME_MAX (255 bytes)"], True),
     # -- names no node knows
     ("misspelt key", params("rig: {masses: {m_pp: 5.0}}"), "rig",
      ["rig.masses.m_pp: unknown key; allowed keys of rig.masses are m_a, m_b, m_p"], True),

@@ -26,9 +26,10 @@ from maryland_sim.base.controller_config import (SECTIONS as CONTROLLER_SECTIONS
                                                  ControllersConfig, check_options)
 from maryland_sim.base.node_config import OPTION_FIELDS
 # ConfigError, build, flatten, spec, unflatten: re-exported, the rest of the rig imports them here
-from maryland_sim.base.schema import (ConfigError, build, check_value, field_type,  # noqa: F401
-                                      flatten, merged_parameters, number, read_document,
-                                      read_parameter_file, spec, unflatten, vector)
+from maryland_sim.base.schema import (ConfigError, build, check_nothing_empty,  # noqa: F401
+                                      check_value, field_type, flatten, merged_parameters,
+                                      number, read_document, read_parameter_file, spec,
+                                      unflatten, vector)
 
 def _config_dir() -> Path:
     """The shipped config/: the source tree's, or the installed package's share folder."""
@@ -288,9 +289,14 @@ def read_parameters(path: str | Path, ignore: Iterable[str] = ()) -> dict:
     """{dotted name: value} of a parameter file, every node section merged in file order (what
     a node that every section matched would get), checked by `check_parameters`; errors name the
     file. Names in `ignore` are dropped first."""
-    flat = {k: v for k, v in merged_parameters(read_parameter_file(path)).items()
-            if k not in ignore}
+    ignore = set(ignore)
+    sections = [(name, {k: v for k, v in values.items() if k not in ignore})
+                for name, values in read_parameter_file(path)]
+    flat = merged_parameters(sections)
     try:
+        # each section on its own too: a later section (another node's) hides no bad value
+        for _, values in sections:
+            check_parameters(values)
         check_parameters(flat)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
@@ -327,8 +333,9 @@ def read_yaml(path: str | Path) -> dict:
     """A settings file the nodes never read (tuning) as a nested dict: a ROS 2 parameter file
     (layout checked as rcl does, sections merged) or a plain mapping; no check of the names."""
     doc = read_document(path)
-    if isinstance(doc, dict) and not any(isinstance(v, dict) and "ros__parameters" in v
-                                         for v in doc.values()):
+    if isinstance(doc, dict) and doc and not any(isinstance(v, dict) and "ros__parameters" in v
+                                                 for v in doc.values()):
+        check_nothing_empty(path, doc)
         return doc
     return unflatten(merged_parameters(read_parameter_file(path)))
 

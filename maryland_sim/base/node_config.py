@@ -16,7 +16,7 @@ import yaml
 
 from maryland_sim.base import topics
 from maryland_sim.base.controller_config import GAINS_CLASSES
-from maryland_sim.base.schema import choice, flag, names, number, spec
+from maryland_sim.base.schema import choice, flag, names, number, path, spec
 
 CONTROLLER_TYPES = tuple(GAINS_CLASSES)
 STORAGE_CHOICES = ("mcap", "sqlite3")
@@ -91,9 +91,8 @@ class ControllerNodeOptions:
 class RecorderOptions:
     """The recorder's parameters (read-only once it runs)."""
 
-    output: str = field(default="", metadata=spec(
-        "bag folder to create; empty: results/bags/rig_<date>_<time> (in the rig: empty and "
-        "record false means no recorder)"))
+    output: str = path("", "bag folder to create; empty: results/bags/rig_<date>_<time> (in the "
+                           "rig: empty and record false means no recorder)")
     storage: str = choice("mcap", "rosbag2 storage", STORAGE_CHOICES)
     topics: tuple = names(RIG_TOPICS, "topics to record: a rig topic by name, any other as "
                                       "'name:pkg/msg/Type'")

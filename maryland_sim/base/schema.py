@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 from dataclasses import field
 from pathlib import Path
@@ -33,6 +34,9 @@ import yaml
 #: Longest value a message shows in full; longer ones are cut (a 100 kB value is not echoed).
 SHOWN_CHARS = 60
 INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
+#: The longest path and the longest path component the file system takes, in bytes.
+PATH_MAX = os.pathconf("/", "PC_PATH_MAX")
+NAME_MAX = os.pathconf("/", "PC_NAME_MAX")
 
 
 class ConfigError(ValueError):
@@ -75,6 +79,14 @@ def vector(default: tuple, description: str, unit: str, low: float, high: float,
     """A list-of-floats field (a tuple in the dataclass): per-element range, fixed length."""
     return field(default=tuple(default), metadata=spec(description, unit, low, high,
                                                        length=length, min_length=min_length))
+
+
+def path(default: str, description: str):
+    """A string field naming a file or folder: no longer than PATH_MAX, no component longer
+    than NAME_MAX (bytes), so an over-long one is refused by its key, not by the OS later."""
+    meta = spec(description)
+    meta["path"] = True
+    return field(default=default, metadata=meta)
 
 
 def names(default: tuple, description: str):
@@ -126,6 +138,8 @@ def check_value(key: str, value: Any, ftype: str, meta: Mapping) -> Any:
     elif ftype == "str":
         if not isinstance(value, str) or (meta.get("choices") and value not in meta["choices"]):
             raise ConfigError(f"{key}: expected {words}, got {show(value)}")
+        if meta.get("path"):
+            _check_path(key, value)
         return value
     elif ftype == "bool":
         if not isinstance(value, bool):
@@ -136,6 +150,17 @@ def check_value(key: str, value: Any, ftype: str, meta: Mapping) -> Any:
     if not _in_range(value, meta):
         raise ConfigError(f"{key}: {value!r} is outside the allowed range; expected {words}")
     return value
+
+
+def _check_path(key: str, value: str) -> None:
+    size = len(os.fsencode(value))
+    if size > PATH_MAX:
+        raise ConfigError(f"{key}: a path of {size} bytes, longer than PATH_MAX ({PATH_MAX} "
+                          f"bytes): {show(value)}")
+    longest = max(value.split("/"), key=lambda part: len(os.fsencode(part)))
+    if len(os.fsencode(longest)) > NAME_MAX:
+        raise ConfigError(f"{key}: a path component of {len(os.fsencode(longest))} bytes, "
+                          f"longer than NAME_MAX ({NAME_MAX} bytes): {show(longest)}")
 
 
 def _check_list(key: str, value: Any, meta: Mapping) -> tuple:
@@ -321,7 +346,7 @@ def read_parameter_file(path: str | Path) -> list[tuple[str, dict]]:
     Checks the layout as rcl does and raises ConfigError naming the file and what is wrong."""
     doc = read_document(path)
     if doc is None:
-        return []
+        raise ConfigError(f"{path}: an empty file (nothing but blanks or comments); {LAYOUT}")
     if not isinstance(doc, dict):
         raise ConfigError(f"{path}: expected node sections at the top level, got a "
                           f"{type(doc).__name__} ({show(doc)}); {LAYOUT}")
@@ -333,6 +358,8 @@ def read_parameter_file(path: str | Path) -> list[tuple[str, dict]]:
 def _collect_sections(path, doc: dict, namespace: str, out: list) -> None:
     for key, value in doc.items():
         name = f"{namespace}/{str(key).lstrip('/')}" if namespace else str(key)
+        if value is None or value == {}:          # `rig: {}`, or a file cut after `/**:`
+            raise ConfigError(f"{path}: {name}: an empty section; {LAYOUT}")
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: {name}: a value outside any 'ros__parameters:' "
                               f"section; {LAYOUT}, e.g. '/**: {{ros__parameters: {{rig: ...}}}}'")
@@ -378,6 +405,19 @@ def _check_array(path, name: str, value: list) -> list:
         raise ConfigError(f"{path}: {name}: a list holds values of one type (bool, integer, "
                           f"double or string), got {show(value)}")
     return value
+
+
+def check_nothing_empty(path, doc: Mapping, prefix: str = "") -> None:
+    """Refuse a section of a plain settings mapping that says nothing: no value (a file cut
+    after ``algorithm:``) or an empty mapping; errors name the file and the dotted key."""
+    for key, value in doc.items():
+        name = dotted(prefix, str(key))
+        if value is None:
+            raise ConfigError(f"{path}: {name}: no value")
+        if isinstance(value, Mapping):
+            if not value:
+                raise ConfigError(f"{path}: {name}: an empty section")
+            check_nothing_empty(path, value, name)
 
 
 def merged_parameters(sections: Iterable[tuple[str, dict]]) -> dict:

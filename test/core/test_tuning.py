@@ -274,6 +274,28 @@ def test_bad_tuning_input_names_the_key(doc, message):
         build_tuning(doc)
 
 
+@pytest.mark.parametrize("text, words", [
+    ("", "an empty file (nothing but blanks or comments)"),
+    ("# tuning\n# nothing set\n", "an empty file (nothing but blanks or comments)"),
+    ("/**: {}\n", "/**: an empty section"),
+    ("/**:\n  ros__parameters:\n    tuning:\n      population: 10\n      algorithm:\n",
+     "tuning.algorithm: no value"),
+    ("tuning: {}\n", "tuning: an empty section"),
+    ("tuning:\n", "tuning: no value"),
+    ("tuning:\n  population: 10\n  algorithm:\n", "tuning.algorithm: no value"),
+    ("tuning:\n  population: 10\n  algorithm: {}\n", "tuning.algorithm: an empty section"),
+])
+def test_a_tuning_file_that_says_nothing_is_refused(tmp_path, text, words):
+    """An empty, comment-only or cut tuning file, or an empty section, is one line naming the
+    file, never a search on the defaults."""
+    path = tmp_path / "tuning.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_tuning(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ") and words in message and "\n" not in message, message
+
+
 def test_bad_input_on_the_command_line(tmp_path, capsys):
     from maryland_sim.cli.main import main
 

@@ -119,7 +119,7 @@ def test_node_main_rejects_the_file_as_the_offline_loader_does(tmp_path, capsys,
 def test_a_node_itself_rejects_what_rcl_passes(tmp_path, ros_domain_id, case_id, text, section,
                                                words, rcl_parses):
     """Built in a context whose arguments hold the file (no main to check it first), the node
-    rejects it from its parameter overrides with the offline message (less the file name)."""
+    rejects it itself with the offline message, the file's name included."""
     path = tmp_path / "bad.yaml"
     path.write_text(text)
     offline = offline_message(path, section)
@@ -127,7 +127,7 @@ def test_a_node_itself_rejects_what_rcl_passes(tmp_path, ros_domain_id, case_id,
     try:
         with pytest.raises(ConfigError) as info:
             NODE_OF[section][2](context=ctx)
-        assert f"{path}: {info.value}" == offline
+        assert str(info.value) == offline
     finally:
         ctx.try_shutdown()
 
