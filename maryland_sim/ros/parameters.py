@@ -22,10 +22,7 @@ set for one node only.
 
 from __future__ import annotations
 
-import ctypes
-import functools
 import math
-import os
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterable, Mapping, TypedDict
@@ -42,7 +39,7 @@ from maryland_sim.base.config import ConfigError, check_parameter_files, check_p
 from maryland_sim.base.schema import allowed, check_value, node_pattern_matches, \
     read_parameter_file
 from maryland_sim.ros.dds import use_rig_profile
-from maryland_sim.ros.rclpy_compat import RCLError
+from maryland_sim.ros.rclpy_compat import RCLError, node_params_files
 
 class NodeKwargs(TypedDict):
     """Keyword arguments of rclpy's Node that every node of the rig passes."""
@@ -179,65 +176,6 @@ def read_table(node: Node, table: Mapping[str, tuple[Any, Mapping]]) -> dict:
 
 
 # ------------------------------------------------------------------------------ start-up
-class _Allocator(ctypes.Structure):
-    """rcutils_allocator_t (rcutils/allocator.h)."""
-
-    _fields_ = [(name, ctypes.c_void_p) for name in
-                ("allocate", "deallocate", "reallocate", "zero_allocate", "state")]
-
-
-class _NodeOptionsHead(ctypes.Structure):
-    """The leading members of rcl_node_options_t (rcl/node_options.h), up to its arguments."""
-
-    _fields_ = [("allocator", _Allocator), ("use_global_arguments", ctypes.c_bool),
-                ("arguments", ctypes.c_void_p)]     # rcl_arguments_t: one impl pointer
-
-
-@functools.cache
-def _rcl() -> ctypes.CDLL:
-    """librcl (the one rclpy loaded), with the prototypes of the calls made here."""
-    rcl = ctypes.CDLL("librcl.so")
-    rcl.rcl_node_get_options.argtypes = [ctypes.c_void_p]
-    rcl.rcl_node_get_options.restype = ctypes.c_void_p
-    rcl.rcl_arguments_get_param_files_count.argtypes = [ctypes.c_void_p]
-    rcl.rcl_arguments_get_param_files_count.restype = ctypes.c_int
-    rcl.rcl_arguments_get_param_files.argtypes = [
-        ctypes.c_void_p, _Allocator, ctypes.POINTER(ctypes.POINTER(ctypes.c_void_p))]
-    rutils = ctypes.CDLL("librcutils.so")
-    rutils.rcutils_get_default_allocator.restype = _Allocator
-    rcl.default_allocator = rutils.rcutils_get_default_allocator
-    return rcl
-
-
-def _rcl_param_files(arguments: int) -> list[Path]:
-    """The --params-file inputs of an rcl_arguments_t (by address), in order, by rcl's public
-    `rcl_arguments_get_param_files`; the copies rcl makes are freed with its allocator."""
-    rcl = _rcl()
-    count = rcl.rcl_arguments_get_param_files_count(arguments)
-    if count <= 0:                          # none, or arguments never parsed
-        return []
-    allocator = rcl.default_allocator()
-    names = ctypes.POINTER(ctypes.c_void_p)()
-    if rcl.rcl_arguments_get_param_files(arguments, allocator, ctypes.byref(names)) != 0:
-        return []
-    free = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(allocator.deallocate)
-    files = []
-    for i in range(count):
-        files.append(Path(os.fsdecode(ctypes.string_at(names[i]))))
-        free(names[i], allocator.state)
-    free(ctypes.cast(names, ctypes.c_void_p), allocator.state)
-    return files
-
-
-def node_params_files(node: Node) -> list[Path]:
-    """The --params-file inputs a node was given: its context's (the process's command line,
-    unless the node ignores it), then its own `cli_args`' ones. rclpy does not expose them and
-    rcl does: an rcl_context_t begins with its global rcl_arguments_t."""
-    head = _NodeOptionsHead.from_address(_rcl().rcl_node_get_options(node.handle.pointer))
-    files = _rcl_param_files(node.context.handle.pointer) if head.use_global_arguments else []
-    return files + _rcl_param_files(ctypes.addressof(head) + _NodeOptionsHead.arguments.offset)
-
-
 def params_files(argv: Iterable[str] | None) -> list[Path]:
     """The --params-file inputs among the ROS arguments of a command line, in order."""
     files, ros, it = [], False, iter(argv or ())

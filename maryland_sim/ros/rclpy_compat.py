@@ -7,7 +7,11 @@ node tests that exercise each one (test/nodes) say which.
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import inspect
+import os
+from pathlib import Path
 from typing import Any, Callable
 
 from rclpy.clock import Clock, ROSClock
@@ -90,3 +94,72 @@ class WithMessageInfo:
         if len(args) == 1:                      # the EventsExecutor's (msg, info) tuple
             args = tuple(args[0])
         return self.callback(*args)
+
+
+# ------------------------------------------------ the params files a node was given (rcl)
+class _Allocator(ctypes.Structure):
+    """rcutils_allocator_t (rcutils/allocator.h)."""
+
+    _fields_ = [(name, ctypes.c_void_p) for name in
+                ("allocate", "deallocate", "reallocate", "zero_allocate", "state")]
+
+
+class _NodeOptionsHead(ctypes.Structure):
+    """The leading members of rcl_node_options_t (rcl/node_options.h), up to its arguments."""
+
+    _fields_ = [("allocator", _Allocator), ("use_global_arguments", ctypes.c_bool),
+                ("arguments", ctypes.c_void_p)]     # rcl_arguments_t: one impl pointer
+
+
+@functools.cache
+def _rcl() -> ctypes.CDLL:
+    """librcl (the one rclpy loaded), with the prototypes of the calls made here."""
+    rcl = ctypes.CDLL("librcl.so")
+    rcl.rcl_node_get_options.argtypes = [ctypes.c_void_p]
+    rcl.rcl_node_get_options.restype = ctypes.c_void_p
+    rcl.rcl_arguments_get_param_files_count.argtypes = [ctypes.c_void_p]
+    rcl.rcl_arguments_get_param_files_count.restype = ctypes.c_int
+    rcl.rcl_arguments_get_param_files.argtypes = [
+        ctypes.c_void_p, _Allocator, ctypes.POINTER(ctypes.POINTER(ctypes.c_void_p))]
+    return rcl
+
+
+@functools.cache
+def _default_allocator() -> Callable[[], _Allocator]:
+    """rcutils_get_default_allocator, typed."""
+    rutils = ctypes.CDLL("librcutils.so")
+    rutils.rcutils_get_default_allocator.restype = _Allocator
+    return rutils.rcutils_get_default_allocator
+
+
+def _rcl_param_files(arguments: int) -> list[Path]:
+    """The --params-file inputs of an rcl_arguments_t (by address), in order, by rcl's public
+    `rcl_arguments_get_param_files`; the copies rcl makes are freed with its allocator."""
+    rcl = _rcl()
+    count = rcl.rcl_arguments_get_param_files_count(arguments)
+    if count <= 0:                          # none, or arguments never parsed
+        return []
+    allocator = _default_allocator()()
+    names = ctypes.POINTER(ctypes.c_void_p)()
+    if rcl.rcl_arguments_get_param_files(arguments, allocator, ctypes.byref(names)) != 0:
+        return []
+    free = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(allocator.deallocate)
+    files = []
+    for i in range(count):
+        files.append(Path(os.fsdecode(ctypes.string_at(names[i]))))
+        free(names[i], allocator.state)
+    free(ctypes.cast(names, ctypes.c_void_p), allocator.state)
+    return files
+
+
+def node_params_files(node: Node) -> list[Path]:
+    """The --params-file inputs a node was given: its context's (the process's command line,
+    unless the node ignores it), then its own `cli_args`' ones. rclpy 9.1.2 does not expose them
+    and rcl does, through its public `rcl_arguments_get_param_files`; reaching the arguments
+    relies on two layouts of rcl 10 (Kilted): an rcl_context_t begins with its global
+    rcl_arguments_t, and rcl_node_options_t begins as `_NodeOptionsHead`."""
+    head = _NodeOptionsHead.from_address(_rcl().rcl_node_get_options(node.handle.pointer))
+    context = node.context.handle
+    files = (_rcl_param_files(context.pointer)
+             if head.use_global_arguments and context is not None else [])
+    return files + _rcl_param_files(ctypes.addressof(head) + _NodeOptionsHead.arguments.offset)
