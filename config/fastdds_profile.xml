@@ -3,6 +3,9 @@
      - participants announce themselves 30 times every 100 ms when they start, so nodes that
        start at different moments match in well under a second instead of waiting for the ~3 s
        announcement period;
+     - a participant announces itself every second and is taken for gone 4 s after its last
+       announcement (Fast DDS: every 3 s, gone after 20 s): a killed node leaves the graph, and
+       the nodes that wait for it say so, within seconds;
      - reliable writers send a heartbeat every 20 ms instead of 3 s: readers acknowledge when a
        heartbeat asks, and the simulator's `sync_every` (which keeps a recorder in step) waits
        for those acknowledgements;
@@ -29,6 +32,12 @@
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
           <discovery_config>
+            <leaseDuration>
+              <sec>4</sec>
+            </leaseDuration>
+            <leaseAnnouncement>
+              <sec>1</sec>
+            </leaseAnnouncement>
             <initialAnnouncements>
               <count>30</count>
               <period>
