@@ -51,6 +51,7 @@ import numpy as np
 from maryland_control.registry import colour
 from maryland_sim.base import topics as rig_topics
 from maryland_sim.base.config import Rig
+from maryland_sim.base.output_paths import output_dir
 from maryland_sim.loop.step import command_fault, error_fault
 from maryland_sim.bags.bagio import BagError, RawTopic, bag_summary, decode_columns, open_bag
 from maryland_sim.loop.metrics import FIGURES, RAD2DEG, LimbSeries, limb_report
@@ -1013,6 +1014,7 @@ def run(args) -> int:
     """The `analyze` command: returns the exit status; bad input is a message, not a trace."""
     prog = "maryland analyze"
     try:
+        output_dir(args.out)
         topics = TopicNames(error=args.error_topic_format, command=args.command_topic_format,
                             position=args.position_topic, reference=args.reference_topic,
                             limbs=tuple(args.limbs), namespace=args.namespace)

@@ -5,7 +5,8 @@ positions and references the limb error topics carry), places the rig's joints w
 `kinematics.rig_points` (platform centre by forward kinematics) and draws, frame by frame, the
 base, the three limbs, the platform and the path of its centre against the reference path, beside
 the platform coordinates over time. Geometry comes from the rig configuration (the bag holds
-angles, not lengths).
+angles, not lengths); where the bag holds the simulator's /platform/position, the rig file's
+forward kinematics must give it back (`check_rig`), or the picture would be of another rig.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -26,6 +28,8 @@ DEFAULT_FPS = 10.0
 DEFAULT_SPEED = 2.0
 MAX_FRAMES = 2000
 FORMATS = ("gif", "mp4")
+#: How far [m] the rig file's platform may be from the recorded one: round-off only.
+RIG_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,7 @@ class Motion:
     path_ref: np.ndarray        # (n, 3) m
     t_all: np.ndarray           # (n,) s
     controllers: tuple          # the controllers each limb ran, in order
+    rig_checked: bool = False   # the rig's platform matched the bag's /platform/position
 
 
 def frame_steps(n: int, period: float, fps: float, speed: float,
@@ -58,9 +63,10 @@ def frame_steps(n: int, period: float, fps: float, speed: float,
 
 
 def recorded_motion(bag: str | Path, rig: Rig, fps: float = DEFAULT_FPS,
-                    speed: float = DEFAULT_SPEED) -> Motion:
-    """The motion of a bag at the frames an animation at `fps` and `speed` x real time draws."""
-    series, info = load_bag(bag)
+                    speed: float = DEFAULT_SPEED, rig_file: str | Path = "the rig") -> Motion:
+    """The motion of a bag at the frames an animation at `fps` and `speed` x real time draws,
+    with `rig` (read from `rig_file`) checked against the recording (`check_rig`)."""
+    series, info = load_bag(bag, platform=True)
     missing = [i for i in (1, 2, 3) if i not in series or len(series[i]) == 0]
     if missing:
         raise AnalysisError(f"{bag}: no recorded steps of limb {', '.join(map(str, missing))}: "
@@ -70,16 +76,42 @@ def recorded_motion(bag: str | Path, rig: Rig, fps: float = DEFAULT_FPS,
     theta_ref = np.stack([series[i].reference[:n] for i in (1, 2, 3)], axis=1)
     p = rig.vector()
     path, path_ref = platform_positions(p, theta), platform_positions(p, theta_ref)
+    checked = check_rig(series[1].step[:n], path, info, rig_file)
     k = frame_steps(n, info.period, fps, speed)
     controllers = tuple("/".join(dict.fromkeys(str(c) for c in series[i].controller[:n]))
                         for i in (1, 2, 3))
     return Motion(series[1].t[k], theta[k], path[k], path_ref[k], path, path_ref,
-                  series[1].t[:n], controllers)
+                  series[1].t[:n], controllers, checked)
+
+
+def check_rig(steps: np.ndarray, path: np.ndarray, info, rig_file: str | Path) -> bool:
+    """Whether the bag's /platform/position could be checked against `path`, the platform the
+    rig (read from `rig_file`) puts at the recorded angles of `steps`; AnalysisError if they
+    differ beyond round-off: the rig file is not the one the run was recorded with."""
+    if "position" not in info.platform:
+        return False
+    t, xyz = info.platform["position"]
+    recorded_steps = np.round(np.asarray(t) / info.period).astype(np.int64)
+    _, mine, theirs = np.intersect1d(steps, recorded_steps, return_indices=True)
+    if mine.size == 0:
+        return False
+    gap = np.linalg.norm(path[mine] - xyz[theirs], axis=1)
+    off = ~(gap <= RIG_TOLERANCE)                 # NaN (cannot assemble) counts as off
+    if np.any(off):
+        worst = np.nanmax(gap) if np.any(np.isfinite(gap)) else float("nan")
+        raise AnalysisError(
+            f"--rig {rig_file}: not the rig this bag was recorded with: at {np.count_nonzero(off)}"
+            f" of {mine.size} steps its platform is off the recorded platform/position (up to "
+            f"{worst * 1e3:.3g} mm); give the rig file of the run")
+    return True
 
 
 def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT_FPS,
-                speed: float = DEFAULT_SPEED) -> Path:
-    """Write the animation of a recorded run to `out` (.gif, or .mp4 where ffmpeg exists)."""
+                speed: float = DEFAULT_SPEED, rig_file: str | Path = "the rig",
+                warn: Callable[[str], None] | None = None) -> Path:
+    """Write the animation of a recorded run to `out` (.gif, or .mp4 where ffmpeg exists).
+    A rig other than the recorded one is an AnalysisError; a bag that cannot tell is said to
+    `warn` (one line)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -92,7 +124,10 @@ def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT
     if fmt == "mp4" and not animation.FFMpegWriter.isAvailable():
         raise AnalysisError(f"{out}: writing MP4 needs ffmpeg on PATH (apt-get install ffmpeg); "
                             "a .gif needs nothing more")
-    motion = recorded_motion(bag, rig, fps, speed)
+    motion = recorded_motion(bag, rig, fps, speed, rig_file)
+    if not motion.rig_checked and warn is not None:
+        warn(f"{bag} holds no platform/position to check {rig_file} against; drawn with that "
+             "rig's geometry as given")
     if len(motion.t) == 0:
         raise AnalysisError(f"{bag}: the bag holds no complete step to draw")
     p = rig.vector()

@@ -167,6 +167,23 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def check_port_free(port: int) -> None:
+    """AnalysisError unless TCP `port` on 127.0.0.1 can be listened on now (0: any free one
+    will be taken, nothing to check): a viewer started on a taken port would show whatever
+    holds it."""
+    if not port:
+        return
+    with socket.socket() as s:
+        # as a server binds: a port left in TIME_WAIT is free, one a socket listens on is not
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((LOOPBACK, port))
+        except OSError as exc:
+            raise AnalysisError(f"--port {port}: {LOOPBACK}:{port} is taken by another program "
+                                f"({exc.strerror or exc}); give a free port, or 0 for any free "
+                                "one") from None
+
+
 def web_url(web_port: int, grpc_port: int) -> str:
     """The address at which the served web viewer shows the served recording."""
     return f"http://{LOOPBACK}:{web_port}/?url=rerun%2Bhttp://{LOOPBACK}:{grpc_port}/proxy"
@@ -210,6 +227,7 @@ def serve_web(rrd: str | Path, web_port: int = 0, grpc_port: int = 0,
               timeout: float = 30.0) -> WebViewer:
     """Start rerun's web viewer serving `rrd` on 127.0.0.1, once it listens (ports 0: free
     ones); the caller ends it with `stop()`."""
+    check_port_free(web_port)
     web_port = web_port or free_port()
     grpc_port = grpc_port or free_port()
     argv = [rerun_executable(), "--serve-web", "--bind", LOOPBACK, "--web-viewer-port",

@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from maryland_sim.base.config import ConfigError
+from maryland_sim.base.output_paths import output_dir
 
 
 def rig_command(args, bag: Path, controller: str) -> list[str]:
@@ -63,9 +65,11 @@ def main_job(args) -> int:
     from maryland_sim.loop.runner import Runner
 
     rig, run, gains = load_inputs(args)          # a bad config stops here, naming the key
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out: Path = output_dir(args.out)
     bag = out / "bag"
+    if bag.is_symlink() or (bag.exists() and not bag.is_dir()):
+        raise ConfigError(f"--out {out}: {bag} is not a folder; the demo records its bag there "
+                          "(move it away)")
     if bag.exists():
         import shutil
         shutil.rmtree(bag)

@@ -7,12 +7,15 @@ naming what is wrong and a non-zero exit, never a traceback.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
 from maryland_control.registry import NAMES
 from maryland_sim.base.config import CONFIG_DIR, ConfigError
+from maryland_sim.base.output_paths import output_dir, output_file
 from maryland_sim.cli.inputs import (EXIT_BAD_INPUT, add_config_options, check_controller_names,
                                      load_inputs)
 
@@ -51,6 +54,8 @@ def cmd_simulate(args) -> int:
             raise ConfigError(f"--switch {spec!r}: expected a limb 1, 2 or 3 and a time inside the "
                               f"run, (0, {run.duration:g}) s")
         switches.append(Switch(step, limb, name))
+    if args.out:
+        output_dir(args.out)
     t0 = time.perf_counter()
     runner = Runner(rig, run, gains)
     result = runner.run_one(names, switches=switches, disturbance_amplitude=args.disturbance)
@@ -62,7 +67,6 @@ def cmd_simulate(args) -> int:
     print_run_summary(result, run)
     if args.out:
         import json
-        args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "simulate.json").write_text(json.dumps({
             "stable": result.stable, "failure": result.failure,
             "limbs": {str(i): result.totals[i].as_dict() for i in (1, 2, 3)}}, indent=1))
@@ -77,6 +81,7 @@ def cmd_compare(args) -> int:
 
     rig, run, gains = load_inputs(args)
     check_controller_names("--only", args.controllers_list)
+    out = output_dir(args.out)
     t0 = time.perf_counter()
     cmp = run_comparison(rig, run, gains, controllers=args.controllers_list)
     wall = time.perf_counter() - t0
@@ -84,7 +89,6 @@ def cmd_compare(args) -> int:
     print(nominal_table(cmp))
     print()
     print(disturbance_table(cmp, limb=args.limb))
-    out = args.out
     paths = write_comparison(cmp, out)
     if not args.no_plots:
         paths += plot_comparison(cmp, out)
@@ -99,10 +103,12 @@ def cmd_animate(args) -> int:
     from maryland_sim.base.config import load_rig
 
     rig = load_rig(args.rig)
-    out = args.out or Path(args.bag).with_suffix("").parent / "run.gif"
+    out = output_file(args.out or Path(args.bag).with_suffix("").parent / "run.gif")
     t0 = time.perf_counter()
     try:
-        path = animate_bag(args.bag, out, rig, fps=args.fps, speed=args.speed)
+        path = animate_bag(args.bag, out, rig, fps=args.fps, speed=args.speed, rig_file=args.rig,
+                           warn=lambda line: print(f"maryland animate: warning: {line}",
+                                                   file=sys.stderr, flush=True))
     except AnalysisError as exc:
         raise ConfigError(str(exc)) from None
     print(f"wrote {path} ({time.perf_counter() - t0:.1f} s wall)")
@@ -114,9 +120,11 @@ def cmd_view(args) -> int:
     from maryland_sim.bags.analysis import AnalysisError
     from maryland_sim.bags import rerun_view
 
-    out = args.out or Path(args.bag).with_suffix("").parent / "run.rrd"
+    out = output_file(args.out or Path(args.bag).with_suffix("").parent / "run.rrd")
     t0 = time.perf_counter()
     try:
+        if args.serve:                  # a taken port is said before the bag is read
+            rerun_view.check_port_free(args.port)
         pictures = rerun_view.recorded_pictures(args.bag)
         path = rerun_view.write_rrd(pictures, out)
         print(f"wrote {path}: {len(pictures)} pictures of the rig over {pictures[-1].t:.3f} s "
@@ -129,7 +137,6 @@ def cmd_view(args) -> int:
         raise ConfigError(str(exc)) from None
     print(f"serving the web viewer on 127.0.0.1 only, open {viewer.url} (Ctrl-C ends)",
           flush=True)
-    import signal
     for sig in (signal.SIGTERM, signal.SIGHUP):   # these end it like Ctrl-C: viewer stopped too
         signal.signal(sig, lambda *_: sys.exit(0))
     try:
@@ -209,19 +216,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that it ends as on Ctrl-C: every `finally`
+    and `with` on the way out runs (worker processes ended, child processes stopped)."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated(signal.Signals(signum).name)
+
+
 def main(argv=None) -> int:
     from maryland_sim.model.kinematics import WorkspaceError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main_thread else None
     try:
         return int(args.func(args) or 0)
     except (ConfigError, WorkspaceError) as exc:
         print(f"maryland {args.command}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Terminated:
+        print(f"maryland {args.command}: terminated by SIGTERM", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print(f"maryland {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

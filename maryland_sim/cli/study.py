@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from maryland_sim.base.output_paths import output_dir
 from maryland_sim.cli.inputs import add_config_options, load_inputs, positive_int
 from maryland_sim.studies.study import DEFAULT_STUDY, load_study, run_study, write_report
 
@@ -39,7 +40,7 @@ def cmd_study(args) -> int:
     if args.duration is not None:
         import dataclasses
         settings = dataclasses.replace(settings, duration=float(args.duration))
-    out = args.out or Path("results/study-quick" if args.quick else "results/study")
+    out = output_dir(args.out or Path("results/study-quick" if args.quick else "results/study"))
     t0 = time.perf_counter()
     study = run_study(rig, run, gains, settings, out, workers=args.workers, dask=args.dask,
                       printer=lambda line: print(line, flush=True))

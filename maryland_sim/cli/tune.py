@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Mapping
 
 from maryland_sim.base.config import ConfigError
+from maryland_sim.base.output_paths import output_dir
 from maryland_sim.cli.inputs import add_config_options, load_inputs, positive_float, positive_int
 from maryland_sim.studies.tuning import (CONTROLLERS, DEFAULT_TUNING, OBJECTIVE_FIELDS, TuningError,
                                          TuningSettings, decision_space, fair_comparison,
@@ -79,7 +80,7 @@ def cmd_tune(args) -> int:
     say = lambda s: print(s, flush=True)   # noqa: E731
     try:
         if args.controller == "all":
-            out = args.out or Path("results/tune/all")
+            out = output_dir(args.out or Path("results/tune/all"))
             for c in CONTROLLERS:   # fail fast on missing bounds, before hours of search
                 decision_space(settings, c)
             results, _config, _cmp, paths = fair_comparison(
@@ -100,7 +101,7 @@ def cmd_tune(args) -> int:
                 f"{out}" + (f"; comparison in {out / 'compare'}" if "compare" in paths else ""))
             say(f"run it: maryland compare --gains {paths['gains']}")
             return 0
-        out = args.out or Path("results/tune") / args.controller
+        out = output_dir(args.out or Path("results/tune") / args.controller)
         r = tune(rig, run, base, args.controller, settings, workers=args.workers, dask=args.dask,
                  printer=printer)
         paths = write_outputs(r, out, plot=not args.no_plots)

@@ -80,12 +80,12 @@ def test_a_killed_study_resumes_to_the_numbers_of_a_whole_one(whole, tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     try:
-        while time.monotonic() < deadline and len(list((out / "tasks").glob("*.pkl"))) < 3:
+        while time.monotonic() < deadline and len(list((out / "tasks").glob("*.json"))) < 3:
             time.sleep(0.05)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-    kept = sorted(p.name for p in (out / "tasks").glob("*.pkl"))
+    kept = sorted(p.name for p in (out / "tasks").glob("*.json"))
     assert len(kept) >= 3 and not (out / "study.json").exists()
     mtimes = {p: (out / "tasks" / p).stat().st_mtime_ns for p in kept}
     resumed = _study(out)

@@ -14,12 +14,21 @@ Local workers count their pool's running tasks in shared memory (`idle_core_shar
 of a task list, when fewer tasks run than there are workers, a running task takes the idle
 cores' threads at its next batch instead of leaving them idle. (Results do not depend on the
 number of threads: every case of a batch is computed alone.)
+
+Local workers end with their parent: leaving `Workers` by an exception (Ctrl-C, SIGTERM turned
+into one by the command line, a failed task) terminates them at once instead of waiting for
+their tasks, a worker ignores SIGINT (a Ctrl-C is the parent's to handle), and a worker whose
+parent is gone however it died exits by itself. With the workers, multiprocessing's resource
+tracker ends too.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import threading
+import time
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -32,9 +41,25 @@ _BUSY: Any = None
 _CORES = 0
 
 
-def _init_worker(busy: Any, cores: int) -> None:
+#: How often [s] a local worker looks whether its parent is still there, and how long [s] a
+#: terminated worker is given to end before it is killed.
+PARENT_CHECK_PERIOD = 0.5
+TERMINATE_GRACE = 3.0
+
+
+def _init_worker(busy: Any, cores: int, parent: int) -> None:
     global _BUSY, _CORES
     _BUSY, _CORES = busy, int(cores)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True,
+                     name="exit-with-parent").start()
+
+
+def _exit_with_parent(parent: int) -> None:
+    """In a local worker: end this process once its parent process is gone."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_CHECK_PERIOD)
+    os._exit(1)
 
 
 def _counted(fn: Callable, /, *args, **kwargs):
@@ -63,10 +88,25 @@ class _CountingProcessPool(ProcessPoolExecutor):
     def __init__(self, max_workers: int, cores: int):
         ctx = multiprocessing.get_context("spawn")
         super().__init__(max_workers=max_workers, mp_context=ctx, initializer=_init_worker,
-                         initargs=(ctx.Value("i", 0), cores))
+                         initargs=(ctx.Value("i", 0), cores, os.getpid()))
 
     def submit(self, fn, /, *args, **kwargs):
         return super().submit(_counted, fn, *args, **kwargs)
+
+    def terminate_workers(self) -> None:
+        """Drop the queued tasks and end the worker processes now (SIGTERM, then SIGKILL after
+        TERMINATE_GRACE), without waiting for their running tasks."""
+        processes = list((self._processes or {}).values())
+        self.shutdown(wait=False, cancel_futures=True)
+        for p in processes:
+            if p.is_alive():
+                p.terminate()
+        deadline = time.monotonic() + TERMINATE_GRACE
+        for p in processes:
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
 
 
 class InlineExecutor(Executor):
@@ -92,6 +132,7 @@ class Workers:
     threads: int
     description: str
     _close: Callable[[], None] | None = field(default=None, repr=False)   # None: shutdown()
+    _abort: Callable[[], None] | None = field(default=None, repr=False)   # None: close()
 
     def close(self) -> None:
         """Shut the executor down: drop queued tasks, wait for running ones (and close the
@@ -101,11 +142,23 @@ class Workers:
         else:
             self._close()
 
+    def abort(self) -> None:
+        """Shut the executor down at once: drop queued tasks and end local worker processes
+        without waiting for their running tasks."""
+        if self._abort is None:
+            self.close()
+        else:
+            self._abort()
+
     def __enter__(self) -> "Workers":
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        """Close; left by an exception (an interrupt or a failure), abort."""
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
 
 def open_workers(workers: int = 1, dask: Any = None, threads: int = 0) -> Workers:
@@ -130,7 +183,8 @@ def open_workers(workers: int = 1, dask: Any = None, threads: int = 0) -> Worker
         return Workers(pool, workers, threads,
                        f"{workers} local worker processes x {threads} thread(s), "
                        f"one batch per worker, idle cores lent to the running tasks",
-                       lambda: pool.shutdown(wait=True, cancel_futures=True))
+                       lambda: pool.shutdown(wait=True, cancel_futures=True),
+                       pool.terminate_workers)
     where = f"{threads} thread(s)" if threads else "the cores"
     return Workers(InlineExecutor(), 1, threads,
                    f"in this process (one batch, cases in parallel over {where})")

@@ -10,6 +10,7 @@ the reported front (`front`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -228,7 +229,7 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
     t0 = time.perf_counter()
     own = pool is None
     pool = open_workers(workers, dask) if pool is None else pool
-    try:
+    with pool if own else contextlib.nullcontext():   # closed here only if opened here
         spec = EvalSpec(rig, run, base, controller, names, tuple(settings.objectives),
                         threads=pool.threads)
         problem = GainsProblem(spec, xl, xu, pool, log_scaled(settings, controller))
@@ -244,9 +245,6 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
         res = minimize(problem, make_algorithm(settings), termination, seed=settings.seed,
                        verbose=False, callback=progress)
         wall = time.perf_counter() - t0
-    finally:
-        if own:
-            pool.close()
     algorithm = res.algorithm
     n_eval = int(algorithm.evaluator.n_eval)
     pop = res.pop if res.pop is not None else algorithm.pop
