@@ -178,3 +178,60 @@ def test_a_study_on_a_dask_cluster_gives_the_local_numbers(whole, tmp_path):
                 p.kill()
                 p.wait()
     assert _numbers(study) == _numbers(whole[1])
+
+
+def test_a_damaged_store_is_recomputed_to_the_whole_numbers_and_runs_no_pickle(
+        whole, tmp_path, capsys):
+    """A copy of a finished study's tasks: one search result tampered with, one replaced by a
+    crafted pickle, one cut short, a crafted pickle beside them. The rerun warns once per file,
+    computes those three again, loads no pickle and gives the numbers of the whole study."""
+    import pickle
+    import shutil
+
+    out = tmp_path / "damaged"
+    shutil.copytree(whole[0] / "tasks", out / "tasks")
+    marker = tmp_path / "payload-ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    evil = pickle.dumps(Payload())
+    searches = sorted((out / "tasks").glob("search-*.json"))
+    tampered, replaced, cut = searches[:3]
+    doc = json.loads(tampered.read_text())
+    doc["value"]["F"]["$array"]["data"][0] *= 0.5          # a better front, digest unchanged
+    tampered.write_text(json.dumps(doc))
+    replaced.write_bytes(evil)
+    cut.write_bytes(cut.read_bytes()[:1000])
+    (out / "tasks" / "beside.pkl").write_bytes(evil)
+    capsys.readouterr()
+    study = _study(out)
+    err = capsys.readouterr().err.splitlines()
+    assert not marker.exists()
+    assert len(err) == 4, err
+    assert err[0].startswith(f"warning: {out / 'tasks'}: 1 file(s) that are not task results")
+    for path, why in ((tampered, "its content does not match its digest"),
+                      (replaced, "not a task result (not UTF-8 text"),
+                      (cut, "not a task result (not JSON")):
+        assert any(line.startswith(f"warning: {path}: {why}") for line in err), (path, err)
+    assert _numbers(study) == _numbers(whole[1])
+
+
+def test_a_crafted_pickle_in_a_fresh_store_is_never_loaded(whole, tmp_path, capsys):
+    import pickle
+
+    out = tmp_path / "fresh"
+    marker = tmp_path / "payload-ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    (out / "tasks").mkdir(parents=True)
+    (out / "tasks" / "search-pid-seed-1-0123456789abcdef.pkl").write_bytes(
+        pickle.dumps(Payload()))
+    study = _study(out)
+    assert not marker.exists()
+    assert "are ignored, never opened: search-pid-seed-1" in capsys.readouterr().err
+    assert _numbers(study) == _numbers(whole[1])
