@@ -198,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--serve", action="store_true",
                    help="serve rerun's web viewer showing it, on 127.0.0.1, until Ctrl-C")
     p.add_argument("--port", type=int, default=0, choices=range(0, 65536), metavar="0..65535",
-                   help="the web viewer's HTTP port with --serve (default 0: a free one)")
+                   help="the web viewer's HTTP port with --serve (default 0: a free one; a port "
+                        "another program holds is refused)")
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("demo", help="the main job: the paper's run through the rig")

@@ -21,6 +21,8 @@ def test_animation_of_a_recorded_rig_run(ros_env, tmp_path):
                            "--fps", "10", "--speed", "0.5"], env=ros_env, capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr
+    # the bag holds the simulator's platform/position: the rig file was checked against it
+    assert done.stderr == "", done.stderr
     assert done.stdout.startswith(f"wrote {gif} (")
     im = Image.open(gif)
     # 1 s recorded, 10 frames per second at half real time: a frame every 50 steps

@@ -4,6 +4,7 @@
 
 - `settings`: `StudySettings` from config/study.yaml (and its --quick preset);
 - `tasks`: the study as independent tasks kept on disk (resumable), on any executor;
+- `task_json`: a task's value as JSON that reads back to the same numbers and runs nothing;
 - `work`: what a task computes (a search, a sweep, a chunk of model draws);
 - `measures`: merged fronts, hypervolume, rank tests, the two choices, bound warnings;
 - `study`: `run_study`, the stages in order;
