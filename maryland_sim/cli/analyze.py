@@ -18,6 +18,7 @@ from maryland_sim.bags.analysis import (AnalysisError, TopicNames, analyze_bag, 
                                         build_report, format_report, plot, report_json,
                                         write_outputs)
 from maryland_sim.base import topics as rig_topics
+from maryland_sim.base.output_paths import output_dir
 from maryland_sim.cli.inputs import EXIT_BAD_INPUT
 
 PROG = "maryland analyze"
@@ -62,6 +63,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     """The `analyze` command: returns the exit status; bad input is a message, not a trace."""
     try:
+        output_dir(args.out)
         topics = TopicNames(error=args.error_topic_format, command=args.command_topic_format,
                             position=args.position_topic, reference=args.reference_topic,
                             limbs=tuple(args.limbs), namespace=args.namespace)
