@@ -6,9 +6,9 @@
 VENV ?= .venv
 ENV := . $(VENV)/maryland.env
 OUT ?= results/demo
-# pytest-xdist workers (one per core); each test leases a DDS domain of its own (test/dds_domains.py)
+# pytest-xdist workers (setup.cfg's addopts: one per core); each test leases a DDS domain of its own
 TEST_WORKERS ?= auto
-PYTEST := python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --timeout 900
+PYTEST := python -m pytest -q -n $(TEST_WORKERS)
 
 .PHONY: setup demo test test-portable lint bench
 

@@ -6,7 +6,7 @@ suite's evidence that it has no flakes.
                                                          # one busy core beside them
     python scripts/repeat_tests.py --runs 3 --busy 0 test/nodes
 
-Each run is the suite's own parallel command (`make test`'s pytest options); a busy core is a
+Each run is the suite's own parallel command (setup.cfg's pytest options, as `make test`); a busy core is a
 process spinning in a loop for the whole series. Prints one line a run (its pytest summary) and
 `N/M runs passed`; exits 0 only if every run passed. The logs of failed runs are kept.
 """
@@ -23,8 +23,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PYTEST = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "auto",
-          "--timeout", "900"]
+PYTEST = [sys.executable, "-m", "pytest", "-q"]      # the options are setup.cfg's, as make test's
 
 
 def spin() -> None:

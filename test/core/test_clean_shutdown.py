@@ -84,7 +84,9 @@ def test_workers_and_tracker_end_with_their_parent(tmp_path, command, sig):
         proc.send_signal(sig)
         code = proc.wait(timeout=PROMPT)
         err = log.read_text()
-        time.sleep(max(0.0, sent + AFTER - time.monotonic()))
+        # a process that is gone stays gone: stop looking once none is left, or AFTER s on
+        while any(alive(p) for p in children) and time.monotonic() < sent + AFTER:
+            time.sleep(0.05)
         left = [f"{p}: {_cmdline(p)[:80]}" for p in children if alive(p)]
     finally:
         for p in [proc.pid, *children]:      # whatever is left, so that it cannot linger

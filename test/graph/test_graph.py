@@ -141,9 +141,9 @@ def observer(ros_domain_id):
 
 
 def test_live_swap_pid_to_llfc_applies_at_one_step(graph, tmp_path, observer):
-    # long enough in sim time that the two requests land well before the end at any speed the
-    # rig runs (about 2,000 steps/s recording here, so about 10 s of wall time)
-    duration = 20.0
+    # long enough in sim time that the two requests (a round trip each, requested at t = 0.5 s)
+    # land well before the end at any speed the rig runs; the test checks that they did
+    duration = 8.0
     run = dataclasses.replace(load_run(), duration=duration)
     bag = tmp_path / "bag"
     graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={duration}",
@@ -315,7 +315,7 @@ def test_a_live_swap_while_saturated_gives_the_runners_voltages_and_flags(graph,
     step 139 on; a live swap to the LLFC is made while it is saturated. The graph's voltages
     and saturated flags equal the runner's with a Switch at the same step: the LLFC's first
     output is the last command, V_max exactly, not clipped, so that step is not saturated."""
-    duration, v_max = 20.0, 0.9
+    duration, v_max = 8.0, 0.9
     rig = load_rig()
     rig = dataclasses.replace(rig, motor=dataclasses.replace(rig.motor, V_max=v_max))
     run = dataclasses.replace(load_run(), duration=duration, error_bound_deg=60.0)
