@@ -9,7 +9,7 @@ the analysis reads:
 and prints messages per second of both and their ratio, plus the wall time of the full analysis
 of the recording (`maryland analyze BAG --out DIR`: tables, JSON/CSV and plots).
 
-Targets (issue 5): ratio >= 2, full analysis < 3 s; the exit status is 1 when either is missed.
+Targets: ratio >= 2, full analysis < 3 s; the exit status is 1 when either is missed.
 Usage: python bench/bench_analysis.py
 """
 

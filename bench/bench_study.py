@@ -1,11 +1,11 @@
-"""Benchmark of the study's closed-loop throughput (issue 12, item 8) against today's runner.
+"""Benchmark of the study's closed-loop throughput against today's runner.
 
 Throughput is case-seconds of closed loop simulated per wall second: the run length times the
 full runs' worth of steps simulated (an unstable candidate stops early and counts for the steps
 it ran), over the wall time of the searches, pymoo's own work included. Both ways run the same
 searches (the controllers of the study, one seed each):
 
-- today's runner: the code of commit dfcdfd5 (before the speed work of issue 12 item 8), as
+- today's runner: the code of commit dfcdfd5 (before the closed loop's speed work), as
   `maryland tune` ran it there: one search after the other, each population one batch of
   `Runner.simulate` with the cases in parallel over the cores. `git archive dfcdfd5` of its
   packages and config goes into a temporary folder and runs in a subprocess with that folder

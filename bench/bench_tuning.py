@@ -1,4 +1,4 @@
-"""Benchmark of the NSGA-II tuning (issue 6), on the shipped code: the tuning package's
+"""Benchmark of the NSGA-II tuning, on the shipped code: the tuning package's
 `GainsProblem` and `evaluate` over the shipped runner and controller kernels.
 
 1. Evaluations per second on the full run (30 s by default): the batched problem (the whole

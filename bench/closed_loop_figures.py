@@ -1,13 +1,14 @@
 """The closed loop's figures, to the bit: the paper's 30 s run for each of the four controllers,
 nominal and with disturbance amplitude 0.5 N m, recorded and unrecorded, every field of `totals`
-of every limb, written as exact float hex (issue 12 item 8: the kernels get faster, not
-different).
+of every limb, written as exact float hex (the kernels may get faster, not different).
 
     python bench/closed_loop_figures.py OUT.json     # write the figures of the code on PYTHONPATH
     python bench/closed_loop_figures.py --check REF.json
 
-`test/core/data/closed_loop_figures.json` holds the figures of commit dfcdfd5 (the code before the
-speed work); test_runner checks the current code against it.
+`--check` compares to the bit: for two versions of the code on one machine (write REF.json with
+one, check the other). `test/core/data/closed_loop_figures.json` holds the figures of the code
+before the speed work, made on another machine: test_runner compares against it within a
+stated relative tolerance, never to the bit.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-# The fair study of the four controllers (`maryland study`, project issue #12).
+# The fair study of the four controllers (`maryland study`; docs/study/README.md).
 # A ROS 2 parameter file like the other config files (a plain mapping works too).
 # Floats are written as floats (0.0, not 0). [default] = chosen here; see README "maryland study".
 /**:

@@ -1,4 +1,4 @@
-"""Damaged and odd bags (issue #10 §1 and §5): each case names the message it expects. Without
+"""Damaged and odd bags: each case names the message it expects. Without
 --recover a cut or damaged bag is one line naming the input, what was found and the option;
 with it, what can be read is analysed and the warnings say what was lost."""
 

@@ -246,7 +246,7 @@ def test_new_gains_of_the_running_controller_keep_its_memories(runner, name):
 
 # --- holding voltages (vectorised) and the closed loop's figures against the baseline ---------
 def _holding_voltages_one_pose_at_a_time(p, M):
-    """The loop `holding_voltages` was before it was vectorised (commit dfcdfd5)."""
+    """The loop `holding_voltages` was before it was vectorised."""
     from maryland_sim.base.config import P_KT, P_N, P_R
     from maryland_sim.model.dynamics import static_torques
 

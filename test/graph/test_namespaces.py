@@ -1,5 +1,5 @@
 """Rigs in namespaces share a domain: each one's topics, clock included, live under its namespace,
-and each recorded run equals one rig alone (the offline runner), SSE to 1e-9 (issue #11, §6)."""
+and each recorded run equals one rig alone (the offline runner), SSE to 1e-9."""
 
 from __future__ import annotations
 

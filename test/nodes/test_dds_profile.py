@@ -1,4 +1,4 @@
-"""Every node process gets the rig's Fast DDS profile unless the user chose one (issue #11, §3)."""
+"""Every node process gets the rig's Fast DDS profile unless the user chose one."""
 
 from maryland_sim.ros.dds import PROFILE_VARIABLE, RIG_PROFILE, use_rig_profile
 

@@ -1,6 +1,6 @@
 """`maryland study`: the four controllers tuned alike over several seeds, their fronts measured
 (hypervolume, rank tests), two fair choices each, and the chosen gains' robustness
-(disturbance sweep, model-uncertainty Monte Carlo). Project issue #12; config/study.yaml.
+(disturbance sweep, model-uncertainty Monte Carlo). Configured by config/study.yaml.
 
 - `settings`: `StudySettings` from config/study.yaml (and its --quick preset);
 - `tasks`: the study as independent tasks kept on disk (resumable), on any executor;

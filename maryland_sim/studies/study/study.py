@@ -1,5 +1,5 @@
 """`run_study`: the four controllers searched alike over several seeds, their fronts measured,
-two choices per controller, and the chosen gains' robustness (project issue #12).
+two choices per controller, and the chosen gains' robustness.
 
 Stages, each a list of independent tasks (`tasks.run_tasks`, resumable):
 
