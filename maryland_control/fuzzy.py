@@ -13,8 +13,8 @@ Inference:
   Default 1001 points: against a 200001-point grid the surface is within 1.0e-4 (RMS 1.9e-5) on
   X1, X2 in [-8, 8] (201 points: 2.6e-3; 401: 6.9e-4; the error falls as h^2 from the min-kinks).
   The kernel evaluates that grid centroid *exactly* (to round-off, ~2e-14, tested against the
-  direct sum) at a cost independent of the grid size (~0.1 us a call; the direct sum costs
-  ~0.2 us at 201 points, ~0.95 us at 1001): on y > 0 the output sets are ordered (n.l < zero and
+  direct sum) at a cost independent of the grid size (the direct sum's grows with it): on
+  y > 0 the output sets are ordered (n.l < zero and
   n.l < p.l everywhere, zero > p.l for y < 2.5 and p.l >= zero beyond), so the clipped aggregate
   is, piece by piece, either a plateau at a rule strength or one raw set; the pieces' ends follow
   from ``|y - c| <= sqrt(-ln w)`` (then checked against the stored values) and their sums from

@@ -159,8 +159,8 @@ class MarkerNode(RigNode):
         if t_ns < self.next_ns or len(msg.position) != 3:
             return
         if not self.pub.get_subscription_count():
-            # nobody looks: a picture costs about 0.4 ms (building and converting it), which
-            # at 1 kHz free-running would make the step it falls in late
+            # nobody looks: building and converting a picture is a sizeable part of a 1 kHz
+            # step, and would make the step it falls in late when free-running
             return
         self.next_ns = t_ns + self.period_ns
         theta = np.asarray(msg.position, dtype=float)

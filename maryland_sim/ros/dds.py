@@ -4,9 +4,8 @@ Fast DDS reads its default XML profile from FASTDDS_DEFAULT_PROFILES_FILE when t
 creates its first participant. The rig's profile (config/fastdds_profile.xml) is what makes a
 recording run fast: its 20 ms writer heartbeat lets the simulator's `sync_every` wait
 (`wait_for_all_acked`) end as soon as the recorder has read the steps, where Fast DDS's default
-3 s heartbeat leaves it waiting 3 s every `sync_every` steps: a reliable reader acknowledges
-only when a heartbeat asks (measured: 3.00 s per wait after 250 messages, 0.02 s with the
-profile; a 5 s recorded launch took 57.6 s of wall time without it, 10.7 s with it). It
+3 s heartbeat leaves it waiting up to a heartbeat period every `sync_every` steps: a reliable
+reader acknowledges only when a heartbeat asks. It
 also limits DDS to loopback and speeds up discovery. `use_rig_profile` points the variable at
 the package's profile when the user has not set it, so `ros2 run`, `ros2 launch`, a venv and a
 workspace all get it without a variable the user must know; a value the user set wins (an

@@ -28,8 +28,8 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 #: The picture is a view: joint states are taken best-effort, so a slow viewer never holds the
 #: lockstep simulator (which waits for its reliable readers' acknowledgements); the pictures
 #: themselves go out reliably, so a recorder gets every one. Keep-last 50 (50 ms at 1 kHz): the
-#: marker node draws by stamp, so a node scheduled late by up to that (15 ms seen on a loaded
-#: 2-core machine) still finds the state of each 1/30 s, and is never more behind; a state it
+#: marker node draws by stamp, so a node scheduled late by up to that on a loaded machine
+#: still finds the state of each 1/30 s, and is never more behind; a state it
 #: does not draw costs it a stamp decode.
 VIEWER_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                               reliability=ReliabilityPolicy.BEST_EFFORT,
