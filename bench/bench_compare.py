@@ -14,9 +14,8 @@ import time
 import numpy as np
 
 from maryland_control.controllers import make_controller
-from maryland_control.gains import load_controllers
 from maryland_sim.studies.comparison import run_comparison
-from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.model.plant import Plant
 from maryland_sim.model.references import joint_reference_run
 

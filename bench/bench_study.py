@@ -63,8 +63,7 @@ def _child(args) -> int:
     sys.path.insert(0, args.root)
     import dataclasses
 
-    from maryland_control.gains import load_controllers
-    from maryland_sim.base.config import load_rig, load_run
+    from maryland_sim.base.config import load_controllers, load_rig, load_run
     from maryland_sim.studies.study import load_study, work
     from maryland_sim.studies.study.tasks import Task, TaskStore, run_tasks
     from maryland_sim.studies.tuning.executors import open_workers

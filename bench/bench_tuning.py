@@ -44,10 +44,9 @@ def main(argv=None) -> int:
 
     from pymoo.core.problem import ElementwiseProblem
 
-    from maryland_control.gains import load_controllers
     from maryland_sim.studies.tuning import (EvalSpec, GainsProblem, candidate_config,
                                              decision_space, evaluate, load_tuning, tune)
-    from maryland_sim.base.config import load_rig, load_run
+    from maryland_sim.base.config import load_controllers, load_rig, load_run
     from maryland_sim.loop.runner import Case, Runner
 
     rig, run = load_rig(), load_run()

@@ -25,8 +25,7 @@ def _hex(v) -> str:
 
 def figures() -> dict:
     """{"<controller> A=<amp> rec|unrec": {"<limb>": {field: hex}}} plus stability."""
-    from maryland_control.gains import load_controllers
-    from maryland_sim.base.config import load_rig, load_run
+    from maryland_sim.base.config import load_controllers, load_rig, load_run
     from maryland_sim.loop.runner import Case, Runner
 
     runner = Runner(load_rig(), load_run(), load_controllers())

@@ -28,7 +28,7 @@ last_command)``.  The gains vector (``gains_vector(gains, options, period)``) an
 sizes and raise ValueError on a mismatch (numba does not bounds-check: a short vector never gets
 through).  Gains and state rows may be longer than needed (padding in a batched 2-D array).
 
-numba's on-disk cache is keyed on every kernel source by `maryland_sim.base.kernel_cache`.
+numba's on-disk cache is keyed on every kernel source by `maryland_control.kernel_cache`.
 """
 
 from __future__ import annotations
@@ -40,13 +40,12 @@ from typing import Mapping
 import numpy as np
 from numba import njit
 
-from maryland_sim.base.config import build
-
 from . import fractional as fr
 from . import fuzzy as fz
 from .fractional import KERNEL_OPTIONS
-from .gains import (GAINS_CLASSES, ControllerOptions, Gains, FOFPFOPIDGains, FOPIDGains, LLFCGains,
+from .gains import (GAINS_CLASSES, ControllerOptions, FOFPFOPIDGains, FOPIDGains, Gains, LLFCGains,
                     PIDGains, check_options)
+from .schema import build
 
 PID, FOPID, FOFP_FOPID, LLFC = 0, 1, 2, 3
 KIND_NAMES = tuple(GAINS_CLASSES)       # kind code -> name: the codes follow ControllersConfig

@@ -1,9 +1,9 @@
 """The registry of the rig's controllers: one entry per controller, every list derived from it.
 
-An entry joins what the configuration declares of a controller (its name, label and plot colour
-on its gains class, `maryland_sim.base.controller_config`) with its kernel (the kind code the
-compiled kernels dispatch on) and its ros2_control-style class. The order is the kind order:
-pid, fopid, fofp_fopid, llfc.
+An entry joins what the configuration declares of a controller (its name on its gains class,
+`maryland_control.gains`) with its kernel (the kind code the compiled kernels dispatch on) and
+its ros2_control-style class. The order is the kind order: pid, fopid, fofp_fopid, llfc. How
+plots and tables show a controller is theirs (`maryland_sim.bags.plot_style`).
 """
 
 from __future__ import annotations
@@ -18,15 +18,13 @@ class ControllerSpec:
     """One controller of the rig."""
 
     name: str                  # registry name: parameter section and controller_type value
-    label: str                 # as tables and plots call it
-    colour: str                # its colour in every plot (matplotlib colour)
     gains: type                # its gains dataclass
     kind: int                  # the kernels' kind code
     controller: type[Controller]
 
 
 REGISTRY: dict[str, ControllerSpec] = {
-    name: ControllerSpec(name, cls.GAINS.LABEL, cls.GAINS.COLOUR, cls.GAINS, cls.KIND, cls)
+    name: ControllerSpec(name, cls.GAINS, cls.KIND, cls)
     for name, cls in CONTROLLERS.items()}
 #: The controller names, in kind order.
 NAMES: tuple[str, ...] = tuple(REGISTRY)
@@ -38,12 +36,3 @@ def controller_spec(name: str) -> ControllerSpec:
         raise ValueError(f"{name!r} is not a controller; allowed: {', '.join(NAMES)}")
     return REGISTRY[name]
 
-
-def label(name: str) -> str:
-    """How tables and plots call a controller (its name when it is not one of the rig's)."""
-    return REGISTRY[name].label if name in REGISTRY else name
-
-
-def colour(name: str, other: str = "#7f7f7f") -> str:
-    """A controller's plot colour (`other` for a controller from outside the rig)."""
-    return REGISTRY[name].colour if name in REGISTRY else other

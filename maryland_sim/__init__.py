@@ -4,4 +4,4 @@ The core (config, kinematics, dynamics, plant, references, runner, metrics, anal
 imports rclpy; the `*_node` modules and `rig` are thin ROS 2 adapters over it.
 """
 
-from maryland_sim.base import kernel_cache  # noqa: F401,E402  (numba cache keyed on the kernels)
+from maryland_control import kernel_cache  # noqa: F401  (numba cache keyed on the kernels)

@@ -18,8 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from maryland_control.gains import load_controllers  # noqa: E402
-from maryland_sim.base.config import load_rig, load_run  # noqa: E402
+from maryland_sim.base.config import load_controllers, load_rig, load_run  # noqa: E402
 from maryland_sim.loop.runner import Case, Runner  # noqa: E402
 
 #: (controller, the gains held, the gain raised, its values)

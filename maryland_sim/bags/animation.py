@@ -135,14 +135,7 @@ def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT
     fig = plt.figure(figsize=(9.6, 4.8), dpi=80)
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     axc = fig.add_subplot(1, 2, 2)
-    reach = rig.geometry.a + rig.geometry.l1
-    ax.set_xlim(-reach, reach)
-    ax.set_ylim(-reach, reach)
-    ax.set_zlim(0.0, rig.home[2] + 0.1)
-    ax.view_init(elev=18.0, azim=-20.0)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+    _frame_rig(ax, rig)
     ax.plot(*motion.path_ref.T, color="0.6", lw=1.0, ls="--", label="reference path")
     trace, = ax.plot([], [], [], color="tab:purple", lw=1.5, label="platform centre")
     base = rig_points(p, motion.M[0], motion.theta[0])["U"]
@@ -152,15 +145,7 @@ def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT
     platform, = ax.plot([], [], [], color="tab:green", lw=2.5)
     ax.legend(loc="upper left", fontsize=7)
     title = ax.set_title("")
-    for j, name in enumerate("xyz"):
-        axc.plot(motion.t_all, motion.path_ref[:, j] - rig.home[j], color=f"C{j}", ls="--",
-                 lw=0.8)
-        axc.plot(motion.t_all, motion.path[:, j] - rig.home[j], color=f"C{j}", lw=1.2,
-                 label=f"M{name} - M0{name}")
-    cursor = axc.axvline(motion.t[0], color="k", lw=0.8)
-    axc.set_xlabel("t [s]")
-    axc.set_ylabel("platform offset from home [m] (dashed: reference)")
-    axc.legend(loc="upper right", fontsize=7)
+    cursor = _plot_offsets(axc, motion, rig)
     fig.suptitle("controllers per limb: " + ", ".join(motion.controllers), fontsize=9)
     fig.tight_layout()
     start = int(np.searchsorted(motion.t_all, motion.t[0]))
@@ -189,3 +174,30 @@ def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT
     finally:
         plt.close(fig)
     return out
+
+
+def _frame_rig(ax, rig: Rig) -> None:
+    """Limits, view and axis labels of the 3D axes the rig is drawn in (m)."""
+    reach = rig.geometry.a + rig.geometry.l1
+    ax.set_xlim(-reach, reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_zlim(0.0, rig.home[2] + 0.1)
+    ax.view_init(elev=18.0, azim=-20.0)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+
+
+def _plot_offsets(axc, motion, rig: Rig):
+    """The platform's x, y, z offsets from home over the run [m], the reference dashed; returns
+    the time cursor the frames move."""
+    for j, name in enumerate("xyz"):
+        axc.plot(motion.t_all, motion.path_ref[:, j] - rig.home[j], color=f"C{j}", ls="--",
+                 lw=0.8)
+        axc.plot(motion.t_all, motion.path[:, j] - rig.home[j], color=f"C{j}", lw=1.2,
+                 label=f"M{name} - M0{name}")
+    cursor = axc.axvline(motion.t[0], color="k", lw=0.8)
+    axc.set_xlabel("t [s]")
+    axc.set_ylabel("platform offset from home [m] (dashed: reference)")
+    axc.legend(loc="upper right", fontsize=7)
+    return cursor

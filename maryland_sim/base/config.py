@@ -1,11 +1,14 @@
 """Typed configuration of the rig, loaded from `config/*.yaml`, and the check of a whole file.
 
+The gains and options of the controllers are declared by `maryland_control.gains`; this module
+reads them from their files (`load_controllers`) beside the rig and the run.
+
 The YAML files are ROS 2 parameter files (``/**: ros__parameters: ...``) so that the nodes load
 them with ``--ros-args --params-file`` and the offline tools read the very same values.  Nested
 mappings become dotted parameter names (``rig.geometry.a``).
 
 Every field carries its unit, a description and an allowed range in its metadata (the engine is
-`maryland_sim.base.schema`): the loader uses them to reject bad input with a message naming the
+`maryland_control.schema`): the loader uses them to reject bad input with a message naming the
 key, and the nodes use them to build parameter descriptors, so both speak from one source.
 `check_parameters` knows every parameter of the rig (rig, run, gains, each node's own): the
 offline loaders and every node run a file through it, so they reject the same files with the
@@ -22,14 +25,15 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from maryland_sim.base.controller_config import (SECTIONS as CONTROLLER_SECTIONS,
-                                                 ControllersConfig, check_options)
-from maryland_sim.base.node_config import OPTION_FIELDS
+from maryland_control.gains import SECTIONS as CONTROLLER_SECTIONS
+from maryland_control.gains import ControllersConfig, build_controllers
 # ConfigError, build, flatten, spec, unflatten: re-exported, the rest of the rig imports them here
-from maryland_sim.base.schema import (ConfigError, build, check_nothing_empty,  # noqa: F401
-                                      check_value, field_type, flatten, merged_parameters,
-                                      number, read_document, read_parameter_file, spec,
-                                      unflatten, vector)
+from maryland_control.schema import (ConfigError, build, check_value, field_type,  # noqa: F401
+                                     flatten, number, spec, unflatten, vector)
+from maryland_sim.base.node_config import OPTION_FIELDS
+from maryland_sim.base.schema import (check_nothing_empty, merged_parameters, read_document,
+                                      read_parameter_file)
+
 
 def _config_dir() -> Path:
     """The shipped config/: the source tree's, or the installed package's share folder."""
@@ -278,13 +282,6 @@ def build_section(values: Mapping[str, Any], prefix: str):
     return obj
 
 
-def build_controllers(values: Mapping[str, Any]) -> ControllersConfig:
-    """ControllersConfig from dotted values (pid.kp, options.fuzzy.inference, ...)."""
-    cfg = ControllersConfig(**{name: build_section(values, name) for name in CONTROLLER_SECTIONS})
-    check_options(cfg.options)
-    return cfg
-
-
 def read_parameters(path: str | Path, ignore: Iterable[str] = ()) -> dict:
     """{dotted name: value} of a parameter file, every node section merged in file order (what
     a node that every section matched would get), checked by `check_parameters`; errors name the
@@ -360,3 +357,29 @@ def load_run(path: str | Path | None = None) -> Run:
     return load_section(CONFIG_DIR / "run.yaml" if path is None else Path(path), "run")
 
 
+
+
+def load_controllers(path: str | Path | None = None, overlays: Iterable[str | Path] | None = (),
+                     ignore: Iterable[str] = ()) -> ControllersConfig:
+    """Load gains and options from a YAML file (default `config/controllers.yaml`).
+
+    `overlays`: further files (e.g. tuned gains) applied on top in order, each key overriding
+    the same key before it; every file is checked on its own (`read_parameters`: any parameter
+    of the rig may sit beside the gains, an unknown one is an error), so errors name the file.
+    Names in `ignore` are dropped before the check.
+    """
+    path = CONFIG_DIR / "controllers.yaml" if path is None else Path(path)
+    paths = [path] + [Path(p) for p in (overlays or ())]
+    merged: dict = {}
+    for p in paths:
+        flat = {k: v for k, v in read_parameters(p, ignore=tuple(ignore)).items()
+                if k.split(".")[0] in CONTROLLER_SECTIONS}
+        try:
+            build_controllers(flat)
+        except ConfigError as exc:
+            raise ConfigError(f"{p}: {exc}") from None
+        merged.update(flat)
+    try:
+        return build_controllers(merged)
+    except ConfigError as exc:  # a cross-field check failing only on the combination
+        raise ConfigError(f"{' + '.join(map(str, paths))}: {exc}") from None

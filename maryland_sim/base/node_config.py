@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import yaml
 
+from maryland_control.gains import GAINS_CLASSES
+from maryland_control.schema import choice, flag, names, number, path, spec
 from maryland_sim.base import topics
-from maryland_sim.base.controller_config import GAINS_CLASSES
-from maryland_sim.base.schema import choice, flag, names, number, path, spec
 
 CONTROLLER_TYPES = tuple(GAINS_CLASSES)
 STORAGE_CHOICES = ("mcap", "sqlite3")

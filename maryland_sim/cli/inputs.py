@@ -34,8 +34,7 @@ def load_inputs(args):
     """(rig, run, controllers config) from the shared options."""
     import dataclasses
 
-    from maryland_control.gains import load_controllers
-    from maryland_sim.base.config import load_rig, load_run
+    from maryland_sim.base.config import load_controllers, load_rig, load_run
 
     rig = load_rig(args.rig)
     run = load_run(args.run)

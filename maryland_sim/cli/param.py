@@ -18,7 +18,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from maryland_sim.base.schema import INT64_MAX, INT64_MIN, parse_value, show
+from maryland_control.schema import INT64_MAX, INT64_MIN, show
+from maryland_sim.base.schema import parse_value
 
 EXIT_REJECTED = 1
 EXIT_BAD_INPUT = 2

@@ -17,9 +17,8 @@ import time
 import numpy as np
 
 from maryland_control.controllers import KIND_NAMES, gains_vector
-from maryland_control.gains import load_controllers
 from maryland_control.limb import LimbLoop
-from maryland_sim.base.config import Rig, Run
+from maryland_sim.base.config import Rig, Run, load_controllers
 from maryland_sim.loop.runner import Case, Runner, platform_positions
 from maryland_sim.loop.step import first_violation, tracking_error
 from maryland_sim.model.plant import Plant, step_batch_kernel

@@ -34,6 +34,7 @@ from maryland_sim.model.dynamics import static_torques_rows
 from maryland_sim.model.plant import LANES, STEP_OK, lane_scratch, step_lanes
 from maryland_sim.model.references import check_workspace, joint_reference_run
 
+
 @dataclass(frozen=True)
 class Switch:
     """Switch `limb` (1-3) to `controller` at control step `step` (applied before that step's update).
@@ -92,7 +93,6 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
     numbers are those it has on its own.
     """
     n = theta_ref.shape[0]
-    W = sw_step.shape[2]
     for grp in prange(groups):
         lane = _new_lanes(lanes, gains.shape[2], x0)
         X, U, amp, freq, dlimb, case, k_lane, kind, g, epoch, nxt = lane
@@ -117,7 +117,6 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
             while c < live:
                 b = case[c]
                 k = k_lane[c]
-                t = k * T
                 for i in range(3):
                     e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], X[i, c],
                                                  X[3 + i, c])
@@ -129,59 +128,87 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
                     live, upcoming = _refill(lane, c, live, upcoming, groups, x0, kinds, gains,
                                              dist_amp, dist_freq, dist_limb, fail_step, n)
                     continue                  # lane c holds another case now (or none is left)
-                for i in range(3):
-                    while nxt[c, i] < W and sw_step[b, i, nxt[c, i]] == k:
-                        j = nxt[c, i]
-                        kind[c, i] = apply_switch(kind[c, i], g[c, i], state[b, i], scratch,
-                                                  sw_kind[b, i, j], sw_gains[b, i, j], True,
-                                                  e[i], ed[i], T, v_max, U[i, c])
-                        g[c, i, :] = sw_gains[b, i, j, :]
-                        epoch[c, i] += 1
-                        nxt[c, i] += 1
-                    ui, sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T, v_max)
-                    accumulate_figures(acc[b, i], t, e[i], ui, sat, u_hold[k, i], U[i, c])
-                    U[i, c] = ui
-                    if record:
-                        out_e[b, k, i] = e[i]
-                        out_edot[b, k, i] = ed[i]
-                        out_u[b, k, i] = ui
-                        out_sat[b, k, i] = sat
-                        out_theta[b, k, i] = X[i, c]
-                        out_kind[b, k, i] = kind[c, i]
-                        out_epoch[b, k, i] = epoch[c, i]
-                t_lane[c] = t
+                _control_lane(lane, c, e, ed, T, v_max, u_hold, state, scratch, sw_step, sw_kind,
+                              sw_gains, acc, record, out_e, out_edot, out_u, out_sat, out_theta,
+                              out_kind, out_epoch)
+                t_lane[c] = k * T
                 c += 1
             if live == 0:
                 break
             step_lanes(p, X, U, t_lane, T, substeps, amp, freq, dlimb, XN, UA, status, work,
                        live)
-            # the step's outcome for every lane, then the ended lanes refilled (or closed up)
-            ended = 0
-            for c in range(live):
-                b = case[c]
-                if status[c] != STEP_OK:
-                    fail_step[b] = k_lane[c] + 1
-                    fail_limb[b] = 0
-                    fail_code[b] = FAIL_NOT_FINITE
-                    case[c] = -1
-                    ended += 1
-                    continue
-                for j in range(9):
-                    X[j, c] = XN[j, c]
-                k_lane[c] += 1
-                if k_lane[c] == n:
-                    case[c] = -1
-                    ended += 1
-            c = 0
-            while ended > 0 and c < live:
-                if case[c] < 0:
-                    ended -= 1
-                    live, upcoming = _refill(lane, c, live, upcoming, groups, x0, kinds, gains,
-                                             dist_amp, dist_freq, dist_limb, fail_step, n)
-                    # lane c holds a new case, or the last lane (already settled), or nothing
-                else:
-                    c += 1
+            live, upcoming = _settle_lanes(lane, live, upcoming, status, XN, groups, x0, kinds,
+                                           gains, dist_amp, dist_freq, dist_limb, fail_step,
+                                           fail_limb, fail_code, n)
 
+
+@njit(cache=True, error_model='numpy')
+def _control_lane(lane, c, e, ed, T, v_max, u_hold, state, scratch, sw_step, sw_kind, sw_gains,
+                  acc, record, out_e, out_edot, out_u, out_sat, out_theta, out_kind, out_epoch):
+    """Lane c's controllers at its step k, given its errors e, ed (rad, rad/s): for each limb the
+    switches due at k, then the voltage [V] into U, the figures accumulated and (`record`) the
+    step written to the out_* series of its case."""
+    X, U, case, k_lane = lane[0], lane[1], lane[5], lane[6]
+    kind, g, epoch, nxt = lane[7], lane[8], lane[9], lane[10]
+    W = sw_step.shape[2]
+    b = case[c]
+    k = k_lane[c]
+    t = k * T
+    for i in range(3):
+        while nxt[c, i] < W and sw_step[b, i, nxt[c, i]] == k:
+            j = nxt[c, i]
+            kind[c, i] = apply_switch(kind[c, i], g[c, i], state[b, i], scratch,
+                                      sw_kind[b, i, j], sw_gains[b, i, j], True,
+                                      e[i], ed[i], T, v_max, U[i, c])
+            g[c, i, :] = sw_gains[b, i, j, :]
+            epoch[c, i] += 1
+            nxt[c, i] += 1
+        ui, sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T, v_max)
+        accumulate_figures(acc[b, i], t, e[i], ui, sat, u_hold[k, i], U[i, c])
+        U[i, c] = ui
+        if record:
+            out_e[b, k, i] = e[i]
+            out_edot[b, k, i] = ed[i]
+            out_u[b, k, i] = ui
+            out_sat[b, k, i] = sat
+            out_theta[b, k, i] = X[i, c]
+            out_kind[b, k, i] = kind[c, i]
+            out_epoch[b, k, i] = epoch[c, i]
+
+
+@njit(cache=True, error_model='numpy')
+def _settle_lanes(lane, live, upcoming, status, XN, groups, x0, kinds, gains, dist_amp,
+                  dist_freq, dist_limb, fail_step, fail_limb, fail_code, n):
+    """After a plant step of the `live` lanes: each lane's outcome (its new state XN, a failure
+    recorded, or its run done), then the ended lanes refilled or closed up. Returns
+    (live, upcoming)."""
+    X, case, k_lane = lane[0], lane[5], lane[6]
+    ended = 0
+    for c in range(live):
+        b = case[c]
+        if status[c] != STEP_OK:
+            fail_step[b] = k_lane[c] + 1
+            fail_limb[b] = 0
+            fail_code[b] = FAIL_NOT_FINITE
+            case[c] = -1
+            ended += 1
+            continue
+        for j in range(9):
+            X[j, c] = XN[j, c]
+        k_lane[c] += 1
+        if k_lane[c] == n:
+            case[c] = -1
+            ended += 1
+    c = 0
+    while ended > 0 and c < live:
+        if case[c] < 0:
+            ended -= 1
+            live, upcoming = _refill(lane, c, live, upcoming, groups, x0, kinds, gains,
+                                     dist_amp, dist_freq, dist_limb, fail_step, n)
+            # lane c holds a new case, or the last lane (already settled), or nothing
+        else:
+            c += 1
+    return live, upcoming
 
 @njit(cache=True, error_model='numpy')
 def _new_lanes(lanes, gains_size, x0):

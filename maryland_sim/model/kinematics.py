@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-from maryland_sim.base import kernel_cache  # noqa: F401  (before any kernel is compiled)
+from maryland_control import kernel_cache  # noqa: F401  (before any kernel is compiled)
 from maryland_sim.base.config import P_A, P_B, P_L1, P_L2
 
 # Limb directions u_i = (cos phi_i, sin phi_i, 0) with phi_i = 0, 120, 240 deg, written exactly so

@@ -34,12 +34,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from maryland_control.schema import allowed, check_value
 from maryland_sim.base.config import ConfigError, check_parameter_files, check_parameters, \
     is_ros_parameter
-from maryland_sim.base.schema import allowed, check_value, node_pattern_matches, \
-    read_parameter_file
+from maryland_sim.base.schema import node_pattern_matches, read_parameter_file
 from maryland_sim.ros.dds import use_rig_profile
 from maryland_sim.ros.rclpy_compat import RCLError, node_params_files
+
 
 class NodeKwargs(TypedDict):
     """Keyword arguments of rclpy's Node that every node of the rig passes."""

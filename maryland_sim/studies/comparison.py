@@ -16,7 +16,8 @@ from typing import Sequence
 import numpy as np
 
 from maryland_control.gains import ControllersConfig
-from maryland_control.registry import NAMES, label
+from maryland_control.registry import NAMES
+from maryland_sim.bags.plot_style import label
 from maryland_sim.base.config import Rig, Run
 from maryland_sim.loop.metrics import FIGURES
 from maryland_sim.loop.runner import Case, CaseResult, Runner

@@ -5,8 +5,7 @@ import json
 
 import pytest
 
-from maryland_control.gains import load_controllers
-from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.cli.main import main
 from maryland_sim.loop.runner import Runner, Switch
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from maryland_control.gains import load_controllers
-from maryland_sim.base.config import (CONFIG_DIR, ConfigError, Rig, Run, build, flatten, load_rig,
-                                      load_run, read_parameters, unflatten)
+from maryland_sim.base.config import (CONFIG_DIR, ConfigError, Rig, Run, build, flatten,
+                                      load_controllers, load_rig, load_run, read_parameters,
+                                      unflatten)
 from maryland_sim.base.schema import node_pattern_matches, parse_value, read_parameter_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

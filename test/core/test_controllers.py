@@ -16,8 +16,8 @@ from maryland_control.fractional import GrunwaldLetnikovOperator, OustaloupOpera
 from maryland_control.fuzzy import llfc_surface, precompensator_surface
 from maryland_control.gains import (ControllerOptions, ControllersConfig, FractionalOptions,
                                     FuzzyOptions, LLFCGains, PIDGains, from_parameters,
-                                    gains_yaml, load_controllers, parameter_table)
-from maryland_sim.base.config import ConfigError
+                                    gains_yaml, parameter_table)
+from maryland_sim.base.config import ConfigError, load_controllers
 
 T = 1e-3
 D = 180.0 / math.pi

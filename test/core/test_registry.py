@@ -5,8 +5,9 @@ import dataclasses
 import pytest
 
 from maryland_control import controllers as C
-from maryland_control.registry import NAMES, REGISTRY, colour, controller_spec, label
-from maryland_sim.base.controller_config import GAINS_CLASSES, ControllersConfig
+from maryland_control.gains import GAINS_CLASSES, ControllersConfig
+from maryland_control.registry import NAMES, REGISTRY, controller_spec
+from maryland_sim.bags.plot_style import colour, label
 from maryland_sim.base.node_config import CONTROLLER_TYPES
 from maryland_sim.studies.comparison import CONTROLLER_ORDER
 from maryland_sim.studies.tuning import CONTROLLERS as TUNABLE

@@ -141,8 +141,7 @@ def start_with_faulty_limb_1(graph, bag, fault: str, step: int, duration: float,
 def runner_pid(duration: float):
     import dataclasses
 
-    from maryland_control.gains import load_controllers
-    from maryland_sim.base.config import load_rig, load_run
+    from maryland_sim.base.config import load_controllers, load_rig, load_run
     from maryland_sim.loop.runner import Runner
     return Runner(load_rig(), dataclasses.replace(load_run(), duration=duration),
                   load_controllers()).run_one(("pid", "pid", "pid"))

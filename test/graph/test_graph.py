@@ -18,9 +18,8 @@ import rclpy
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
-from maryland_control.gains import load_controllers
 from maryland_sim.bags.analysis import load_bag
-from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner, Switch
 
 from processes import PARAM_FILES, start_separate, wait_until

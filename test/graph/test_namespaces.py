@@ -8,11 +8,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from maryland_control.gains import load_controllers
 from maryland_sim.bags.analysis import load_bag
 from maryland_sim.bags.bagio import open_bag
 from maryland_sim.base import topics
-from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
 
 DURATION = 1.0

@@ -11,9 +11,8 @@ import sys
 
 import pytest
 
-from maryland_control.gains import load_controllers
 from maryland_sim.bags.analysis import load_bag
-from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
 
 from processes import PARAM_FILES

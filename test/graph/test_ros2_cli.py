@@ -14,9 +14,8 @@ from importlib.metadata import entry_points
 
 import pytest
 
-from maryland_control.gains import load_controllers
 from maryland_sim.bags.analysis import load_bag
-from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
 
 pytestmark = pytest.mark.skipif(shutil.which("ros2") is None,

@@ -15,9 +15,8 @@ rclpy = pytest.importorskip("rclpy")
 from maryland_sim.nodes import controller_node  # noqa: E402
 from maryland_sim.nodes.controller_node import ControllerNode  # noqa: E402
 from maryland_control.controllers import CONTROLLERS  # noqa: E402
-from maryland_control.gains import load_controllers  # noqa: E402
 from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES  # noqa: E402
-from maryland_sim.base.config import ConfigError, load_rig, load_run  # noqa: E402
+from maryland_sim.base.config import ConfigError, load_controllers, load_rig, load_run  # noqa: E402
 from maryland_sim.base.node_config import (CONTROLLER_TYPES, RIG_TOPICS, STORAGE_CHOICES,  # noqa: E402
                                            nodes_yaml)
 from maryland_sim.nodes import sim_node  # noqa: E402

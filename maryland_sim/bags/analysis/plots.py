@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from maryland_control.registry import colour
 from maryland_sim.bags.analysis.report import BagAnalysis, SegmentReport
+from maryland_sim.bags.plot_style import colour
 from maryland_sim.loop.metrics import RAD2DEG
 
 #: Lines longer than this are drawn as their min/max envelope over as many bins (a figure is

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from maryland_control.schema import names, vector
 from maryland_sim.base.config import CONFIG_DIR, ConfigError, build, read_yaml, spec
-from maryland_sim.base.schema import names, vector
 from maryland_sim.studies.tuning.objectives import OBJECTIVE_FIELDS, Objective, parse_objectives
 from maryland_sim.studies.tuning.settings import (CONTROLLERS, AlgorithmSettings, TuningSettings,
                                                   check_bounds, check_log_scale)

@@ -99,83 +99,21 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
         warnings: list[str] = []
         for c in s.controllers:
             sets.append((f"{c} paper", c, base))
-            runs = by_ctrl[c]
-            per_seed_hv = [measures.hypervolume(r["F"], unit, s.hv_reference) if len(r["F"])
-                           else 0.0 for r in runs]
-            nonempty = [(r["X"], r["F"]) for r in runs if len(r["F"])]
-            entry = {"hypervolume": {"per_seed": per_seed_hv, **_summary(per_seed_hv)},
-                     "seeds": [r["seed"] for r in runs],
-                     "seed_fronts": [{"seed": r["seed"], "X": np.asarray(r["X"]).tolist(),
-                                      "F": np.asarray(r["F"]).tolist()} for r in runs],
-                     "variables": list(runs[0]["variables"]),
-                     "lower": runs[0]["lower"].tolist(), "upper": runs[0]["upper"].tolist(),
-                     "searches": [{k: r[k] for k in ("seed", "evaluations", "unstable",
-                                                     "wall_time", "simulated_runs", "error")}
-                                  | {"front_size": int(len(r["F"]))} for r in runs]}
-            if not nonempty:
-                entry["merged"] = None
+            fronts[c], merged = _front_of(by_ctrl[c], unit, s)
+            if merged is None:
                 warnings.append(f"{c}: no search found a stable candidate")
-                fronts[c] = entry
                 continue
-            X, F = measures.merged_front(nonempty)
-            entry["merged"] = {"X": X.tolist(), "F": F.tolist(),
-                               "hypervolume": measures.hypervolume(F, unit, s.hv_reference)}
-            fronts[c] = entry
-            archive_X = np.concatenate([r["archive_X"] for r in runs])
-            archive_stable = np.concatenate([r["archive_stable"] for r in runs])
-            row_b, within = measures.choose_at_budget(F, budget)
-            rows = {"equal_effort": row_b, "log_knee": measures.choose_log_knee(F)}
-            choices[c] = {}
-            names, lo, hi = entry["variables"], runs[0]["lower"], runs[0]["upper"]
-            for name, row in rows.items():
-                hits = measures.bound_hits(names, X[row], lo, hi, archive_X, archive_stable,
-                                           validity_range(c, names), log_scaled(s.tuning(1), c))
-                for h in hits:
-                    warnings.append(
-                        f"{c} {name}: {h['gain']} = {h['value']:.6g} within 1 % of its "
-                        f"{h['side']} bound {h['bound']:g}; " + (
-                            f"{100 * h['unstable_share_near']:.0f} % of the "
-                            f"{h['near_candidates']} candidates near that bound were unstable"
-                            + (" (stability limits this range)" if h["stability_limits"] else
-                               " (the controller accepts no wider range)"
-                               if h["at_validity_limit"] else " (widen this bound)")))
-                choices[c][name] = {
-                    "gains": dict(zip(names, map(float, X[row]))),
-                    "objectives": {obj_sse.name: float(F[row, 0]), obj_eff.name: float(F[row, 1])},
-                    "bound_hits": hits}
-                if name == "equal_effort":
-                    choices[c][name]["within_budget"] = within
-                    if not within:
-                        warnings.append(f"{c}: no front member within the effort budget "
-                                        f"{budget:.6g}; the least-effort member is chosen")
-                sets.append((f"{c} {name}", c, candidate_config(base, c, names, X[row])))
+            choices[c], chosen = _choices_of(c, by_ctrl[c], merged, budget, s, warnings)
+            sets += [(f"{c} {name}", c, candidate_config(base, c, fronts[c]["variables"], x))
+                     for name, x in chosen.items()]
         figs = tuple(dict.fromkeys(("sse_rad2",) + tuple(s.report_figures)
                                    + (obj_eff.figure,)))
-        per_ctrl_sets = {c: [g for g in sets if g[1] == c] for c in s.controllers}
-        amps = tuple(float(a) for a in s.disturbance_amplitudes)
-        sweep_tasks = [Task(f"sweep {c}", work.sweep,
-                            (rig, run, tuple(per_ctrl_sets[c]), amps, s.disturbance_frequency,
-                             s.disturbance_limb, figs, pool.threads),
-                            len(per_ctrl_sets[c]) * (len(amps) + 1) * run.duration)
-                       for c in s.controllers]
-        draws = work.model_draws(s.monte_carlo)
-        k = s.monte_carlo.draws_per_task
-        mc_tasks = [Task(f"monte-carlo draws {j}-{min(j + k, len(draws)) - 1}", work.monte_carlo,
-                         (rig, run, tuple(sets), tuple(draws[j:j + k]), figs, pool.threads),
-                         len(sets) * len(draws[j:j + k]) * run.duration)
-                    for j in range(0, len(draws), k)]
+        sweep_tasks, mc_tasks = _robustness_tasks(rig, run, sets, s, figs, pool.threads)
         robust = run_tasks(sweep_tasks + mc_tasks, store, pool.executor, printer, "[robust] ")
     nominal = [r for d in robust[:len(sweep_tasks)] for r in d["nominal"]]
     sweep = [r for d in robust[:len(sweep_tasks)] for r in d["sweep"]]
     mc = [r for chunk in robust[len(sweep_tasks):] for r in chunk]
-    mc_summary = {}
-    for label, c, _ in sets:
-        recs = [r for r in mc if r["label"] == label]
-        sse = np.array([r["sse_rad2"] for r in recs if r["stable"]], float)
-        mc_summary[label] = {
-            "controller": c, "draws": len(recs), "stable_fraction": len(sse) / max(1, len(recs)),
-            "sse_median": float(np.median(sse)) if sse.size else None,
-            "sse_p95": float(np.percentile(sse, 95)) if sse.size else None}
+    mc_summary = _monte_carlo_summary(sets, mc)
     for c in choices:
         for name in choices[c]:
             rec = next(r for r in nominal if r["label"] == f"{c} {name}")
@@ -196,6 +134,105 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
         "monte_carlo": mc_summary, "monte_carlo_records": mc,
         "wall_time_s": time.perf_counter() - t_start,
     }
+
+
+def _front_of(runs: list[dict], unit: tuple[float, float], s: StudySettings):
+    """The `fronts` entry of one controller from its searches (one per seed), and its merged
+    front (X, F), None when no search found a stable candidate."""
+    per_seed_hv = [measures.hypervolume(r["F"], unit, s.hv_reference) if len(r["F"])
+                   else 0.0 for r in runs]
+    nonempty = [(r["X"], r["F"]) for r in runs if len(r["F"])]
+    entry = {"hypervolume": {"per_seed": per_seed_hv, **_summary(per_seed_hv)},
+             "seeds": [r["seed"] for r in runs],
+             "seed_fronts": [{"seed": r["seed"], "X": np.asarray(r["X"]).tolist(),
+                              "F": np.asarray(r["F"]).tolist()} for r in runs],
+             "variables": list(runs[0]["variables"]),
+             "lower": runs[0]["lower"].tolist(), "upper": runs[0]["upper"].tolist(),
+             "searches": [{k: r[k] for k in ("seed", "evaluations", "unstable",
+                                             "wall_time", "simulated_runs", "error")}
+                          | {"front_size": int(len(r["F"]))} for r in runs]}
+    if not nonempty:
+        entry["merged"] = None
+        return entry, None
+    X, F = measures.merged_front(nonempty)
+    entry["merged"] = {"X": X.tolist(), "F": F.tolist(),
+                       "hypervolume": measures.hypervolume(F, unit, s.hv_reference)}
+    return entry, (X, F)
+
+
+def _choices_of(c: str, runs: list[dict], merged, budget: float, s: StudySettings,
+                warnings: list[str]) -> tuple[dict, dict[str, np.ndarray]]:
+    """The members of controller `c`'s merged front (X, F) the study reports: the one at the
+    effort budget (`equal_effort`) and the knee of the log front (`log_knee`). Returns their
+    records ({name: gains, objectives, bound hits}) and their gain vectors; what needs saying
+    (a gain at its bound, no member within the budget) is appended to `warnings`."""
+    X, F = merged
+    obj_sse, obj_eff = s.objectives
+    archive_X = np.concatenate([r["archive_X"] for r in runs])
+    archive_stable = np.concatenate([r["archive_stable"] for r in runs])
+    row_b, within = measures.choose_at_budget(F, budget)
+    rows = {"equal_effort": row_b, "log_knee": measures.choose_log_knee(F)}
+    records: dict[str, Any] = {}
+    names, lo, hi = list(runs[0]["variables"]), runs[0]["lower"], runs[0]["upper"]
+    for name, row in rows.items():
+        hits = measures.bound_hits(names, X[row], lo, hi, archive_X, archive_stable,
+                                   validity_range(c, names), log_scaled(s.tuning(1), c))
+        warnings += [_bound_warning(c, name, h) for h in hits]
+        records[name] = {
+            "gains": dict(zip(names, map(float, X[row]))),
+            "objectives": {obj_sse.name: float(F[row, 0]), obj_eff.name: float(F[row, 1])},
+            "bound_hits": hits}
+        if name == "equal_effort":
+            records[name]["within_budget"] = within
+            if not within:
+                warnings.append(f"{c}: no front member within the effort budget "
+                                f"{budget:.6g}; the least-effort member is chosen")
+    return records, {name: X[row] for name, row in rows.items()}
+
+
+def _bound_warning(c: str, name: str, h: dict) -> str:
+    """The warning for a chosen gain within 1 % of its search bound, saying what limits it."""
+    return (f"{c} {name}: {h['gain']} = {h['value']:.6g} within 1 % of its "
+            f"{h['side']} bound {h['bound']:g}; " + (
+                f"{100 * h['unstable_share_near']:.0f} % of the "
+                f"{h['near_candidates']} candidates near that bound were unstable"
+                + (" (stability limits this range)" if h["stability_limits"] else
+                   " (the controller accepts no wider range)"
+                   if h["at_validity_limit"] else " (widen this bound)")))
+
+
+def _robustness_tasks(rig: Rig, run: Run, sets: list[tuple], s: StudySettings,
+                      figs: tuple[str, ...], threads: int) -> tuple[list[Task], list[Task]]:
+    """The tasks of the robustness half: one disturbance sweep per controller (its gain sets)
+    and the Monte-Carlo model draws in chunks, every gain set in each; cost in simulated s."""
+    per_ctrl_sets = {c: [g for g in sets if g[1] == c] for c in s.controllers}
+    amps = tuple(float(a) for a in s.disturbance_amplitudes)
+    sweep_tasks = [Task(f"sweep {c}", work.sweep,
+                        (rig, run, tuple(per_ctrl_sets[c]), amps, s.disturbance_frequency,
+                         s.disturbance_limb, figs, threads),
+                        len(per_ctrl_sets[c]) * (len(amps) + 1) * run.duration)
+                   for c in s.controllers]
+    draws = work.model_draws(s.monte_carlo)
+    k = s.monte_carlo.draws_per_task
+    mc_tasks = [Task(f"monte-carlo draws {j}-{min(j + k, len(draws)) - 1}", work.monte_carlo,
+                     (rig, run, tuple(sets), tuple(draws[j:j + k]), figs, threads),
+                     len(sets) * len(draws[j:j + k]) * run.duration)
+                for j in range(0, len(draws), k)]
+    return sweep_tasks, mc_tasks
+
+
+def _monte_carlo_summary(sets: list[tuple], mc: list[dict]) -> dict:
+    """Per gain set: its draws, the fraction stable, and the median and 95th percentile SSE
+    [rad^2] of the stable ones (None when none was)."""
+    summary = {}
+    for label, c, _ in sets:
+        recs = [r for r in mc if r["label"] == label]
+        sse = np.array([r["sse_rad2"] for r in recs if r["stable"]], float)
+        summary[label] = {
+            "controller": c, "draws": len(recs), "stable_fraction": len(sse) / max(1, len(recs)),
+            "sse_median": float(np.median(sse)) if sse.size else None,
+            "sse_p95": float(np.percentile(sse, 95)) if sse.size else None}
+    return summary
 
 
 def _settings_dict(s: StudySettings) -> dict:

@@ -3,8 +3,9 @@
 numba keys a cached function on its own source file only, and the hot path inlines kernels
 across modules (the runner's loop inlines the plant and the controllers; the controllers inline
 the fractional operators and the fuzzy inference). So the cache folder is keyed on a hash of
-every kernel source: an edit anywhere gets fresh machine code, never a stale mix. Imported by
-both packages before any kernel is compiled.
+every kernel source of both packages: an edit anywhere gets fresh machine code, never a stale
+mix. It lives at the bottom of both (imported by `maryland_control` and so by `maryland_sim`)
+before any kernel is compiled; a kernel file moved or added must be listed in KERNEL_FILES.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ import hashlib
 import os
 from pathlib import Path
 
-_ROOT = Path(__file__).resolve().parents[2]
+#: The folder holding both packages (the source tree, or site-packages when installed).
+_ROOT = Path(__file__).resolve().parents[1]
 KERNEL_FILES = tuple(_ROOT / f for f in (
     "maryland_sim/base/config.py", "maryland_sim/model/kinematics.py",
     "maryland_sim/model/dynamics.py", "maryland_sim/model/plant.py",
