@@ -1,12 +1,11 @@
-"""How tables and plots show the rig's controllers: a label and a colour per registry name.
+"""How tables and plots show the rig's controllers: a label and a colour per registry name
+(`maryland_control.registry.NAMES`).
 
 The bag plots (`bags.analysis.plots`) and the study's tables and figures (`studies.comparison`)
 read them here; the gains and the registry carry no presentation.
 """
 
 from __future__ import annotations
-
-from maryland_control.registry import NAMES
 
 #: {controller name: label} as tables and plots call the rig's controllers.
 LABELS: dict[str, str] = {"pid": "PID", "fopid": "FOPID", "fofp_fopid": "FOFP-FOPID",
@@ -16,7 +15,6 @@ COLOURS: dict[str, str] = {"pid": "#1f77b4", "fopid": "#ff7f0e", "fofp_fopid": "
                            "llfc": "#d62728"}
 #: The colour of a controller from outside the rig.
 OTHER_COLOUR = "#7f7f7f"
-assert tuple(LABELS) == tuple(COLOURS) == NAMES
 
 
 def label(name: str) -> str:

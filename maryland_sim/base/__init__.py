@@ -1,4 +1,6 @@
-"""Base layer: the configuration schema and loaders, topic names and stamps, the kernel cache.
+"""Base layer of the simulator: the rig's parameter files and their loaders, topic names and
+stamps, memory bounds and output paths.
 
-Imports nothing of the rig above it; every other layer (and maryland_control) builds on it.
+Builds on `maryland_control` (the declaration engine and the gains schema) and imports nothing
+of the simulator above it; every other layer of `maryland_sim` builds on it.
 """

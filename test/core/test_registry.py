@@ -7,7 +7,7 @@ import pytest
 from maryland_control import controllers as C
 from maryland_control.gains import GAINS_CLASSES, ControllersConfig
 from maryland_control.registry import NAMES, REGISTRY, controller_spec
-from maryland_sim.bags.plot_style import colour, label
+from maryland_sim.bags.plot_style import COLOURS, LABELS, colour, label
 from maryland_sim.base.node_config import CONTROLLER_TYPES
 from maryland_sim.studies.comparison import CONTROLLER_ORDER
 from maryland_sim.studies.tuning import CONTROLLERS as TUNABLE
@@ -26,6 +26,7 @@ def test_an_entry_joins_the_gains_the_kernel_and_the_class():
         assert spec.kind == code == C.kind_code(name)
         assert spec.gains is GAINS_CLASSES[name] and spec.controller.GAINS is spec.gains
         assert spec.controller.KIND == code
+    assert tuple(LABELS) == tuple(COLOURS) == NAMES        # the plots know every controller
     assert [label(n) for n in NAMES] == ["PID", "FOPID", "FOFP-FOPID", "LLFC"]
     assert len({colour(n) for n in NAMES}) == 4
     assert label("outside_pid") == "outside_pid" and colour("outside_pid") == "#7f7f7f"
