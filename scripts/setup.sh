@@ -99,13 +99,23 @@ fi
 
 # 5b. the ament index entry of the editable install, so `ros2 run maryland_sim <exe>`,
 # `ros2 pkg executables maryland_sim` and `ros2 launch maryland_sim rig.launch.py` find it in
-# the venv as they would in a colcon workspace: the package marker, share/maryland_sim (links
-# to this tree's package.xml, config/ and launch/) and lib/maryland_sim (links to the console
-# scripts pip put in bin/)
+# the venv as they would in a colcon workspace: the package marker, share/maryland_sim (a link
+# to this tree's package.xml; real config/ and launch/ folders holding a link to each of this
+# tree's files, since ros2launch looks for a launch file with os.walk, which does not enter a
+# linked folder; remade on every run, so a file added or removed here is followed) and
+# lib/maryland_sim (links to the console scripts pip put in bin/)
 index=$venv/share/ament_index/resource_index/packages
-mkdir -p "$index" "$venv/share/maryland_sim" "$venv/lib/maryland_sim"
+share=$venv/share/maryland_sim
+mkdir -p "$index" "$share" "$venv/lib/maryland_sim"
 : >"$index/maryland_sim"
-for item in package.xml config launch; do ln -sfn "$repo/$item" "$venv/share/maryland_sim/$item"; done
+ln -sfn "$repo/package.xml" "$share/package.xml"
+for folder in config launch; do
+  rm -rf "${share:?}/$folder"          # a link to the folder (older set-ups) or stale links
+  mkdir "$share/$folder"
+  for file in "$repo/$folder"/*; do
+    if [ -f "$file" ]; then ln -s "$file" "$share/$folder/$(basename "$file")"; fi
+  done
+done
 for exe in $(sed -n 's/^ *"\([a-z_]*\) = maryland_[a-z_.]*:main",*$/\1/p' "$repo/setup.py"); do
   [ -x "$venv/bin/$exe" ] || { echo "[setup] console script $exe is missing from $venv/bin" >&2; exit 1; }
   ln -sfn "$venv/bin/$exe" "$venv/lib/maryland_sim/$exe"

@@ -18,13 +18,15 @@ limb (or 0), finite values, and an error equal to its reference minus its positi
 likewise: `loop.step.error_fault`); one that does not is rejected, counted (`rejected`) and
 warned about, and the controller's state does not move, so a garbage message on the error topic
 never drives the plant. The kernels are compiled before the endpoints exist (a node compiling
-from a cold cache is one that is not there yet, never one that is silent).
+from a cold cache is one that is not there yet, never one that is silent). Started as a process
+of its own, it exits 0 on the simulator's final /run/status of its run (`ros.run_end`).
 """
 
 from __future__ import annotations
 
 import re
 import sys
+from typing import Sequence
 
 from maryland_msgs.msg import LimbCommand, LimbError
 from rcl_interfaces.msg import SetParametersResult
@@ -37,8 +39,10 @@ from maryland_sim.base.config import ConfigError, Rig, Run, check_value, flatten
 from maryland_sim.base.node_config import ControllerNodeOptions
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import TypeReasons, adopt_schema, read_table
-from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.ros.run_end import RunEnd
+from maryland_sim.ros.spinning import Latch
 
 #: Fixed at start-up; controller_type and the gains change at run time.
 READ_ONLY = ("limb", "run.period", "run.duration", "rig.motor.V_max", "wait_for_subscribers",
@@ -108,6 +112,7 @@ class ControllerNode(RigNode):
                                                   self._on_error, lockstep_qos(self.lockstep),
                                                   raw=True,
                                                   event_callbacks=lean_subscription_events())
+        self.run_end = RunEnd(self, lambda: self.last_step)
         self.guard_clock()
         if "limb" not in given and not limb and not named:
             self.get_logger().warning(
@@ -211,13 +216,21 @@ class ControllerNode(RigNode):
         self.last_step, self.last_msg = msg.step, out
 
 
+    # ------------------------------------------------------------------------ process
+    def end_latches(self) -> Sequence[Latch]:
+        """A controller in a process of its own ends with its run (`ros.run_end`)."""
+        return (self.run_end.ended,)
+
+
 def main(args=None) -> int:
     """`ros2 run maryland_sim controller_node --ros-args -r __node:=limb1_controller -p limb:=1`.
 
     The node's name comes from the remap (default /limb_controller); a node named
     limbN_controller drives limb N unless limb:= says otherwise. Bad input ends with one line
     and exit 2."""
-    return run_node("controller_node", ControllerNode, args)
+    return run_node("controller_node", ControllerNode, args, usage=NodeUsage(
+        __doc__, node_table, subscribes=[topics.LIMB_ERROR, topics.CLOCK],
+        publishes=[topics.LIMB_COMMAND]))
 
 
 if __name__ == "__main__":

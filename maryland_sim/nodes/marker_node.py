@@ -34,7 +34,7 @@ from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, in
     rig_points
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
-from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import MARKER_QOS, VIEWER_STATE_QOS, lean_subscription_events
 from maryland_sim.ros.spinning import create_steady_timer
 
@@ -175,7 +175,10 @@ class MarkerNode(RigNode):
 
 def main(args=None) -> int:
     """`ros2 run maryland_sim marker_node` beside a running rig; bad input is one line, exit 2."""
-    return run_node("marker_node", MarkerNode, args)
+    return run_node("marker_node", MarkerNode, args, usage=NodeUsage(
+        __doc__, lambda: {**flatten(Rig(), "rig"), **flatten(MarkerOptions(), "")},
+        subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.PLATFORM_REFERENCE],
+        publishes=[topics.RIG_MARKERS]))
 
 
 if __name__ == "__main__":

@@ -51,7 +51,7 @@ from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions
 from maryland_sim.ros.parameters import adopt_schema, read_table
-from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.spinning import StopSignal, create_steady_timer
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
@@ -296,7 +296,9 @@ class RecorderNode(RigNode):
 def main(args=None) -> int:
     """`ros2 run maryland_sim recorder_node --ros-args -p output:=BAG`: record until SIGINT or
     SIGTERM, take what is still queued, close the bag. Bad input: one line, exit 2."""
-    return run_node("recorder_node", RecorderNode, args, bad_input_label="error")
+    return run_node("recorder_node", RecorderNode, args, bad_input_label="error",
+                    usage=NodeUsage(__doc__, lambda: TABLE,
+                                    subscribes=["the `topics` parameter's (every rig topic)"]))
 
 
 if __name__ == "__main__":

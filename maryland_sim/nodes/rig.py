@@ -26,11 +26,13 @@ from typing import Sequence
 from rclpy.executors import Executor
 from rclpy.node import Node
 
-from maryland_sim.base.config import ConfigError, build, flatten
-from maryland_sim.base.node_config import RECORDING_DEFAULTS, RigOptions
+from maryland_sim.base.config import ConfigError, Rig, Run, build, flatten
+from maryland_sim.base.node_config import (RECORDING_DEFAULTS, MarkerOptions, RecorderOptions,
+                                           RigOptions, SimOptions, TrajectoryOptions)
+from maryland_sim.base.topics import RIG_TOPIC_TYPES
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.ros.parameters import NODE_KWARGS, adopt_schema, read_table
-from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.spinning import Latch, StopSignal, share_clock_subscription
 
 
@@ -117,7 +119,18 @@ class ComposedRig:
 
 def main(args=None) -> int:
     """`ros2 run maryland_sim rig --ros-args --params-file ... -p output:=run.mcap`."""
-    return run_node("rig", ComposedRig, args, bad_input=(ConfigError, WorkspaceError))
+    return run_node("rig", ComposedRig, args, bad_input=(ConfigError, WorkspaceError),
+                    usage=NodeUsage(__doc__, rig_parameters, subscribes=list(RIG_TOPIC_TYPES),
+                                    publishes=list(RIG_TOPIC_TYPES)))
+
+
+def rig_parameters() -> dict:
+    """{name: (default, metadata)} of every parameter the composed nodes and `/rig` declare."""
+    from maryland_sim.nodes.controller_node import node_table
+
+    return {**flatten(RigOptions(), ""), **flatten(Rig(), "rig"), **flatten(Run(), "run"),
+            **flatten(SimOptions(), ""), **flatten(TrajectoryOptions(), ""), **node_table(),
+            **flatten(RecorderOptions(), ""), **flatten(MarkerOptions(), "")}
 
 
 if __name__ == "__main__":

@@ -71,7 +71,7 @@ from maryland_sim.nodes.sim.lockstep import LockstepStepping
 from maryland_sim.nodes.sim.monitor import GraphMonitor
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
-from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import (
     CLOCK_QOS,
     STATUS_QOS,
@@ -79,18 +79,12 @@ from maryland_sim.ros.qos import (
     lean_subscription_events,
     lockstep_qos,
 )
-from maryland_sim.ros.rclpy_compat import WithMessageInfo
+from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer, spin_until
 
 #: Wall seconds a failed run waits for its last messages to be acknowledged (a dead reader
 #: never acknowledges; a completed run waits up to 10 s for a recorder).
 FAILED_ACK_WAIT = 2.0
-
-
-def publisher_gid(info) -> bytes:
-    """The publisher gid of a command, from its MessageInfo (b'' if it has none)."""
-    gid_info = info.get("publisher_gid") if info else None
-    return bytes(gid_info["data"]) if gid_info else b""
 
 
 class SimNode(RigNode):
@@ -364,7 +358,12 @@ def main(args=None) -> int:
     """`ros2 run maryland_sim sim_node`: run the simulator until the run's end or Ctrl-C.
 
     Bad input (a params file, a -p value) ends with one line on stderr and exit 2."""
-    return run_node("sim_node", SimNode, args)
+    return run_node("sim_node", SimNode, args, usage=NodeUsage(
+        __doc__, lambda: {**flatten(Rig(), "rig"), **flatten(Run(), "run"),
+                          **flatten(SimOptions(), "")},
+        subscribes=[topics.limb_command(i) for i in topics.LIMBS],
+        publishes=[topics.CLOCK, topics.JOINT_STATES, topics.PLATFORM_POSITION,
+                   topics.RUN_STATUS, topics.APPLIED_COMMANDS]))
 
 
 if __name__ == "__main__":

@@ -17,7 +17,8 @@ verdict again.
 When the simulator goes away without having ended the run (killed: nothing publishes
 /joint_states any more, and no final /run/status came), the node says so, latches the verdict
 "failed" on /run/status at the last step it saw (so a recorder's bag says the run was cut), and
-exits 1. A /clock going back to a negative time (another publisher's mistake) is dropped with a
+exits 1. Started as a process of its own, it exits 0 on the simulator's final /run/status of
+its run (`ros.run_end`). A /clock going back to a negative time (another publisher's mistake) is dropped with a
 warning. The kernels are compiled before any endpoint exists, so a node compiling from a cold
 cache is one that is not there yet, never one that is silent.
 """
@@ -44,9 +45,10 @@ from maryland_sim.model.references import check_workspace, joint_reference_run
 from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
-from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
                                   lockstep_qos)
+from maryland_sim.ros.run_end import RunEnd
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer
 
 #: Wall seconds between two looks at whether the simulator is still there.
@@ -99,6 +101,7 @@ class TrajectoryNode(RigNode):
                                                    self._on_status, STATUS_QOS)
         self.simulator_check = create_steady_timer(self, SIMULATOR_CHECK_PERIOD,
                                                    self._check_simulator)
+        self.run_end = RunEnd(self, lambda: self.last_step)
         self.guard_clock()
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
                                                   self._on_joint_state, qos, raw=True,
@@ -195,10 +198,11 @@ class TrajectoryNode(RigNode):
 
     # ------------------------------------------------------------------------ process
     def end_latches(self) -> Sequence[Latch]:
-        return (self.done,)
+        return (self.done, self.run_end.ended)
 
     def after_spin(self, executor: Executor, stop: StopSignal) -> int:
-        """Stopped by itself (the simulator gone): its verdict reaches the readers first."""
+        """Stopped by itself (the simulator gone): its verdict reaches the readers first; by
+        the simulator's final status (`run_end`): 0."""
         if self.done:
             self.status_pub.wait_for_all_acked(Duration(seconds=2.0))
             return self.exit_code
@@ -208,7 +212,12 @@ class TrajectoryNode(RigNode):
 def main(args=None) -> int:
     """`ros2 run maryland_sim trajectory_node`; bad input ends with one line and exit 2."""
     return run_node("trajectory_node", TrajectoryNode, args,
-                    bad_input=(ConfigError, WorkspaceError))
+                    bad_input=(ConfigError, WorkspaceError), usage=NodeUsage(
+        __doc__, lambda: {**flatten(Rig(), "rig"), **flatten(Run(), "run"),
+                          **flatten(TrajectoryOptions(), "")},
+        subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.RUN_STATUS],
+        publishes=[*(topics.limb_error(i) for i in topics.LIMBS), topics.PLATFORM_REFERENCE,
+                   topics.RUN_STATUS]))
 
 
 if __name__ == "__main__":

@@ -6,25 +6,71 @@ rig's signal handling (`parameters.ros_init`, a `with rclpy.init(...)`), builds 
 nodes, warns about params-file sections that apply to none of them, spins them on one executor
 until Ctrl-C, SIGTERM or one of the process's own latches, lets the process finish (a recorder
 drains, the simulator waits for its readers) and closes it. Bad input ends with one line on
-stderr and exit 2; a second signal or an external shutdown ends it quietly.
+stderr and exit 2; a second signal or an external shutdown ends it quietly. `-h`/`--help`
+before `--ros-args` prints the executable's usage (`NodeUsage`) and exits 0 before rclpy is
+initialised, so no DDS participant is created.
 """
 
 from __future__ import annotations
 
 import sys
-from typing import Callable, Protocol, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Protocol, Sequence
 
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from maryland_sim.base.config import ConfigError
+from maryland_sim.base.schema import allowed
 from maryland_sim.ros.parameters import (NODE_KWARGS, check_params_files, params_file_warnings,
                                          ros_init)
 from maryland_sim.ros.spinning import Latch, StopSignal, guard_clock, make_executor, spin_until
 
 #: The exit status of a node given bad input (a params file, a -p value).
 EXIT_BAD_INPUT = 2
+#: The command-line words that ask for the usage (before --ros-args; after it, ROS's).
+HELP_FLAGS = ("-h", "--help")
+
+
+@dataclass(frozen=True)
+class NodeUsage:
+    """What `--help` says about an executable: what it is, its parameters and its topics.
+
+    `about`: the module docstring (its first paragraph is shown); `parameters` makes the {name: (default, metadata)} table the node declares (called only on
+    --help); `subscribes` and `publishes` are the topic names, relative to the namespace."""
+
+    about: str
+    parameters: Callable[[], Mapping[str, tuple[Any, Mapping]]]
+    subscribes: Sequence[str] = ()
+    publishes: Sequence[str] = ()
+
+    def text(self, program: str) -> str:
+        """The usage text of `program`."""
+        lines = [f"usage: {program} [-h] [--ros-args [-p NAME:=VALUE]... "
+                 f"[--params-file FILE]... [-r FROM:=TO]...]", "",
+                 " ".join(self.about.strip().split("\n\n")[0].split()), "",
+                 "ROS arguments: -p NAME:=VALUE sets one parameter, --params-file FILE reads a "
+                 "ROS 2 parameter file (e.g. config/rig.yaml), -r __ns:=/rig1 puts the node in "
+                 "a namespace.", "", "parameters:"]
+        for name, (default, meta) in self.parameters().items():
+            kind = "list" if isinstance(default, list) else type(default).__name__
+            words = meta.get("description", "")
+            shown = str(default).lower() if isinstance(default, bool) else repr(default)
+            lines.append(f"  {name} = {shown}: {words} ({allowed(meta, kind)})")
+        for label, names in (("subscribes", self.subscribes), ("publishes", self.publishes)):
+            if names:
+                lines += ["", f"{label}: {', '.join(names)}"]
+        return "\n".join(lines)
+
+
+def asks_for_help(argv: Sequence[str]) -> bool:
+    """Whether the command line `argv` (program first) asks for the usage: -h or --help before
+    --ros-args (what follows --ros-args is ROS's)."""
+    words = list(argv[1:])
+    if "--ros-args" in words:
+        words = words[:words.index("--ros-args")]
+    return any(word in HELP_FLAGS for word in words)
 
 
 class NodeProcess(Protocol):
@@ -97,11 +143,17 @@ class RigNode(Node):
 
 def run_node(program: str, build: Callable[[], NodeProcess], args: list[str] | None = None, *,
              bad_input: tuple[type[Exception], ...] = (ConfigError,),
-             bad_input_label: str = "bad configuration") -> int:
+             bad_input_label: str = "bad configuration",
+             usage: NodeUsage | None = None) -> int:
     """Run the process `build()` makes, for the executable `program` with the command line
     `args` (default sys.argv); returns its exit status. `bad_input`: the exceptions that mean
-    bad input, said as `program: bad_input_label: message`, exit 2."""
+    bad input, said as `program: bad_input_label: message`, exit 2. `usage`: what --help prints
+    (exit 0, nothing started)."""
     argv = sys.argv if args is None else args
+    if asks_for_help(argv):
+        print(usage.text(program) if usage is not None else
+              f"usage: {program} [-h] [--ros-args [-p NAME:=VALUE]... [--params-file FILE]...]")
+        return 0
     try:
         files = check_params_files(argv)
         with ros_init(argv):

@@ -96,6 +96,13 @@ class WithMessageInfo:
         return self.callback(*args)
 
 
+def publisher_gid(info) -> bytes:
+    """The publisher gid of a message, from the MessageInfo `WithMessageInfo` hands over (b''
+    if it has none); the same bytes as a TopicEndpointInfo's endpoint_gid."""
+    gid_info = info.get("publisher_gid") if info else None
+    return bytes(gid_info["data"]) if gid_info else b""
+
+
 # ------------------------------------------------ the params files a node was given (rcl)
 class _Allocator(ctypes.Structure):
     """rcutils_allocator_t (rcutils/allocator.h)."""
