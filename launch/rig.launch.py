@@ -16,22 +16,28 @@ waits for every joint_states subscriber (trajectory, recorder, marker node), and
 recorder the marker node subscribes only once the recorder's subscription of its pictures has
 matched (`wait_for_viewers`), so the bag has them from the run's first period.
 
-The launch ends when the simulator does, with its verdict: 0 when the run completed. A node
+The launch ends with the run, with the simulator's verdict: 0 when the run completed. The
+simulator exits at the run's end and the trajectory node and the controllers on its final
+/run/status (each by itself: launch signalling a process that is exiting can lose its exit
+code); launch then stops the recorder and the marker node with SIGINT, and stops whatever of the
+run is still up `RUN_END_GRACE` s after the simulator ended. A node
 that exits non-zero (the simulator on a failed run, a controller on bad input) ends the launch
 with a non-zero exit and the line `rig.launch.py: <node> failed (exit N): <its last error
 line>`.
 """
 
 import os
+import signal
 import time
 
 import launch.logging
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, \
-    RegisterEventHandler
+    RegisterEventHandler, TimerAction
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit, OnProcessIO
-from launch.events import Shutdown
+from launch.events import Shutdown, matches_action
+from launch.events.process import SignalProcess
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
@@ -39,6 +45,9 @@ from launch_ros.actions import Node
 #: Seconds a node has to stop after SIGINT before launch sends SIGTERM (launch's default, 5 s,
 #: is short for a recorder closing its bag on a loaded machine).
 STOP_TIMEOUT = 30
+#: Seconds the trajectory node and the controllers have, after the simulator ended, to end by
+#: themselves (on its final /run/status) before launch stops them.
+RUN_END_GRACE = 20
 
 
 def config_dir() -> str:
@@ -82,6 +91,33 @@ def _keep_last_line(last_lines: dict):
         if lines:
             last_lines[event.pid] = lines[-1]
     return on_stderr
+
+
+class RunEnding:
+    """The end of the launch after the simulator's: the nodes of the run (trajectory,
+    controllers) end by themselves; the viewers (recorder, marker node) are sent SIGINT; a
+    node of the run still up after RUN_END_GRACE s is stopped with the launch."""
+
+    def __init__(self, run_nodes, viewers):
+        self.running = {id(node) for node in run_nodes}
+        self.viewers = viewers
+        self.fallback: TimerAction | None = None
+
+    def on_sim_exit(self, event, context):
+        actions = [EmitEvent(event=SignalProcess(signal_number=signal.SIGINT,
+                                                 process_matcher=matches_action(viewer)))
+                   for viewer in self.viewers]
+        if self.running:
+            self.fallback = TimerAction(period=float(RUN_END_GRACE), actions=[
+                EmitEvent(event=Shutdown(reason="the run ended; stopping what is still up"))])
+            actions.append(self.fallback)
+        return actions
+
+    def on_run_node_exit(self, event, context):
+        self.running.discard(id(event.action))
+        if not self.running and self.fallback is not None:
+            self.fallback.cancel()
+        return None
 
 
 def _rig(context):
@@ -130,14 +166,15 @@ def _rig(context):
              condition=IfCondition(markers), **common),
     ]
     last_lines: dict = {}
+    ending = RunEnding(run_nodes=nodes[1:5], viewers=nodes[5:])
     return nodes + [
         RegisterEventHandler(OnProcessIO(on_stderr=_keep_last_line(last_lines))),
         # any node that fails ends the launch, non-zero, saying which and why
         RegisterEventHandler(OnProcessExit(on_exit=_failure_check(last_lines))),
-        # the run ends when the simulator does
-        RegisterEventHandler(OnProcessExit(target_action=sim,
-                                           on_exit=[EmitEvent(event=Shutdown(reason="sim done"))])),
-    ]
+        # the run ends with the simulator; the launch once every node has stopped
+        RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=ending.on_sim_exit)),
+    ] + [RegisterEventHandler(OnProcessExit(target_action=node, on_exit=ending.on_run_node_exit))
+         for node in nodes[1:5]]
 
 
 def generate_launch_description():

@@ -2,7 +2,7 @@
 
 Runs where `ros2` (launch_ros) is on PATH and skips cleanly where it is not. The launch file
 is this checkout's (launch/rig.launch.py, given as a path: the ament index entry points at the
-checkout scripts/setup.sh ran in); its nodes are the console scripts on PATH, running this
+checkout scripts/setup.sh ran in), and once by package name, as the installed one; its nodes are the console scripts on PATH, running this
 checkout's code through PYTHONPATH as the other graph tests do. The run's length comes from a
 params file (`params_file:=`), the way a user shortens it.
 """
@@ -35,9 +35,11 @@ def short_run(tmp_path, duration: float = DURATION):
 def start_launch(env, tmp_path, name: str, *arguments: str,
                  launch_file=LAUNCH_FILE) -> subprocess.Popen:
     """`ros2 launch <this checkout's launch file> ARGUMENTS` in a process group of its own,
-    with SIGINT at its default (it must stop on Ctrl-C, see the ros2cli kit's README)."""
+    with SIGINT at its default (it must stop on Ctrl-C, see the ros2cli kit's README).
+    `launch_file`: a path, or (package, file name) for the package-name form."""
+    where = list(launch_file) if isinstance(launch_file, tuple) else [str(launch_file)]
     log = open(tmp_path / f"{name}.log", "w")
-    proc = subprocess.Popen(["env", "--default-signal=INT", "ros2", "launch", str(launch_file),
+    proc = subprocess.Popen(["env", "--default-signal=INT", "ros2", "launch", *where,
                              *arguments], env=env, cwd=tmp_path, stdout=log,
                             stderr=subprocess.STDOUT, start_new_session=True)
     proc.log_path = tmp_path / f"{name}.log"
@@ -75,6 +77,19 @@ def test_a_short_recorded_launch_exits_0_with_the_runners_sse(ros_env, tmp_path)
     assert done, log[-3000:]
     assert float(done.group(1)) < 15.0, done.group(0)
     assert "marker_node" in log and "failed" not in log
+    assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
+
+
+def test_the_package_name_form_finds_the_installed_launch_file(ros_env, tmp_path):
+    """`ros2 launch maryland_sim rig.launch.py`: the launch file and the config through the
+    ament index (in the venv: the share/maryland_sim folders scripts/setup.sh makes)."""
+    run, expected = offline_result("pid")
+    code, log = finish(start_launch(ros_env, tmp_path, "launch", "controller_type:=pid",
+                                    "record:=true", f"output:={tmp_path / 'bag'}",
+                                    f"params_file:={short_run(tmp_path)}",
+                                    launch_file=("maryland_sim", "rig.launch.py")))
+    assert code == 0 and "was not found" not in log, log[-3000:]
+    assert re.search(rf"run complete: {run.steps} steps", log), log[-3000:]
     assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
 
 

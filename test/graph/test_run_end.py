@@ -1,0 +1,46 @@
+"""A graph of separate processes ends by itself with its run, and only with its own run.
+
+The simulator latches the run's final /run/status; the trajectory node and the controllers exit
+0 on it (`maryland_sim.ros.run_end`), so no process of the graph needs a signal from the test.
+A node that starts after a run has ended (the simulator still up, its final status latched)
+keeps running: that status is not its run's.
+"""
+
+from __future__ import annotations
+
+import time
+
+from processes import PARAM_FILES, start_separate, wait_until
+
+DURATION = 0.5
+#: Wall seconds every other process may take to exit once the simulator has.
+EXIT_BOUND = 30.0
+GRAPH = ("limb1", "limb2", "limb3", "trajectory")
+
+
+def test_a_separate_process_graph_ends_by_itself(graph):
+    start_separate(graph, "pid", DURATION, None)
+    assert graph.wait("sim", 180) == 0, graph.log("sim")
+    for name in GRAPH:
+        assert graph.wait(name, EXIT_BOUND) == 0, graph.log(name)[-3000:]
+        assert "the run ended: completed at step" in graph.log(name), graph.log(name)[-2000:]
+
+
+def test_a_final_status_of_an_earlier_run_ends_no_node(graph):
+    """The simulator stays up after its run (exit_when_done false), its status latched: the
+    run's own nodes end, a controller and a trajectory node started after it keep running."""
+    start_separate(graph, "pid", DURATION, None, extra_sim=("-p", "exit_when_done:=false"))
+    for name in GRAPH:
+        assert graph.wait(name, 180) == 0, graph.log(name)[-3000:]
+    assert graph.procs["sim"].poll() is None, graph.log("sim")
+    graph.start("late_limb1", "controller_node", *PARAM_FILES, "-r",
+                "__node:=limb1_controller", "-p", "limb:=1")
+    graph.start("late_trajectory", "trajectory_node", *PARAM_FILES)
+    wait_until(lambda: "limb 1: " in graph.log("late_limb1")
+               and "reference '" in graph.log("late_trajectory"), 60, "the late nodes up")
+    time.sleep(5.0)          # long past the latched status's delivery
+    for name in ("late_limb1", "late_trajectory"):
+        assert graph.procs[name].poll() is None, graph.log(name)[-2000:]
+        assert "the run ended" not in graph.log(name), graph.log(name)[-2000:]
+        assert graph.stop(name) == 0, graph.log(name)[-2000:]
+    assert graph.stop("sim") == 0, graph.log("sim")[-2000:]
