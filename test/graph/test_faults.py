@@ -110,7 +110,9 @@ def test_a_negative_clock_from_a_peer_ends_no_node(graph, tmp_path, observer):
     for name in ("trajectory", "limb1", "limb2", "limb3"):
         log = graph.log(name)
         assert "FATAL" not in log and "Traceback" not in log, log[-2000:]
-        assert graph.procs[name].poll() is None, f"{name} ended"
+        # each ends with the run (the simulator's final status), not before: exit 0
+        assert graph.wait(name, 30) == 0, graph.log(name)[-2000:]
+        assert "the run ended: completed at step" in graph.log(name), graph.log(name)[-2000:]
     assert "also publish(es) /clock" in graph.log("sim")
     assert rclpy.ok(context=observer.context)
 
