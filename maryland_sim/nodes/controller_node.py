@@ -215,7 +215,6 @@ class ControllerNode(RigNode):
         self.command_pub.publish(out)
         self.last_step, self.last_msg = msg.step, out
 
-
     # ------------------------------------------------------------------------ process
     def end_latches(self) -> Sequence[Latch]:
         """A controller in a process of its own ends with its run (`ros.run_end`)."""

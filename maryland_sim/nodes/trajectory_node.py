@@ -18,9 +18,9 @@ When the simulator goes away without having ended the run (killed: nothing publi
 /joint_states any more, and no final /run/status came), the node says so, latches the verdict
 "failed" on /run/status at the last step it saw (so a recorder's bag says the run was cut), and
 exits 1. Started as a process of its own, it exits 0 on the simulator's final /run/status of
-its run (`ros.run_end`). A /clock going back to a negative time (another publisher's mistake) is dropped with a
-warning. The kernels are compiled before any endpoint exists, so a node compiling from a cold
-cache is one that is not there yet, never one that is silent.
+its run (`ros.run_end`). A /clock going back to a negative time (another publisher's mistake)
+is dropped with a warning. The kernels are compiled before any endpoint exists, so a node
+compiling from a cold cache is one that is not there yet, never one that is silent.
 """
 
 from __future__ import annotations

@@ -37,8 +37,9 @@ HELP_FLAGS = ("-h", "--help")
 class NodeUsage:
     """What `--help` says about an executable: what it is, its parameters and its topics.
 
-    `about`: the module docstring (its first paragraph is shown); `parameters` makes the {name: (default, metadata)} table the node declares (called only on
-    --help); `subscribes` and `publishes` are the topic names, relative to the namespace."""
+    `about`: the module docstring (its first paragraph is shown); `parameters` makes the
+    {name: (default, metadata)} table the node declares (called only on --help); `subscribes`
+    and `publishes` are the topic names, relative to the namespace."""
 
     about: str
     parameters: Callable[[], Mapping[str, tuple[Any, Mapping]]]
