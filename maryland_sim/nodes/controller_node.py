@@ -30,6 +30,7 @@ from typing import Sequence
 
 from maryland_msgs.msg import LimbCommand, LimbError
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import Executor
 
 from maryland_control.controllers import gains_vector
 from maryland_control.limb import LimbLoop, error_fault
@@ -42,7 +43,7 @@ from maryland_sim.ros.parameters import TypeReasons, adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
 from maryland_sim.ros.run_end import RunEnd
-from maryland_sim.ros.spinning import Latch
+from maryland_sim.ros.spinning import Latch, StopSignal
 
 #: Fixed at start-up; controller_type and the gains change at run time.
 READ_ONLY = ("limb", "run.period", "run.duration", "rig.motor.V_max", "wait_for_subscribers",
@@ -219,6 +220,11 @@ class ControllerNode(RigNode):
     def end_latches(self) -> Sequence[Latch]:
         """A controller in a process of its own ends with its run (`ros.run_end`)."""
         return (self.run_end.ended,)
+
+    def after_spin(self, executor: Executor, stop: StopSignal) -> int:
+        """Ended with its run: its last commands reach a recorder before the node goes."""
+        self.run_end.wait_for_readers([self.command_pub])
+        return 0
 
 
 def main(args=None) -> int:

@@ -202,10 +202,11 @@ class TrajectoryNode(RigNode):
 
     def after_spin(self, executor: Executor, stop: StopSignal) -> int:
         """Stopped by itself (the simulator gone): its verdict reaches the readers first; by
-        the simulator's final status (`run_end`): 0."""
+        the simulator's final status (`run_end`): its last errors reach a recorder, exit 0."""
         if self.done:
             self.status_pub.wait_for_all_acked(Duration(seconds=2.0))
             return self.exit_code
+        self.run_end.wait_for_readers([*self.error_pubs, self.reference_pub, self.status_pub])
         return 0
 
 

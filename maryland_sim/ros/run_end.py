@@ -15,15 +15,18 @@ by another node, ends nothing:
   step test alone.
 
 A status latched before the node saw a step (an earlier run's) is thus never taken: it is not
-delivered again.
+delivered again. Before the node goes, what it published must reach every reader (a recorder
+that is behind): `wait_for_readers`.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Iterable
 
 from maryland_msgs.msg import RunStatus
+from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 
 from maryland_sim.base import topics
 from maryland_sim.ros.qos import STATUS_QOS
@@ -35,6 +38,9 @@ FINAL_STATES = (topics.RUN_COMPLETED, topics.RUN_UNSTABLE, topics.RUN_FAILED,
                 topics.RUN_INTERRUPTED)
 #: Wall seconds between two looks at the graph for the simulator's /run/status writers.
 SIMULATOR_LOOK_PERIOD = 0.25
+#: Wall seconds a node ending with its run waits for its readers to acknowledge what it
+#: published (a recorder that is behind; as long as the simulator waits for one).
+READER_WAIT = 10.0
 
 
 def node_key(info) -> tuple[str, str]:
@@ -86,6 +92,13 @@ class RunEnd:
         if gid in self.simulator_writers:
             return True
         return bool(gid) and gid not in self.known_writers()
+
+    def wait_for_readers(self, publishers: Iterable[Publisher]) -> None:
+        """Once the run has ended: wait (bounded) until every reader has acknowledged what
+        `publishers` sent, so a recorder's bag has the node's last messages."""
+        if self.ended:
+            for pub in publishers:
+                pub.wait_for_all_acked(Duration(seconds=READER_WAIT))
 
     def _on_status(self, msg: RunStatus, info) -> None:
         if self.ended or not self.belongs_to_this_run(msg, publisher_gid(info)):
