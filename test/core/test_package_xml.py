@@ -133,3 +133,11 @@ def test_the_custom_keys_install_with_pip_what_requirements_pins():
         for os_name in ("debian", "ubuntu"):
             packages = rules[os_name]["pip"]["packages"]
             assert packages and all(p.lower() in pinned for p in packages), (key, os_name, packages)
+
+
+def test_the_readme_names_the_standard_keys_and_the_custom_source():
+    readme = (REPO / "README.md").read_text()
+    workspace = readme[readme.index("## In a ROS 2 workspace"):]
+    assert all(f"`{key}`" in workspace for key in STANDARD_KEYS), sorted(
+        k for k in STANDARD_KEYS if f"`{k}`" not in workspace)
+    assert "rosdep.yaml" in workspace and "sources.list.d" in workspace
