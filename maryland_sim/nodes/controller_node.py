@@ -26,8 +26,9 @@ from __future__ import annotations
 import re
 import sys
 
-from maryland_msgs.msg import LimbCommand, LimbError
+from maryland_msgs.msg import LimbCommand, LimbError, RunStatus
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.publisher import Publisher
 
 from maryland_control.controllers import gains_vector
 from maryland_control.limb import LimbLoop, error_fault
@@ -38,7 +39,10 @@ from maryland_sim.base.node_config import ControllerNodeOptions
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import TypeReasons, adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
-from maryland_sim.ros.qos import lean_publisher_events, lean_subscription_events, lockstep_qos
+from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
+                                  lockstep_qos)
+from maryland_sim.ros.raw_input import RawInput, beyond_step, stop_request
+from maryland_sim.ros.rclpy_compat import WithMessageInfo
 
 #: Fixed at start-up; controller_type and the gains change at run time.
 READ_ONLY = ("limb", "run.period", "run.duration", "rig.motor.V_max", "wait_for_subscribers",
@@ -104,8 +108,14 @@ class ControllerNode(RigNode):
         self.command_pub = self.create_publisher(LimbCommand, topics.limb_command(self.limb),
                                                  lockstep_qos(self.lockstep),
                                                  event_callbacks=lean_publisher_events())
+        self.error_input = RawInput(self, topics.limb_error(self.limb), self.error_codec,
+                                    on_stream=self._stop_run)
+        self.period_ns = int(round(self.period * 1e9))
+        # created to ask the simulator to stop (`_stop_run`)
+        self.status_pub: Publisher | None = None
         self.error_sub = self.create_subscription(LimbError, topics.limb_error(self.limb),
-                                                  self._on_error, lockstep_qos(self.lockstep),
+                                                  WithMessageInfo(self._on_error),
+                                                  lockstep_qos(self.lockstep),
                                                   raw=True,
                                                   event_callbacks=lean_subscription_events())
         self.guard_clock()
@@ -173,8 +183,23 @@ class ControllerNode(RigNode):
         self.get_logger().info(f"limb {self.limb}: {ctype} queued for the next step")
 
     # -------------------------------------------------------------------------- the step
-    def _on_error(self, data: bytes) -> None:
-        msg = self.error_codec.decode(data)
+    def _stop_run(self, reason: str) -> None:
+        """Have the simulator end the run with `reason` (a stream of bad error messages)."""
+        if self.status_pub is None:
+            self.status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+        self.status_pub.publish(stop_request(self.last_step, self.period_ns, reason))
+
+    def _on_error(self, data: bytes, info=None) -> None:
+        msg = self.error_input.decode(data, info)
+        if msg is None:
+            return      # dropped (malformed): the simulator re-publishes the step
+        if beyond_step(msg.step, self.last_step, self.get_clock().now().nanoseconds,
+                       self.period_ns):
+            # never answered nor taken as the newest step: the controller still answers the
+            # step the rig is at (a peer's error stamped far ahead does not silence it)
+            self.error_input.reject(info, f"stamped step {msg.step}, beyond the step the rig "
+                                          f"is at ({max(self.last_step, 0)})")
+            return
         if msg.step == self.last_step and self.last_msg is not None:
             self.command_pub.publish(self.last_msg)  # a repeated step: same answer
             return

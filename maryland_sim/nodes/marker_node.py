@@ -32,10 +32,12 @@ from maryland_sim.base.config import Rig, build_section, flatten
 from maryland_sim.base.node_config import MarkerOptions
 from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, inverse_kinematics, \
     rig_points
-from maryland_sim.ros.cdr import MessageCodec
+from maryland_sim.ros.cdr import DropCounter, MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import MARKER_QOS, VIEWER_STATE_QOS, lean_subscription_events
+from maryland_sim.ros.raw_input import PublisherNames, RawInput
+from maryland_sim.ros.rclpy_compat import WithMessageInfo
 from maryland_sim.ros.spinning import create_steady_timer
 
 #: Wall seconds between two looks at the matched viewers (with `wait_for_viewers`).
@@ -107,6 +109,13 @@ class MarkerNode(RigNode):
         # joint states and references come every step: taken as CDR bytes (`ros.cdr`)
         self.joint_codec = MessageCodec(JointState)
         self.reference_codec = MessageCodec(PointStamped)
+        # a view: a stream of malformed states is only warned about here (the trajectory
+        # node, which takes the same states, ends the run for it)
+        drops, names = DropCounter(), PublisherNames(self)
+        self.joint_input = RawInput(self, topics.JOINT_STATES, self.joint_codec, drops=drops,
+                                    names=names)
+        self.reference_input = RawInput(self, topics.PLATFORM_REFERENCE, self.reference_codec,
+                                        drops=drops, names=names)
         self.joint_sub: Subscription | None = None
         self.reference_sub: Subscription | None = None
         self.wait_for_viewers = self.get_parameter("wait_for_viewers").value
@@ -137,10 +146,12 @@ class MarkerNode(RigNode):
         """Create (on) or destroy the joint state and reference subscriptions."""
         if on and self.joint_sub is None:
             self.joint_sub = self.create_subscription(
-                JointState, topics.JOINT_STATES, self._on_joint_state, VIEWER_STATE_QOS,
+                JointState, topics.JOINT_STATES, WithMessageInfo(self._on_joint_state),
+                VIEWER_STATE_QOS,
                 raw=True, event_callbacks=lean_subscription_events())
             self.reference_sub = self.create_subscription(
-                PointStamped, topics.PLATFORM_REFERENCE, self._on_reference, VIEWER_STATE_QOS,
+                PointStamped, topics.PLATFORM_REFERENCE, WithMessageInfo(self._on_reference),
+                VIEWER_STATE_QOS,
                 raw=True, event_callbacks=lean_subscription_events())
         elif not on and self.joint_sub is not None:
             for sub in (self.joint_sub, self.reference_sub):
@@ -148,13 +159,17 @@ class MarkerNode(RigNode):
                     self.destroy_subscription(sub)
             self.joint_sub = self.reference_sub = None
 
-    def _on_reference(self, data: bytes) -> None:
-        msg = self.reference_codec.decode(data)
+    def _on_reference(self, data: bytes, info=None) -> None:
+        msg = self.reference_input.decode(data, info)
+        if msg is None:
+            return
         self.reference = (msg.point_x, msg.point_y, msg.point_z)
 
-    def _on_joint_state(self, data: bytes) -> None:
+    def _on_joint_state(self, data: bytes, info=None) -> None:
         self.samples += 1
-        msg = self.joint_codec.decode(data)
+        msg = self.joint_input.decode(data, info)
+        if msg is None:
+            return
         t_ns = msg.header_stamp_sec * 1_000_000_000 + msg.header_stamp_nanosec
         if t_ns < self.next_ns or len(msg.position) != 3:
             return

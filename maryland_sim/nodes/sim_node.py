@@ -69,7 +69,7 @@ from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.nodes.sim.free_running import FreeRunningStepping
 from maryland_sim.nodes.sim.lockstep import LockstepStepping
 from maryland_sim.nodes.sim.monitor import GraphMonitor
-from maryland_sim.ros.cdr import MessageCodec
+from maryland_sim.ros.cdr import DropCounter, MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import (
@@ -79,18 +79,13 @@ from maryland_sim.ros.qos import (
     lean_subscription_events,
     lockstep_qos,
 )
+from maryland_sim.ros.raw_input import PublisherNames, RawInput, publisher_gid
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer, spin_until
 
 #: Wall seconds a failed run waits for its last messages to be acknowledged (a dead reader
 #: never acknowledges; a completed run waits up to 10 s for a recorder).
 FAILED_ACK_WAIT = 2.0
-
-
-def publisher_gid(info) -> bytes:
-    """The publisher gid of a command, from its MessageInfo (b'' if it has none)."""
-    gid_info = info.get("publisher_gid") if info else None
-    return bytes(gid_info["data"]) if gid_info else b""
 
 
 class SimNode(RigNode):
@@ -151,6 +146,10 @@ class SimNode(RigNode):
         self.joint_codec = MessageCodec(JointState)
         self.platform_codec = MessageCodec(PointStamped)
         self.command_codec = MessageCodec(LimbCommand)
+        drops, names = DropCounter(), PublisherNames(self)
+        self.command_inputs = [RawInput(self, topics.limb_command(i), self.command_codec,
+                                        on_stream=self.fail, drops=drops, names=names)
+                               for i in topics.LIMBS]
         self.applied_pub = self.create_publisher(AppliedCommands, topics.APPLIED_COMMANDS, qos,
                                                  event_callbacks=lean_publisher_events())
         self.applied_msg = AppliedCommands()
@@ -205,7 +204,9 @@ class SimNode(RigNode):
     def _on_command(self, limb: int, data: bytes, info=None) -> None:
         if self.finished:
             return
-        msg = self.command_codec.decode(data)
+        msg = self.command_inputs[limb - 1].decode(data, info)
+        if msg is None:
+            return                 # dropped (malformed): the step waits for a valid one
         self.stepping.on_command(limb, msg.limb, msg.step, msg.voltage, publisher_gid(info))
 
     def _on_timer(self) -> None:
@@ -222,11 +223,19 @@ class SimNode(RigNode):
 
     def _on_status(self, msg: RunStatus) -> None:
         """The trajectory node's verdict "unstable" for a step the stepping takes it for
-        (lockstep: the step it is at; free-running: any step up to it): the run stops there."""
-        if self.finished or msg.state != topics.RUN_UNSTABLE:
+        (lockstep: the step it is at; free-running: any step up to it): the run stops there.
+        A node's request to stop ("failed": `raw_input.stop_request`, a hostile or broken
+        peer it named) for the step the simulator is at or the one before: the run stops at
+        its current step with that reason."""
+        if self.finished:
             return
-        if self.stepping.takes_verdict(int(msg.step)):
-            self._fail(msg.reason, topics.RUN_UNSTABLE, int(msg.limb), int(msg.step))
+        step = int(msg.step)
+        if msg.state == topics.RUN_UNSTABLE:
+            if self.stepping.takes_verdict(step):
+                self._fail(msg.reason, topics.RUN_UNSTABLE, int(msg.limb), step)
+        elif msg.state == topics.RUN_FAILED and self.started and (
+                self.stepping.takes_verdict(step) or self.stepping.takes_verdict(step + 1)):
+            self._fail(msg.reason)
 
     # -------------------------------------------------------------------------------- output
     def publish_state(self) -> None:

@@ -47,6 +47,8 @@ from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
                                   lockstep_qos)
+from maryland_sim.ros.raw_input import RawInput, stop_request
+from maryland_sim.ros.rclpy_compat import WithMessageInfo
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer
 
 #: Wall seconds between two looks at whether the simulator is still there.
@@ -100,17 +102,22 @@ class TrajectoryNode(RigNode):
         self.simulator_check = create_steady_timer(self, SIMULATOR_CHECK_PERIOD,
                                                    self._check_simulator)
         self.guard_clock()
+        self.joint_input = RawInput(self, topics.JOINT_STATES, self.joint_codec,
+                                    on_stream=self._stop_run)
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
-                                                  self._on_joint_state, qos, raw=True,
-            event_callbacks=lean_subscription_events())
+                                                  WithMessageInfo(self._on_joint_state), qos,
+                                                  raw=True,
+                                                  event_callbacks=lean_subscription_events())
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
         self.samples = 0
         self.get_logger().info(f"reference '{self.run.reference.kind}' over {self.run.duration:g} s "
                                f"({len(self.theta_ref)} samples)")
 
-    def _on_joint_state(self, data: bytes) -> None:
-        msg = self.joint_codec.decode(data)
+    def _on_joint_state(self, data: bytes, info=None) -> None:
+        msg = self.joint_input.decode(data, info)
+        if msg is None:
+            return      # dropped (malformed): the simulator re-publishes the step
         sec, nsec = msg.header_stamp_sec, msg.header_stamp_nanosec
         k = topics.step_of_stamp(sec, nsec, self.period_ns)
         if len(msg.position) != 3 or len(msg.velocity) != 3:
@@ -160,6 +167,10 @@ class TrajectoryNode(RigNode):
         if msg.state in (topics.RUN_COMPLETED, topics.RUN_UNSTABLE, topics.RUN_FAILED,
                          topics.RUN_INTERRUPTED):
             self.run_ended = True
+
+    def _stop_run(self, reason: str) -> None:
+        """Have the simulator end the run with `reason` (a stream of bad states)."""
+        self.status_pub.publish(stop_request(self.last_step, self.period_ns, reason))
 
     def _check_simulator(self) -> None:
         """The simulator gone mid-run (nothing publishes /joint_states, no final status): say

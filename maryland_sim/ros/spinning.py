@@ -16,8 +16,9 @@ from rclpy.subscription import Subscription
 
 from maryland_sim.base import topics
 from maryland_sim.ros.qos import lean_subscription_events
-from maryland_sim.ros.rclpy_compat import (TimerCallback, events_executor, set_ros_time,
-                                           time_source_subscriptions, wrap_callback)
+from maryland_sim.ros.rclpy_compat import (TimerCallback, WithMessageInfo, events_executor,
+                                           set_ros_time, time_source_subscriptions,
+                                           wrap_callback)
 
 
 def make_executor(context=None):
@@ -177,21 +178,29 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     (on the first node on sim time) that sets the time of every one of those nodes' clocks, as
     their own would have. `use_sim_time` stays what it was, and setting it later still works:
     false hands the node back to the system clock, true subscribes it again for itself.
+    A malformed /clock message is dropped (`raw_input.RawInput`: counted, warned about); a
+    stream of them is warned about too but does not end the run: another /clock publisher is
+    the simulator's to report, and the lockstep goes by the message stamps.
     Returns the shared subscription (None if no node is on sim time).
     """
     from rclpy.time import Time
     from rosgraph_msgs.msg import Clock
 
     from maryland_sim.ros.cdr import MessageCodec
+    from maryland_sim.ros.raw_input import RawInput
 
     on_sim_time = [n for n in nodes if n.get_parameter("use_sim_time").value]
     if not on_sim_time:
         return None
     clocks = [n.get_clock() for n in on_sim_time]
     codec = MessageCodec(Clock)          # taken as CDR bytes: a /clock message every step
+    clock_input = RawInput(on_sim_time[0], topics.CLOCK, codec)
 
-    def set_time(data: bytes) -> None:
-        sec, nanosec = codec.decode(data)
+    def set_time(data: bytes, info=None) -> None:
+        msg = clock_input.decode(data, info)
+        if msg is None:
+            return
+        sec, nanosec = msg
         if not clock_is_valid(sec):
             return
         t = Time(seconds=sec, nanoseconds=nanosec)
@@ -204,7 +213,7 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     # the rig's own clock (`clock`, in the nodes' namespace) with the QoS rclpy's TimeSource
     # subscribes with, so it matches any clock publisher
     return on_sim_time[0].create_subscription(
-        Clock, topics.CLOCK, set_time,
+        Clock, topics.CLOCK, WithMessageInfo(set_time),
         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True,
         event_callbacks=lean_subscription_events())
 

@@ -18,6 +18,7 @@ from rclpy.subscription import Subscription
 from maryland_sim.base import topics
 from maryland_sim.nodes.sim.inbox import LimbInbox
 from maryland_sim.ros.qos import lockstep_qos
+from maryland_sim.ros.raw_input import endpoint_name
 
 #: Wall seconds between two looks at the graph (publishers, subscribers, QoS): off the 1 kHz path.
 GRAPH_CHECK_PERIOD = 0.5
@@ -30,12 +31,6 @@ def start_hint(limb: int) -> str:
     """How to start the controller of `limb`."""
     return (f"ros2 run maryland_sim controller_node --ros-args -r __node:=limb{limb}_controller "
             f"-p limb:={limb}")
-
-
-def endpoint_name(info) -> str:
-    """Fully qualified node name of a TopicEndpointInfo."""
-    ns = info.node_namespace.rstrip("/")
-    return f"{ns}/{info.node_name}"
 
 
 class GraphMonitor:
