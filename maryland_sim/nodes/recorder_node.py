@@ -52,10 +52,14 @@ from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
+from maryland_sim.ros.raw_input import PublisherNames, SoleSource
+from maryland_sim.ros.rclpy_compat import WithMessageInfo
 from maryland_sim.ros.spinning import StopSignal, create_steady_timer
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 TABLE = flatten(RecorderOptions(), "")
+#: Topics only the simulator publishes: another publisher's messages are not recorded.
+SIMULATOR_TOPICS = (topics.JOINT_STATES, topics.CLOCK, topics.APPLIED_COMMANDS)
 #: Topics whose publishers latch (transient local): recorded as such.
 LATCHED_TOPICS = (topics.RUN_STATUS,)
 
@@ -183,9 +187,15 @@ class RecorderNode(RigNode):
                 incompatible_qos=partial(self._incompatible_qos, topic),
                 use_default_callbacks=False)    # one event per subscription: cheaper waits
             self._subs.append(self.create_subscription(
-                cls, topic, lambda data, t=topic: self._on_message(t, data),
+                cls, topic, WithMessageInfo(partial(self._on_message, topic)),
                 self.latched_qos if topic in latched else self.qos,
                 raw=True, event_callbacks=events))
+        # the states, the clock and the applied commands come from the simulator alone: another
+        # publisher's are not recorded (refused and named)
+        names = PublisherNames(self)
+        self.sources = {t: SoleSource(self, t, names=names, what="simulator")
+                        for t in map(self.resolve_topic_name, SIMULATOR_TOPICS)
+                        if t in self.topic_types}
         self._flush_timer = None
         if flush_period > 0:
             self._flush_timer = create_steady_timer(self, flush_period, self.flush)
@@ -230,7 +240,10 @@ class RecorderNode(RigNode):
         they are known)."""
         self.bag.add_topic(topic, self.topic_types[topic], self.offered_qos(topic))
 
-    def _on_message(self, topic: str, data: bytes) -> None:
+    def _on_message(self, topic: str, data: bytes, info=None) -> None:
+        source = self.sources.get(topic)
+        if source is not None and not source.takes(info):
+            return
         stamp = self.get_clock().now().nanoseconds
         with self._lock:
             if self.closed:

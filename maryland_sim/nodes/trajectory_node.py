@@ -47,7 +47,7 @@ from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
                                   lockstep_qos)
-from maryland_sim.ros.raw_input import RawInput, stop_request
+from maryland_sim.ros.raw_input import RawInput, SoleSource, stop_request
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer
 
@@ -104,6 +104,9 @@ class TrajectoryNode(RigNode):
         self.guard_clock()
         self.joint_input = RawInput(self, topics.JOINT_STATES, self.joint_codec,
                                     on_stream=self._stop_run)
+        # the states come from the simulator alone: another publisher stops the run
+        self.joint_source = SoleSource(self, topics.JOINT_STATES, names=self.joint_input.names,
+                                       on_foreign=self._stop_run, what="simulator")
         self.joint_sub = self.create_subscription(JointState, topics.JOINT_STATES,
                                                   WithMessageInfo(self._on_joint_state), qos,
                                                   raw=True,
@@ -115,6 +118,8 @@ class TrajectoryNode(RigNode):
                                f"({len(self.theta_ref)} samples)")
 
     def _on_joint_state(self, data: bytes, info=None) -> None:
+        if not self.joint_source.takes(info):
+            return      # another publisher's (refused, named)
         msg = self.joint_input.decode(data, info)
         if msg is None:
             return      # dropped (malformed): the simulator re-publishes the step

@@ -149,3 +149,60 @@ def stop_request(step: int, period_ns: int, reason: str):
         max(step, 0), period_ns)
     status.header.frame_id = topics.BASE_FRAME
     return status
+
+
+class SoleSource:
+    """The one publisher a node takes `topic` from (the simulator's, for the states; the
+    trajectory node's, for a limb's errors), by gid.
+
+    It is the publisher of the first message taken, once the graph confirms it is the topic's
+    only publisher. A message from another publisher while that one still publishes is
+    foreign: `takes` says False, and `on_foreign(reason)` is called once per foreign
+    publisher, naming it (None: only warned about). The first publisher gone from the graph
+    (restarted), the next one is taken. A message without a gid (no message info) is taken."""
+
+    def __init__(self, node: Node, topic: str, *, names: PublisherNames | None = None,
+                 on_foreign: Callable[[str], None] | None = None, what: str = "publisher"):
+        self.node, self.on_foreign, self.what = node, on_foreign, what
+        self.topic = node.resolve_topic_name(topic)
+        self.names = names if names is not None else PublisherNames(node)
+        self.gid: bytes | None = None
+        self.foreign: dict[bytes, int] = {}      # messages refused, by foreign publisher
+
+    def takes(self, info) -> bool:
+        """Whether the message of `info` comes from the topic's one publisher."""
+        gid = publisher_gid(info)
+        if gid == self.gid or not gid:
+            return True
+        if gid in self.foreign:
+            self.foreign[gid] += 1
+            return False
+        publishers = {bytes(i.endpoint_gid): endpoint_name(i)
+                      for i in self.node.get_publishers_info_by_topic(self.topic)}
+        self.names.names.update(publishers)
+        if self.gid is None and set(publishers) <= {gid}:
+            self.gid = gid                       # the first, and the only one
+            return True
+        if self.gid is not None and self.gid not in publishers:
+            self.gid = gid                       # the one before is gone: restarted
+            return True
+        self.foreign[gid] = 1
+        others = sorted(self.names.name(self.topic, g) for g in publishers if g != self.gid)
+        if self.gid is None:
+            reason = (f"{len(publishers)} publishers on {self.topic} "
+                      f"({', '.join(sorted(publishers.values()))}): only the {self.what} may "
+                      f"publish it; stop the others")
+        else:
+            reason = (f"{self.names.name(self.topic, gid)} publishes {self.topic} beside the "
+                      f"{self.what} {self.names.name(self.topic, self.gid)}"
+                      + (f" (publishers now: {', '.join(others)})" if others else "")
+                      + ": its messages are refused; stop it")
+        self.node.get_logger().error(reason)
+        if self.on_foreign is not None:
+            self.on_foreign(reason)
+        return False
+
+    @property
+    def refused(self) -> int:
+        """Messages refused from foreign publishers."""
+        return sum(self.foreign.values())

@@ -178,16 +178,17 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     (on the first node on sim time) that sets the time of every one of those nodes' clocks, as
     their own would have. `use_sim_time` stays what it was, and setting it later still works:
     false hands the node back to the system clock, true subscribes it again for itself.
-    A malformed /clock message is dropped (`raw_input.RawInput`: counted, warned about); a
-    stream of them is warned about too but does not end the run: another /clock publisher is
-    the simulator's to report, and the lockstep goes by the message stamps.
+    A malformed /clock message is dropped (`raw_input.RawInput`: counted, warned about), and
+    the time comes from one publisher only, the simulator's (`raw_input.SoleSource`: another
+    one's messages are refused and it is named). Neither ends the run: another /clock
+    publisher is the simulator's to report, and the lockstep goes by the message stamps.
     Returns the shared subscription (None if no node is on sim time).
     """
     from rclpy.time import Time
     from rosgraph_msgs.msg import Clock
 
     from maryland_sim.ros.cdr import MessageCodec
-    from maryland_sim.ros.raw_input import RawInput
+    from maryland_sim.ros.raw_input import RawInput, SoleSource
 
     on_sim_time = [n for n in nodes if n.get_parameter("use_sim_time").value]
     if not on_sim_time:
@@ -195,8 +196,12 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     clocks = [n.get_clock() for n in on_sim_time]
     codec = MessageCodec(Clock)          # taken as CDR bytes: a /clock message every step
     clock_input = RawInput(on_sim_time[0], topics.CLOCK, codec)
+    clock_source = SoleSource(on_sim_time[0], topics.CLOCK, names=clock_input.names,
+                              what="simulator")
 
     def set_time(data: bytes, info=None) -> None:
+        if not clock_source.takes(info):
+            return
         msg = clock_input.decode(data, info)
         if msg is None:
             return

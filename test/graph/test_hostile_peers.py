@@ -1,6 +1,7 @@
-"""Hostile peers on the rig's domain, over real DDS: malformed messages on the per-step topics
-and errors stamped far ahead. The run completes with the offline runner's SSE or stops naming
-the peer; no node ends with a traceback, and no controller is blamed for the peer.
+"""Hostile peers on the rig's domain, over real DDS: malformed messages on the per-step topics,
+errors stamped far ahead, a second /joint_states publisher. The run completes with the offline
+runner's SSE or stops naming the peer; no node ends with a traceback, and no controller is
+blamed for the peer.
 """
 
 from __future__ import annotations
@@ -101,19 +102,45 @@ def test_malformed_messages_from_a_peer_never_crash_the_rig(graph, tmp_path, off
 def test_an_error_stamped_far_ahead_by_a_peer_does_not_blame_the_controller(graph, tmp_path,
                                                                            peer):
     bag = tmp_path / "bag"
+    start_rig(graph, bag)
+    wait_until(lambda: peer.sim_time >= 0.2, 120, "the rig reaching t = 0.2 s")
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     pub = peer.node.create_publisher(LimbError, "/limb1/error", qos)
-    start_rig(graph, bag)
-    wait_until(lambda: peer.sim_time >= 0.2 or graph.procs["rig"].poll() is not None, 120,
-               "the rig reaching t = 0.2 s")
+    wait_until(lambda: pub.get_subscription_count() > 0 or graph.procs["rig"].poll()
+               is not None, 10, "the rig matching the peer's /limb1/error")
     codec = MessageCodec(LimbError)
     for step in (10 ** 6, 2 ** 32 - 1):
         # a well-formed, self-consistent error: only its stamp is wrong
         pub.publish(codec.encode(step // 1000, (step % 1000) * 10 ** 6, "limb1", step, 1,
                                  0.0, 0.0, 0.1, 0.0, 0.1, 0.0))
-    rc = graph.wait("rig", 120)
+    assert graph.wait("rig", 120) == 1, graph.log("rig")[-3000:]
     log = graph.log("rig")
     assert_no_traceback(log)
     assert "dead or silent" not in log, log[-3000:]
-    assert "beyond the step the rig is at" in log, log[-3000:]
-    assert rc == 0 or "test_observer" in log, log[-3000:]
+    sim_errors = [line for line in log.splitlines() if "[ERROR]" in line and "[sim]" in line]
+    assert any("/test_observer" in line and "/limb1/error" in line for line in sim_errors), \
+        log[-3000:]
+
+
+def test_a_second_joint_states_publisher_stops_the_run_naming_it(graph, tmp_path, peer):
+    bag = tmp_path / "bag"
+    start_rig(graph, bag)
+    wait_until(lambda: peer.sim_time >= 0.2, 120, "the rig reaching t = 0.2 s")
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub = peer.node.create_publisher(JointState, "/joint_states", qos)
+    codec = MessageCodec(JointState)
+    wait_until(lambda: pub.get_subscription_count() > 0 or graph.procs["rig"].poll()
+               is not None, 10, "the rig matching the peer's /joint_states")
+    for _ in range(20):
+        # plausible states for the step after the rig's
+        t_ns = int(peer.sim_time * 1e9) + 1_000_000
+        pub.publish(codec.encode(t_ns // 10 ** 9, t_ns % 10 ** 9, "base", ("j1", "j2", "j3"),
+                                 (0.01, 0.01, 0.01), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        time.sleep(0.01)
+    assert graph.wait("rig", 120) == 1, graph.log("rig")[-3000:]
+    log = graph.log("rig")
+    assert_no_traceback(log)
+    sim_errors = [line for line in log.splitlines() if "[ERROR]" in line and "[sim]" in line]
+    assert any("/test_observer" in line and "/joint_states" in line for line in sim_errors), \
+        log[-3000:]
+    assert "dead or silent" not in log, log[-3000:]

@@ -25,6 +25,8 @@ class LimbInbox:
     rejected: int = 0               # commands rejected (a command fault, a step ahead)
     rejected_now: str | None = None  # lockstep: why step k's command was rejected
     other_step: int | None = None   # lockstep: a step other than k that was answered
+    ahead: tuple[int, bytes] | None = None  # lockstep: (step, publisher gid) of the last
+    #                                         command of this step stamped beyond it
     clipped: int = 0                # commands beyond +/- V_max (applied clipped)
     last_command_wall: float = 0.0  # monotonic wall time [s] of the newest command taken
     last_command_step: int = -1     # free-running: the step of the newest command taken
@@ -35,3 +37,4 @@ class LimbInbox:
         self.have = False
         self.rejected_now = None
         self.other_step = None
+        self.ahead = None

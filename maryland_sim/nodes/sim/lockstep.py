@@ -28,7 +28,7 @@ class LockstepStepping(Stepping):
         inbox = self.inboxes[i]
         inbox.last_command_wall = self.clock()
         if step != self.k or inbox.have:
-            self._take_other(i, step, voltage)
+            self._take_other(i, step, voltage, gid)
             return
         if not self.take_source(i, step, gid):
             return
@@ -38,12 +38,15 @@ class LockstepStepping(Stepping):
         if all(b.have for b in self.inboxes):
             self.advance()
 
-    def _take_other(self, i: int, step: int, voltage: float) -> None:
+    def _take_other(self, i: int, step: int, voltage: float, gid: bytes = b"") -> None:
         """A command that is not the first of step k: a step ahead is rejected; a repeat of
         the same voltage is a duplicate (a resend answered again); another voltage for a step
         already taken is another source, and stops the run."""
         inbox = self.inboxes[i]
         if step > self.k:
+            # stamped from the future: rejected, and its publisher kept for the silence
+            # diagnosis (a peer's, not the controller's, fault)
+            inbox.ahead = (step, gid)
             self.reject(i, step, f"it answers step {step} while the rig is at step {self.k}")
             return
         applied = (inbox.voltage if step == self.k else

@@ -157,6 +157,11 @@ class GraphMonitor:
         ns = self.node.get_namespace().rstrip("/")   # the limb topics as this rig names them
         if inbox.rejected_now:
             return f"its command for step {k} was rejected: {inbox.rejected_now}"
+        if inbox.ahead is not None:
+            step, gid = inbox.ahead
+            return (f"a command stamped step {step}, beyond step {k} the rig is at, came from "
+                    f"{self.publisher_name(limb, gid)} and was rejected; no valid command of "
+                    f"step {k} came")
         if inbox.other_step is not None:
             return (f"it answers step {inbox.other_step} instead of {k}: a command must carry "
                     f"the step of the error it answers")
