@@ -334,3 +334,45 @@ def test_no_switch_when_the_running_controller_is_unchanged(context):
     for k in range(10, 30):
         expect(h.step(k), ref, k, "pid", 0)
     assert node.epoch == 0 and node.switch_steps == []
+
+
+def test_an_error_stamped_beyond_the_step_is_rejected_and_the_stream_goes_on(context):
+    """An error stamped far ahead (a peer's mistake) is neither answered nor taken as the newest
+    step: the next real step is answered as the reference controller answers it."""
+    h = Harness(context)
+    ref = reference_for(h.node, "pid")
+    for k in range(5):
+        expect(h.step(k), ref, k, "pid", 0)
+    n = len(h.commands)
+    for ahead in (10 ** 6, 2 ** 31):
+        h.publish(ahead, *error_of(ahead))
+    expect(h.step(5), ref, 5, "pid", 0)
+    assert [c.step for c in h.commands[n:]] == [5]
+    assert h.node.error_input.rejected == 2
+    for k in range(6, 10):
+        expect(h.step(k), ref, k, "pid", 0)
+
+
+def test_malformed_errors_are_dropped_and_a_stream_of_them_asks_the_simulator_to_stop(context):
+    from maryland_msgs.msg import RunStatus
+
+    from maryland_sim.ros.qos import STATUS_QOS
+    from maryland_sim.ros.raw_input import MALFORMED_STREAM
+
+    h = Harness(context)
+    ref = reference_for(h.node, "pid")
+    statuses: list = []
+    h.peer.create_subscription(RunStatus, topics.RUN_STATUS, statuses.append, STATUS_QOS)
+    for k in range(3):
+        expect(h.step(k), ref, k, "pid", 0)
+    h.error_pub.publish(b"\x00\x01\x00\x00")            # the header alone: dropped
+    expect(h.step(3), ref, 3, "pid", 0)
+    assert h.node.error_input.dropped == 1 and not statuses
+    for _ in range(MALFORMED_STREAM):
+        h.error_pub.publish(b"\x00\x01\x00\x00" + bytes(3))
+    wait_until(lambda: statuses, h.spin, 10.0, "the controller's request to stop")
+    st = statuses[-1]
+    assert st.state == topics.RUN_FAILED and st.step == 3
+    assert st.reason.startswith(f"/limb1/error: {MALFORMED_STREAM} malformed messages in a "
+                                "row from /test_peer (gid "), st.reason
+    expect(h.step(4), ref, 4, "pid", 0)                  # a valid one is still answered

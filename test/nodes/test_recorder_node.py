@@ -245,3 +245,33 @@ def test_sigkilled_recorder_leaves_a_bag_the_analysis_recovers(tmp_path, ros_env
     series, info = analysis.load_bag(out, analysis.TopicNames(limbs=(1,)), recover=True)
     assert info.recovered and any("no summary or footer" in w for w in info.warnings)
     assert series[1].error.tolist() == [e.error for e, _ in _messages(1, N)]
+
+
+def test_another_publishers_joint_states_are_left_out_of_the_bag(tmp_path, context):
+    """The states come from one publisher (the simulator's): a second one's are not recorded,
+    and the recorder names it; other topics are recorded from any publisher."""
+    from sensor_msgs.msg import JointState
+
+    out = tmp_path / "bag"
+    rec = RecorderNode(context=context, output=str(out), topics=["/joint_states"])
+    sim = rclpy.create_node("sim", context=context)
+    peer = rclpy.create_node("peer", context=context)
+    ps = sim.create_publisher(JointState, "/joint_states", QOS)
+    ex = SingleThreadedExecutor(context=context)
+    for node in (rec, sim, peer):
+        ex.add_node(node)
+    spin = lambda: ex.spin_once(timeout_sec=0.01)  # noqa: E731
+    _wait(lambda: ps.get_subscription_count() >= 1, 10.0, spin, "the recorder to match")
+    state = JointState(name=["a", "b", "c"], position=[0.0] * 3, velocity=[0.0] * 3)
+    for _ in range(3):
+        ps.publish(state)
+    _wait(lambda: rec.received == 3, 10.0, spin, "the simulator's states recorded")
+    pp = peer.create_publisher(JointState, "/joint_states", QOS)
+    _wait(lambda: pp.get_subscription_count() >= 1, 10.0, spin, "the peer to match")
+    for _ in range(5):
+        pp.publish(state)
+    ps.publish(state)
+    _wait(lambda: rec.received == 4, 10.0, spin, "the simulator's fourth state recorded")
+    _wait(lambda: rec.sources["/joint_states"].refused == 5, 10.0, spin, "the peer refused")
+    assert rec.counts["/joint_states"] == 4
+    rec.close()

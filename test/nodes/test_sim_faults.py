@@ -169,3 +169,67 @@ def test_a_limb_still_starting_gets_startup_timeout_not_command_timeout(context)
     wait_until(lambda: sim.finished, spin, 15.0, "the run to complete")
     assert sim.exit_code == 0 and sim.k == N and time.monotonic() - t0 > 1.5
     np.testing.assert_array_equal(sim.plant.state, offline_state(N))
+
+
+def test_malformed_commands_are_dropped_and_a_stream_of_them_stops_the_run_naming_it(context):
+    """A command that does not decode is dropped and counted, and the step waits for a valid
+    one (the run's state equals the offline plant's); MALFORMED_STREAM in a row from one
+    publisher stop the run naming the topic and that publisher."""
+    from maryland_sim.ros.raw_input import MALFORMED_STREAM
+
+    sim = SimNode(context=context, parameter_overrides=sim_params(**{"run.duration": 30.0}))
+    fake = FakeControllers(context)
+    pub1 = fake.pubs[1]
+
+    def garbage(k):
+        if k == 5:
+            pub1.publish(b"\x00\x01\x00\x00")            # the header alone
+        if k == 20:
+            for _ in range(MALFORMED_STREAM):
+                pub1.publish(b"\x00\x07\x00\x00" + bytes(8))   # an unknown encapsulation
+
+    fake.on_state = garbage
+    spin = spinner(context, sim, fake.node)
+    wait_until(lambda: sim.k >= 10, spin, 10.0, "the run past step 10")
+    assert sim.command_inputs[0].dropped == 1 and not sim.finished
+    wait_until(lambda: sim.finished, spin, 10.0, "the simulator to stop")
+    assert sim.exit_code == 1 and sim.status.state == "failed" and sim.k in (20, 21)
+    assert sim.failure.startswith(f"/limb1/command: {MALFORMED_STREAM} malformed messages in a "
+                                  "row from /fake_controllers (gid "), sim.failure
+
+
+def test_a_nodes_stop_request_for_its_step_stops_the_run_a_stale_one_does_not(context):
+    from maryland_msgs.msg import RunStatus
+
+    from maryland_sim.ros.qos import STATUS_QOS
+    from maryland_sim.ros.raw_input import stop_request
+
+    sim = SimNode(context=context, parameter_overrides=sim_params(**{"run.duration": 30.0}))
+    fake = FakeControllers(context)
+    status_pub = fake.node.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+
+    def request(k):
+        if k == 5:          # stale: a request for step 2 while at step 5
+            status_pub.publish(stop_request(2, 1_000_000, "stale"))
+        if k == 12:
+            fake.answer = ()
+            status_pub.publish(stop_request(12, 1_000_000, "/joint_states: a peer"))
+
+    fake.on_state = request
+    spin = spinner(context, sim, fake.node)
+    wait_until(lambda: sim.finished, spin, 10.0, "the simulator to stop")
+    assert sim.exit_code == 1 and sim.k == 12 and sim.failure == "/joint_states: a peer"
+
+
+def test_a_command_stamped_ahead_is_named_with_its_publisher_not_a_silent_controller(context):
+    sim = SimNode(context=context, parameter_overrides=sim_params(
+        command_timeout=0.5, startup_timeout=1.0, resend_period=0.1, **{"run.duration": 1.0}))
+    fake = FakeControllers(context, answer=(2, 3), publish=(2, 3))
+    intruder = rclpy.create_node("intruder", context=context)
+    pub1 = intruder.create_publisher(LimbCommand, topics.limb_command(1), LOCKSTEP_QOS)
+    fake.on_state = lambda k: pub1.publish(command(10 ** 6, 1, 1.0))
+    spin = spinner(context, sim, fake.node, intruder)
+    wait_until(lambda: sim.finished, spin, 15.0, "the simulator to give up")
+    assert sim.exit_code == 1 and not sim.failure.endswith("dead or silent"), sim.failure
+    assert "limb 1: a command stamped step 1000000, beyond step 0 the rig is at, came from " \
+           "/intruder and was rejected" in sim.failure, sim.failure
