@@ -41,7 +41,7 @@ from maryland_sim.ros.parameters import TypeReasons, adopt_schema, read_table
 from maryland_sim.ros.process import RigNode, run_node
 from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
                                   lockstep_qos)
-from maryland_sim.ros.raw_input import RawInput, SoleSource, beyond_step, stop_request
+from maryland_sim.ros.raw_input import RawInput, beyond_step, stop_request
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
 
 #: Fixed at start-up; controller_type and the gains change at run time.
@@ -110,10 +110,6 @@ class ControllerNode(RigNode):
                                                  event_callbacks=lean_publisher_events())
         self.error_input = RawInput(self, topics.limb_error(self.limb), self.error_codec,
                                     on_stream=self._stop_run)
-        # the errors come from the trajectory node alone: another publisher stops the run
-        self.error_source = SoleSource(self, topics.limb_error(self.limb),
-                                       names=self.error_input.names, on_foreign=self._stop_run,
-                                       what="trajectory node")
         self.period_ns = int(round(self.period * 1e9))
         # created to ask the simulator to stop (`_stop_run`)
         self.status_pub: Publisher | None = None
@@ -194,8 +190,6 @@ class ControllerNode(RigNode):
         self.status_pub.publish(stop_request(self.last_step, self.period_ns, reason))
 
     def _on_error(self, data: bytes, info=None) -> None:
-        if not self.error_source.takes(info):
-            return      # another publisher's (refused, named)
         msg = self.error_input.decode(data, info)
         if msg is None:
             return      # dropped (malformed): the simulator re-publishes the step

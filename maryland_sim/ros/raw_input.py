@@ -187,16 +187,14 @@ class SoleSource:
             self.gid = gid                       # the one before is gone: restarted
             return True
         self.foreign[gid] = 1
-        others = sorted(self.names.name(self.topic, g) for g in publishers if g != self.gid)
         if self.gid is None:
             reason = (f"{len(publishers)} publishers on {self.topic} "
                       f"({', '.join(sorted(publishers.values()))}): only the {self.what} may "
                       f"publish it; stop the others")
         else:
             reason = (f"{self.names.name(self.topic, gid)} publishes {self.topic} beside the "
-                      f"{self.what} {self.names.name(self.topic, self.gid)}"
-                      + (f" (publishers now: {', '.join(others)})" if others else "")
-                      + ": its messages are refused; stop it")
+                      f"{self.what} {self.names.name(self.topic, self.gid)}: its messages are "
+                      "refused; stop it")
         self.node.get_logger().error(reason)
         if self.on_foreign is not None:
             self.on_foreign(reason)

@@ -7,9 +7,11 @@ blamed for the peer.
 from __future__ import annotations
 
 import dataclasses
+import re
 import struct
 import time
 
+import numpy as np
 import pytest
 from maryland_msgs.msg import LimbCommand, LimbError
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -17,6 +19,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from maryland_control.gains import load_controllers
+from maryland_sim.bags.analysis import load_bag
 from maryland_sim.base.config import load_rig, load_run
 from maryland_sim.loop.runner import Runner
 from maryland_sim.ros.cdr import MessageCodec
@@ -56,8 +59,8 @@ def flood_joint_state(step_ns: int) -> bytes:
                         (0.0,) * 1000, (0.0,) * 1000)
 
 
-def start_rig(graph, bag):
-    graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}",
+def start_rig(graph, bag, duration: float = DURATION):
+    graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={duration}",
                 "-p", "controller_type:=pid", "-p", f"output:={bag}")
 
 
@@ -65,14 +68,15 @@ def assert_no_traceback(log: str) -> None:
     assert "Traceback" not in log and "FATAL" not in log, log[-3000:]
 
 
-def test_malformed_messages_from_a_peer_never_crash_the_rig(graph, tmp_path, offline, peer):
+def test_malformed_messages_from_a_peer_never_crash_the_rig(graph, tmp_path, peer):
     bag = tmp_path / "bag"
-    start_rig(graph, bag)
+    duration = 8.0                                 # long enough for every topic's turn
+    start_rig(graph, bag, duration)
     wait_until(lambda: peer.sim_time >= 0.2, 120, "the rig reaching t = 0.2 s")
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     # one topic after the other, the command topic last: a second command publisher stops
     # the run at the simulator's next graph check
-    for msg_type, topic in ((Clock, "/clock"), (LimbError, "/limb1/error"),
+    for msg_type, topic in ((LimbError, "/limb1/error"), (Clock, "/clock"),
                             (JointState, "/joint_states"), (LimbCommand, "/limb1/command")):
         if graph.procs["rig"].poll() is not None:
             break
@@ -94,13 +98,15 @@ def test_malformed_messages_from_a_peer_never_crash_the_rig(graph, tmp_path, off
     assert_no_traceback(log)
     assert "dropped a malformed message" in log, log[-3000:]
     if rc == 0:
+        run = dataclasses.replace(load_run(), duration=duration)
+        offline = Runner(load_rig(), run, load_controllers())
         assert_bag_equals_offline(bag, offline.run_one(("pid",) * 3), offline.run.steps)
     else:
         assert rc == 1 and "test_observer" in log, log[-3000:]
 
 
 def test_an_error_stamped_far_ahead_by_a_peer_does_not_blame_the_controller(graph, tmp_path,
-                                                                           peer):
+                                                                           offline, peer):
     bag = tmp_path / "bag"
     start_rig(graph, bag)
     wait_until(lambda: peer.sim_time >= 0.2, 120, "the rig reaching t = 0.2 s")
@@ -113,13 +119,27 @@ def test_an_error_stamped_far_ahead_by_a_peer_does_not_blame_the_controller(grap
         # a well-formed, self-consistent error: only its stamp is wrong
         pub.publish(codec.encode(step // 1000, (step % 1000) * 10 ** 6, "limb1", step, 1,
                                  0.0, 0.0, 0.1, 0.0, 0.1, 0.0))
-    assert graph.wait("rig", 120) == 1, graph.log("rig")[-3000:]
+    rc = graph.wait("rig", 120)
     log = graph.log("rig")
     assert_no_traceback(log)
     assert "dead or silent" not in log, log[-3000:]
-    sim_errors = [line for line in log.splitlines() if "[ERROR]" in line and "[sim]" in line]
-    assert any("/test_observer" in line and "/limb1/error" in line for line in sim_errors), \
-        log[-3000:]
+    # rejected for what they are, naming the peer; the run goes on
+    assert re.search(r"\[limb1_controller\]: /limb1/error: dropped a malformed message from "
+                     r"/test_observer \(gid [0-9a-f]+\) \(stamped step 1000000, beyond the step "
+                     r"the rig is at", log), log[-3000:]
+    assert rc == 0, log[-3000:]
+    # the bag holds the peer's two errors (it does not say whose a message is): the analysis
+    # leaves them out of the figures, which equal the runner's
+    expected = offline.run_one(("pid",) * 3)
+    series, info = load_bag(bag)
+    assert any("2 error(s) without a command" in w for w in info.warnings), info.warnings
+    for limb in (1, 2, 3):
+        s = series[limb]
+        assert len(s) == offline.run.steps
+        assert float(np.sum(s.error ** 2)) == pytest.approx(expected.totals[limb].sse_rad2,
+                                                            rel=1e-9), f"limb {limb}"
+        np.testing.assert_allclose(s.voltage, expected.series[limb].voltage, rtol=1e-9,
+                                   atol=1e-12)
 
 
 def test_a_second_joint_states_publisher_stops_the_run_naming_it(graph, tmp_path, peer):
