@@ -18,9 +18,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from maryland_control.gains import load_controllers
 from maryland_sim.bags.analysis import load_bag
-from maryland_sim.base.config import load_rig, load_run
+from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
 from maryland_sim.ros.cdr import MessageCodec
 
