@@ -14,10 +14,10 @@ import time
 import numpy as np
 
 from maryland_control.controllers import make_controller
-from maryland_sim.studies.comparison import run_comparison
 from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.model.plant import Plant
 from maryland_sim.model.references import joint_reference_run
+from maryland_sim.studies.comparison import run_comparison
 
 BASELINE_SPAN = 3.0  # s of sim time per controller for the baseline
 
@@ -65,8 +65,8 @@ def main() -> int:
           f"(numba compile excluded)")
     print(f"  batched runner         : {batched:8.2f} s wall  (target <= {TARGET_WALL:g} s: "
           f"{'met' if batched <= TARGET_WALL else 'NOT met'})")
-    print(f"  per-step Python loop   : {baseline:8.2f} s wall  (measured on {BASELINE_SPAN:g} s per "
-          f"controller, scaled to {cases} x {run.duration:g} s)")
+    print(f"  per-step Python loop   : {baseline:8.2f} s wall  (measured on {BASELINE_SPAN:g} s "
+          f"per controller, scaled to {cases} x {run.duration:g} s)")
     print(f"  ratio                  : {baseline / batched:8.1f} x")
     if batched > TARGET_WALL:
         print(f"bench_compare: target missed: {batched:.1f} s > {TARGET_WALL:g} s",

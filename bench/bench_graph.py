@@ -16,7 +16,8 @@ published once the whole graph is matched, to the last step; start-up is not cou
       20 ms writer heartbeat of config/fastdds_profile.xml);
   (3) free-running (`lockstep:=false`, a wall-clock tick every 1 ms) in the composed rig, for
       `--free-duration` s, `--free-repeat` times each: the share of limb-steps whose command was
-      fresh (the command answering step k was taken before tick k+1; see maryland_sim.nodes.sim_node),
+      fresh (the command answering step k was taken before tick k+1; see
+      maryland_sim.nodes.sim_node),
       target >= 99 % (the median of the runs). `--variants` picks them (default events,fifo):
       `events`, the rig as it is (EventsExecutor, the sim's rcl timer); `single`, the
       SingleThreadedExecutor; `loop`, the tick driven from the spin loop by deadlines instead of

@@ -32,17 +32,40 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from maryland_sim.base.config import (P_A, P_B, P_BM, P_BTHETA, P_G, P_GLINK, P_I1, P_KB,  # noqa: E402
-                                 P_KT, P_L, P_L1, P_L2, P_MPLAT, P_N, P_R, P_VMAX, load_rig,
-                                 load_run)
-from maryland_control.controllers import (controller_activate, controller_update,  # noqa: E402
-                                          kernel_inputs)
+from maryland_control.controllers import controller_activate, controller_update, kernel_inputs  # noqa: E402
 from maryland_control.gains import ControllersConfig, PIDGains  # noqa: E402
+from maryland_sim.base.config import (  # noqa: E402
+    P_A,
+    P_B,
+    P_BM,
+    P_BTHETA,
+    P_G,
+    P_GLINK,
+    P_I1,
+    P_KB,
+    P_KT,
+    P_L,
+    P_L1,
+    P_L2,
+    P_MPLAT,
+    P_N,
+    P_R,
+    P_VMAX,
+    load_rig,
+    load_run,
+)
 from maryland_sim.loop.runner import Case, Runner  # noqa: E402
 from maryland_sim.model.dynamics import static_torques  # noqa: E402
-from maryland_sim.model.plant import (LANES, STATE_SIZE, derivative_kernel,  # noqa: E402
-                                      lane_scratch, step_batch_parallel_kernel,
-                                      step_batch_serial_kernel, step_kernel, step_lanes)
+from maryland_sim.model.plant import (  # noqa: E402
+    LANES,
+    STATE_SIZE,
+    derivative_kernel,
+    lane_scratch,
+    step_batch_parallel_kernel,
+    step_batch_serial_kernel,
+    step_kernel,
+    step_lanes,
+)
 from maryland_sim.model.references import joint_reference_run  # noqa: E402
 
 KP, KI, KD = 0.15, 0.05, 0.04          # paper PID gains, volts per degree (MODEL.md 6)
@@ -269,7 +292,8 @@ def main() -> int:
     print(f"  (c) Runner.simulate, PID    : {rate_c:10.1f} x real time   baseline "
           f"{base_b:7.3f} x   ratio {rate_c / base_b:8.0f}   ({t_c * 1e3:.1f} ms per 30 s run)")
     slowest = min(rate_a, rate_b, rate_c)
-    print(f"  target >= {TARGET_RATE:g} x real time: {'met' if slowest >= TARGET_RATE else 'NOT met'}")
+    verdict = 'met' if slowest >= TARGET_RATE else 'NOT met'
+    print(f"  target >= {TARGET_RATE:g} x real time: {verdict}")
 
     # lanes: the plant alone, L cases side by side; CPU time (this shared machine's other jobs
     # add wall time, not CPU time), best of 3

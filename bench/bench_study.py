@@ -22,7 +22,8 @@ a shared machine falls on both alike. Each round of each way is printed. The ver
 each way's best round (its case-seconds over its wall time): other jobs on the machine only ever
 add wall time, so the fastest of a way's rounds is the one nearest its undisturbed speed (the
 rationale of `timeit`'s minimum); the ratio of the sums over all rounds, and the median of
-the rounds' own study/today ratios (each pair run back to back), are printed beside it. The kernels are bit-exact to dfcdfd5, so both ways must find the same fronts (the same
+the rounds' own study/today ratios (each pair run back to back), are printed beside it. The kernels
+are bit-exact to dfcdfd5, so both ways must find the same fronts (the same
 seeds): the bench checks it. It prints both throughputs and their ratio against the target
 (1.5x); a miss, or different fronts, exits 1; no git history with dfcdfd5 exits 2.
 

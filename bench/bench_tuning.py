@@ -44,10 +44,17 @@ def main(argv=None) -> int:
 
     from pymoo.core.problem import ElementwiseProblem
 
-    from maryland_sim.studies.tuning import (EvalSpec, GainsProblem, candidate_config,
-                                             decision_space, evaluate, load_tuning, tune)
     from maryland_sim.base.config import load_controllers, load_rig, load_run
     from maryland_sim.loop.runner import Case, Runner
+    from maryland_sim.studies.tuning import (
+        EvalSpec,
+        GainsProblem,
+        candidate_config,
+        decision_space,
+        evaluate,
+        load_tuning,
+        tune,
+    )
 
     rig, run = load_rig(), load_run()
     if args.duration:

@@ -5,7 +5,8 @@
 
 Thin on purpose: every value lives in the package's config/*.yaml (ROS 2 parameter files, the
 nodes' own defaults in nodes.yaml); `params_file` adds a file of your own, applied last so its
-values win (e.g. `/**: {ros__parameters: {run: {duration: 2.0}}}`). Each node gets its name here (name=), so the
+values win (e.g. `/**: {ros__parameters: {run: {duration: 2.0}}}`). Each node gets its name here
+(name=), so the
 sections of nodes.yaml and of a `ros2 param dump` apply to it. `namespace` (or a
 `PushRosNamespace` around an include of this file) puts the whole rig, its topics and its clock
 in a namespace, so rigs in different namespaces share a domain; every node follows its rig's
@@ -31,9 +32,13 @@ import signal
 import time
 
 import launch.logging
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, \
-    RegisterEventHandler, TimerAction
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    OpaqueFunction,
+    RegisterEventHandler,
+    TimerAction,
+)
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit, OnProcessIO
 from launch.events import Shutdown, matches_action
@@ -41,6 +46,7 @@ from launch.events.process import SignalProcess
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
+from launch import LaunchDescription
 
 #: Seconds a node has to stop after SIGINT before launch sends SIGTERM (launch's default, 5 s,
 #: is short for a recorder closing its bag on a loaded machine).
@@ -189,7 +195,8 @@ def generate_launch_description():
                               description="namespace of the whole rig, e.g. rig1"),
         DeclareLaunchArgument("params_file", default_value="",
                               description="a ROS 2 parameter file applied over config/*.yaml"),
-        DeclareLaunchArgument("output", default_value=time.strftime("results/bags/rig_%Y%m%d_%H%M%S")),
+        DeclareLaunchArgument("output",
+                              default_value=time.strftime("results/bags/rig_%Y%m%d_%H%M%S")),
         DeclareLaunchArgument("storage", default_value="mcap", description="mcap | sqlite3"),
         OpaqueFunction(function=_rig),
     ])

@@ -10,13 +10,40 @@ layer the simulator builds on (reading `config/controllers.yaml` is
 """
 
 from . import kernel_cache  # noqa: F401  (before any kernel is compiled)
-from .controllers import (CONTROLLERS, FOFP_FOPID, FOPID, KIND_NAMES, LLFC, PID, Controller,
-                          FOFPFOPIDController, FOPIDController, LLFCController, PIDController,
-                          controller_activate, controller_reset, controller_update, kernel_inputs,
-                          kind_code, make_controller, state_size)
-from .gains import (ControllerOptions, ControllersConfig, FOFPFOPIDGains, FOPIDGains,
-                    FractionalOptions, FuzzyOptions, LLFCGains, PIDGains, build_controllers,
-                    from_parameters, gains_yaml, parameter_table)
+from .controllers import (
+                          CONTROLLERS,
+                          FOFP_FOPID,
+                          FOPID,
+                          KIND_NAMES,
+                          LLFC,
+                          PID,
+                          Controller,
+                          FOFPFOPIDController,
+                          FOPIDController,
+                          LLFCController,
+                          PIDController,
+                          controller_activate,
+                          controller_reset,
+                          controller_update,
+                          kernel_inputs,
+                          kind_code,
+                          make_controller,
+                          state_size,
+)
+from .gains import (
+                          ControllerOptions,
+                          ControllersConfig,
+                          FOFPFOPIDGains,
+                          FOPIDGains,
+                          FractionalOptions,
+                          FuzzyOptions,
+                          LLFCGains,
+                          PIDGains,
+                          build_controllers,
+                          from_parameters,
+                          gains_yaml,
+                          parameter_table,
+)
 
 __all__ = [
     "CONTROLLERS", "KIND_NAMES", "PID", "FOPID", "FOFP_FOPID", "LLFC", "Controller",

@@ -43,8 +43,16 @@ from numba import njit
 from . import fractional as fr
 from . import fuzzy as fz
 from .fractional import KERNEL_OPTIONS
-from .gains import (GAINS_CLASSES, ControllerOptions, FOFPFOPIDGains, FOPIDGains, Gains, LLFCGains,
-                    PIDGains, check_options)
+from .gains import (
+    GAINS_CLASSES,
+    ControllerOptions,
+    FOFPFOPIDGains,
+    FOPIDGains,
+    Gains,
+    LLFCGains,
+    PIDGains,
+    check_options,
+)
 from .schema import build
 
 PID, FOPID, FOFP_FOPID, LLFC = 0, 1, 2, 3

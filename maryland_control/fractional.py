@@ -27,7 +27,8 @@ The numbers live in flat float64 *blocks* so that compiled kernels (and the cont
 
 State (at ``s = block[OP_STATE]``): Oustaloup: M section states then M scratch copies (used to
 undo a step, see `op_redo_zero`); GL: a doubled ring buffer of 2C samples, the position p of
-the newest sample at ``s + 2C`` and the number of samples taken (at most C) at ``s + 2C + 1``; p moves down by one (mod C) per step and each sample is written at
+the newest sample at ``s + 2C`` and the number of samples taken (at most C) at ``s + 2C + 1``; p
+moves down by one (mod C) per step and each sample is written at
 p and p + C, so x_{k-j} sits at p + j and the dot product reads contiguous memory.
 """
 

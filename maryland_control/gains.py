@@ -22,7 +22,8 @@ import yaml
 
 from .schema import ConfigError, build, flatten, spec, unflatten
 
-GAIN_MAX = 1.0e6       # validity bound of any gain (a high-gain PID stays stable with ki beyond 1e5)
+# validity bound of any gain (a high-gain PID stays stable with ki beyond 1e5)
+GAIN_MAX = 1.0e6
 ORDER_LOW, ORDER_HIGH = 0.01, 1.99   # fractional orders lam, mu, sigma: in (0, 2)
 
 

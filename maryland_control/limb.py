@@ -13,9 +13,15 @@ import math
 import numpy as np
 from numba import njit
 
-from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate,
-                                          controller_retune, controller_update, kind_code,
-                                          output_clipped)
+from maryland_control.controllers import (
+    G_STATE_SIZE,
+    KIND_NAMES,
+    controller_activate,
+    controller_retune,
+    controller_update,
+    kind_code,
+    output_clipped,
+)
 from maryland_control.fractional import KERNEL_OPTIONS
 
 #: How far an error may be from its reference minus its position [rad] (or the rates [rad/s]):
@@ -62,7 +68,8 @@ def apply_switch(kind, gains, state, scratch, new_kind, new_gains, same_options,
 
 @njit(**KERNEL_OPTIONS)
 def limb_step(kind, gains, state, e, edot, T, v_max):
-    """One controller update: (applied voltage in [-v_max, v_max] [V], saturated: it was clipped)."""
+    """One controller update: (applied voltage in [-v_max, v_max] [V], saturated: it was
+    clipped)."""
     u = controller_update(kind, gains, state, e, edot, T, v_max)
     return u, output_clipped(state, v_max)
 

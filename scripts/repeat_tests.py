@@ -6,7 +6,8 @@ suite's evidence that it has no flakes.
                                                          # one busy core beside them
     python scripts/repeat_tests.py --runs 3 --busy 0 test/nodes
 
-Each run is the suite's own parallel command (setup.cfg's pytest options, as `make test`); a busy core is a
+Each run is the suite's own parallel command (setup.cfg's pytest options, as `make test`); a busy
+core is a
 process spinning in a loop for the whole series. Prints one line a run (its pytest summary) and
 `N/M runs passed`; exits 0 only if every run passed. The logs of failed runs are kept.
 """

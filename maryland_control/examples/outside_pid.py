@@ -22,10 +22,11 @@ import math
 import sys
 
 import rclpy
-from maryland_msgs.msg import LimbCommand, LimbError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from maryland_msgs.msg import LimbCommand, LimbError
 
 #: The rig's lockstep QoS: every message counts, none may be dropped.
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,

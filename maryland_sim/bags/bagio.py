@@ -34,9 +34,20 @@ from rosbags.highlevel import AnyReader
 from maryland_sim.bags import recovery
 from maryland_sim.bags.decode import decode_columns, decode_flat, flat_layout
 from maryland_sim.bags.raw import BagError, RawTopic, TopicMeta, concat_raw
-from maryland_sim.bags.typestore import BASE_STORE, MARYLAND_MSGS, REPO_MSG, RIG_TOPIC_TYPES, \
-    ROS_DISTRO, known_type, maryland_definitions, message, msg_dirs, new_typestore, \
-    rig_typestore, serialize
+from maryland_sim.bags.typestore import (
+    BASE_STORE,
+    MARYLAND_MSGS,
+    REPO_MSG,
+    RIG_TOPIC_TYPES,
+    ROS_DISTRO,
+    known_type,
+    maryland_definitions,
+    message,
+    msg_dirs,
+    new_typestore,
+    rig_typestore,
+    serialize,
+)
 from maryland_sim.bags.writer import STORAGES, BagWriter, qos_profile, qos_record
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"

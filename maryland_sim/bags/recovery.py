@@ -21,12 +21,16 @@ import shutil
 import sqlite3
 from pathlib import Path
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Footer, Message, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk, \
-    get_chunk_data_stream
-from mcap.data_stream import ReadDataStream
+from mcap.stream_reader import (
+    CRCValidationError,
+    StreamReader,
+    breakup_chunk,
+    get_chunk_data_stream,
+)
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from maryland_sim.base import topics as rig_topics
 from maryland_sim.bags.raw import BagError
+from maryland_sim.base import topics as rig_topics
 
 #: Types of the rig's topics and the maryland_msgs interfaces (maryland_sim.base.topics).
 RIG_TOPIC_TYPES = rig_topics.RIG_TOPIC_TYPES

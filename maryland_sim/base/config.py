@@ -27,12 +27,26 @@ import numpy as np
 
 from maryland_control.gains import SECTIONS as CONTROLLER_SECTIONS
 from maryland_control.gains import ControllersConfig, build_controllers
+
 # ConfigError, build, flatten, spec, unflatten: re-exported, the rest of the rig imports them here
-from maryland_control.schema import (ConfigError, build, check_value, field_type,  # noqa: F401
-                                     flatten, number, spec, unflatten, vector)
+from maryland_control.schema import (  # noqa: F401
+    ConfigError,
+    build,
+    check_value,
+    field_type,
+    flatten,
+    number,
+    spec,
+    unflatten,
+    vector,
+)
 from maryland_sim.base.node_config import OPTION_FIELDS
-from maryland_sim.base.schema import (check_nothing_empty, merged_parameters, read_document,
-                                      read_parameter_file)
+from maryland_sim.base.schema import (
+    check_nothing_empty,
+    merged_parameters,
+    read_document,
+    read_parameter_file,
+)
 
 
 def _config_dir() -> Path:
@@ -62,7 +76,8 @@ class Geometry:
     """Base and platform radii and link lengths of the Maryland manipulator, in metres."""
 
     a: float = _f(0.15, "base radius: centre of the base to an actuated joint U_i", "m", 1e-4, 10.0)
-    b: float = _f(0.05, "platform radius: platform centre M to a platform joint W_i", "m", 0.0, 10.0)
+    b: float = _f(0.05, "platform radius: platform centre M to a platform joint W_i", "m",
+                  0.0, 10.0)
     l1: float = _f(0.20, "input link length |U_i V_i|", "m", 1e-4, 10.0)
     l2: float = _f(0.35, "parallelogram rod length |V_i W_i|", "m", 1e-4, 10.0)
 
@@ -195,7 +210,8 @@ def check_rig(rig: Rig, prefix: str = "rig") -> None:
     g = rig.geometry
     hx, hy, hz = rig.home
     if hz <= 0.0:
-        raise ConfigError(f"{prefix}.home: the platform must sit above the base (z > 0), got z = {hz}")
+        raise ConfigError(f"{prefix}.home: the platform must sit above the base (z > 0), "
+                          f"got z = {hz}")
     for i, phi in enumerate((0.0, 2 * math.pi / 3, 4 * math.pi / 3), start=1):
         cx = hx * math.cos(phi) + hy * math.sin(phi) + g.b - g.a
         cy = -hx * math.sin(phi) + hy * math.cos(phi)
@@ -221,8 +237,8 @@ def check_run(run: Run, prefix: str = "run") -> None:
         n = len(ref.waypoint_times)
         for axis in ("x", "y", "z"):
             if len(getattr(ref, f"waypoint_{axis}")) != n:
-                raise ConfigError(f"{prefix}.reference.waypoint_{axis}: expected {n} values, one per "
-                                  f"entry of waypoint_times")
+                raise ConfigError(f"{prefix}.reference.waypoint_{axis}: expected {n} values, "
+                                  f"one per entry of waypoint_times")
         if n < 2 or ref.waypoint_times[0] != 0.0 or any(
                 b <= a for a, b in zip(ref.waypoint_times, ref.waypoint_times[1:])):
             raise ConfigError(f"{prefix}.reference.waypoint_times: expected at least two strictly "

@@ -139,7 +139,8 @@ for _cls in NODE_OPTIONS.values():
 def nodes_yaml() -> str:
     """The text of config/nodes.yaml: every node's own parameters at their defaults."""
     header = ("# The nodes' own parameters (beyond rig.yaml, run.yaml and controllers.yaml), one "
-              "section per\n# node name in any namespace, as ROS 2 parameter files do. Written from "
+              "section per\n# node name in any namespace, as ROS 2 parameter files do. "
+              "Written from "
               "maryland_sim/base/node_config.py\n# (the one place the defaults live; "
               "test_node_config checks this file against it).\n# Load it with the others:\n"
               "#   rig --ros-args --params-file config/rig.yaml --params-file config/run.yaml \\\n"

@@ -14,9 +14,17 @@ import argparse
 import sys
 from pathlib import Path
 
-from maryland_sim.bags.analysis import (AnalysisError, TopicNames, analyze_bag, bag_names,
-                                        build_report, format_report, plot, report_json,
-                                        write_outputs)
+from maryland_sim.bags.analysis import (
+    AnalysisError,
+    TopicNames,
+    analyze_bag,
+    bag_names,
+    build_report,
+    format_report,
+    plot,
+    report_json,
+    write_outputs,
+)
 from maryland_sim.base import topics as rig_topics
 from maryland_sim.base.output_paths import output_dir
 from maryland_sim.cli.inputs import EXIT_BAD_INPUT

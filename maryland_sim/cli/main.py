@@ -16,8 +16,13 @@ from pathlib import Path
 from maryland_control.registry import NAMES
 from maryland_sim.base.config import CONFIG_DIR, ConfigError
 from maryland_sim.base.output_paths import output_dir, output_file
-from maryland_sim.cli.inputs import (EXIT_BAD_INPUT, add_config_options, check_controller_names,
-                                     load_inputs)
+from maryland_sim.cli.inputs import (
+    EXIT_BAD_INPUT,
+    add_config_options,
+    check_controller_names,
+    load_inputs,
+)
+
 
 def print_run_summary(result, run) -> None:
     """Per-limb figures of one run, as a table."""
@@ -48,7 +53,8 @@ def cmd_simulate(args) -> int:
             t_s, limb_s, name = spec.split(":")
             step, limb = int(round(float(t_s) / run.period)), int(limb_s)
         except ValueError:
-            raise ConfigError(f"--switch {spec!r}: expected TIME:LIMB:CONTROLLER, e.g. 5.0:1:llfc") from None
+            raise ConfigError(f"--switch {spec!r}: expected TIME:LIMB:CONTROLLER, "
+                              "e.g. 5.0:1:llfc") from None
         check_controller_names(f"--switch {spec!r}", [name])
         if limb not in (1, 2, 3) or not 0 < step < run.steps:
             raise ConfigError(f"--switch {spec!r}: expected a limb 1, 2 or 3 and a time inside the "
@@ -76,8 +82,13 @@ def cmd_simulate(args) -> int:
 
 def cmd_compare(args) -> int:
     """The paper's comparison: tables, JSON/CSV and plots."""
-    from maryland_sim.studies.comparison import (disturbance_table, nominal_table, plot_comparison,
-                                         run_comparison, write_comparison)
+    from maryland_sim.studies.comparison import (
+        disturbance_table,
+        nominal_table,
+        plot_comparison,
+        run_comparison,
+        write_comparison,
+    )
 
     rig, run, gains = load_inputs(args)
     check_controller_names("--only", args.controllers_list)
@@ -117,8 +128,8 @@ def cmd_animate(args) -> int:
 
 def cmd_view(args) -> int:
     """A recorded run's /rig/markers as a rerun recording; with --serve, in rerun's web viewer."""
-    from maryland_sim.bags.analysis import AnalysisError
     from maryland_sim.bags import rerun_view
+    from maryland_sim.bags.analysis import AnalysisError
 
     out = output_file(args.out or Path(args.bag).with_suffix("").parent / "run.rrd")
     t0 = time.perf_counter()

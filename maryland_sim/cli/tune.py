@@ -1,4 +1,5 @@
-"""`maryland tune`: NSGA-II tuning of one controller's gains, or of all four and the fair comparison."""
+"""`maryland tune`: NSGA-II tuning of one controller's gains, or of all four and the fair
+comparison."""
 
 from __future__ import annotations
 
@@ -10,9 +11,19 @@ from typing import Mapping
 from maryland_sim.base.config import ConfigError
 from maryland_sim.base.output_paths import output_dir
 from maryland_sim.cli.inputs import add_config_options, load_inputs, positive_float, positive_int
-from maryland_sim.studies.tuning import (CONTROLLERS, DEFAULT_TUNING, OBJECTIVE_FIELDS, TuningError,
-                                         TuningSettings, decision_space, fair_comparison,
-                                         load_tuning, parse_objectives, tune, write_outputs)
+from maryland_sim.studies.tuning import (
+    CONTROLLERS,
+    DEFAULT_TUNING,
+    OBJECTIVE_FIELDS,
+    TuningError,
+    TuningSettings,
+    decision_space,
+    fair_comparison,
+    load_tuning,
+    parse_objectives,
+    tune,
+    write_outputs,
+)
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Figures of merit of a tracking run (MODEL.md section 9), shared by the runner and the bag analysis.
+"""Figures of merit of a tracking run (MODEL.md section 9), shared by the runner and the bag
+analysis.
 
 One definition: every figure is summed step by step by `step.accumulate_figures` and finished by
 `figures_from_accumulator`. The runner does so inside its compiled loop (a run not recorded);
@@ -14,9 +15,19 @@ from typing import Sequence
 
 import numpy as np
 
-from maryland_sim.loop.step import (ACC_ABS, ACC_ACTIVITY, ACC_COUNT, ACC_EFFORT, ACC_HOLD,
-                                    ACC_MAXABS, ACC_SAT, ACC_SIZE, ACC_SSE, ACC_TABS,
-                                    accumulate_series)
+from maryland_sim.loop.step import (
+    ACC_ABS,
+    ACC_ACTIVITY,
+    ACC_COUNT,
+    ACC_EFFORT,
+    ACC_HOLD,
+    ACC_MAXABS,
+    ACC_SAT,
+    ACC_SIZE,
+    ACC_SSE,
+    ACC_TABS,
+    accumulate_series,
+)
 
 RAD2DEG = 180.0 / np.pi
 
@@ -113,7 +124,8 @@ class Segment:
     epoch: int
 
 
-def controller_segments(controllers: Sequence[str], epochs: Sequence[int] | None = None) -> list[Segment]:
+def controller_segments(controllers: Sequence[str],
+                        epochs: Sequence[int] | None = None) -> list[Segment]:
     """Split a per-step sequence of controller names (and switch epochs) into contiguous segments.
 
     A new segment starts wherever the epoch changes, or, without epochs, the name changes.

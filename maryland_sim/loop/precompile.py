@@ -1,7 +1,8 @@
 """Compile every kernel of the closed loop into numba's on-disk cache, once.
 
 The offline runner, the nodes and the tests all load the same cached machine code
-(`maryland_control.kernel_cache`); a cold cache costs each process that needs a kernel its own compile.
+(`maryland_control.kernel_cache`); a cold cache costs each process that needs a kernel its own
+compile.
 Run before many processes start at once (the parallel test suite, a launch of separate
 processes), so that they all load instead of compiling side by side:
 

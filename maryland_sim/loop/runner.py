@@ -17,27 +17,41 @@ import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
-import numpy as np
 import numba
+import numpy as np
 from numba import njit, prange
 
-from maryland_control.controllers import (G_STATE_SIZE, KIND_NAMES, controller_activate,
-                                          gains_vector, kind_code)
+from maryland_control.controllers import (
+    G_STATE_SIZE,
+    KIND_NAMES,
+    controller_activate,
+    gains_vector,
+    kind_code,
+)
 from maryland_control.gains import ControllersConfig
 from maryland_sim.base.config import P_KT, P_N, P_R, P_VMAX, Rig, Run
-from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
 from maryland_sim.loop.metrics import Figures, LimbSeries, figures_from_accumulator, limb_report
-from maryland_sim.loop.step import (ACC_SIZE, FAIL_NONE, FAIL_NOT_FINITE, accumulate_figures,
-                                    apply_switch, failure_message, first_violation, limb_step,
-                                    tracking_error)
+from maryland_sim.loop.step import (
+    ACC_SIZE,
+    FAIL_NONE,
+    FAIL_NOT_FINITE,
+    accumulate_figures,
+    apply_switch,
+    failure_message,
+    first_violation,
+    limb_step,
+    tracking_error,
+)
 from maryland_sim.model.dynamics import static_torques_rows
+from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
 from maryland_sim.model.plant import LANES, STEP_OK, lane_scratch, step_lanes
 from maryland_sim.model.references import check_workspace, joint_reference_run
 
 
 @dataclass(frozen=True)
 class Switch:
-    """Switch `limb` (1-3) to `controller` at control step `step` (applied before that step's update).
+    """Switch `limb` (1-3) to `controller` at control step `step` (applied before that step's
+    update).
 
     `gains` are the new controller's gains; None takes them from the batch's ControllersConfig.
     """
@@ -323,7 +337,8 @@ class Runner:
         sw_gains = np.zeros((B, 3, W, G))
         for b, c in enumerate(cases):
             if len(c.controllers) != 3:
-                raise ValueError(f"case {b}: expected one controller per limb (3), got {c.controllers}")
+                raise ValueError(f"case {b}: expected one controller per limb (3), "
+                                 f"got {c.controllers}")
             for i, name in enumerate(c.controllers):
                 kinds[b, i] = kind_code(name)
                 v = vector(self._gains_of(c, name), c)

@@ -26,8 +26,13 @@ import math
 from numba import njit
 
 from maryland_control.fractional import KERNEL_OPTIONS
-from maryland_control.limb import (CONSISTENCY_TOLERANCE, LimbLoop, apply_switch,  # noqa: F401
-                                   error_fault, limb_step)  # (part of the step)
+from maryland_control.limb import (  # noqa: F401
+    CONSISTENCY_TOLERANCE,
+    LimbLoop,
+    apply_switch,
+    error_fault,  # (part of the step)
+    limb_step,
+)
 
 # Why a run stopped early (a failure code).
 FAIL_NONE, FAIL_NOT_FINITE, FAIL_ERROR_BOUND = 0, 1, 2

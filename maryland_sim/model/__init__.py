@@ -1,1 +1,2 @@
-"""Model layer: kinematics, dynamics, PMDC motors and the plant, reference trajectories (no rclpy)."""
+"""Model layer: kinematics, dynamics, PMDC motors and the plant, reference trajectories (no
+rclpy)."""

@@ -21,10 +21,19 @@ import numpy as np
 from numba import njit
 
 from maryland_sim.base.config import P_A, P_B, P_BTHETA, P_G, P_GLINK, P_I1, P_L1, P_MPLAT
-from maryland_sim.model.kinematics import (COS_PHI, SIN_PHI, constraint_jacobians,
-                                           constraint_values, fk_scalar, forward_kinematics,
-                                           gamma_kernel, ik_kernel, inverse_kinematics,
-                                           limb_gamma, limb_jacobian_row)
+from maryland_sim.model.kinematics import (
+    COS_PHI,
+    SIN_PHI,
+    constraint_jacobians,
+    constraint_values,
+    fk_scalar,
+    forward_kinematics,
+    gamma_kernel,
+    ik_kernel,
+    inverse_kinematics,
+    limb_gamma,
+    limb_jacobian_row,
+)
 
 
 @njit(cache=True, error_model='numpy', inline='always')

@@ -16,8 +16,13 @@ from numba import njit
 
 from maryland_sim.base.config import Reference, Rig, Run
 from maryland_sim.base.memory import check_fits
-from maryland_sim.model.kinematics import (WorkspaceError, constraint_jacobians, joint_reference_sample,
-                         singularity_kernel, workspace_error_at)
+from maryland_sim.model.kinematics import (
+    WorkspaceError,
+    constraint_jacobians,
+    joint_reference_sample,
+    singularity_kernel,
+    workspace_error_at,
+)
 
 KIND_PAPER, KIND_HOLD, KIND_SINUSOID, KIND_WAYPOINTS = 0, 1, 2, 3
 KINDS = {"paper": KIND_PAPER, "hold": KIND_HOLD, "sinusoid": KIND_SINUSOID,

@@ -5,7 +5,8 @@ Subscribes /limb{i}/error and publishes /limb{i}/command for the same step. `con
 on-set callback (a rejected request changes nothing and says what is allowed), queued, and
 applied at the next step boundary, atomically: the new controller is activated bumplessly from
 the last command before it computes that step. The switch, the update and the saturation flag
-are the offline runner's own kernels (`maryland_sim.loop.step`, through `maryland_control.limb.LimbLoop`). Every
+are the offline runner's own kernels (`maryland_sim.loop.step`, through
+`maryland_control.limb.LimbLoop`). Every
 command names the controller that made it and the switch epoch, so a bag shows where each switch
 happened.
 
@@ -28,22 +29,26 @@ import re
 import sys
 from typing import Sequence
 
-from maryland_msgs.msg import LimbCommand, LimbError, RunStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import Executor
 from rclpy.publisher import Publisher
 
 from maryland_control.controllers import gains_vector
-from maryland_control.limb import LimbLoop, error_fault
 from maryland_control.gains import ControllersConfig, from_parameters, parameter_table
+from maryland_control.limb import LimbLoop, error_fault
+from maryland_msgs.msg import LimbCommand, LimbError, RunStatus
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, check_value, flatten
 from maryland_sim.base.node_config import ControllerNodeOptions
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import TypeReasons, adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
-from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
-                                  lockstep_qos)
+from maryland_sim.ros.qos import (
+    STATUS_QOS,
+    lean_publisher_events,
+    lean_subscription_events,
+    lockstep_qos,
+)
 from maryland_sim.ros.raw_input import RawInput, beyond_step, stop_request
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
 from maryland_sim.ros.run_end import RunEnd

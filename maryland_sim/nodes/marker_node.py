@@ -20,7 +20,8 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from builtin_interfaces.msg import Duration as DurationMsg, Time
+from builtin_interfaces.msg import Duration as DurationMsg
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PointStamped
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
@@ -30,8 +31,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 from maryland_sim.base import topics
 from maryland_sim.base.config import Rig, build_section, flatten
 from maryland_sim.base.node_config import MarkerOptions
-from maryland_sim.model.kinematics import WorkspaceError, forward_kinematics, inverse_kinematics, \
-    rig_points
+from maryland_sim.model.kinematics import (
+    WorkspaceError,
+    forward_kinematics,
+    inverse_kinematics,
+    rig_points,
+)
 from maryland_sim.ros.cdr import DropCounter, MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
@@ -89,7 +94,8 @@ def rig_markers(pts: dict, reference, stamp, frame: str = topics.BASE_FRAME) -> 
 
 
 class MarkerNode(RigNode):
-    """Joint states in, a picture of the rig out (`rig/markers`), every publish_period of sim time."""
+    """Joint states in, a picture of the rig out (`rig/markers`), every publish_period of sim
+    time."""
 
     def __init__(self, node_name: str = "markers", **kwargs):
         """`node_name`: the node's name (a `-r __node:=` remap wins)."""

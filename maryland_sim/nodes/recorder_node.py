@@ -45,8 +45,7 @@ from rclpy.executors import Executor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, BagError, BagWriter, known_type, \
-    qos_record
+from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, BagError, BagWriter, known_type, qos_record
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions

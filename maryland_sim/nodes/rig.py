@@ -1,7 +1,8 @@
 """rig: the whole graph composed in one process on one executor, for speed.
 
 Runs sim, trajectory, the three limb controllers, (when it records) the recorder and the marker
-node (`rig/markers`) as separate rclpy nodes in one process, beside a parameter node `/rig` holding the process's own
+node (`rig/markers`) as separate rclpy nodes in one process, beside a parameter node `/rig` holding
+the process's own
 parameters. They still talk over DDS topics exactly as separate processes do; only the process
 boundary is gone, and with it the per-node /clock subscriptions: one subscription sets every
 composed node's sim time (`ros.spinning.share_clock_subscription`). Parameters given with
@@ -27,14 +28,19 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 
 from maryland_sim.base.config import ConfigError, Rig, Run, build, flatten
-from maryland_sim.base.node_config import (RECORDING_DEFAULTS, MarkerOptions, RecorderOptions,
-                                           RigOptions, SimOptions, TrajectoryOptions)
+from maryland_sim.base.node_config import (
+    RECORDING_DEFAULTS,
+    MarkerOptions,
+    RecorderOptions,
+    RigOptions,
+    SimOptions,
+    TrajectoryOptions,
+)
 from maryland_sim.base.topics import RIG_TOPIC_TYPES
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.ros.parameters import NODE_KWARGS, adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.spinning import Latch, StopSignal, share_clock_subscription
-
 
 #: With a recorder, the simulator lets it catch up every this many steps (its QoS depth is 1000).
 SYNC_EVERY = RECORDING_DEFAULTS["sync_every"]

@@ -32,22 +32,26 @@ from typing import Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
-from maryland_msgs.msg import LimbError, RunStatus
 from rclpy.duration import Duration
 from rclpy.executors import Executor
 from sensor_msgs.msg import JointState
 
+from maryland_msgs.msg import LimbError, RunStatus
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, build_section, flatten
 from maryland_sim.base.node_config import TrajectoryOptions
+from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
-from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
 from maryland_sim.ros.cdr import MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
-from maryland_sim.ros.qos import (STATUS_QOS, lean_publisher_events, lean_subscription_events,
-                                  lockstep_qos)
+from maryland_sim.ros.qos import (
+    STATUS_QOS,
+    lean_publisher_events,
+    lean_subscription_events,
+    lockstep_qos,
+)
 from maryland_sim.ros.raw_input import RawInput, SoleSource, stop_request
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
 from maryland_sim.ros.run_end import RunEnd
@@ -117,8 +121,8 @@ class TrajectoryNode(RigNode):
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
         self.samples = 0
-        self.get_logger().info(f"reference '{self.run.reference.kind}' over {self.run.duration:g} s "
-                               f"({len(self.theta_ref)} samples)")
+        self.get_logger().info(f"reference '{self.run.reference.kind}' over "
+                               f"{self.run.duration:g} s ({len(self.theta_ref)} samples)")
 
     def _on_joint_state(self, data: bytes, info=None) -> None:
         if not self.joint_source.takes(info):
@@ -188,7 +192,8 @@ class TrajectoryNode(RigNode):
         if self.count_publishers(topics.JOINT_STATES):
             return
         k = max(self.last_step, 0)
-        reason = (f"the simulator is gone: nothing publishes {self.resolve_topic_name(topics.JOINT_STATES)} since step "
+        states = self.resolve_topic_name(topics.JOINT_STATES)
+        reason = (f"the simulator is gone: nothing publishes {states} since step "
                   f"{k} (t = {k * self.run.period:.3f} s) and it never said the run ended "
                   f"(killed?); the run was cut there")
         status = RunStatus(state=topics.RUN_FAILED, step=k, limb=0, reason=reason)

@@ -28,15 +28,24 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, TypedDict
 
 import rclpy
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from maryland_control.schema import allowed, check_value
-from maryland_sim.base.config import ConfigError, check_parameter_files, check_parameters, \
-    is_ros_parameter
+from maryland_sim.base.config import (
+    ConfigError,
+    check_parameter_files,
+    check_parameters,
+    is_ros_parameter,
+)
 from maryland_sim.base.schema import node_pattern_matches, read_parameter_file
 from maryland_sim.ros.dds import use_rig_profile
 from maryland_sim.ros.rclpy_compat import RCLError, node_params_files
@@ -52,7 +61,8 @@ class NodeKwargs(TypedDict):
 NODE_KWARGS = NodeKwargs(automatically_declare_parameters_from_overrides=True)
 
 
-def descriptor(name: str, value: Any, meta: Mapping, read_only: bool = False) -> ParameterDescriptor:
+def descriptor(name: str, value: Any, meta: Mapping,
+               read_only: bool = False) -> ParameterDescriptor:
     """A ParameterDescriptor from a config field's metadata."""
     text = meta.get("description", "")
     if meta.get("unit"):
@@ -98,7 +108,8 @@ def given_values(node: Node) -> dict:
     return {n: _plain(node.get_parameter(n).value) for n in names if not is_ros_parameter(n)}
 
 
-def adopt_schema(node: Node, table: Mapping[str, tuple[Any, Mapping]], read_only: Iterable[str] = (),
+def adopt_schema(node: Node, table: Mapping[str, tuple[Any, Mapping]],
+                 read_only: Iterable[str] = (),
                  defaults: Mapping[str, Any] | None = None) -> dict:
     """Check what the node was given and declare its table {dotted name: (default, metadata)}.
 

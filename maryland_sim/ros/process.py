@@ -21,10 +21,14 @@ from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from maryland_sim.base.config import ConfigError
 from maryland_control.schema import allowed
-from maryland_sim.ros.parameters import (NODE_KWARGS, check_params_files, params_file_warnings,
-                                         ros_init)
+from maryland_sim.base.config import ConfigError
+from maryland_sim.ros.parameters import (
+    NODE_KWARGS,
+    check_params_files,
+    params_file_warnings,
+    ros_init,
+)
 from maryland_sim.ros.spinning import Latch, StopSignal, guard_clock, make_executor, spin_until
 
 #: The exit status of a node given bad input (a params file, a -p value).

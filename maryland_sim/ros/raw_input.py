@@ -136,7 +136,6 @@ def stop_request(step: int, period_ns: int, reason: str):
     (`period_ns`: the run's step [ns]) with `reason`; the simulator takes it for the step it is
     at or the one before."""
     from maryland_msgs.msg import RunStatus
-
     from maryland_sim.base import topics
 
     status = RunStatus(state=topics.RUN_FAILED, step=max(step, 0), limb=0, reason=reason)

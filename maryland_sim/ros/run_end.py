@@ -23,11 +23,11 @@ from __future__ import annotations
 
 from typing import Callable, Iterable
 
-from maryland_msgs.msg import RunStatus
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 
+from maryland_msgs.msg import RunStatus
 from maryland_sim.base import topics
 from maryland_sim.ros.qos import STATUS_QOS
 from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid

@@ -16,9 +16,14 @@ from rclpy.subscription import Subscription
 
 from maryland_sim.base import topics
 from maryland_sim.ros.qos import lean_subscription_events
-from maryland_sim.ros.rclpy_compat import (TimerCallback, WithMessageInfo, events_executor,
-                                           set_ros_time, time_source_subscriptions,
-                                           wrap_callback)
+from maryland_sim.ros.rclpy_compat import (
+    TimerCallback,
+    WithMessageInfo,
+    events_executor,
+    set_ros_time,
+    time_source_subscriptions,
+    wrap_callback,
+)
 
 
 def make_executor(context=None):

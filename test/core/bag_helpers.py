@@ -18,10 +18,16 @@ from pathlib import Path
 import numpy as np
 from ruamel.yaml import YAML
 
-from maryland_sim.base import topics as rig_topics
-from maryland_sim.bags.analysis import (APPLIED_TYPE, COMMAND_TYPE, ERROR_TYPE, POINT_TYPE,
-                                        STATUS_TYPE, TopicNames)
+from maryland_sim.bags.analysis import (
+    APPLIED_TYPE,
+    COMMAND_TYPE,
+    ERROR_TYPE,
+    POINT_TYPE,
+    STATUS_TYPE,
+    TopicNames,
+)
 from maryland_sim.bags.bagio import BagWriter, rig_typestore
+from maryland_sim.base import topics as rig_topics
 from maryland_sim.cli import analyze as analyze_command
 from maryland_sim.loop.metrics import LimbSeries
 

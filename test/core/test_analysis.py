@@ -1,4 +1,5 @@
-"""maryland_sim.bags.analysis: exact figures from bags of every origin, step bookkeeping, bad input."""
+"""maryland_sim.bags.analysis: exact figures from bags of every origin, step bookkeeping, bad
+input."""
 
 import csv
 import dataclasses
@@ -6,9 +7,19 @@ import json
 
 import numpy as np
 import pytest
-from bag_helpers import PERIOD, PERIOD_NS, add_series, analyze_cli, analyze_cli_fails, \
-    ros2_bag_record_style, run_killed_writer, series_messages, synthetic_series, write_series_bag
 
+from bag_helpers import (
+    PERIOD,
+    PERIOD_NS,
+    add_series,
+    analyze_cli,
+    analyze_cli_fails,
+    ros2_bag_record_style,
+    run_killed_writer,
+    series_messages,
+    synthetic_series,
+    write_series_bag,
+)
 from maryland_sim.bags import analysis as A
 from maryland_sim.bags import bagio
 from maryland_sim.loop.metrics import limb_report

@@ -7,8 +7,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from bag_helpers import PERIOD, PERIOD_NS, series_messages, synthetic_series
 
+from bag_helpers import PERIOD, PERIOD_NS, series_messages, synthetic_series
 from maryland_sim.bags import analysis as A
 from maryland_sim.bags import bagio
 from maryland_sim.bags.typestore import message, rig_typestore

@@ -9,9 +9,16 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
-from bag_helpers import PERIOD, PERIOD_NS, add_run_record, add_series, analyze_cli, \
-    synthetic_series, write_series_bag
 
+from bag_helpers import (
+    PERIOD,
+    PERIOD_NS,
+    add_run_record,
+    add_series,
+    analyze_cli,
+    synthetic_series,
+    write_series_bag,
+)
 from maryland_sim.bags import analysis as A
 from maryland_sim.bags import bagio
 from maryland_sim.loop.metrics import FIGURES, LimbSeries, limb_report

@@ -7,11 +7,18 @@ import sqlite3
 
 import numpy as np
 import pytest
-from bag_helpers import PERIOD, PERIOD_NS, analyze_cli, analyze_cli_fails, series_messages, \
-    synthetic_series, write_series_bag
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 
+from bag_helpers import (
+    PERIOD,
+    PERIOD_NS,
+    analyze_cli,
+    analyze_cli_fails,
+    series_messages,
+    synthetic_series,
+    write_series_bag,
+)
 from maryland_sim.bags import analysis as A
 from maryland_sim.bags import bagio
 

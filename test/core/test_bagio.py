@@ -1,12 +1,13 @@
-"""maryland_sim.bags.bagio: typestore, BagWriter, reading (also of killed writers), fast decoding."""
+"""maryland_sim.bags.bagio: typestore, BagWriter, reading (also of killed writers), fast
+decoding."""
 
 import json
 import sqlite3
 
 import numpy as np
 import pytest
-from bag_helpers import PERIOD_NS, REPO, run_killed_writer, series_messages, synthetic_series
 
+from bag_helpers import PERIOD_NS, REPO, run_killed_writer, series_messages, synthetic_series
 from maryland_sim.bags import bagio
 from maryland_sim.bags.analysis import APPLIED_TYPE, COMMAND_TYPE, ERROR_TYPE, POINT_TYPE
 
@@ -163,7 +164,8 @@ def _random_messages(rng, n):
         # fixed-size arrays: strings of every length in every slot, so each padding comes up
         out[APPLIED_TYPE].append(T[APPLIED_TYPE](
             header=_hdr(ns, frame), step=k, voltage=rng.normal(size=3),
-            clipped=rng.integers(0, 2, 3).astype(bool), source=rng.integers(0, 3, 3).astype(np.uint8),
+            clipped=rng.integers(0, 2, 3).astype(bool),
+            source=rng.integers(0, 3, 3).astype(np.uint8),
             command_step=rng.integers(0, 2**63, 3).astype(np.uint64),
             publisher=[names[(k + j) % len(names)] * (1 + j) for j in range(3)]))
     return out

@@ -1,4 +1,5 @@
-"""The paper's comparison: tables, files and plots; an unstable controller is named, not numbered."""
+"""The paper's comparison: tables, files and plots; an unstable controller is named, not
+numbered."""
 
 import dataclasses
 import json
@@ -6,9 +7,14 @@ import json
 import pytest
 
 from maryland_control.gains import ControllersConfig, PIDGains
-from maryland_sim.studies.comparison import (disturbance_table, nominal_table, plot_comparison,
-                                     run_comparison, write_comparison)
 from maryland_sim.base.config import Rig, Run
+from maryland_sim.studies.comparison import (
+    disturbance_table,
+    nominal_table,
+    plot_comparison,
+    run_comparison,
+    write_comparison,
+)
 
 SHORT = dataclasses.replace(Run(), duration=1.5)
 
@@ -38,7 +44,8 @@ def test_tables_name_unstable_runs_and_show_numbers_for_stable_ones(comparison):
 
 def test_a_limb1_disturbance_moves_limb1_most(comparison):
     for c in ("fopid", "fofp_fopid", "llfc"):
-        d1, d2 = (abs(comparison.sse(c, 1.0, limb) - comparison.sse(c, 0.0, limb)) for limb in (1, 2))
+        d1, d2 = (abs(comparison.sse(c, 1.0, limb) - comparison.sse(c, 0.0, limb))
+                  for limb in (1, 2))
         assert d1 > d2 > 0.0
 
 

@@ -9,13 +9,23 @@ from pathlib import Path
 
 import pytest
 
-from maryland_sim.base.config import (CONFIG_DIR, ConfigError, Rig, Run, build, flatten,
-                                      load_controllers, load_rig, load_run, read_parameters,
-                                      unflatten)
+from maryland_sim.base.config import (
+    CONFIG_DIR,
+    ConfigError,
+    Rig,
+    Run,
+    build,
+    flatten,
+    load_controllers,
+    load_rig,
+    load_run,
+    read_parameters,
+    unflatten,
+)
 from maryland_sim.base.schema import node_pattern_matches, parse_value, read_parameter_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bad_inputs import CASES, MAX_MESSAGE, W, params  # noqa: E402
+from bad_inputs import CASES, MAX_MESSAGE, W, params
 
 LOADERS = {"rig": load_rig, "run": load_run, "controllers": load_controllers}
 

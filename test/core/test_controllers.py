@@ -9,14 +9,33 @@ import pytest
 
 from maryland_control import controllers as C
 from maryland_control import fractional as fr
-from maryland_control.controllers import (CONTROLLERS, FOFP_FOPID, FOPID, LLFC, PID,
-                                          controller_activate, controller_run, controller_update,
-                                          kernel_inputs, kind_code, make_controller, state_size)
+from maryland_control.controllers import (
+    CONTROLLERS,
+    FOFP_FOPID,
+    FOPID,
+    LLFC,
+    PID,
+    controller_activate,
+    controller_run,
+    controller_update,
+    kernel_inputs,
+    kind_code,
+    make_controller,
+    state_size,
+)
 from maryland_control.fractional import GrunwaldLetnikovOperator, OustaloupOperator
 from maryland_control.fuzzy import llfc_surface, precompensator_surface
-from maryland_control.gains import (ControllerOptions, ControllersConfig, FractionalOptions,
-                                    FuzzyOptions, LLFCGains, PIDGains, from_parameters,
-                                    gains_yaml, parameter_table)
+from maryland_control.gains import (
+    ControllerOptions,
+    ControllersConfig,
+    FractionalOptions,
+    FuzzyOptions,
+    LLFCGains,
+    PIDGains,
+    from_parameters,
+    gains_yaml,
+    parameter_table,
+)
 from maryland_sim.base.config import ConfigError, load_controllers
 
 T = 1e-3

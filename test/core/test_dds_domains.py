@@ -7,8 +7,14 @@ import socket
 import pytest
 
 import dds_domains
-from dds_domains import (DomainPoolError, domain_in_use, domain_ports, holders, lease_domain,
-                         pool_from_env)
+from dds_domains import (
+    DomainPoolError,
+    domain_in_use,
+    domain_ports,
+    holders,
+    lease_domain,
+    pool_from_env,
+)
 
 
 @pytest.fixture

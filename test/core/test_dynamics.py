@@ -4,11 +4,23 @@ import numpy as np
 import pytest
 
 from maryland_sim.base.config import P_BM, P_BTHETA, P_G, P_GLINK, P_I1, P_KB, P_MPLAT, P_SIZE, Rig
-from maryland_sim.model.dynamics import (energy, forward_dynamics, forward_dynamics_kernel,
-                                   forward_dynamics_kkt, inverse_dynamics, joint_motion,
-                                   static_torques)
-from maryland_sim.model.kinematics import (constraint_jacobians, fk_kernel, forward_kinematics,
-                                     gamma_kernel, inverse_kinematics, platform_jacobian)
+from maryland_sim.model.dynamics import (
+    energy,
+    forward_dynamics,
+    forward_dynamics_kernel,
+    forward_dynamics_kkt,
+    inverse_dynamics,
+    joint_motion,
+    static_torques,
+)
+from maryland_sim.model.kinematics import (
+    constraint_jacobians,
+    fk_kernel,
+    forward_kinematics,
+    gamma_kernel,
+    inverse_kinematics,
+    platform_jacobian,
+)
 from maryland_sim.model.plant import step_kernel
 
 RIG = Rig()

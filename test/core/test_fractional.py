@@ -7,8 +7,13 @@ import pytest
 from scipy.special import gamma
 
 from maryland_control import fractional as fr
-from maryland_control.fractional import (GrunwaldLetnikovOperator, OustaloupOperator,
-                                         make_operator, op_redo_zero, op_step)
+from maryland_control.fractional import (
+    GrunwaldLetnikovOperator,
+    OustaloupOperator,
+    make_operator,
+    op_redo_zero,
+    op_step,
+)
 
 T = 1e-3
 

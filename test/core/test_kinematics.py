@@ -6,11 +6,24 @@ import numpy as np
 import pytest
 
 from maryland_sim.base.config import P_L1, P_L2, Rig
-from maryland_sim.model.kinematics import (COS_PHI, SIN_PHI, WorkspaceError, constraint_jacobians,
-                                     constraint_values, fk_kernel, forward_kinematics,
-                                     gamma_kernel, ik_kernel, inverse_kinematics, joint_rates,
-                                     joint_reference, joint_reference_sample, passive_angles,
-                                     platform_jacobian, singularity_measures)
+from maryland_sim.model.kinematics import (
+    COS_PHI,
+    SIN_PHI,
+    WorkspaceError,
+    constraint_jacobians,
+    constraint_values,
+    fk_kernel,
+    forward_kinematics,
+    gamma_kernel,
+    ik_kernel,
+    inverse_kinematics,
+    joint_rates,
+    joint_reference,
+    joint_reference_sample,
+    passive_angles,
+    platform_jacobian,
+    singularity_measures,
+)
 
 RIG = Rig()
 P = RIG.vector()

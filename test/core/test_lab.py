@@ -5,9 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from maryland_sim.loop.lab import (applied_voltage, delay_command, encoder_resolution,
-                                   estimated_velocity, lowpass_gain, measured_angle, pwm_step,
-                                   quantise)
+from maryland_sim.loop.lab import (
+    applied_voltage,
+    delay_command,
+    encoder_resolution,
+    estimated_velocity,
+    lowpass_gain,
+    measured_angle,
+    pwm_step,
+    quantise,
+)
 
 T = 1e-3           # s
 N = 20.0           # gear ratio

@@ -10,11 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bag_helpers import write_series_bag
 from maryland_sim.base.config import CONFIG_DIR, load_rig, load_run
 from maryland_sim.cli.main import main
 from maryland_sim.loop.runner import Runner, platform_positions
-
-from bag_helpers import write_series_bag
 
 #: subcommand -> argv before --out (a missing bag where one is needed: the output is checked
 #: first), and whether --out names a folder or a file.

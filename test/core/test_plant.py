@@ -8,10 +8,22 @@ import pytest
 
 from maryland_sim.base.config import P_G, P_GLINK, P_I1, P_KT, P_N, P_R, P_VMAX, Rig, Run
 from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics
-from maryland_sim.model.plant import (PARALLEL_MIN_BATCH, STEP_BAD_COMMAND, STEP_NOT_ASSEMBLABLE,
-                                      STEP_NOT_FINITE, STEP_OK, Plant, PlantFailure,
-                                      derivative_kernel, lane_scratch, saturate_voltage,
-                                      step_batch_kernel, step_kernel, step_lanes, step_status)
+from maryland_sim.model.plant import (
+    PARALLEL_MIN_BATCH,
+    STEP_BAD_COMMAND,
+    STEP_NOT_ASSEMBLABLE,
+    STEP_NOT_FINITE,
+    STEP_OK,
+    Plant,
+    PlantFailure,
+    derivative_kernel,
+    lane_scratch,
+    saturate_voltage,
+    step_batch_kernel,
+    step_kernel,
+    step_lanes,
+    step_status,
+)
 
 RIG = Rig()
 RUN = Run()

@@ -7,8 +7,13 @@ import pytest
 
 from maryland_sim.base.config import Reference, Rig, Run
 from maryland_sim.model.kinematics import WorkspaceError, ik_kernel, joint_rates
-from maryland_sim.model.references import (ReferenceTrajectory, check_workspace, joint_reference_at,
-                                     joint_reference_run, sample_times)
+from maryland_sim.model.references import (
+    ReferenceTrajectory,
+    check_workspace,
+    joint_reference_at,
+    joint_reference_run,
+    sample_times,
+)
 
 RIG = Rig()
 RUN = Run()

@@ -10,10 +10,10 @@ import pytest
 from maryland_control.controllers import make_controller
 from maryland_control.gains import ControllersConfig, PIDGains
 from maryland_sim.base.config import Rig, Run
-from maryland_sim.model.plant import Plant
-from maryland_sim.model.references import joint_reference_run
 from maryland_sim.loop import runner as runner_module
 from maryland_sim.loop.runner import Case, Runner, Switch, lane_layout
+from maryland_sim.model.plant import Plant
+from maryland_sim.model.references import joint_reference_run
 
 SHORT = dataclasses.replace(Run(), duration=2.0)
 # a 0.9 V supply, below the ~1.1 V that holds the platform: PID saturates from step ~140 on

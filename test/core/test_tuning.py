@@ -10,11 +10,24 @@ import pytest
 import yaml
 
 from maryland_control.gains import ControllersConfig, LLFCGains
-from maryland_sim.studies.tuning import (CONTROLLERS, EvalSpec, Objective, TuningError,
-                                         build_tuning, choose_point, decision_space, evaluate,
-                                         evaluate_chunk, fair_comparison, load_tuning,
-                                         open_workers, pareto_mask, tune, write_outputs)
 from maryland_sim.base.config import ConfigError, load_controllers, load_rig, load_run
+from maryland_sim.studies.tuning import (
+    CONTROLLERS,
+    EvalSpec,
+    Objective,
+    TuningError,
+    build_tuning,
+    choose_point,
+    decision_space,
+    evaluate,
+    evaluate_chunk,
+    fair_comparison,
+    load_tuning,
+    open_workers,
+    pareto_mask,
+    tune,
+    write_outputs,
+)
 
 SEED = 7
 

@@ -14,12 +14,12 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from maryland_msgs.msg import LimbCommand
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from maryland_control.examples import outside_pid
 from maryland_control.examples.outside_pid import OutsidePID
+from maryland_msgs.msg import LimbCommand
 
 
 class FaultyPID(OutsidePID):

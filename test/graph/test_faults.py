@@ -14,7 +14,6 @@ import rclpy
 from rosgraph_msgs.msg import Clock
 
 from maryland_sim.bags import analysis
-
 from processes import PARAM_FILES, start_separate, wait_until
 from test_graph import Observer
 

@@ -21,7 +21,6 @@ from rosgraph_msgs.msg import Clock
 from maryland_sim.bags.analysis import load_bag
 from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner, Switch
-
 from processes import PARAM_FILES, start_separate, wait_until
 
 NAMES = ("pid", "fopid", "fofp_fopid", "llfc")
@@ -120,7 +119,8 @@ class Observer:
     def set_parameters(self, node_name: str, params, timeout=20.0):
         from rclpy.parameter_client import AsyncParameterClient
         client = AsyncParameterClient(self.node, node_name)
-        assert client.wait_for_services(timeout_sec=timeout), f"no parameter services of {node_name}"
+        assert client.wait_for_services(timeout_sec=timeout), \
+            f"no parameter services of {node_name}"
         future = client.set_parameters(params)
         wait_until(future.done, timeout, f"set_parameters on {node_name}")
         return future.result().results
@@ -227,8 +227,9 @@ def test_a_signal_mid_run_stops_the_rig_at_a_step_with_its_bag_closed(graph, tmp
 
 
 def test_recorded_bags_decode_with_independent_readers(graph, tmp_path):
-    from maryland_msgs.msg import LimbCommand, LimbError
     from rclpy.serialization import deserialize_message
+
+    from maryland_msgs.msg import LimbCommand, LimbError
 
     db_bag, mcap_bag = tmp_path / "sqlite_bag", tmp_path / "mcap_bag"
     for bag, storage in ((db_bag, "sqlite3"), (mcap_bag, "mcap")):

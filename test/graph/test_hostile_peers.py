@@ -13,16 +13,15 @@ import time
 
 import numpy as np
 import pytest
-from maryland_msgs.msg import LimbCommand, LimbError
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from maryland_msgs.msg import LimbCommand, LimbError
 from maryland_sim.bags.analysis import load_bag
 from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
 from maryland_sim.ros.cdr import MessageCodec
-
 from processes import PARAM_FILES, wait_until
 from test_graph import DURATION, Observer, assert_bag_equals_offline
 

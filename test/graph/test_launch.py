@@ -2,7 +2,8 @@
 
 Runs where `ros2` (launch_ros) is on PATH and skips cleanly where it is not. The launch file
 is this checkout's (launch/rig.launch.py, given as a path: the ament index entry points at the
-checkout scripts/setup.sh ran in), and once by package name, as the installed one; its nodes are the console scripts on PATH, running this
+checkout scripts/setup.sh ran in), and once by package name, as the installed one; its nodes are
+the console scripts on PATH, running this
 checkout's code through PYTHONPATH as the other graph tests do. The run's length comes from a
 params file (`params_file:=`), the way a user shortens it.
 """
@@ -16,6 +17,7 @@ import signal
 import subprocess
 
 import pytest
+
 from processes import REPO
 from test_namespaces import assert_namespaced_bag_equals_offline, offline_result
 

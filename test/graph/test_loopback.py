@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from processes import executable, wait_until
 
 

@@ -14,7 +14,6 @@ import pytest
 from maryland_sim.bags.analysis import load_bag
 from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
-
 from processes import PARAM_FILES
 
 DURATION = 1.0

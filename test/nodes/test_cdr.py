@@ -9,12 +9,12 @@ import random
 import pytest
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, Pose
-from maryland_msgs.msg import AppliedCommands, LimbCommand, LimbError, RunStatus
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 
+from maryland_msgs.msg import AppliedCommands, LimbCommand, LimbError, RunStatus
 from maryland_sim.ros.cdr import MessageCodec
 
 TYPES = [LimbError, LimbCommand, JointState, Clock, PointStamped, RunStatus, Pose, Bool, Time]
@@ -51,7 +51,8 @@ def _random_message(rng: random.Random, msg_type):
             if msg_type is JointState or sub is not Time:
                 setattr(msg, name, _random_message(rng, sub))
             else:
-                setattr(msg, name, Time(sec=rng.randrange(0, 2 ** 31), nanosec=rng.randrange(0, 10 ** 9)))
+                setattr(msg, name, Time(sec=rng.randrange(0, 2 ** 31),
+                                        nanosec=rng.randrange(0, 10 ** 9)))
         else:
             value = _random_value(rng, kind)
             if kind == "sequence<double>" or (kind.startswith("double[")):

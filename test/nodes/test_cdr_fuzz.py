@@ -14,11 +14,11 @@ from geometry_msgs.msg import PointStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from test_cdr import _random_messages
 
 from maryland_msgs.msg import LimbCommand, LimbError
 from maryland_sim.bags.typestore import rig_typestore
 from maryland_sim.ros.cdr import MAX_ITEMS, DropCounter, MalformedMessage, MessageCodec
+from test_cdr import _random_messages
 
 PER_STEP = [Clock, JointState, PointStamped, LimbError, LimbCommand]
 MESSAGES = 10_000

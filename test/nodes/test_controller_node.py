@@ -14,16 +14,16 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 
-from spinning import wait_until  # noqa: E402
-from maryland_sim.nodes.controller_node import ControllerNode  # noqa: E402
-from maryland_control.controllers import make_controller  # noqa: E402
-from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
-from maryland_sim.base import topics  # noqa: E402
-from maryland_sim.ros.qos import LOCKSTEP_QOS# noqa: E402
+from maryland_control.controllers import make_controller
+from maryland_msgs.msg import LimbCommand, LimbError
+from maryland_sim.base import topics
+from maryland_sim.nodes.controller_node import ControllerNode
+from maryland_sim.ros.qos import LOCKSTEP_QOS
+from spinning import wait_until
 
 PERIOD_NS = 1_000_000
 
@@ -355,7 +355,6 @@ def test_an_error_stamped_beyond_the_step_is_rejected_and_the_stream_goes_on(con
 
 def test_malformed_errors_are_dropped_and_a_stream_of_them_asks_the_simulator_to_stop(context):
     from maryland_msgs.msg import RunStatus
-
     from maryland_sim.ros.qos import STATUS_QOS
     from maryland_sim.ros.raw_input import MALFORMED_STREAM
 

@@ -6,7 +6,8 @@ from maryland_sim.ros.dds import PROFILE_VARIABLE, RIG_PROFILE, use_rig_profile
 def test_an_unset_variable_points_at_the_shipped_profile():
     env = {}
     assert use_rig_profile(env) == str(RIG_PROFILE) == env[PROFILE_VARIABLE]
-    assert RIG_PROFILE.name == "fastdds_profile.xml" and "heartbeat_period" in RIG_PROFILE.read_text()
+    assert RIG_PROFILE.name == "fastdds_profile.xml"
+    assert "heartbeat_period" in RIG_PROFILE.read_text()
 
 
 def test_the_users_profile_wins():

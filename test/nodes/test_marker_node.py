@@ -7,17 +7,17 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
 
-from spinning import wait_until  # noqa: E402
-from maryland_sim.base import topics  # noqa: E402
-from maryland_sim.base.config import Rig  # noqa: E402
-from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics  # noqa: E402
-from maryland_sim.nodes.marker_node import MARKER_QOS, MarkerNode  # noqa: E402
-from maryland_sim.ros.qos import LOCKSTEP_QOS  # noqa: E402
+from maryland_sim.base import topics
+from maryland_sim.base.config import Rig
+from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics
+from maryland_sim.nodes.marker_node import MARKER_QOS, MarkerNode
+from maryland_sim.ros.qos import LOCKSTEP_QOS
+from spinning import wait_until
 
 P = Rig().vector()
 

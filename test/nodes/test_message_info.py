@@ -4,11 +4,11 @@ EventsExecutor the rig spins and under the SingleThreadedExecutor (MARYLAND_EXEC
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
-from spinning import wait_until
 from std_msgs.msg import String
 
 from maryland_sim.ros.qos import LOCKSTEP_QOS
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
+from spinning import wait_until
 
 
 @pytest.mark.parametrize("executor_class", [EventsExecutor, SingleThreadedExecutor])

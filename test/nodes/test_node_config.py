@@ -12,22 +12,23 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from maryland_sim.nodes import controller_node  # noqa: E402
-from maryland_sim.nodes.controller_node import ControllerNode  # noqa: E402
-from maryland_control.controllers import CONTROLLERS  # noqa: E402
-from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES  # noqa: E402
-from maryland_sim.base.config import ConfigError, load_controllers, load_rig, load_run  # noqa: E402
-from maryland_sim.base.node_config import (CONTROLLER_TYPES, RIG_TOPICS, STORAGE_CHOICES,  # noqa: E402
-                                           nodes_yaml)
-from maryland_sim.nodes import sim_node  # noqa: E402
-from maryland_sim.nodes.recorder_node import RecorderNode  # noqa: E402
-from maryland_sim.nodes.rig import build_nodes  # noqa: E402
-from maryland_sim.nodes.sim_node import SimNode  # noqa: E402
-from maryland_sim.nodes.trajectory_node import TrajectoryNode  # noqa: E402
-from maryland_sim.ros.parameters import params_file_warnings  # noqa: E402
+from maryland_control.controllers import CONTROLLERS
+from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, STORAGES
+from maryland_sim.base.config import ConfigError, load_controllers, load_rig, load_run
+from maryland_sim.base.node_config import CONTROLLER_TYPES, RIG_TOPICS, STORAGE_CHOICES, nodes_yaml
+from maryland_sim.nodes import (
+    controller_node,
+    sim_node,
+)
+from maryland_sim.nodes.controller_node import ControllerNode
+from maryland_sim.nodes.recorder_node import RecorderNode
+from maryland_sim.nodes.rig import build_nodes
+from maryland_sim.nodes.sim_node import SimNode
+from maryland_sim.nodes.trajectory_node import TrajectoryNode
+from maryland_sim.ros.parameters import params_file_warnings
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bad_inputs import CASES, MAX_MESSAGE, params  # noqa: E402
+from bad_inputs import CASES, MAX_MESSAGE, params
 
 NODES_YAML = Path(__file__).resolve().parents[2] / "config" / "nodes.yaml"
 CONFIG = NODES_YAML.parent

@@ -10,8 +10,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from maryland_sim.cli.main import main  # noqa: E402
-from maryland_sim.cli.param import value_of  # noqa: E402
+from maryland_sim.cli.main import main
+from maryland_sim.cli.param import value_of
 
 
 @pytest.mark.parametrize("words, value", [

@@ -13,14 +13,16 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from maryland_msgs.msg import LimbCommand, LimbError  # noqa: E402
-from maryland_sim.bags import analysis  # noqa: E402
-from maryland_sim.bags import bagio  # noqa: E402
-from maryland_sim.nodes.recorder_node import RecorderError, RecorderNode  # noqa: E402
+from maryland_msgs.msg import LimbCommand, LimbError
+from maryland_sim.bags import (
+    analysis,
+    bagio,
+)
+from maryland_sim.nodes.recorder_node import RecorderError, RecorderNode
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE)
@@ -140,7 +142,8 @@ def test_records_what_is_published_in_process(tmp_path, context, storage):
 
 
 def test_rejects_bad_parameters_with_a_reason(tmp_path, context):
-    with pytest.raises(RecorderError, match="storage: expected one of 'mcap', 'sqlite3', got 'zip'"):
+    with pytest.raises(RecorderError,
+                       match="storage: expected one of 'mcap', 'sqlite3', got 'zip'"):
         RecorderNode(context=context, output=str(tmp_path / "a"), storage="zip")
     with pytest.raises(RecorderError, match=r"/bogus is not a topic of the rig.*'/bogus:pkg"):
         RecorderNode(context=context, output=str(tmp_path / "b"), topics=["/bogus"])

@@ -8,11 +8,10 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from maryland_sim.base import topics  # noqa: E402
-from maryland_sim.nodes.rig import build_nodes  # noqa: E402
-from maryland_sim.ros.spinning import make_executor, spin_until# noqa: E402
-
-from spinning import wait_until  # noqa: E402
+from maryland_sim.base import topics
+from maryland_sim.nodes.rig import build_nodes
+from maryland_sim.ros.spinning import make_executor, spin_until
+from spinning import wait_until
 
 STEPS = 120
 PERIOD_NS = 1_000_000

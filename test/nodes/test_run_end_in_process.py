@@ -1,15 +1,15 @@
 """`ros.run_end.RunEnd`: a node ends only on the simulator's final status of its own run."""
 
 import pytest
-from maryland_msgs.msg import RunStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from spinning import wait_until
 
+from maryland_msgs.msg import RunStatus
 from maryland_sim.base import topics
 from maryland_sim.ros.qos import STATUS_QOS
 from maryland_sim.ros.run_end import RunEnd
+from spinning import wait_until
 
 
 class Watcher:

@@ -16,16 +16,16 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from spinning import wait_until  # noqa: E402
-from maryland_msgs.msg import LimbCommand  # noqa: E402
-from maryland_sim.base import topics  # noqa: E402
-from maryland_sim.base.config import Rig, Run  # noqa: E402
-from maryland_sim.model.plant import Plant  # noqa: E402
-from maryland_sim.nodes.sim_node import SimNode  # noqa: E402
-from maryland_sim.ros.qos import LOCKSTEP_QOS  # noqa: E402
-from test_sim_node import FakeControllers, sim_params, spinner, voltage  # noqa: E402
+from maryland_msgs.msg import LimbCommand
+from maryland_sim.base import topics
+from maryland_sim.base.config import Rig, Run
+from maryland_sim.model.plant import Plant
+from maryland_sim.nodes.sim_node import SimNode
+from maryland_sim.ros.qos import LOCKSTEP_QOS
+from spinning import wait_until
+from test_sim_node import FakeControllers, sim_params, spinner, voltage
 
 N = 40
 
@@ -200,7 +200,6 @@ def test_malformed_commands_are_dropped_and_a_stream_of_them_stops_the_run_namin
 
 def test_a_nodes_stop_request_for_its_step_stops_the_run_a_stale_one_does_not(context):
     from maryland_msgs.msg import RunStatus
-
     from maryland_sim.ros.qos import STATUS_QOS
     from maryland_sim.ros.raw_input import stop_request
 

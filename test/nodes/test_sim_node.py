@@ -16,21 +16,21 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from geometry_msgs.msg import PointStamped  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+from geometry_msgs.msg import PointStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
-from spinning import wait_until  # noqa: E402
-from maryland_sim.nodes.controller_node import ControllerNode  # noqa: E402
-from maryland_msgs.msg import LimbCommand  # noqa: E402
-from maryland_sim.base import topics  # noqa: E402
-from maryland_sim.base.config import Rig, Run, Disturbance  # noqa: E402
-from maryland_sim.model.plant import Plant, PlantFailure  # noqa: E402
-from maryland_sim.ros.qos import CLOCK_QOS, LOCKSTEP_QOS# noqa: E402
-from maryland_sim.nodes.sim_node import SimNode  # noqa: E402
-from maryland_sim.nodes.trajectory_node import TrajectoryNode  # noqa: E402
+from maryland_msgs.msg import LimbCommand
+from maryland_sim.base import topics
+from maryland_sim.base.config import Disturbance, Rig, Run
+from maryland_sim.model.plant import Plant, PlantFailure
+from maryland_sim.nodes.controller_node import ControllerNode
+from maryland_sim.nodes.sim_node import SimNode
+from maryland_sim.nodes.trajectory_node import TrajectoryNode
+from maryland_sim.ros.qos import CLOCK_QOS, LOCKSTEP_QOS
+from spinning import wait_until
 
 PERIOD_NS = 1_000_000
 
@@ -194,10 +194,9 @@ def test_free_running_counts_add_up_and_a_silent_limb_falls_back_to_0V(context, 
     0 V after); the simulator's record of each step (run/applied_commands) is what it applied,
     and says how (fresh or held command, 0 V fallback) and whose; limb 3's silence is warned
     about as it runs. Nothing about how many commands were fresh (that is timing)."""
-    from maryland_msgs.msg import AppliedCommands
     from rclpy.experimental import EventsExecutor
 
-    from maryland_msgs.msg import LimbError
+    from maryland_msgs.msg import AppliedCommands, LimbError
 
     period, duration, timeout, answered = 0.01, 1.0, 0.1, 15
     # 20 RK4 sub-steps: h = 0.5 ms against the motors' 1 ms electrical time constant
@@ -376,7 +375,6 @@ def test_a_completed_run_latches_its_status(context):
 
 def test_the_inbox_sources_are_the_applied_commands_constants():
     from maryland_msgs.msg import AppliedCommands
-
     from maryland_sim.nodes.sim import inbox
     assert (inbox.SOURCE_COMMAND, inbox.SOURCE_HELD, inbox.SOURCE_FALLBACK) == (
         AppliedCommands.SOURCE_COMMAND, AppliedCommands.SOURCE_HELD,

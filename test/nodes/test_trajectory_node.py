@@ -10,19 +10,19 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from geometry_msgs.msg import PointStamped  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+from geometry_msgs.msg import PointStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
-from spinning import wait_until  # noqa: E402
-from maryland_msgs.msg import LimbError  # noqa: E402
-from maryland_sim.base import topics  # noqa: E402
-from maryland_sim.base.config import Reference, Rig, Run  # noqa: E402
-from maryland_sim.model.kinematics import WorkspaceError  # noqa: E402
-from maryland_sim.model.references import joint_reference_run  # noqa: E402
-from maryland_sim.ros.qos import LOCKSTEP_QOS# noqa: E402
-from maryland_sim.nodes.trajectory_node import TrajectoryNode  # noqa: E402
+from maryland_msgs.msg import LimbError
+from maryland_sim.base import topics
+from maryland_sim.base.config import Reference, Rig, Run
+from maryland_sim.model.kinematics import WorkspaceError
+from maryland_sim.model.references import joint_reference_run
+from maryland_sim.nodes.trajectory_node import TrajectoryNode
+from maryland_sim.ros.qos import LOCKSTEP_QOS
+from spinning import wait_until
 
 PERIOD_NS = 1_000_000
 DURATION = 0.5

@@ -16,16 +16,16 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from rclpy.serialization import serialize_message  # noqa: E402
-from builtin_interfaces.msg import Time  # noqa: E402
+from builtin_interfaces.msg import Time
+from rclpy.serialization import serialize_message
 
-from maryland_sim.bags import rerun_view  # noqa: E402
-from maryland_sim.bags.analysis import AnalysisError  # noqa: E402
-from maryland_sim.bags.bagio import BagWriter  # noqa: E402
-from maryland_sim.base import topics  # noqa: E402
-from maryland_sim.base.config import Rig  # noqa: E402
-from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics, rig_points  # noqa: E402
-from maryland_sim.nodes.marker_node import COLOURS, rig_markers  # noqa: E402
+from maryland_sim.bags import rerun_view
+from maryland_sim.bags.analysis import AnalysisError
+from maryland_sim.bags.bagio import BagWriter
+from maryland_sim.base import topics
+from maryland_sim.base.config import Rig
+from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics, rig_points
+from maryland_sim.nodes.marker_node import COLOURS, rig_markers
 
 P = Rig().vector()
 CENTRES = [(0.0, 0.0, 0.3), (0.02, -0.01, 0.31), (-0.015, 0.02, 0.29)]

@@ -10,15 +10,35 @@ from pathlib import Path
 
 import numpy as np
 
-from maryland_sim.bags.analysis.align import (Aligned, LimbStats, align, bookkeeping_messages,
-                                              control_period)
-from maryland_sim.bags.analysis.messages import (COMMAND_FIELDS, COMMAND_TYPE, ERROR_FIELDS,
-                                                 ERROR_TYPE, POINT_FIELDS, POINT_TYPE,
-                                                 RIG_TOPICS, AnalysisError, TopicNames,
-                                                 stamp_ns)
-from maryland_sim.bags.analysis.reconcile import (RunStatus, applied_commands, applied_record,
-                                                  run_status, status_warnings, take_applied,
-                                                  taken_errors, voltage_limit)
+from maryland_sim.bags.analysis.align import (
+    Aligned,
+    LimbStats,
+    align,
+    bookkeeping_messages,
+    control_period,
+)
+from maryland_sim.bags.analysis.messages import (
+    COMMAND_FIELDS,
+    COMMAND_TYPE,
+    ERROR_FIELDS,
+    ERROR_TYPE,
+    POINT_FIELDS,
+    POINT_TYPE,
+    RIG_TOPICS,
+    AnalysisError,
+    TopicNames,
+    stamp_ns,
+)
+from maryland_sim.bags.analysis.reconcile import (
+    RunStatus,
+    applied_commands,
+    applied_record,
+    run_status,
+    status_warnings,
+    take_applied,
+    taken_errors,
+    voltage_limit,
+)
 from maryland_sim.bags.bagio import BagError, bag_summary, decode_columns, open_bag
 from maryland_sim.loop.metrics import LimbSeries
 

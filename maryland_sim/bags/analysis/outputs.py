@@ -10,8 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from maryland_sim.bags.analysis.report import (BagReport, Comparison, Report, bag_names,
-                                               figure_values)
+from maryland_sim.bags.analysis.report import (
+    BagReport,
+    Comparison,
+    Report,
+    bag_names,
+    figure_values,
+)
 from maryland_sim.loop.metrics import FIGURES
 
 #: The terminal table's columns: (figure, heading, format).

@@ -10,8 +10,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from maryland_sim.bags.analysis.align import Subset, first_occurrences
-from maryland_sim.bags.analysis.messages import (APPLIED_FIELDS, APPLIED_TYPE, STATUS_FIELDS,
-                                                 STATUS_TYPE, stamp_ns)
+from maryland_sim.bags.analysis.messages import (
+    APPLIED_FIELDS,
+    APPLIED_TYPE,
+    STATUS_FIELDS,
+    STATUS_TYPE,
+    stamp_ns,
+)
 from maryland_sim.bags.bagio import decode_columns
 from maryland_sim.base.config import Rig
 from maryland_sim.loop.metrics import LimbSeries

@@ -11,8 +11,13 @@ from typing import Any, Mapping
 from maryland_control.schema import names, vector
 from maryland_sim.base.config import CONFIG_DIR, ConfigError, build, read_yaml, spec
 from maryland_sim.studies.tuning.objectives import OBJECTIVE_FIELDS, Objective, parse_objectives
-from maryland_sim.studies.tuning.settings import (CONTROLLERS, AlgorithmSettings, TuningSettings,
-                                                  check_bounds, check_log_scale)
+from maryland_sim.studies.tuning.settings import (
+    CONTROLLERS,
+    AlgorithmSettings,
+    TuningSettings,
+    check_bounds,
+    check_log_scale,
+)
 
 DEFAULT_STUDY = CONFIG_DIR / "study.yaml"
 

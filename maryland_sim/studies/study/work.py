@@ -33,7 +33,8 @@ def search(rig: Rig, run: Run, base: ControllersConfig, controller: str,
             names, lo, hi = decision_space(settings, controller)
             return {"controller": controller, "seed": settings.seed, "variables": names,
                     "lower": lo, "upper": hi, "X": np.empty((0, len(names))),
-                    "F": np.empty((0, len(settings.objectives))), "archive_X": np.empty((0, len(names))),
+                    "F": np.empty((0, len(settings.objectives))),
+                    "archive_X": np.empty((0, len(names))),
                     "archive_stable": np.empty(0, bool), "evaluations": None, "unstable": None,
                     "wall_time": None, "simulated_runs": None, "error": str(exc)}
     return {"controller": controller, "seed": settings.seed, "variables": r.variables,

@@ -35,7 +35,6 @@ from typing import Any, Callable
 
 from maryland_sim.base.config import ConfigError
 
-
 # In a local worker process: the shared count of its pool's running tasks, and the cores.
 _BUSY: Any = None
 _CORES = 0

@@ -10,8 +10,13 @@ from typing import Any, Callable, Sequence
 
 from maryland_control.gains import ControllersConfig, gains_yaml
 from maryland_sim.base.config import Rig, Run
-from maryland_sim.studies.comparison import (disturbance_table, nominal_table, plot_comparison,
-                                             run_comparison, write_comparison)
+from maryland_sim.studies.comparison import (
+    disturbance_table,
+    nominal_table,
+    plot_comparison,
+    run_comparison,
+    write_comparison,
+)
 from maryland_sim.studies.tuning.executors import open_workers
 from maryland_sim.studies.tuning.outputs import write_outputs
 from maryland_sim.studies.tuning.search import tune

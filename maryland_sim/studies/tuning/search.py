@@ -24,12 +24,21 @@ from pymoo.optimize import minimize
 from maryland_control.gains import ControllersConfig
 from maryland_sim.base.config import ConfigError, Rig, Run
 from maryland_sim.model.references import check_workspace
-from maryland_sim.studies.tuning.evaluation import (EvalSpec, candidate_config, candidate_gains,
-                                                    evaluate)
+from maryland_sim.studies.tuning.evaluation import (
+    EvalSpec,
+    candidate_config,
+    candidate_gains,
+    evaluate,
+)
 from maryland_sim.studies.tuning.executors import Workers, open_workers
 from maryland_sim.studies.tuning.front import stable_front
-from maryland_sim.studies.tuning.settings import (SearchSpace, TuningSettings, decision_space,
-                                                  load_tuning, log_scaled)
+from maryland_sim.studies.tuning.settings import (
+    SearchSpace,
+    TuningSettings,
+    decision_space,
+    load_tuning,
+    log_scaled,
+)
 
 
 class TuningError(RuntimeError):
@@ -57,7 +66,8 @@ class GainsProblem(Problem):
         self.archive_F: list = []
         self.archive_stable: list = []
         self.n_unstable = 0
-        self.simulated_runs = 0.0   # full runs' worth of closed-loop steps (unstable ones stop early)
+        # full runs' worth of closed-loop steps (unstable ones stop early)
+        self.simulated_runs = 0.0
         self.last_unstable = 0
         self.last_failures: list = []
 
