@@ -49,6 +49,10 @@ def beyond_step(step: int, last_step: int, clock_ns: int, period_ns: int) -> boo
     return step > max(last_step, clock_ns // period_ns) + MAX_STEP_LEAD
 
 
+#: The node name rmw gives an endpoint whose participant it does not know yet.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
 class PublisherNames:
     """Node names of the publishers of the topics `node` takes, by gid, from the graph."""
 
@@ -66,7 +70,10 @@ class PublisherNames:
             if now - self._asked.get((topic, gid), -NAME_RETRY_SEC) >= NAME_RETRY_SEC:
                 self._asked[(topic, gid)] = now
                 for info in self.node.get_publishers_info_by_topic(topic):
-                    self.names[bytes(info.endpoint_gid)] = endpoint_name(info)
+                    # rmw names an endpoint _NODE_NAME_UNKNOWN_ until its participant's
+                    # discovery data comes: never keep that, ask again
+                    if UNKNOWN_NODE not in info.node_name:
+                        self.names[bytes(info.endpoint_gid)] = endpoint_name(info)
                 name = self.names.get(gid)
         short = gid[:16].hex() if gid else "none"
         return f"{name} (gid {short})" if name else f"an unknown publisher (gid {short})"

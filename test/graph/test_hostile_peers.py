@@ -121,10 +121,14 @@ def test_an_error_stamped_far_ahead_by_a_peer_does_not_blame_the_controller(grap
     log = graph.log("rig")
     assert_no_traceback(log)
     assert "dead or silent" not in log, log[-3000:]
-    # rejected for what they are, naming the peer; the run goes on
-    assert re.search(r"\[limb1_controller\]: /limb1/error: dropped a malformed message from "
-                     r"/test_observer \(gid [0-9a-f]+\) \(stamped step 1000000, beyond the step "
-                     r"the rig is at", log), log[-3000:]
+    # rejected for what they are, naming the peer (by its gid, and by its name once discovery
+    # has brought it: the first message may come before); the run goes on
+    gid = next(bytes(i.endpoint_gid) for i in peer.node.get_publishers_info_by_topic(
+        "/limb1/error") if i.node_name == "test_observer")[:16].hex()
+    said = re.search(r"\[limb1_controller\]: /limb1/error: dropped a malformed message from "
+                     r"(/test_observer|an unknown publisher) \(gid ([0-9a-f]+)\) \(stamped step "
+                     r"1000000, beyond the step the rig is at", log)
+    assert said and said.group(2) == gid, log[-3000:]
     assert rc == 0, log[-3000:]
     # the bag holds the peer's two errors (it does not say whose a message is): the analysis
     # leaves them out of the figures, which equal the runner's

@@ -65,9 +65,9 @@ def finish(proc: subprocess.Popen, timeout: float = 180.0) -> tuple[int, str]:
 
 
 def test_a_short_recorded_launch_exits_0_with_the_runners_sse(ros_env, tmp_path):
-    """Fast without FASTDDS_DEFAULT_PROFILES_FILE too: with Fast DDS's 3 s heartbeat each of the
-    8 `sync_every` waits of this 2 s run would take 3 s (24 s); the rig's profile, which every
-    node applies itself, makes them ~20 ms (the whole run ~5 s of wall time here)."""
+    """Without FASTDDS_DEFAULT_PROFILES_FILE too: every node applies the rig's profile itself
+    (test/nodes/test_dds_profile.py checks it; with Fast DDS's 3 s heartbeat each
+    `sync_every` wait would take seconds); the recorded run equals the offline runner."""
     env = dict(ros_env)
     env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)       # nothing the user must know to set
     run, expected = offline_result("pid", 2.0)
@@ -77,7 +77,6 @@ def test_a_short_recorded_launch_exits_0_with_the_runners_sse(ros_env, tmp_path)
     assert code == 0, log[-3000:]
     done = re.search(rf"run complete: {run.steps} steps in ([0-9.]+) s wall", log)
     assert done, log[-3000:]
-    assert float(done.group(1)) < 15.0, done.group(0)
     assert "marker_node" in log and "failed" not in log
     assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
 

@@ -18,13 +18,11 @@ from rclpy.subscription import Subscription
 from maryland_sim.base import topics
 from maryland_sim.nodes.sim.inbox import LimbInbox
 from maryland_sim.ros.qos import lockstep_qos
-from maryland_sim.ros.raw_input import endpoint_name
+from maryland_sim.ros.raw_input import UNKNOWN_NODE, endpoint_name
 
 #: Wall seconds between two looks at the graph (publishers, subscribers, QoS): off the 1 kHz path.
 GRAPH_CHECK_PERIOD = 0.5
 
-#: The node name rmw gives an endpoint whose participant's discovery data has not come yet.
-UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 
 
 def start_hint(limb: int) -> str:
@@ -247,7 +245,7 @@ class GraphMonitor:
         self.recorders = recorders
         # a node's name comes with its participant's discovery data, which can arrive after its
         # endpoints: until every name is known, list them again at the next look
-        known = not any(name.endswith(UNKNOWN_NODE_NAME) for name in recorders)
+        known = not any(name.endswith(UNKNOWN_NODE) for name in recorders)
         self.recorder_count = subscribers if known else -1
 
     def _say(self, subject: str, text: str, error: bool = False) -> None:

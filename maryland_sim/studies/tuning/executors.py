@@ -97,6 +97,13 @@ class _CountingProcessPool(ProcessPoolExecutor):
         TERMINATE_GRACE), without waiting for their running tasks."""
         processes = list((self._processes or {}).values())
         self.shutdown(wait=False, cancel_futures=True)
+        # CPython 3.11's pool manager, seeing its workers gone, sets an exception on every
+        # pending future and raises InvalidStateError (a traceback from its thread) on one that
+        # is already cancelled or done (3.12 skips those): leave it only the futures still open
+        pending = getattr(self, "_pending_work_items", {})
+        for work_id, item in list(pending.items()):
+            if item.future.done():
+                pending.pop(work_id, None)
         for p in processes:
             if p.is_alive():
                 p.terminate()
