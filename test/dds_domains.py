@@ -52,17 +52,21 @@ def pool_from_env(spec: str) -> tuple[int, ...]:
     return domains
 
 
-def bound_udp_ports() -> set[int]:
-    """Every local UDP port bound on this machine (IPv4 and IPv6), from /proc/net."""
-    ports = set()
+def udp_sockets():
+    """(local port, socket inode) of every UDP socket on this machine (IPv4 and IPv6)."""
     for table in ("/proc/net/udp", "/proc/net/udp6"):
         try:
             lines = Path(table).read_text().splitlines()[1:]
         except OSError:
             continue
         for line in lines:
-            ports.add(int(line.split()[1].rsplit(":", 1)[1], 16))
-    return ports
+            cols = line.split()
+            yield int(cols[1].rsplit(":", 1)[1], 16), cols[9]
+
+
+def bound_udp_ports() -> set[int]:
+    """Every local UDP port bound on this machine."""
+    return {port for port, _ in udp_sockets()}
 
 
 def domain_ports(domain: int) -> range:
@@ -79,16 +83,8 @@ def domain_in_use(domain: int, bound: set[int] | None = None) -> bool:
 
 def holders(domain: int) -> dict[int, str]:
     """{pid: command} of every process holding a UDP socket in the domain's port range."""
-    ports, inodes = domain_ports(domain), set()
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        try:
-            lines = Path(table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            cols = line.split()
-            if int(cols[1].rsplit(":", 1)[1], 16) in ports:
-                inodes.add(f"socket:[{cols[9]}]")
+    ports = domain_ports(domain)
+    inodes = {f"socket:[{inode}]" for port, inode in udp_sockets() if port in ports}
     found = {}
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
