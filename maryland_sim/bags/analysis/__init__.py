@@ -43,36 +43,36 @@ run's status), `load` (`load_bag`), `report` (the report as dataclasses, `analyz
 from maryland_sim.bags.analysis.align import LimbStats
 from maryland_sim.bags.analysis.load import BagInfo, load_bag
 from maryland_sim.bags.analysis.messages import (
-                                                 APPLIED_TYPE,
-                                                 COMMAND_TYPE,
-                                                 ERROR_TYPE,
-                                                 POINT_TYPE,
-                                                 STATUS_TYPE,
-                                                 AnalysisError,
-                                                 TopicNames,
+    APPLIED_TYPE,
+    COMMAND_TYPE,
+    ERROR_TYPE,
+    POINT_TYPE,
+    STATUS_TYPE,
+    AnalysisError,
+    TopicNames,
 )
 from maryland_sim.bags.analysis.outputs import (
-                                                 format_bag,
-                                                 format_comparison,
-                                                 format_report,
-                                                 report_json,
-                                                 write_outputs,
+    format_bag,
+    format_comparison,
+    format_report,
+    report_json,
+    write_outputs,
 )
 from maryland_sim.bags.analysis.plots import plot
 from maryland_sim.bags.analysis.reconcile import RunStatus
 from maryland_sim.bags.analysis.report import (
-                                                 BagAnalysis,
-                                                 BagReport,
-                                                 Comparison,
-                                                 ComparisonRow,
-                                                 LimbReport,
-                                                 Report,
-                                                 SegmentReport,
-                                                 analyze,
-                                                 analyze_bag,
-                                                 bag_names,
-                                                 build_report,
-                                                 figure_values,
+    BagAnalysis,
+    BagReport,
+    Comparison,
+    ComparisonRow,
+    LimbReport,
+    Report,
+    SegmentReport,
+    analyze,
+    analyze_bag,
+    bag_names,
+    build_report,
+    figure_values,
 )
 from maryland_sim.loop.metrics import limb_report
 

@@ -13,11 +13,11 @@
 
 from maryland_sim.studies.study.report import write_report
 from maryland_sim.studies.study.settings import (
-                                                 DEFAULT_STUDY,
-                                                 MonteCarloSettings,
-                                                 StudySettings,
-                                                 build_study,
-                                                 load_study,
+    DEFAULT_STUDY,
+    MonteCarloSettings,
+    StudySettings,
+    build_study,
+    load_study,
 )
 from maryland_sim.studies.study.study import run_study
 

@@ -21,50 +21,50 @@ The command line is `maryland tune` (`maryland_sim.cli.tune`).
 """
 
 from maryland_sim.studies.tuning.evaluation import (
-                                                    PENALTY_HIGH,
-                                                    PENALTY_LOW,
-                                                    EvalSpec,
-                                                    Evaluation,
-                                                    candidate_config,
-                                                    candidate_gains,
-                                                    evaluate,
-                                                    evaluate_chunk,
+    PENALTY_HIGH,
+    PENALTY_LOW,
+    EvalSpec,
+    Evaluation,
+    candidate_config,
+    candidate_gains,
+    evaluate,
+    evaluate_chunk,
 )
 from maryland_sim.studies.tuning.executors import InlineExecutor, Workers, open_workers
 from maryland_sim.studies.tuning.fair import fair_comparison
 from maryland_sim.studies.tuning.front import Front, choose_point, pareto_mask, stable_front
 from maryland_sim.studies.tuning.objectives import (
-                                                    DEFAULT_OBJECTIVES,
-                                                    OBJECTIVE_FIELDS,
-                                                    Objective,
-                                                    parse_objectives,
+    DEFAULT_OBJECTIVES,
+    OBJECTIVE_FIELDS,
+    Objective,
+    parse_objectives,
 )
 from maryland_sim.studies.tuning.outputs import (
-                                                    front_records,
-                                                    gains_file_text,
-                                                    plot_front,
-                                                    result_json,
-                                                    write_outputs,
+    front_records,
+    gains_file_text,
+    plot_front,
+    result_json,
+    write_outputs,
 )
 from maryland_sim.studies.tuning.search import (
-                                                    GainsProblem,
-                                                    Progress,
-                                                    TuningError,
-                                                    TuningResult,
-                                                    make_algorithm,
-                                                    make_termination,
-                                                    tune,
+    GainsProblem,
+    Progress,
+    TuningError,
+    TuningResult,
+    make_algorithm,
+    make_termination,
+    tune,
 )
 from maryland_sim.studies.tuning.settings import (
-                                                    CONTROLLERS,
-                                                    DEFAULT_TUNING,
-                                                    AlgorithmSettings,
-                                                    DecisionSpace,
-                                                    TuningSettings,
-                                                    build_tuning,
-                                                    check_bounds,
-                                                    decision_space,
-                                                    load_tuning,
+    CONTROLLERS,
+    DEFAULT_TUNING,
+    AlgorithmSettings,
+    DecisionSpace,
+    TuningSettings,
+    build_tuning,
+    check_bounds,
+    decision_space,
+    load_tuning,
 )
 
 __all__ = [
