@@ -61,6 +61,14 @@ class PublisherNames:
         self.names: dict[bytes, str] = {}
         self._asked: dict[tuple[str, bytes], float] = {}
 
+    def learn(self, infos) -> None:
+        """Keep the node names of these TopicEndpointInfos. rmw names an endpoint
+        _NODE_NAME_UNKNOWN_ until its participant's discovery data comes: never kept, so the
+        next look asks the graph again."""
+        for info in infos:
+            if UNKNOWN_NODE not in info.node_name:
+                self.names[bytes(info.endpoint_gid)] = endpoint_name(info)
+
     def name(self, topic: str, gid: bytes) -> str:
         """'NODE (gid HEX)' of the publisher `gid` of `topic`; 'an unknown publisher (gid
         HEX)' while the graph does not know it."""
@@ -69,11 +77,7 @@ class PublisherNames:
             now = self.clock()
             if now - self._asked.get((topic, gid), -NAME_RETRY_SEC) >= NAME_RETRY_SEC:
                 self._asked[(topic, gid)] = now
-                for info in self.node.get_publishers_info_by_topic(topic):
-                    # rmw names an endpoint _NODE_NAME_UNKNOWN_ until its participant's
-                    # discovery data comes: never keep that, ask again
-                    if UNKNOWN_NODE not in info.node_name:
-                        self.names[bytes(info.endpoint_gid)] = endpoint_name(info)
+                self.learn(self.node.get_publishers_info_by_topic(topic))
                 name = self.names.get(gid)
         short = gid[:16].hex() if gid else "none"
         return f"{name} (gid {short})" if name else f"an unknown publisher (gid {short})"
@@ -178,9 +182,9 @@ class SoleSource:
         if gid in self.foreign:
             self.foreign[gid] += 1
             return False
-        publishers = {bytes(i.endpoint_gid): endpoint_name(i)
-                      for i in self.node.get_publishers_info_by_topic(self.topic)}
-        self.names.names.update(publishers)
+        infos = self.node.get_publishers_info_by_topic(self.topic)
+        publishers = {bytes(i.endpoint_gid): endpoint_name(i) for i in infos}
+        self.names.learn(infos)
         if self.gid is None and set(publishers) <= {gid}:
             self.gid = gid                       # the first, and the only one
             return True
