@@ -13,7 +13,8 @@ PACKAGE = "maryland_sim"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=["maryland_sim", "maryland_sim.*", "maryland_control"]),
+    packages=find_packages(include=["maryland_sim", "maryland_sim.*",
+                                    "maryland_control", "maryland_control.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -38,6 +39,7 @@ setup(
             "marker_node = maryland_sim.nodes.marker_node:main",
             "rig = maryland_sim.nodes.rig:main",
             "maryland = maryland_sim.cli.main:main",
+            "outside_pid = maryland_control.examples.outside_pid:main",
         ],
     },
 )

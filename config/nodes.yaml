@@ -61,3 +61,7 @@
 /**/rig:
   ros__parameters:
     record: false
+    limbs:
+    - 1
+    - 2
+    - 3

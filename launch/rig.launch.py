@@ -2,12 +2,17 @@
 
     ros2 launch maryland_sim rig.launch.py controller_type:=pid record:=true
     ros2 launch maryland_sim rig.launch.py namespace:=rig1 params_file:=short_run.yaml
+    ros2 launch maryland_sim rig.launch.py limb1_controller_type:=pid limbs:=1,2
 
 Thin on purpose: every value lives in the package's config/*.yaml (ROS 2 parameter files, the
 nodes' own defaults in nodes.yaml); `params_file` adds a file of your own, applied last so its
 values win (e.g. `/**: {ros__parameters: {run: {duration: 2.0}}}`). Each node gets its name here
 (name=), so the
-sections of nodes.yaml and of a `ros2 param dump` apply to it. `namespace` (or a
+sections of nodes.yaml and of a `ros2 param dump` apply to it. `controller_type` is every
+limb's controller, `limb<i>_controller_type` one limb's; `limbs` lists the limbs whose
+controller the launch starts, the others being left to an outside controller (e.g. `ros2 run
+maryland_sim outside_pid --ros-args -p limb:=3 -p use_sim_time:=true`), which the simulator
+waits for as for its own. `namespace` (or a
 `PushRosNamespace` around an include of this file) puts the whole rig, its topics and its clock
 in a namespace, so rigs in different namespaces share a domain; every node follows its rig's
 clock (`-r /clock:=clock`, see maryland_sim/base/topics.py). With a recorder, every lockstep
@@ -126,6 +131,15 @@ class RunEnding:
         return None
 
 
+def chosen_limbs(text: str) -> list[int]:
+    """The limbs of a `limbs:=` argument ("1,2,3", "2 3" or "[2, 3]"), checked."""
+    words = text.replace("[", " ").replace("]", " ").replace(",", " ").split()
+    if not words or any(w not in ("1", "2", "3") for w in words) or len(set(words)) < len(words):
+        raise NodeFailure(f"rig.launch.py: limbs:={text}: expected distinct limbs among 1, 2 "
+                          "and 3, e.g. limbs:=1,2")
+    return sorted(int(w) for w in words)
+
+
 def _rig(context):
     config = config_dir()
     params = [os.path.join(config, f)
@@ -159,9 +173,11 @@ def _rig(context):
         Node(package="maryland_sim", executable="controller_node", name=f"limb{i}_controller",
              parameters=params + [graph, {"limb": i,
                                           "controller_type": LaunchConfiguration(
-                                              "controller_type")}] + mine, **common)
-        for i in (1, 2, 3)
-    ] + [
+                                              f"limb{i}_controller_type")}] + mine, **common)
+        for i in chosen_limbs(LaunchConfiguration("limbs").perform(context))
+    ]
+    run_nodes = nodes[1:]
+    nodes += [
         Node(package="maryland_sim", executable="recorder_node", name="recorder",
              parameters=[os.path.join(config, "nodes.yaml"),
                          {"output": LaunchConfiguration("output"),
@@ -172,7 +188,7 @@ def _rig(context):
              condition=IfCondition(markers), **common),
     ]
     last_lines: dict = {}
-    ending = RunEnding(run_nodes=nodes[1:5], viewers=nodes[5:])
+    ending = RunEnding(run_nodes=run_nodes, viewers=nodes[len(run_nodes) + 1:])
     return nodes + [
         RegisterEventHandler(OnProcessIO(on_stderr=_keep_last_line(last_lines))),
         # any node that fails ends the launch, non-zero, saying which and why
@@ -180,13 +196,20 @@ def _rig(context):
         # the run ends with the simulator; the launch once every node has stopped
         RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=ending.on_sim_exit)),
     ] + [RegisterEventHandler(OnProcessExit(target_action=node, on_exit=ending.on_run_node_exit))
-         for node in nodes[1:5]]
+         for node in run_nodes]
 
 
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("controller_type", default_value="llfc",
                               description="pid | fopid | fofp_fopid | llfc, on every limb"),
+        *[DeclareLaunchArgument(f"limb{i}_controller_type",
+                                default_value=LaunchConfiguration("controller_type"),
+                                description=f"limb {i}'s controller (default: controller_type)")
+          for i in (1, 2, 3)],
+        DeclareLaunchArgument("limbs", default_value="1,2,3",
+                              description="the limbs whose controller the launch starts; the "
+                                          "others are left to an outside controller"),
         DeclareLaunchArgument("lockstep", default_value="true"),
         DeclareLaunchArgument("record", default_value="false"),
         DeclareLaunchArgument("markers", default_value="true",

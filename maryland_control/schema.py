@@ -88,6 +88,14 @@ def names(default: tuple, description: str):
     return field(default=tuple(default), metadata=meta)
 
 
+def integers(default: tuple, description: str, low: int, high: int):
+    """A list-of-integers field (a tuple in the dataclass): per-element range, at least one
+    entry, none repeated."""
+    meta = spec(description, "", low, high)
+    meta["integers"] = True
+    return field(default=tuple(default), metadata=meta)
+
+
 def field_type(f: dataclasses.Field) -> str:
     return f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
 
@@ -156,8 +164,8 @@ def _check_path(key: str, value: str) -> None:
 
 
 def _check_list(key: str, value: Any, meta: Mapping) -> tuple:
-    strings = bool(meta.get("strings"))
-    kind = "strings" if strings else "floats"
+    strings, ints = bool(meta.get("strings")), bool(meta.get("integers"))
+    kind = "strings" if strings else "distinct integers" if ints else "floats"
     n, fewest = meta.get("length"), meta.get("min_length", 1)
     lo, hi = meta.get("low"), meta.get("high")
     rng = f" in [{lo}, {hi}]" if lo is not None and hi is not None else ""
@@ -167,16 +175,23 @@ def _check_list(key: str, value: Any, meta: Mapping) -> tuple:
     if not isinstance(value, (list, tuple)):
         raise ConfigError(f"{key}: expected {what}, got {show(value)}")
     for x in value:
-        ok = isinstance(x, str) if strings else (isinstance(x, float) and not isinstance(x, bool)
-                                                 and math.isfinite(x))
+        if strings:
+            ok = isinstance(x, str)
+        elif ints:
+            ok = isinstance(x, int) and not isinstance(x, bool)
+        else:
+            ok = isinstance(x, float) and not isinstance(x, bool) and math.isfinite(x)
         if not ok:
             hint = (f" (write {float(x)!r}, not {x!r})"
-                    if isinstance(x, int) and not isinstance(x, bool) and not strings else "")
+                    if isinstance(x, int) and not isinstance(x, bool) and not strings
+                    and not ints else "")
             raise ConfigError(f"{key}: expected {what}, got {show(list(value))}{hint}")
         if not strings and not _in_range(x, meta):
             raise ConfigError(f"{key}: {x!r} is outside the allowed range; expected {what}")
     if (n is not None and len(value) != n) or len(value) < fewest:
         raise ConfigError(f"{key}: expected {what}, got {len(value)}")
+    if ints and len(set(value)) != len(value):
+        raise ConfigError(f"{key}: expected {what}, got {show(list(value))} (a repeat)")
     return tuple(value)
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import yaml
 
 from maryland_control.gains import GAINS_CLASSES
-from maryland_control.schema import choice, flag, names, number, path, spec
+from maryland_control.schema import choice, flag, integers, names, number, path, spec
 from maryland_sim.base import topics
 
 CONTROLLER_TYPES = tuple(GAINS_CLASSES)
@@ -122,6 +122,9 @@ class RigOptions:
 
     record: bool = flag(False, "compose a recorder into the rig (it records also when the "
                                "recorder's output is set)")
+    limbs: tuple = integers((1, 2, 3), "the limbs whose controller the rig composes; a limb "
+                                       "left out is driven by an outside controller on "
+                                       "limb<i>/command (e.g. [2, 3])", 1, 3)
 
 
 #: Node name -> its options class, as the nodes are named in config/nodes.yaml.

@@ -7,7 +7,9 @@ parameters. They still talk over DDS topics exactly as separate processes do; on
 boundary is gone, and with it the per-node /clock subscriptions: one subscription sets every
 composed node's sim time (`ros.spinning.share_clock_subscription`). Parameters given with
 `--ros-args -p` / `--params-file` reach every node that declares them (`controller_type` sets all
-three controllers; `limb1_controller:controller_type:=pid` one of them).
+three controllers; `limb1_controller:controller_type:=pid` one of them). `-p limbs:=[2,3]`
+composes the controllers of limbs 2 and 3 only: limb 1 is left to an outside controller (e.g.
+`ros2 run maryland_sim outside_pid`), which the simulator waits for as for its own.
 
 It records when `/rig`'s `record` parameter is true or the recorder's `output` is set (by -p, or
 in a params file's `recorder:` section). A recording rig gives its nodes other defaults
@@ -62,10 +64,10 @@ def sim_defaults(record: bool, markers: bool = True) -> dict:
     return defaults
 
 
-def build_nodes(record: bool | None = None, context=None):
+def build_nodes(record: bool | None = None, context=None, limbs: Sequence[int] = (1, 2, 3)):
     """Create the rig's nodes (sim first) in `context` (default: the global one). `record`
     None: record when the recorder's `output` is set (`main` passes True when /rig's `record`
-    is)."""
+    is). `limbs`: the limbs whose controller is composed (the others wait for an outside one)."""
     from maryland_sim.nodes.controller_node import ControllerNode
     from maryland_sim.nodes.marker_node import MarkerNode
     from maryland_sim.nodes.recorder_node import RecorderNode
@@ -81,7 +83,8 @@ def build_nodes(record: bool | None = None, context=None):
     defaults = RECORDING_DEFAULTS if recorder is not None else None
     nodes = ([SimNode(context=context, defaults=sim_defaults(recorder is not None)),
               TrajectoryNode(context=context, defaults=defaults)]
-             + [ControllerNode(limb, context=context, defaults=defaults) for limb in (1, 2, 3)])
+             + [ControllerNode(limb, context=context, defaults=defaults)
+                for limb in sorted(limbs)])
     if recorder is not None:
         recorder.start()
         nodes.append(recorder)
@@ -97,7 +100,8 @@ class ComposedRig:
 
     def __init__(self):
         self.rig_node, options = rig_options()
-        self.nodes: list[RigNode] = build_nodes(record=True if options.record else None)
+        self.nodes: list[RigNode] = build_nodes(record=True if options.record else None,
+                                                limbs=options.limbs)
         self.sim = self.nodes[0]
 
     def process_nodes(self) -> Sequence[Node]:

@@ -89,6 +89,9 @@ def descriptor(name: str, value: Any, meta: Mapping,
     elif isinstance(value, (list, tuple)):
         if meta.get("strings"):
             d.type = ParameterType.PARAMETER_STRING_ARRAY
+        elif meta.get("integers"):
+            d.type = ParameterType.PARAMETER_INTEGER_ARRAY
+            d.additional_constraints = "each " + allowed(meta, "int") + ", none repeated"
         else:
             d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
             d.additional_constraints = "each " + allowed(meta, "float") + (

@@ -10,6 +10,8 @@ params file (`params_file:=`), the way a user shortens it.
 
 from __future__ import annotations
 
+import dataclasses
+import importlib.util
 import os
 import re
 import shutil
@@ -18,6 +20,9 @@ import subprocess
 
 import pytest
 
+from maryland_sim.bags.analysis import load_bag
+from maryland_sim.base.config import load_controllers, load_rig, load_run
+from maryland_sim.loop.runner import Runner
 from processes import REPO
 from test_namespaces import assert_namespaced_bag_equals_offline, offline_result
 
@@ -81,17 +86,49 @@ def test_a_short_recorded_launch_exits_0_with_the_runners_sse(ros_env, tmp_path)
     assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
 
 
-def test_the_package_name_form_finds_the_installed_launch_file(ros_env, tmp_path):
+def test_the_package_name_form_finds_the_installed_launch_file(ros_env, tmp_path, graph):
     """`ros2 launch maryland_sim rig.launch.py`: the launch file and the config through the
-    ament index (in the venv: the share/maryland_sim folders scripts/setup.sh makes)."""
-    run, expected = offline_result("pid")
+    ament index (in the venv: the share/maryland_sim folders scripts/setup.sh makes). Limb 2
+    gets a controller type of its own, and limb 3 is left (`limbs:=1,2`) to the installed
+    outside controller, started as a user would: `ros2 run maryland_sim outside_pid`."""
+    run = dataclasses.replace(load_run(), duration=DURATION)
+    expected = Runner(load_rig(), run, load_controllers()).run_one(("pid", "fopid", "pid"))
+    graph.start_command("outside", ["ros2", "run", "maryland_sim", "outside_pid", "--ros-args",
+                                    "-p", "limb:=3", "-p", "use_sim_time:=true"])
     code, log = finish(start_launch(ros_env, tmp_path, "launch", "controller_type:=pid",
+                                    "limb2_controller_type:=fopid", "limbs:=1,2",
                                     "record:=true", f"output:={tmp_path / 'bag'}",
                                     f"params_file:={short_run(tmp_path)}",
                                     launch_file=("maryland_sim", "rig.launch.py")))
     assert code == 0 and "was not found" not in log, log[-3000:]
     assert re.search(rf"run complete: {run.steps} steps", log), log[-3000:]
+    assert "limb3_controller" not in log, log[-3000:]
+    assert graph.wait("outside", 30) == 0, graph.log("outside")[-3000:]
     assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
+    series, _info = load_bag(tmp_path / "bag")
+    assert [set(series[limb].controller) for limb in (1, 2, 3)] == [
+        {"pid"}, {"fopid"}, {"outside_pid"}]
+
+
+@pytest.mark.parametrize("text, limbs", [("1,2,3", [1, 2, 3]), ("[3, 1]", [1, 3]), ("2", [2])])
+def test_the_limbs_argument_names_the_limbs_the_launch_starts(text, limbs):
+    assert launch_file_module().chosen_limbs(text) == limbs
+
+
+@pytest.mark.parametrize("text", ["", "4", "1,1", "one", "0,2"])
+def test_a_bad_limbs_argument_is_refused_naming_what_is_allowed(text):
+    module = launch_file_module()
+    with pytest.raises(module.NodeFailure, match=r"limbs:=.*: expected distinct limbs among 1, "
+                                                 r"2 and 3"):
+        module.chosen_limbs(text)
+
+
+def launch_file_module():
+    """launch/rig.launch.py, imported as a module."""
+    spec = importlib.util.spec_from_file_location("rig_launch", LAUNCH_FILE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_a_failed_node_fails_the_launch_naming_it_and_why(ros_env, tmp_path):

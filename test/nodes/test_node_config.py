@@ -22,7 +22,7 @@ from maryland_sim.nodes import (
 )
 from maryland_sim.nodes.controller_node import ControllerNode
 from maryland_sim.nodes.recorder_node import RecorderNode
-from maryland_sim.nodes.rig import build_nodes
+from maryland_sim.nodes.rig import build_nodes, rig_options
 from maryland_sim.nodes.sim_node import SimNode
 from maryland_sim.nodes.trajectory_node import TrajectoryNode
 from maryland_sim.ros.parameters import params_file_warnings
@@ -280,3 +280,35 @@ def test_a_rig_value_for_one_node_only_is_warned(tmp_path, context):
     (warning,) = params_file_warnings([path], [sim])
     assert "sim sets rig.masses.m_p = 0.7 for itself while '/**' gives every node 0.5" in warning
     sim.destroy_node()
+
+
+@pytest.mark.parametrize("value, words", [
+    ("[4]", "limbs: 4 is outside the allowed range; expected a list of at least 1 distinct "
+            "integers in [1, 3]"),
+    ("[2,2]", "limbs: expected a list of at least 1 distinct integers in [1, 3], got [2, 2] "
+              "(a repeat)"),
+    ("[2.0]", "limbs: expected a list of at least 1 distinct integers in [1, 3], got [2.0]"),
+])
+def test_the_rigs_limbs_are_checked_naming_the_key(ros_domain_id, value, words):
+    ctx = ros_context(ros_domain_id, "-p", f"limbs:={value}")
+    try:
+        with pytest.raises(ConfigError) as info:
+            rig_options(context=ctx)
+        assert str(info.value) == words
+    finally:
+        ctx.try_shutdown()
+
+
+def test_the_rig_composes_only_the_chosen_limbs_controllers(ros_domain_id):
+    ctx = ros_context(ros_domain_id, "-p", "limbs:=[1,3]")
+    try:
+        node, options = rig_options(context=ctx)
+        assert options.limbs == (1, 3)
+        nodes = build_nodes(record=False, context=ctx, limbs=options.limbs)
+        names = [n.get_name() for n in nodes]
+        assert "limb1_controller" in names and "limb3_controller" in names
+        assert "limb2_controller" not in names
+        for n in [*nodes, node]:
+            n.destroy_node()
+    finally:
+        ctx.try_shutdown()
