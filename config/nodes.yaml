@@ -52,6 +52,7 @@
     - run/status
     - run/applied_commands
     - rig/markers
+    - reference/joint_trajectory
     qos_depth: 100000
     flush_period: 1.0
 /**/markers:

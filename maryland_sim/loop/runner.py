@@ -43,7 +43,11 @@ from maryland_sim.loop.step import (
     tracking_error,
 )
 from maryland_sim.model.dynamics import static_torques_rows
-from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
+from maryland_sim.model.joint_path import JointPath, followed_reference
+from maryland_sim.model.kinematics import (  # noqa: F401  (platform_positions: re-exported)
+    inverse_kinematics,
+    platform_positions,
+)
 from maryland_sim.model.plant import LANES, STEP_OK, lane_scratch, step_lanes
 from maryland_sim.model.references import check_workspace, joint_reference_run
 
@@ -306,6 +310,15 @@ class Runner:
         self.x0[:3] = inverse_kinematics(self.p, np.asarray(rig.home, dtype=float))
         self.v_max = float(self.p[P_VMAX])
 
+    def follow(self, path: JointPath) -> int:
+        """Replace the reference from `path`'s first step on (`model.joint_path`), as the
+        trajectory node does with a JointTrajectory it takes; returns that step. Raises
+        JointPathRejected or WorkspaceError, the reference unchanged, for a path it cannot take."""
+        self.theta_ref, self.thetadot_ref, self.M_ref, first = followed_reference(
+            self.p, path, self.run.period, self.t, self.theta_ref, self.thetadot_ref, self.M_ref)
+        self.u_hold = holding_voltages(self.p, self.M_ref)
+        return first
+
     # ------------------------------------------------------------------------------------
     def _pack(self, cases: Sequence[Case]):
         B, W = len(cases), max([1] + [len(c.switches) for c in cases])
@@ -459,18 +472,3 @@ def holding_voltages(p: np.ndarray, M: np.ndarray) -> np.ndarray:
     tau = static_torques_rows(p, M[first])
     out[:] = (scale * tau)[np.cumsum(new) - 1]
     return np.ascontiguousarray(out)
-
-
-def platform_positions(p: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """Platform centre M (n, 3) [m] by forward kinematics of joint angles theta (n, 3) [rad]."""
-    out = np.full((theta.shape[0], 3), np.nan)
-    _fk_rows(p, np.ascontiguousarray(theta), out)
-    return out
-
-
-@njit(cache=True, error_model='numpy')
-def _fk_rows(p, theta, out):
-    M = np.empty(3)
-    for k in range(theta.shape[0]):
-        if fk_kernel(p, theta[k], M):
-            out[k, :] = M

@@ -290,6 +290,22 @@ def inverse_kinematics(p, M) -> np.ndarray:
     return theta
 
 
+def platform_positions(p: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Platform centre M (n, 3) [m] by forward kinematics of joint angles theta (n, 3) [rad];
+    NaN rows where the rods cannot be assembled."""
+    out = np.full((theta.shape[0], 3), np.nan)
+    _fk_rows(p, np.ascontiguousarray(theta, dtype=np.float64), out)
+    return out
+
+
+@njit(cache=True, error_model='numpy')
+def _fk_rows(p, theta, out):
+    M = np.empty(3)
+    for k in range(theta.shape[0]):
+        if fk_kernel(p, theta[k], M):
+            out[k, :] = M
+
+
 def forward_kinematics(p, theta) -> np.ndarray:
     """Platform centre M (3,) [m] for actuated angles theta (3,) [rad] (upper assembly).
 

@@ -219,11 +219,20 @@ def check_workspace(rig: Rig, run: Run, min_det_unit: float = MIN_DET_AM_UNIT,
     t_Atheta) (see `kinematics.singularity_kernel`). `ref`: the run's `joint_reference_run`, when
     the caller has it already.
     """
-    p = rig.vector()
     ref = joint_reference_run(rig, run) if ref is None else ref
-    t = ref["t"]
+    return check_reference_table(rig.vector(), ref["t"], ref["M_ref"], ref["theta_ref"],
+                                 min_det_unit, min_atheta_unit)
+
+
+def check_reference_table(p: np.ndarray, t: np.ndarray, M_ref: np.ndarray,
+                          theta_ref: np.ndarray, min_det_unit: float = MIN_DET_AM_UNIT,
+                          min_atheta_unit: float = MIN_ATHETA_UNIT) -> dict:
+    """`check_workspace` on reference rows: times t (n,) [s], platform poses M_ref and joint
+    angles theta_ref (n, 3) [m, rad] of the rig `p`. Raises WorkspaceError naming the time and
+    the limb; returns the smallest singularity measures met."""
+    ref = {"M_ref": M_ref, "theta_ref": theta_ref}
     meas = np.empty((t.shape[0], 2))
-    singularity_kernel(p, ref["M_ref"], ref["theta_ref"], meas)
+    singularity_kernel(p, np.ascontiguousarray(M_ref), np.ascontiguousarray(theta_ref), meas)
     k_det = int(np.argmin(meas[:, 0]))
     k_ath = int(np.argmin(meas[:, 1]))
     if meas[k_det, 0] < min_det_unit:

@@ -5,7 +5,10 @@ its rate, the reference and the measurement, stamped k) and, while something sub
 /platform/reference. The reference
 of the whole run is computed once at start-up by the same function the offline runner uses, and
 checked against the workspace, so a reference that leaves the workspace stops the node before
-anything moves. A repeated step is answered from the same table, identically.
+anything moves. A repeated step is answered from the same table, identically. A
+trajectory_msgs/JointTrajectory on reference/joint_trajectory replaces the reference from a
+step on (`ros.reference_input`: its stamp, or the next step it answers), as the offline runner's
+`Runner.follow` does with the same path.
 
 The error and the error bound are the offline runner's kernels (`maryland_sim.loop.step`). When an
 error of step k is not finite or leaves `run.error_bound_deg`, the node answers step k with no
@@ -41,6 +44,7 @@ from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, build_section, flatten
 from maryland_sim.base.node_config import TrajectoryOptions
 from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
+from maryland_sim.model.joint_path import JointPath, followed_reference
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
 from maryland_sim.ros.cdr import MessageCodec
@@ -54,6 +58,7 @@ from maryland_sim.ros.qos import (
 )
 from maryland_sim.ros.raw_input import RawInput, SoleSource, stop_request
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
+from maryland_sim.ros.reference_input import JointTrajectoryInput
 from maryland_sim.ros.run_end import RunEnd
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer
 
@@ -76,6 +81,7 @@ class TrajectoryNode(RigNode):
         self.run = build_section(values, "run")
         ref = joint_reference_run(self.rig, self.run)
         check_workspace(self.rig, self.run, ref=ref)
+        self.t_ref = ref["t"]
         self.theta_ref = ref["theta_ref"]
         self.thetadot_ref = ref["thetadot_ref"]
         self.M_ref = ref["M_ref"]
@@ -118,6 +124,10 @@ class TrajectoryNode(RigNode):
                                                   WithMessageInfo(self._on_joint_state), qos,
                                                   raw=True,
                                                   event_callbacks=lean_subscription_events())
+        # joint trajectories from other systems replace the reference from a step on
+        self.reference_input = JointTrajectoryInput(
+            self, self.follow, lambda: (self.last_step + 1) * self.run.period,
+            self.joint_input.names.name)
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
         self.samples = 0
@@ -168,6 +178,16 @@ class TrajectoryNode(RigNode):
             M = self.M_ref[k_ref]
             self.reference_pub.publish(self.reference_codec.encode(
                 sec, nsec, topics.BASE_FRAME, M[0], M[1], M[2]))
+
+    def follow(self, path: JointPath, publisher: str) -> None:
+        """Follow `path` from its first step on (`model.joint_path`; raises JointPathRejected
+        or WorkspaceError, the reference unchanged, for one the rig cannot take)."""
+        self.theta_ref, self.thetadot_ref, self.M_ref, first = followed_reference(
+            self.rig.vector(), path, self.run.period, self.t_ref, self.theta_ref,
+            self.thetadot_ref, self.M_ref)
+        self.get_logger().info(
+            f"{self.reference_input.topic} from {publisher}: {path.times.size} points, followed "
+            f"from step {first} (t = {first * self.run.period:.6g} s)")
 
     def warm_up(self) -> None:
         """Compile the error kernels before any endpoint exists (seconds from a cold cache)."""
@@ -237,7 +257,8 @@ def main(args=None) -> int:
                     bad_input=(ConfigError, WorkspaceError), usage=NodeUsage(
         __doc__, lambda: {**flatten(Rig(), "rig"), **flatten(Run(), "run"),
                           **flatten(TrajectoryOptions(), "")},
-        subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.RUN_STATUS],
+        subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.RUN_STATUS,
+                    topics.REFERENCE_JOINT_TRAJECTORY],
         publishes=[*(topics.limb_error(i) for i in topics.LIMBS), topics.PLATFORM_REFERENCE,
                    topics.RUN_STATUS]))
 

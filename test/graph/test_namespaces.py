@@ -27,7 +27,8 @@ def assert_namespaced_bag_equals_offline(bag, namespace: str, run, expected) -> 
     with open_bag(bag) as opened:
         names = set(opened.topics)
     want = {topics.resolve(t, namespace) for t in topics.RIG_TOPIC_TYPES}
-    assert names == want, f"topics outside {namespace}: {sorted(names - want)}"
+    optional = {topics.resolve(t, namespace) for t in topics.OPTIONAL_TOPICS}
+    assert want - optional <= names <= want, f"topics outside {namespace}: {sorted(names - want)}"
     series, info = load_bag(bag)                 # the namespace is found in the bag
     assert info.status is not None and info.status.state == "completed", info.status
     for limb in topics.LIMBS:
