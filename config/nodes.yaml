@@ -19,6 +19,7 @@
 /**/trajectory:
   ros__parameters:
     lockstep: true
+    target_duration: 2.0
 /**/limb1_controller:
   ros__parameters:
     limb: 1
@@ -53,6 +54,7 @@
     - run/applied_commands
     - rig/markers
     - reference/joint_trajectory
+    - reference/platform_target
     qos_depth: 100000
     flush_period: 1.0
 /**/markers:

@@ -72,6 +72,9 @@ class TrajectoryOptions:
     lockstep: bool = _lockstep()
     wait_for_subscribers: int = _wait("matched subscriptions of each error topic to wait for "
                                       "before a step is answered (the simulator re-publishes it)")
+    target_duration: float = number(2.0, "how long the platform takes to reach a target sent on "
+                                          "reference/platform_target (a straight line, quintic "
+                                          "blend)", "s", 1e-3, 1e4)
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,7 @@ from maryland_sim.loop.step import (
     tracking_error,
 )
 from maryland_sim.model.dynamics import static_torques_rows
-from maryland_sim.model.joint_path import JointPath, followed_reference
+from maryland_sim.model.joint_path import JointPath, followed_reference, moved_to_target
 from maryland_sim.model.kinematics import (  # noqa: F401  (platform_positions: re-exported)
     inverse_kinematics,
     platform_positions,
@@ -314,8 +314,19 @@ class Runner:
         """Replace the reference from `path`'s first step on (`model.joint_path`), as the
         trajectory node does with a JointTrajectory it takes; returns that step. Raises
         JointPathRejected or WorkspaceError, the reference unchanged, for a path it cannot take."""
-        self.theta_ref, self.thetadot_ref, self.M_ref, first = followed_reference(
-            self.p, path, self.run.period, self.t, self.theta_ref, self.thetadot_ref, self.M_ref)
+        return self._take_reference(followed_reference(
+            self.p, path, self.run.period, self.t, self.theta_ref, self.thetadot_ref, self.M_ref))
+
+    def move_to(self, target, start: float, duration: float) -> int:
+        """Move the platform to `target` (3,) [m] from `start` over `duration` [s]
+        (`model.joint_path.moved_to_target`), as the trajectory node does with a platform
+        target; returns the first step changed. Raises as `follow` does."""
+        return self._take_reference(moved_to_target(
+            self.p, target, start, duration, self.run.period, self.t, self.theta_ref,
+            self.thetadot_ref, self.M_ref))
+
+    def _take_reference(self, rows) -> int:
+        self.theta_ref, self.thetadot_ref, self.M_ref, first = rows
         self.u_hold = holding_voltages(self.p, self.M_ref)
         return first
 

@@ -1,4 +1,5 @@
-"""Joint trajectories sent from outside the rig, and the reference rows they give.
+"""References sent from outside the rig (joint trajectories, platform targets) and the
+reference rows they give.
 
 A `JointPath` is what a `trajectory_msgs/JointTrajectory` says about the three actuated joints:
 the sim time its `time_from_start` counts from, and waypoints (time [s] from that start,
@@ -11,7 +12,12 @@ samples a trajectory:
   give only angles (its rate is the line's slope);
 - after the last waypoint, its angles held at rest.
 
-A new path replaces the reference from its first step on. The offline runner and the
+A platform target (`moved_to_target`) is a move of the platform centre from the reference's
+pose at the first step to the target, in a straight line over a stated duration with the
+reference's quintic blend (zero rate and acceleration at both ends), then held; the joints
+follow through the same inverse kinematics as every reference.
+
+A new path or target replaces the reference from its first step on. The offline runner and the
 trajectory node call the same function on the same rows, so they follow a path alike;
 `check_joint_path` refuses a path that leaves the workspace or comes near a singularity before
 anything moves, naming the time and the limb.
@@ -24,8 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maryland_sim.model.kinematics import WorkspaceError, platform_positions
-from maryland_sim.model.references import check_reference_table
+from maryland_sim.model.kinematics import WorkspaceError, platform_positions, workspace_error_at
+from maryland_sim.model.references import (
+    KIND_WAYPOINTS,
+    check_reference_table,
+    reference_path_kernel,
+)
 
 #: The most waypoints a path may have.
 MAX_WAYPOINTS = 10000
@@ -135,3 +145,36 @@ def check_joint_path(p: np.ndarray, t: np.ndarray, theta_ref: np.ndarray, M_ref:
             f"{th[1]:.6g}, {th[2]:.6g}) rad place no platform (the rods cannot be assembled)",
             limb=0, point=None, index=k, time=float(t[k]))
     check_reference_table(p, t, M_ref, theta_ref)
+
+
+def moved_to_target(p: np.ndarray, target: np.ndarray, start: float, duration: float,
+                    period: float, t: np.ndarray, theta_ref: np.ndarray,
+                    thetadot_ref: np.ndarray,
+                    M_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The reference rows (theta_ref, thetadot_ref, M_ref, first step) with a move to the
+    platform `target` (3,) [m] from sim time `start` over `duration` [s] (the module doc); the
+    rows given are left as they are. Raises JointPathRejected for a bad target or duration,
+    and WorkspaceError naming the time, the point and the limb for a move the rig cannot make."""
+    target = np.asarray(target, dtype=np.float64)
+    if target.shape != (3,) or not np.all(np.isfinite(target)):
+        raise JointPathRejected(f"the target must be a finite point (x, y, z), got {target}")
+    if not (math.isfinite(start) and start >= 0.0 and math.isfinite(duration)
+            and duration > 0.0):
+        raise JointPathRejected(f"a move needs a start >= 0 and a duration > 0 s, got "
+                                f"{start} and {duration}")
+    first = JointPath(start, np.zeros(1), np.zeros((1, 3))).first_step(period)
+    theta, thetadot, M = theta_ref.copy(), thetadot_ref.copy(), M_ref.copy()
+    if first >= t.shape[0]:
+        return theta, thetadot, M, first
+    ts = np.ascontiguousarray(t[first:])
+    n = ts.shape[0]
+    wp_t = np.array([start, start + duration])
+    wp_d = np.ascontiguousarray(np.vstack((M_ref[first], target)))
+    rows = [np.empty((n, 3)) for _ in range(5)]
+    k, limb = reference_path_kernel(p, KIND_WAYPOINTS, np.zeros(3), np.zeros(1), wp_t, wp_d,
+                                    ts, *rows)
+    if k >= 0:
+        raise workspace_error_at(p, rows[0][k], limb, first + k, float(ts[k]))
+    M[first:], theta[first:], thetadot[first:] = rows[0], rows[3], rows[4]
+    check_reference_table(p, t, M, theta)
+    return theta, thetadot, M, first

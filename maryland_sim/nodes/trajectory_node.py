@@ -44,7 +44,7 @@ from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, build_section, flatten
 from maryland_sim.base.node_config import TrajectoryOptions
 from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
-from maryland_sim.model.joint_path import JointPath, followed_reference
+from maryland_sim.model.joint_path import JointPath, followed_reference, moved_to_target
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
 from maryland_sim.ros.cdr import MessageCodec
@@ -58,7 +58,7 @@ from maryland_sim.ros.qos import (
 )
 from maryland_sim.ros.raw_input import RawInput, SoleSource, stop_request
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
-from maryland_sim.ros.reference_input import JointTrajectoryInput
+from maryland_sim.ros.reference_input import ExternalReferences
 from maryland_sim.ros.run_end import RunEnd
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer
 
@@ -124,9 +124,10 @@ class TrajectoryNode(RigNode):
                                                   WithMessageInfo(self._on_joint_state), qos,
                                                   raw=True,
                                                   event_callbacks=lean_subscription_events())
-        # joint trajectories from other systems replace the reference from a step on
-        self.reference_input = JointTrajectoryInput(
-            self, self.follow, lambda: (self.last_step + 1) * self.run.period,
+        # joint trajectories and platform targets from other systems replace the reference
+        self.target_duration = float(self.get_parameter("target_duration").value)
+        self.reference_input = ExternalReferences(
+            self, self.follow, self.move_to, lambda: (self.last_step + 1) * self.run.period,
             self.joint_input.names.name)
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
@@ -182,12 +183,22 @@ class TrajectoryNode(RigNode):
     def follow(self, path: JointPath, publisher: str) -> None:
         """Follow `path` from its first step on (`model.joint_path`; raises JointPathRejected
         or WorkspaceError, the reference unchanged, for one the rig cannot take)."""
-        self.theta_ref, self.thetadot_ref, self.M_ref, first = followed_reference(
-            self.rig.vector(), path, self.run.period, self.t_ref, self.theta_ref,
-            self.thetadot_ref, self.M_ref)
-        self.get_logger().info(
-            f"{self.reference_input.topic} from {publisher}: {path.times.size} points, followed "
-            f"from step {first} (t = {first * self.run.period:.6g} s)")
+        self._take(followed_reference(self.rig.vector(), path, self.run.period, self.t_ref,
+                                      self.theta_ref, self.thetadot_ref, self.M_ref),
+                   f"{topics.REFERENCE_JOINT_TRAJECTORY} from {publisher}: "
+                   f"{path.times.size} points, followed")
+
+    def move_to(self, target, start: float, publisher: str) -> None:
+        """Move the platform to `target` [m] from `start` [s] over `target_duration`."""
+        self._take(moved_to_target(self.rig.vector(), target, start, self.target_duration,
+                                   self.run.period, self.t_ref, self.theta_ref,
+                                   self.thetadot_ref, self.M_ref),
+                   f"{topics.REFERENCE_PLATFORM_TARGET} from {publisher}: to ({target[0]:.6g}, "
+                   f"{target[1]:.6g}, {target[2]:.6g}) m in {self.target_duration:g} s")
+
+    def _take(self, rows, what: str) -> None:
+        self.theta_ref, self.thetadot_ref, self.M_ref, first = rows
+        self.get_logger().info(f"{what} from step {first} (t = {first * self.run.period:.6g} s)")
 
     def warm_up(self) -> None:
         """Compile the error kernels before any endpoint exists (seconds from a cold cache)."""
@@ -258,7 +269,7 @@ def main(args=None) -> int:
         __doc__, lambda: {**flatten(Rig(), "rig"), **flatten(Run(), "run"),
                           **flatten(TrajectoryOptions(), "")},
         subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.RUN_STATUS,
-                    topics.REFERENCE_JOINT_TRAJECTORY],
+                    topics.REFERENCE_JOINT_TRAJECTORY, topics.REFERENCE_PLATFORM_TARGET],
         publishes=[*(topics.limb_error(i) for i in topics.LIMBS), topics.PLATFORM_REFERENCE,
                    topics.RUN_STATUS]))
 

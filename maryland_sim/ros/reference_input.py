@@ -1,5 +1,7 @@
 """References from other ROS 2 systems: a `trajectory_msgs/JointTrajectory` on
-`reference/joint_trajectory`, taken as ros2_control's joint_trajectory_controller takes one.
+`reference/joint_trajectory`, taken as ros2_control's joint_trajectory_controller takes one,
+and a platform target (`geometry_msgs/PointStamped`, frame `base`) on
+`reference/platform_target`, reached in a straight line over the node's `target_duration`.
 
 - `joint_names` are the three actuated joints (`topics.JOINT_NAMES`, in any order); each point
   gives their positions [rad], and velocities [rad/s] for all points or for none (cubic or
@@ -7,16 +9,19 @@
 - `header.stamp` is the sim time `time_from_start` counts from. A zero stamp means now, and so
   does a stamp the node has already answered steps beyond: the path then starts at the next
   step the node answers, so no step it answered changes (a repeated step gets the same answer).
-- A path replaces the reference from its first step on. One that is malformed, leaves the
-  workspace or comes near a singularity is refused with a warning naming the publisher, the
-  time and the limb, and the reference stays as it was.
+- A target's `header.stamp` is when the move starts, by the same rule.
+- A path or target replaces the reference from its first step on. One that is malformed,
+  leaves the workspace or comes near a singularity is refused with a warning naming the
+  publisher, the time, the point and the limb, and the reference stays as it was.
 """
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Callable
 
 import numpy as np
+from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectory
@@ -53,36 +58,58 @@ def joint_path_of(msg: JointTrajectory, earliest: float) -> JointPath:
     angles = np.array([[p.positions[j] for j in order] for p in points], dtype=float)
     rates = (np.array([[p.velocities[j] for j in order] for p in points], dtype=float)
              if with_rates[0] else None)
-    stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-    start = stamp if stamp >= earliest and stamp > 0.0 else earliest
-    return JointPath(start, times, angles, rates)
+    return JointPath(start_time(msg.header.stamp, earliest), times, angles, rates)
 
 
-class JointTrajectoryInput:
-    """`node`'s subscription of reference/joint_trajectory: each message becomes a JointPath
-    handed to `follow(path, publisher)`, which applies it or raises JointPathRejected /
-    WorkspaceError (`model.joint_path`); a refusal is warned about, naming the publisher."""
+def start_time(stamp, earliest: float) -> float:
+    """The sim time [s] a reference stamped `stamp` starts at: the stamp, or `earliest` (the
+    next step the node answers) for a zero stamp or one before it."""
+    t = stamp.sec + 1e-9 * stamp.nanosec
+    return t if t >= earliest and t > 0.0 else earliest
+
+
+def target_of(msg: PointStamped) -> np.ndarray:
+    """The platform target [m] of a PointStamped in the rig's base frame (JointPathRejected for
+    another frame: the rig has no transforms to take it from)."""
+    if msg.header.frame_id not in ("", topics.BASE_FRAME):
+        raise JointPathRejected(f"frame_id {msg.header.frame_id!r}: give the target in "
+                                f"{topics.BASE_FRAME!r}")
+    return np.array([msg.point.x, msg.point.y, msg.point.z])
+
+
+class ExternalReferences:
+    """`node`'s subscriptions of reference/joint_trajectory and reference/platform_target.
+    A JointPath goes to `follow(path, publisher)`, a target to `move_to(target, start,
+    publisher)` [m, s]; each applies it or raises JointPathRejected / WorkspaceError
+    (`model.joint_path`), and a refusal is warned about, naming the publisher. `earliest()` is
+    the sim time [s] of the next step the node answers."""
 
     def __init__(self, node: Node, follow: Callable[[JointPath, str], None],
+                 move_to: Callable[[np.ndarray, float, str], None],
                  earliest: Callable[[], float], publisher_name: Callable[[str, bytes], str]):
         self.node = node
-        self.follow = follow
         self.earliest = earliest
         self.publisher_name = publisher_name
-        self.topic = node.resolve_topic_name(topics.REFERENCE_JOINT_TRAJECTORY)
         self.taken = 0
         self.refused = 0
-        self.subscription = node.create_subscription(
-            JointTrajectory, topics.REFERENCE_JOINT_TRAJECTORY, WithMessageInfo(self._on_message),
+        self.subscriptions = [node.create_subscription(
+            msg_type, topic, WithMessageInfo(partial(self._on_message, apply,
+                                                     node.resolve_topic_name(topic))),
             REFERENCE_QOS)
+            for msg_type, topic, apply in (
+                (JointTrajectory, topics.REFERENCE_JOINT_TRAJECTORY,
+                 lambda msg, who: follow(joint_path_of(msg, self.earliest()), who)),
+                (PointStamped, topics.REFERENCE_PLATFORM_TARGET,
+                 lambda msg, who: move_to(target_of(msg),
+                                          start_time(msg.header.stamp, self.earliest()), who)))]
 
-    def _on_message(self, msg: JointTrajectory, info=None) -> None:
-        who = self.publisher_name(self.topic, publisher_gid(info))
+    def _on_message(self, apply, topic: str, msg, info=None) -> None:
+        who = self.publisher_name(topic, publisher_gid(info))
         try:
-            self.follow(joint_path_of(msg, self.earliest()), who)
+            apply(msg, who)
         except ValueError as exc:           # JointPathRejected, WorkspaceError
             self.refused += 1
-            self.node.get_logger().warning(f"{self.topic} from {who}: refused, the reference "
-                                           f"is unchanged: {exc}")
+            self.node.get_logger().warning(f"{topic} from {who}: refused, the reference is "
+                                           f"unchanged: {exc}")
             return
         self.taken += 1

@@ -101,3 +101,38 @@ def test_the_runner_following_a_path_moves_the_joints_by_the_paths_offset():
         assert b.series[limb].reference[-1] == pytest.approx(home[limb - 1] + 0.02)
         shift = b.series[limb].position[-1] - a.series[limb].position[-1]
         assert shift == pytest.approx(0.02, abs=1e-3), f"limb {limb}"
+
+
+def test_a_platform_target_is_reached_in_a_straight_line_with_rest_at_both_ends():
+    rig = load_rig()
+    run = dataclasses.replace(load_run(), duration=2.0)
+    runner = Runner(rig, run, load_controllers())
+    before = runner.M_ref.copy()
+    target = np.asarray(rig.home, float) + np.array([0.01, -0.02, 0.015])
+    assert runner.move_to(target, 0.5, 1.0) == 500
+    M, p = runner.M_ref, rig.vector()
+    assert np.array_equal(M[:500], before[:500])
+    np.testing.assert_allclose(M[500], before[500], atol=1e-15)
+    np.testing.assert_allclose(M[1000], (before[500] + target) / 2, atol=1e-12)  # quintic s=1/2
+    np.testing.assert_allclose(M[1500:], np.broadcast_to(target, M[1500:].shape), atol=1e-15)
+    # on the line from the start pose to the target, and the joints are its IK
+    direction = (target - before[500]) / np.linalg.norm(target - before[500])
+    off_line = (M[500:1500] - before[500]) - np.outer((M[500:1500] - before[500]) @ direction,
+                                                     direction)
+    assert np.abs(off_line).max() < 1e-12
+    np.testing.assert_allclose(runner.theta_ref[1200], inverse_kinematics(p, M[1200]),
+                               atol=1e-12)
+    assert np.all(runner.thetadot_ref[1500:] == 0.0)
+    assert np.abs(runner.thetadot_ref[500]).max() < 1e-9
+
+
+def test_a_target_out_of_reach_is_refused_naming_the_limb_and_the_point():
+    rig = load_rig()
+    runner = Runner(rig, dataclasses.replace(load_run(), duration=1.0), load_controllers())
+    before = runner.theta_ref.copy()
+    far = np.asarray(rig.home, float) + np.array([0.0, 0.0, -5.0])
+    with pytest.raises(WorkspaceError, match=r"reference at t = .* limb \d cannot reach M = "):
+        runner.move_to(far, 0.2, 0.5)
+    assert np.array_equal(runner.theta_ref, before)
+    with pytest.raises(JointPathRejected, match="duration > 0"):
+        runner.move_to(far, 0.2, 0.0)

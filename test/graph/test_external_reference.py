@@ -1,20 +1,25 @@
-"""A joint trajectory from another ROS 2 system moves the real rig as it moves the runner.
+"""A joint trajectory and a platform target from another ROS 2 system move the real rig as they
+move the runner.
 
-A peer in the test process publishes `trajectory_msgs/JointTrajectory` on
-`reference/joint_trajectory`, as a planner would: first one the rig cannot take (refused,
-naming the publisher and why, the reference unchanged), then one stamped for a later sim time.
-The lockstep graph follows it from that step, and its recorded SSE equals the offline runner
-fed the same path (`Runner.follow`) to 1e-9. The simulator waits for the peer's /joint_states
-subscription before step 0, and the peer subscribes only once both trajectories are out, so
-both reach the trajectory node before the run starts.
+A peer in the test process publishes, as a planner would, a `trajectory_msgs/JointTrajectory`
+on `reference/joint_trajectory` and a `geometry_msgs/PointStamped` on
+`reference/platform_target`: for each, first one the rig cannot take (refused, naming the
+publisher and why, the reference unchanged), then one stamped for a later sim time. The
+lockstep graph follows them from those steps, and its recorded SSE equals the offline runner
+fed the same path and target (`Runner.follow`, `Runner.move_to`) to 1e-9. The simulator
+waits for the peer's /joint_states subscription before step 0, and the peer subscribes only once everything is out, so all of it
+reaches the trajectory node before the run starts; the target goes once the path is taken
+(a later reference replaces an earlier one from its start on, so their order matters).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PointStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -33,11 +38,24 @@ START = 0.6                       # s, the sim time the path counts from
 TIMES = (0.2, 0.5)                # s from START
 OFFSETS = (0.03, 0.0)             # rad, added to the home angles at each point
 RATES = ((0.05, -0.02, 0.0), (0.0, 0.0, 0.0))   # rad/s at each point
+TARGET_START, TARGET_DURATION = 1.2, 0.25       # s
+TARGET_OFFSET = (0.01, -0.01, 0.005)            # m from home
+
+
+def stamp(t: float) -> Time:
+    return Time(sec=int(t), nanosec=int(round((t % 1) * 1e9)))
+
+
+def target(t: float, point) -> PointStamped:
+    msg = PointStamped()
+    msg.header.stamp, msg.header.frame_id = stamp(t), "base"
+    msg.point.x, msg.point.y, msg.point.z = (float(v) for v in point)
+    return msg
 
 
 def trajectory(start: float, angles, rates=None, names=topics.JOINT_NAMES) -> JointTrajectory:
     msg = JointTrajectory(joint_names=list(names))
-    msg.header.stamp = Time(sec=int(start), nanosec=int(round((start % 1) * 1e9)))
+    msg.header.stamp = stamp(start)
     for i, (t, q) in enumerate(zip(TIMES, angles)):
         point = JointTrajectoryPoint(positions=[float(v) for v in q])
         if rates is not None:
@@ -47,25 +65,34 @@ def trajectory(start: float, angles, rates=None, names=topics.JOINT_NAMES) -> Jo
     return msg
 
 
-def test_a_joint_trajectory_moves_the_rig_as_it_moves_the_runner(graph, tmp_path,
-                                                                 ros_domain_id):
+def test_a_trajectory_and_a_target_move_the_rig_as_they_move_the_runner(graph, tmp_path,
+                                                                        ros_domain_id):
     rig = load_rig()
     home = inverse_kinematics(rig.vector(), np.asarray(rig.home, float))
     angles = [home + offset for offset in OFFSETS]
+    goal = np.asarray(rig.home, float) + TARGET_OFFSET
     peer = Observer(ros_domain_id)
     try:
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         publisher = peer.node.create_publisher(JointTrajectory, "/reference/joint_trajectory",
                                                qos)
+        targets = peer.node.create_publisher(PointStamped, "/reference/platform_target", qos)
         bag = tmp_path / "bag"
         graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}",
                     "-p", "controller_type:=pid", "-p", f"output:={bag}",
+                    "-p", f"trajectory:target_duration:={TARGET_DURATION}",
                     "-p", "sim:wait_for_subscribers:=4")    # trajectory, recorder, markers, peer
         # the trajectory node and the recorder
-        wait_until(lambda: publisher.get_subscription_count() >= 2, 120,
-                   "the rig subscribing reference/joint_trajectory")
+        wait_until(lambda: min(publisher.get_subscription_count(),
+                               targets.get_subscription_count()) >= 2, 120,
+                   "the rig subscribing reference/joint_trajectory and platform_target")
         publisher.publish(trajectory(START, [home + 1.5, home]))          # out of reach
         publisher.publish(trajectory(START, angles, RATES))
+        # a later reference replaces an earlier one from its start on: the target goes second
+        wait_until(lambda: "points, followed from step" in graph.log("rig"), 60,
+                   "the trajectory node following the path")
+        targets.publish(target(TARGET_START, (0.0, 0.0, -5.0)))          # out of reach
+        targets.publish(target(TARGET_START, goal))
         peer.node.create_subscription(JointState, "/joint_states", lambda msg: None, qos)
         assert graph.wait("rig", 180) == 0, graph.log("rig")[-3000:]
     finally:
@@ -73,17 +100,23 @@ def test_a_joint_trajectory_moves_the_rig_as_it_moves_the_runner(graph, tmp_path
     log = graph.log("rig")
     assert "/reference/joint_trajectory from /test_observer" in log, log[-3000:]
     refused = [line for line in log.splitlines() if "refused, the reference is unchanged" in line]
-    assert len(refused) == 1, log[-3000:]
-    assert "/test_observer" in refused[0] and "reference at t = " in refused[0], refused[0]
+    assert len(refused) == 2, log[-3000:]
+    assert all("/test_observer" in line and "reference at t = " in line for line in refused)
+    unreachable, = (line for line in refused if "/reference/platform_target" in line)
+    assert re.search(r"limb \d cannot reach M = ", unreachable), unreachable
     first = round(START / load_run().period)
     assert f"2 points, followed from step {first} (t = {START:g} s)" in log, log[-3000:]
+    moved = round(TARGET_START / load_run().period)
+    assert f"in {TARGET_DURATION:g} s from step {moved} (t = {TARGET_START:g} s)" in log
 
     offline = Runner(rig, dataclasses.replace(load_run(), duration=DURATION), load_controllers())
     assert offline.follow(JointPath(START, np.array(TIMES), np.array(angles),
                                     np.array(RATES))) == first
+    assert offline.move_to(goal, TARGET_START, TARGET_DURATION) == moved
     expected = offline.run_one(("pid",) * 3)
     assert_bag_equals_offline(bag, expected, offline.run.steps)
     # the reference did move: the followed path is what the limbs were sent
     series, _info = load_bag(bag)
     k_peak = first + round(TIMES[0] / offline.run.period)
     assert abs(series[1].reference[k_peak] - angles[0][0]) < 1e-12
+    np.testing.assert_allclose(series[1].reference[-1], offline.theta_ref[-1, 0], atol=0)
