@@ -7,9 +7,10 @@ on `reference/joint_trajectory` and a `geometry_msgs/PointStamped` on
 publisher and why, the reference unchanged), then one stamped for a later sim time. The
 lockstep graph follows them from those steps, and its recorded SSE equals the offline runner
 fed the same path and target (`Runner.follow`, `Runner.move_to`) to 1e-9. The simulator
-waits for the peer's /joint_states subscription before step 0, and the peer subscribes only once everything is out, so all of it
-reaches the trajectory node before the run starts; the target goes once the path is taken
-(a later reference replaces an earlier one from its start on, so their order matters).
+waits for the peer's /joint_states subscription before step 0, and the peer subscribes only
+once everything is out, so all of it reaches the trajectory node before the run starts; the
+target goes once the path is taken (a later reference replaces an earlier one from its start
+on, so their order matters).
 """
 
 from __future__ import annotations
