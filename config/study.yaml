@@ -14,6 +14,11 @@
       # sum (u1 - u_hold,1(theta_ref))^2 [V^2]. Other efforts: "activity:1" = sum (du1)^2,
       # "effort:1" = the paper's sum u1^2 (swamped by gravity: README).
       objectives: ["sse_rad2:1", "effort_above_hold:1"]
+      # Settling window [s]: the start of each run the tracking objective (the SSE) leaves out,
+      # so that it measures tracking, not the start-up from rest (the droop until the loop takes
+      # up the platform's weight is nearly all of a whole-run SSE). The effort counts the whole
+      # run; the tables keep the whole-run SSE (the paper's figure) beside it. 0.0 = the paper's.
+      settling: 1.0
       # Efforts reported beside the objectives for every chosen gain set.
       report_figures: ["sse_rad2", "effort", "effort_above_hold", "activity"]
       # Choice 1: the least SSE with the effort objective <= this budget [the effort
@@ -23,6 +28,11 @@
       # (log10(SSE / SSE_pid), effort / effort_pid), PID at the paper's gains, and the point is
       # (log10(hv_reference[0]), hv_reference[1]): 10x the paper-PID SSE and 10x its effort.
       hv_reference: [10.0, 10.0]
+      # The SSE axis of the hypervolume is floored at n q^2 / 12 [rad^2], the SSE of an encoder's
+      # quantisation error of width q [rad] over the n steps measured, so that SSE decades no
+      # sensor resolves count for nothing. q = 2 pi / (counts N): 2000 counts/rev (500 lines x 4)
+      # on the motor behind N = 20 give 1.5708e-4 rad at the joint. 0.0 = no floor.
+      encoder_resolution: 1.5708e-4
       # Robustness of the chosen gains (the paper's second claim)
       disturbance_amplitudes: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # N m
       disturbance_frequency: 0.5   # Hz
@@ -35,6 +45,17 @@
         torque_constant: 0.10    # K_t (and K_b, the same constant in SI units) (1 +/- 0.10)
         friction_max: 0.5        # N m s/rad: joint friction b_theta uniform in [0, this]
         draws_per_task: 20       # draws per task (a task is the unit that resumes)
+      # Held-out validation: the chosen gains (and the paper's) on runs they were not tuned on.
+      validation:
+        speed_factor: 2.0          # the paper's moves twice as fast (the run half as long)
+        sine_amplitude: [0.02, 0.02, 0.02]   # m, x y z about home
+        sine_frequency: 1.0        # Hz, every axis
+        # a path through home-relative waypoints [m] at fractions of the run
+        waypoint_fractions: [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+        waypoint_x: [0.0, 0.03, 0.03, -0.03, -0.03, 0.0]
+        waypoint_y: [0.0, 0.0, 0.03, 0.03, -0.03, 0.0]
+        waypoint_z: [0.0, 0.02, 0.0, -0.02, 0.0, 0.0]
+        payload_factor: 1.5        # the paper's run with the platform mass +50 %
       algorithm:                 # NSGA-II operators, as config/tuning.yaml
         crossover_prob: 0.9
         crossover_eta: 15.0
@@ -89,6 +110,7 @@
       population: 8
       generations: 3
       duration: 2.0
+      settling: 0.5
       disturbance_amplitudes: [0.0, 1.0]
       monte_carlo:
         draws: 6

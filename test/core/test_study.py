@@ -51,8 +51,27 @@ def test_quick_study_measures_real_fronts(whole):
     # the searches beat the paper's PID, the unit of the space, so their fronts have volume
     for c in ("pid", "fopid", "llfc"):
         assert study["fronts"][c]["hypervolume"]["median"] > 0.0
-    assert len(study["rank_tests"]) == 6
-    assert all(0.0 < t["p_value"] <= 1.0 for t in study["rank_tests"])
+    assert len(study["rank_tests"]) == 6 and study["rank_family"]["size"] == 6
+    assert all(0.0 < t["p_value"] <= t["p_holm"] <= 1.0 for t in study["rank_tests"])
+    assert all(0.0 <= t["A12"] <= 1.0 for t in study["rank_tests"])
+    # the SSE objective leaves out the quick preset's 0.5 s window; the floor is n q^2 / 12
+    assert study["settling"] == {"window_s": 0.5, "steps": 500, "applies_to": "sse_rad2_limb1"}
+    assert study["hv_floor"]["steps"] == 1500
+    assert study["hv_floor"]["sse"] == pytest.approx(1500 * 1.5708e-4 ** 2 / 12)
+    for c, fr in study["fronts"].items():
+        conv = fr["convergence"]
+        assert [len(h) for h in conv["per_seed"]] == [3, 3] and len(conv["median"]) == 3
+        # the last generation's front is the search's front: the same hypervolume
+        assert [h[-1] for h in conv["per_seed"]] == pytest.approx(fr["hypervolume"]["per_seed"])
+    for p in study["paper"].values():
+        assert p["sse_rad2_after"] < p["sse_rad2"]
+        assert p["objectives"]["sse_rad2_limb1"] == p["sse_rad2_after"]
+    runs = [r["run"] for r in study["held_out_runs"]]
+    assert runs == ["fast_moves", "sinusoid", "waypoints", "payload"]
+    assert len(study["held_out"]) == 4 * 12
+    for r in study["held_out"]:
+        if r["stable"]:
+            assert 0.0 <= r["sse_rad2_after"] <= r["sse_rad2"]
     for c, chs in study["choices"].items():
         assert set(chs) == {"equal_effort", "log_knee"}
         if chs["equal_effort"]["within_budget"]:
@@ -62,7 +81,7 @@ def test_quick_study_measures_real_fronts(whole):
     assert len(mc) == 12 and all(m["draws"] == 6 for m in mc.values())
     assert {r["amplitude"] for r in study["sweep"]} == {0.0, 1.0}
     for name in ("study.md", "fronts.csv", "hypervolume.csv", "sweep.csv", "monte_carlo.csv",
-                 "choices.csv", "gains/equal_effort.yaml", "gains/log_knee.yaml"):
+                 "choices.csv", "held_out.csv", "gains/equal_effort.yaml", "gains/log_knee.yaml"):
         assert (out / name).is_file(), name
 
 
@@ -95,18 +114,28 @@ def test_a_killed_study_resumes_to_the_numbers_of_a_whole_one(whole, tmp_path):
 
 
 def test_chosen_gains_reproduce_their_objectives_through_maryland_simulate(whole, tmp_path):
+    """The whole-run figures, and the SSE after the 0.5 s window as the 2 s run's SSE less the
+    first 0.5 s run's (the window's definition)."""
     out, study = whole
+
+    def limb1(choice, c, duration):
+        sim = tmp_path / f"{choice}-{c}-{duration}"
+        assert main(["simulate", "--controller", c, "--gains",
+                     str(out / "gains" / f"{choice}.yaml"), "--duration", duration,
+                     "--out", str(sim)]) == 0
+        return json.loads((sim / "simulate.json").read_text())["limbs"]["1"]
+
     for choice in ("equal_effort", "log_knee"):
         for c in ("pid", "llfc"):
-            sim = tmp_path / f"{choice}-{c}"
-            code = main(["simulate", "--controller", c, "--gains",
-                         str(out / "gains" / f"{choice}.yaml"), "--duration", "2.0",
-                         "--out", str(sim)])
-            assert code == 0
-            limb1 = json.loads((sim / "simulate.json").read_text())["limbs"]["1"]
-            want = study["choices"][c][choice]["objectives"]
-            assert limb1["sse_rad2"] == pytest.approx(want["sse_rad2_limb1"], rel=1e-12)
-            assert limb1["effort_above_hold"] == pytest.approx(
+            whole_run, head = limb1(choice, c, "2.0"), limb1(choice, c, "0.5")
+            ch = study["choices"][c][choice]
+            want = ch["objectives"]
+            assert whole_run["sse_rad2"] == pytest.approx(ch["nominal"]["sse_rad2"], rel=1e-12)
+            assert whole_run["sse_rad2"] - head["sse_rad2"] == pytest.approx(
+                want["sse_rad2_limb1"], rel=1e-9)
+            assert ch["nominal"]["sse_rad2_after"] == pytest.approx(want["sse_rad2_limb1"],
+                                                                    rel=1e-12)
+            assert whole_run["effort_above_hold"] == pytest.approx(
                 want["effort_above_hold_limb1"], rel=1e-12)
 
 

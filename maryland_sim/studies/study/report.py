@@ -1,6 +1,7 @@
 """The study's outputs under one folder: study.json (every number), study.md (the report), CSVs,
-PNGs (fronts, hypervolume box plot, SSE against A_d, Monte-Carlo distributions) and one gains
-file per choice (`gains/<choice>.yaml`, loadable by `maryland simulate --gains`)."""
+PNGs (fronts, hypervolume box plot, hypervolume per generation, SSE against A_d, Monte-Carlo
+distributions) and one gains file per choice (`gains/<choice>.yaml`, loadable by `maryland
+simulate --gains`)."""
 
 from __future__ import annotations
 
@@ -12,9 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from maryland_control.gains import GAINS_CLASSES, gains_yaml
-
-COLORS = {"pid": "tab:blue", "fopid": "tab:orange", "fofp_fopid": "tab:green",
-          "llfc": "tab:red"}
+from maryland_sim.bags.plot_style import colour, label
 
 
 def _csv(path: Path, rows: list, columns: list) -> Path:
@@ -82,6 +81,9 @@ def write_report(study: dict, out_dir: str | Path, plots: bool = True) -> list:
             ch_rows.append({"controller": c, "choice": name, "gains": json.dumps(ch["gains"]),
                             **{f: ch["nominal"].get(f) for f in figs}})
     paths.append(_csv(out / "choices.csv", ch_rows, ["controller", "choice", "gains", *figs]))
+    paths.append(_csv(out / "held_out.csv", study["held_out"],
+                      ["run", "label", "controller", "stable", "sse_rad2", "sse_rad2_after",
+                       "effort_above_hold"]))
     if study["choices"]:
         paths += write_gains(study, out)
     if plots:
@@ -108,40 +110,29 @@ def markdown(study: dict) -> str:
          f"generations, seeds {study['seeds']}, {study['duration']:g} s runs, objectives "
          f"`{o_sse}` and `{o_eff}`. Software: "
          + ", ".join(f"{k} {v}" for k, v in study["software"].items()) + ".",
-         f"Wall time of this run: {study['wall_time_s']:.1f} s.", "",
+         f"Wall time of this run: {study['wall_time_s']:.1f} s.", "", *_md_settling(study),
          "## The paper's gains (nominal, limb 1)", "",
-         "| controller | SSE [rad^2] | sum u1^2 [V^2] | above hold [V^2] | activity [V^2] |",
-         "|---|---|---|---|---|"]
+         "| controller | SSE whole run [rad^2] | SSE after t_s [rad^2] | sum u1^2 [V^2] | "
+         "above hold [V^2] | activity [V^2] |", "|---|---|---|---|---|---|"]
     for c, p in study["paper"].items():
-        L.append(f"| {c} | {_g(p.get('sse_rad2'))} | {_g(p.get('effort'))} | "
-                 f"{_g(p.get('effort_above_hold'))} | {_g(p.get('activity'))} |")
-    u = study["hv_unit"]
-    L += ["", "## How good each front is: hypervolume over the seeds", "",
-          f"Space: (log10(SSE / {u[o_sse]:.6g}), {o_eff} / {u[o_eff]:.6g}), PID at the paper's "
-          f"gains = (0, 1); reference point {study['hv_reference_point']} (common to all four). "
-          "Larger is better.", "",
-          "| controller | HV median | HV min | HV max | merged-front HV |", "|---|---|---|---|---|"]
-    for c, fr in study["fronts"].items():
-        hv = fr["hypervolume"]
-        L.append(f"| {c} | {_g(hv['median'])} | {_g(hv['min'])} | {_g(hv['max'])} | "
-                 f"{_g(fr['merged']['hypervolume'] if fr['merged'] else None)} |")
-    if study["rank_tests"]:
-        L += ["", "Two-sided Mann-Whitney U test of the per-seed hypervolumes (scipy.stats):", "",
-              "| a | b | U | p-value |", "|---|---|---|---|"]
-        for t in study["rank_tests"]:
-            L.append(f"| {t['a']} | {t['b']} | {_g(t['U'])} | {_g(t['p_value'], '.3g')} |")
+        L.append(f"| {c} | {_g(p.get('sse_rad2'))} | {_g(p.get('sse_rad2_after'))} | "
+                 f"{_g(p.get('effort'))} | {_g(p.get('effort_above_hold'))} | "
+                 f"{_g(p.get('activity'))} |")
+    L += _md_hypervolume(study)
     L += ["", "![fronts](fronts.png)", "", "![hypervolume](hypervolume.png)", "",
+          "![convergence](convergence.png)", "",
           "## The chosen gains", "",
           f"`equal_effort`: the least SSE on the merged front with {o_eff} <= "
           f"{study['effort_budget']:.6g} (the budget). `log_knee`: the member nearest the ideal "
           "point after normalising log10 of each objective to [0, 1] over the front.", "",
-          "| controller | choice | gains | SSE [rad^2] | sum u1^2 | above hold | activity |",
-          "|---|---|---|---|---|---|---|"]
+          "| controller | choice | gains | SSE whole run [rad^2] | SSE after t_s [rad^2] | "
+          "sum u1^2 | above hold | activity |", "|---|---|---|---|---|---|---|---|"]
     for c, chs in study["choices"].items():
         for name, ch in chs.items():
             n = ch["nominal"]
             g = ", ".join(f"{k} {v:.4g}" for k, v in ch["gains"].items())
-            L.append(f"| {c} | {name} | {g} | {_g(n.get('sse_rad2'))} | {_g(n.get('effort'))} | "
+            L.append(f"| {c} | {name} | {g} | {_g(n.get('sse_rad2'))} | "
+                     f"{_g(n.get('sse_rad2_after'))} | {_g(n.get('effort'))} | "
                      f"{_g(n.get('effort_above_hold'))} | {_g(n.get('activity'))} |")
     L += ["", "## Robustness (the paper's second claim)", "",
           f"Disturbance sweep on limb {s['disturbance_limb']} at {s['disturbance_frequency']:g} "
@@ -163,9 +154,98 @@ def markdown(study: dict) -> str:
     for lab, m in study["monte_carlo"].items():
         L.append(f"| {lab} | {_g(m['sse_median'])} | {_g(m['sse_p95'])} | "
                  f"{m['stable_fraction']:.2f} |")
-    L += ["", "![monte carlo](monte_carlo.png)", "", "## Warnings", ""]
+    L += ["", "![monte carlo](monte_carlo.png)", ""] + _md_held_out(study) + ["## Warnings", ""]
     L += [f"- {w}" for w in study["warnings"]] or ["- none"]
     return "\n".join(L) + "\n"
+
+
+def _md_settling(study: dict) -> list:
+    """The report's statement of what the tracking objective measures."""
+    w = study["settling"]
+    if not w["window_s"]:
+        return [f"The tracking objective `{w['applies_to']}` is the paper's: the whole run.", ""]
+    return [f"The tracking objective `{w['applies_to']}` measures tracking, not the start-up "
+            f"from rest: it leaves out a settling window of t_s = {w['window_s']:g} s "
+            f"({w['steps']} steps) at the start of each run; the effort objective counts the "
+            "whole run. The tables give the whole-run SSE (the paper's figure) beside the SSE "
+            "after t_s.", ""]
+
+
+def _md_hypervolume(study: dict) -> list:
+    """The hypervolume table and the rank tests (A12, Holm) of the report."""
+    o_sse, o_eff = study["objectives"]
+    u, fl = study["hv_unit"], study["hv_floor"]
+    floor = (f"The SSE axis is floored at n q^2 / 12 = {fl['sse']:.4g} rad^2 (q = "
+             f"{fl['resolution_rad']:.6g} rad, n = {fl['steps']} steps measured): a front "
+             "member below the floor counts as on it." if fl["sse"] > 0 else
+             "The SSE axis has no resolution floor.")
+    L = ["", "## How good each front is: hypervolume over the seeds", "",
+         f"Space: (log10(max(SSE, floor) / {u[o_sse]:.6g}), {o_eff} / {u[o_eff]:.6g}), PID at "
+         f"the paper's gains = (0, 1); reference point {study['hv_reference_point']} (common to "
+         f"all four). {floor} Larger is better.", "",
+         "| controller | HV median | HV min | HV max | merged-front HV |", "|---|---|---|---|---|"]
+    for c, fr in study["fronts"].items():
+        hv = fr["hypervolume"]
+        L.append(f"| {c} | {_g(hv['median'])} | {_g(hv['min'])} | {_g(hv['max'])} | "
+                 f"{_g(fr['merged']['hypervolume'] if fr['merged'] else None)} |")
+    if study["rank_tests"]:
+        fam = study["rank_family"]
+        L += ["", "Two-sided Mann-Whitney U test of the per-seed hypervolumes (scipy.stats), "
+              "with the Vargha-Delaney effect size A12 = P(HV_a > HV_b) (0.5: none) and Holm's "
+              f"step-down correction over the family of {fam['size']} tests ({fam['tests']}), "
+              f"family-wise alpha {fam['alpha']:g}:", "",
+              "| a | b | U | p-value | Holm p | differ (Holm) | A12 | effect |",
+              "|---|---|---|---|---|---|---|---|"]
+        for t in study["rank_tests"]:
+            L.append(f"| {t['a']} | {t['b']} | {_g(t['U'])} | {_g(t['p_value'], '.3g')} | "
+                     f"{_g(t['p_holm'], '.3g')} | {'yes' if t['rejected_holm'] else 'no'} | "
+                     f"{t['A12']:.2f} | {t['magnitude']} |")
+    return L
+
+
+def _md_held_out(study: dict) -> list:
+    """The held-out table: limb-1 SSE whole run / after t_s per gain set and held-out run."""
+    runs = study["held_out_runs"]
+    L = ["## Held-out validation", "",
+         "The chosen gains (and the paper's) on runs they were not tuned on: "
+         + "; ".join(f"`{r['run']}`: {r['description']} ({r['duration']:g} s)" for r in runs)
+         + ". Limb-1 SSE [rad^2], whole run / after the settling window (- = unstable).", "",
+         "| gains | " + " | ".join(r["run"] for r in runs) + " |", "|---|" + "---|" * len(runs)]
+    recs = {(r["label"], r["run"]): r for r in study["held_out"]}
+    for lab in dict.fromkeys(r["label"] for r in study["held_out"]):
+        cells = [recs.get((lab, r["run"])) for r in runs]
+        L.append(f"| {lab} | " + " | ".join(
+            f"{_g(c['sse_rad2'])} / {_g(c['sse_rad2_after'])}" if c else "-"
+            for c in cells) + " |")
+    return L + [""]
+
+
+def plot_convergence(study: dict, out: Path) -> Path:
+    """convergence.png: hypervolume of each generation's front, each seed faint and the median
+    over the seeds bold, per controller."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for c, fr in study["fronts"].items():
+        conv = fr["convergence"]
+        for hv in conv["per_seed"]:
+            ax.plot(range(1, len(hv) + 1), hv, color=colour(c), alpha=0.25, lw=0.8)
+        if conv["median"]:
+            ax.plot(range(1, len(conv["median"]) + 1), conv["median"], color=colour(c), lw=2,
+                    label=f"{label(c)} ({len(fr['variables'])} gains)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("generation")
+    ax.set_ylabel("hypervolume of the front (larger is better)")
+    ax.set_title("Convergence: each seed faint, the median over the seeds bold")
+    ax.legend()
+    fig.tight_layout()
+    path = out / "convergence.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_study(study: dict, out: Path) -> list:
@@ -177,7 +257,7 @@ def plot_study(study: dict, out: Path) -> list:
     paths = []
     fig, ax = plt.subplots(figsize=(7, 5))
     for c, fr in study["fronts"].items():
-        col = COLORS.get(c)
+        col = colour(c)
         for sf in fr["seed_fronts"]:
             F = np.asarray(sf["F"])
             if F.size:
@@ -185,9 +265,9 @@ def plot_study(study: dict, out: Path) -> list:
         if fr["merged"]:
             F = np.asarray(fr["merged"]["F"])
             ax.plot(F[:, 1], F[:, 0], "o-", color=col, lw=2, ms=3, label=f"{c} (merged)")
-    f_sse, f_eff = study["objective_figures"]
     for c, v in study["paper"].items():
-        ax.plot([v[f_eff]], [v[f_sse]], "*", color=COLORS.get(c), ms=12, mec="k")
+        obj = v["objectives"]
+        ax.plot([obj[o_eff]], [obj[o_sse]], "*", color=colour(c), ms=12, mec="k")
     ax.set_yscale("log")
     ax.set_xscale("log")       # the efforts of a front span decades too (chattering at the end)
     ax.set_xlabel(f"{o_eff} (log)")
@@ -217,7 +297,7 @@ def plot_study(study: dict, out: Path) -> list:
         c, choice = lab.split(" ", 1)
         ax.plot([r["amplitude"] for r in recs],
                 [r["sse_rad2"] if r["sse_rad2"] is not None else np.nan for r in recs],
-                styles.get(choice, "-"), marker="o", ms=3, color=COLORS.get(c), label=lab)
+                styles.get(choice, "-"), marker="o", ms=3, color=colour(c), label=lab)
     ax.set_yscale("log")
     ax.set_xlabel("disturbance amplitude A_d [N m]")
     ax.set_ylabel("SSE of the disturbed limb [rad^2] (log)")
@@ -240,4 +320,5 @@ def plot_study(study: dict, out: Path) -> list:
     paths.append(out / "monte_carlo.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
+    paths.append(plot_convergence(study, out))
     return paths

@@ -1,5 +1,6 @@
-"""Settings of the fair study (`config/study.yaml`): budget, seeds, objectives, bounds, the
-choices, the hypervolume reference and the robustness tests."""
+"""Settings of the fair study (`config/study.yaml`): budget, seeds, objectives and their
+settling window, bounds, the choices, the hypervolume reference and floor, the robustness tests
+and the held-out runs."""
 
 from __future__ import annotations
 
@@ -41,6 +42,45 @@ class MonteCarloSettings:
 
 
 @dataclass(frozen=True)
+class ValidationSettings:
+    """The held-out runs of the chosen gains (see the module doc)."""
+
+    speed_factor: float = field(default=2.0, metadata=spec(
+        "fast_moves: the paper's moves this many times as fast", "", 1.0, 100.0))
+    sine_amplitude: tuple = vector((0.02, 0.02, 0.02), "sinusoid: amplitude per axis (x, y, z)",
+                                   "m", 0.0, 1.0)
+    sine_frequency: float = field(default=1.0, metadata=spec(
+        "sinusoid: frequency of every axis", "Hz", 0.0, 100.0))
+    waypoint_fractions: tuple = vector(
+        (0.0, 0.2, 0.4, 0.6, 0.8, 1.0), "waypoints: times as fractions of the run, increasing, "
+        "first 0.0", "", 0.0, 1.0, length=None, min_length=2)
+    waypoint_x: tuple = vector((0.0, 0.03, 0.03, -0.03, -0.03, 0.0),
+                               "waypoints: x offsets from home", "m", -1.0, 1.0, length=None,
+                               min_length=2)
+    waypoint_y: tuple = vector((0.0, 0.0, 0.03, 0.03, -0.03, 0.0),
+                               "waypoints: y offsets from home", "m", -1.0, 1.0, length=None,
+                               min_length=2)
+    waypoint_z: tuple = vector((0.0, 0.02, 0.0, -0.02, 0.0, 0.0),
+                               "waypoints: z offsets from home", "m", -1.0, 1.0, length=None,
+                               min_length=2)
+    payload_factor: float = field(default=1.5, metadata=spec(
+        "payload: the platform mass m_p times this", "", 0.01, 100.0))
+
+
+def check_validation(v: ValidationSettings, prefix: str) -> None:
+    """The waypoint lists: one offset per time, times from 0.0 increasing."""
+    n = len(v.waypoint_fractions)
+    for axis in ("x", "y", "z"):
+        if len(getattr(v, f"waypoint_{axis}")) != n:
+            raise ConfigError(f"{prefix}.waypoint_{axis}: expected {n} offsets, one per entry of "
+                              f"waypoint_fractions")
+    f = v.waypoint_fractions
+    if f[0] != 0.0 or any(b <= a for a, b in zip(f, f[1:])):
+        raise ConfigError(f"{prefix}.waypoint_fractions: expected strictly increasing fractions "
+                          f"from 0.0, got {list(f)}")
+
+
+@dataclass(frozen=True)
 class StudySettings:
     """Everything of a study but the rig, the run and the base gains (see config/study.yaml)."""
 
@@ -56,6 +96,12 @@ class StudySettings:
     effort_budget: float = field(default=0.0, metadata=spec(
         "effort budget of the equal-effort choice; 0 = the paper's-gains PID run's", "", 0.0,
         1e12))
+    settling: float = field(default=1.0, metadata=spec(
+        "settling window: the start of each run the tracking objective leaves out (0.0: the "
+        "whole run, the paper's)", "s", 0.0, 1e6))
+    encoder_resolution: float = field(default=0.0, metadata=spec(
+        "joint-angle resolution q of the SSE floor n q^2 / 12 of the hypervolume (0.0: none)",
+        "rad", 0.0, 1.0))
     hv_reference: tuple = vector((10.0, 10.0), "hypervolume reference: (SSE, effort) as "
                                  "multiples of the paper's-gains PID run", "", 1.0 + 1e-9, 1e9,
                                  length=2)
@@ -65,6 +111,7 @@ class StudySettings:
         "disturbance frequency f_d", "Hz", 0.0, 1e3))
     disturbance_limb: int = field(default=1, metadata=spec("limb disturbed", "", 1, 3))
     monte_carlo: MonteCarloSettings = field(default_factory=MonteCarloSettings)
+    validation: ValidationSettings = field(default_factory=ValidationSettings)
     algorithm: AlgorithmSettings = field(default_factory=AlgorithmSettings)
     bounds: Mapping = field(default_factory=dict, metadata=spec(
         "per controller: {gain: (lower, upper)}"))
@@ -75,6 +122,7 @@ class StudySettings:
         """The search settings of one seed: the same budget and objectives for every controller."""
         return TuningSettings(population=self.population, generations=self.generations,
                               seed=int(seed), objectives=tuple(self.objectives),
+                              settling=self.settling,
                               algorithm=self.algorithm, bounds=self.bounds,
                               log_scale=self.log_scale)
 
@@ -118,6 +166,10 @@ def build_study(doc: Mapping | None, prefix: str = "study") -> StudySettings:
     for c in s.controllers:
         if c not in s.bounds:
             raise ConfigError(f"{prefix}.bounds.{c}: no bounds given for the {c} controller")
+    check_validation(s.validation, f"{prefix}.validation")
+    if s.settling >= s.duration:
+        raise ConfigError(f"{prefix}.settling: {s.settling:g} s leaves nothing of the "
+                          f"{s.duration:g} s runs to measure; expected below {s.duration:g}")
     for f in s.report_figures:
         if f not in OBJECTIVE_FIELDS:
             raise ConfigError(f"{prefix}.report_figures: unknown figure {f!r}; expected one of "

@@ -6,10 +6,15 @@ Stages, each a list of independent tasks (`tasks.run_tasks`, resumable):
 0. the paper's gains, nominal, in this process: the unit of the hypervolume space and the
    default effort budget;
 1. one NSGA-II search per controller and seed (`work.search`), the same budget and objectives;
-2. per controller: the merged front, the hypervolume per seed, the equal-effort and log-knee
+2. per controller: the merged front, the hypervolume per seed (the SSE axis floored at the
+   resolution floor) and per generation (the convergence), the equal-effort and log-knee
    choices, the bound warnings (`measures`);
 3. the chosen gains and the paper's: nominal run and disturbance sweep (`work.sweep`, one task
-   per controller), the model-uncertainty Monte Carlo (`work.monte_carlo`, chunks of draws).
+   per controller), the model-uncertainty Monte Carlo (`work.monte_carlo`, chunks of draws),
+   the held-out runs (`validation.run_held_out`, one task per run).
+
+The tracking objective leaves the settling window out (`tuning.window`); the tables keep the
+whole-run SSE, the paper's figure, beside it.
 """
 
 from __future__ import annotations
@@ -25,12 +30,19 @@ import numpy as np
 from maryland_control.gains import GAINS_CLASSES, ControllersConfig
 from maryland_sim.base.config import Rig, Run
 from maryland_sim.loop.runner import Case, Runner
-from maryland_sim.studies.study import measures, work
+from maryland_sim.studies.study import measures, validation, work
 from maryland_sim.studies.study.settings import StudySettings
 from maryland_sim.studies.study.tasks import Task, TaskStore, run_tasks
 from maryland_sim.studies.tuning.evaluation import candidate_config
 from maryland_sim.studies.tuning.executors import open_workers
 from maryland_sim.studies.tuning.settings import log_scaled
+from maryland_sim.studies.tuning.window import (
+    check_window,
+    head_run,
+    objective_value,
+    simulate_with_window,
+    window_steps,
+)
 
 CHOICES = ("equal_effort", "log_knee")
 GAIN_SETS = ("paper",) + CHOICES
@@ -45,12 +57,22 @@ def software_versions() -> dict:
 
 
 def paper_figures(rig: Rig, run: Run, base: ControllersConfig, settings: StudySettings) -> dict:
-    """Limb-1 figures of each controller at the paper's (the base config's) gains, nominal."""
+    """Limb-1 figures of each controller at the paper's (the base config's) gains, nominal:
+    whole-run figures, the SSE after the settling window (`sse_rad2_after`) and the objectives
+    as the searches measure them."""
     names = settings.controllers
-    res = Runner(rig, run, base).simulate([Case((c, c, c)) for c in names], record=False)
+    s = settings
+    head = Runner(rig, head_run(run, s.settling), base) if s.settling > 0.0 else None
+    runs = simulate_with_window(Runner(rig, run, base), head, [Case((c, c, c)) for c in names])
     figs = sorted(set(settings.report_figures) | {o.figure for o in settings.objectives})
-    return {c: {"stable": r.stable, **{f: float(getattr(r.totals[1], f)) for f in figs}}
-            for c, r in zip(names, res)}
+    out = {}
+    for c, (r, settled) in zip(names, runs):
+        rec = {"stable": r.stable, **{f: float(getattr(r.totals[1], f)) for f in figs}}
+        rec["sse_rad2_after"] = float((settled or r.totals)[1].sse_rad2)
+        rec["objectives"] = {o.name: objective_value(o, r.totals, settled)
+                             for o in s.objectives}
+        out[c] = rec
+    return out
 
 
 def validity_range(controller: str, names) -> tuple:
@@ -78,9 +100,11 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
     store = TaskStore(out / "tasks")
     s = settings
     obj_sse, obj_eff = s.objectives
+    check_window(s.settling, run, s.objectives, "study")
     paper = paper_figures(rig, run, base, s)
-    unit = (paper["pid"][obj_sse.figure], paper["pid"][obj_eff.figure]) if "pid" in paper else (
-        1.0, 1.0)
+    unit = ((paper["pid"]["objectives"][obj_sse.name], paper["pid"]["objectives"][obj_eff.name])
+            if "pid" in paper else (1.0, 1.0))
+    floor = measures.sse_floor(run.steps - window_steps(run, s.settling), s.encoder_resolution)
     budget = s.effort_budget or unit[1]
     say = printer or (lambda _: None)
     with open_workers(workers, dask) as pool:
@@ -99,7 +123,7 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
         warnings: list[str] = []
         for c in s.controllers:
             sets.append((f"{c} paper", c, base))
-            fronts[c], merged = _front_of(by_ctrl[c], unit, s)
+            fronts[c], merged = _front_of(by_ctrl[c], unit, s, floor)
             if merged is None:
                 warnings.append(f"{c}: no search found a stable candidate")
                 continue
@@ -109,10 +133,14 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
         figs = tuple(dict.fromkeys(("sse_rad2",) + tuple(s.report_figures)
                                    + (obj_eff.figure,)))
         sweep_tasks, mc_tasks = _robustness_tasks(rig, run, sets, s, figs, pool.threads)
-        robust = run_tasks(sweep_tasks + mc_tasks, store, pool.executor, printer, "[robust] ")
+        held_tasks = _held_out_tasks(rig, run, sets, s, pool.threads)
+        robust = run_tasks(sweep_tasks + mc_tasks + held_tasks, store, pool.executor, printer,
+                           "[robust] ")
     nominal = [r for d in robust[:len(sweep_tasks)] for r in d["nominal"]]
     sweep = [r for d in robust[:len(sweep_tasks)] for r in d["sweep"]]
-    mc = [r for chunk in robust[len(sweep_tasks):] for r in chunk]
+    n_robust = len(sweep_tasks) + len(mc_tasks)
+    mc = [r for chunk in robust[len(sweep_tasks):n_robust] for r in chunk]
+    held_out = [r for chunk in robust[n_robust:] for r in chunk]
     mc_summary = _monte_carlo_summary(sets, mc)
     for c in choices:
         for name in choices[c]:
@@ -125,6 +153,7 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
         "software": software_versions(), "effort_budget": budget,
         "hv_unit": {obj_sse.name: unit[0], obj_eff.name: unit[1]},
         "hv_reference_point": measures.hv_reference_point(s.hv_reference).tolist(),
+        **_method(rig, run, s, floor),
         "objectives": [o.name for o in s.objectives],
         "objective_figures": [o.figure for o in s.objectives],
         "base_gains": {c: dataclasses.asdict(getattr(base, c)) for c in s.controllers},
@@ -132,18 +161,48 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
         "rank_tests": measures.rank_tests(hv_by_ctrl) if len(s.seeds) > 1 else [],
         "choices": choices, "warnings": warnings, "nominal": nominal, "sweep": sweep,
         "monte_carlo": mc_summary, "monte_carlo_records": mc,
+        "held_out": held_out,
         "wall_time_s": time.perf_counter() - t_start,
     }
 
 
-def _front_of(runs: list[dict], unit: tuple[float, float], s: StudySettings):
+def _method(rig: Rig, run: Run, s: StudySettings, floor: float) -> dict:
+    """What the report states about its method: the hypervolume's floor, the settling window,
+    the family of the rank tests and the held-out runs."""
+    n = len(s.controllers)
+    return {
+        "hv_floor": {"sse": floor, "resolution_rad": s.encoder_resolution,
+                     "steps": run.steps - window_steps(run, s.settling)},
+        "settling": {"window_s": s.settling, "steps": window_steps(run, s.settling),
+                     "applies_to": s.objectives[0].name},
+        "rank_family": {"tests": "every pair of the study's controllers, on their per-seed "
+                                 "hypervolumes", "size": n * (n - 1) // 2,
+                        "alpha": measures.RANK_ALPHA},
+        "held_out_runs": [{"run": name, "description": d, "duration": u.duration}
+                          for name, d, _, u in validation.held_out_runs(rig, run, s.validation)],
+    }
+
+
+def _convergence(runs: list[dict], unit: tuple[float, float], s: StudySettings,
+                 floor: float) -> dict:
+    """Hypervolume of each generation's front, per seed, and the median over the seeds of each
+    generation (of the searches that ran every generation)."""
+    per_seed = [[measures.hypervolume(np.asarray(F), unit, s.hv_reference, floor) if len(F)
+                 else 0.0 for F in r["generation_fronts"]] for r in runs]
+    full = [h for h in per_seed if len(h) == s.generations]
+    median = np.median(np.asarray(full), axis=0).tolist() if full else []
+    return {"per_seed": per_seed, "median": median}
+
+
+def _front_of(runs: list[dict], unit: tuple[float, float], s: StudySettings, floor: float):
     """The `fronts` entry of one controller from its searches (one per seed), and its merged
     front (X, F), None when no search found a stable candidate."""
-    per_seed_hv = [measures.hypervolume(r["F"], unit, s.hv_reference) if len(r["F"])
+    per_seed_hv = [measures.hypervolume(r["F"], unit, s.hv_reference, floor) if len(r["F"])
                    else 0.0 for r in runs]
     nonempty = [(r["X"], r["F"]) for r in runs if len(r["F"])]
     entry = {"hypervolume": {"per_seed": per_seed_hv, **_summary(per_seed_hv)},
              "seeds": [r["seed"] for r in runs],
+             "convergence": _convergence(runs, unit, s, floor),
              "seed_fronts": [{"seed": r["seed"], "X": np.asarray(r["X"]).tolist(),
                               "F": np.asarray(r["F"]).tolist()} for r in runs],
              "variables": list(runs[0]["variables"]),
@@ -156,7 +215,7 @@ def _front_of(runs: list[dict], unit: tuple[float, float], s: StudySettings):
         return entry, None
     X, F = measures.merged_front(nonempty)
     entry["merged"] = {"X": X.tolist(), "F": F.tolist(),
-                       "hypervolume": measures.hypervolume(F, unit, s.hv_reference)}
+                       "hypervolume": measures.hypervolume(F, unit, s.hv_reference, floor)}
     return entry, (X, F)
 
 
@@ -209,7 +268,7 @@ def _robustness_tasks(rig: Rig, run: Run, sets: list[tuple], s: StudySettings,
     amps = tuple(float(a) for a in s.disturbance_amplitudes)
     sweep_tasks = [Task(f"sweep {c}", work.sweep,
                         (rig, run, tuple(per_ctrl_sets[c]), amps, s.disturbance_frequency,
-                         s.disturbance_limb, figs, threads),
+                         s.disturbance_limb, figs, threads, s.settling),
                         len(per_ctrl_sets[c]) * (len(amps) + 1) * run.duration)
                    for c in s.controllers]
     draws = work.model_draws(s.monte_carlo)
@@ -219,6 +278,14 @@ def _robustness_tasks(rig: Rig, run: Run, sets: list[tuple], s: StudySettings,
                      len(sets) * len(draws[j:j + k]) * run.duration)
                 for j in range(0, len(draws), k)]
     return sweep_tasks, mc_tasks
+
+
+def _held_out_tasks(rig: Rig, run: Run, sets: list[tuple], s: StudySettings,
+                    threads: int) -> list[Task]:
+    """One task per held-out run, every gain set in each; cost in simulated s."""
+    return [Task(f"held-out {name}", validation.run_held_out,
+                 (name, r, u, tuple(sets), s.settling, threads), len(sets) * u.duration)
+            for name, _, r, u in validation.held_out_runs(rig, run, s.validation)]
 
 
 def _monte_carlo_summary(sets: list[tuple], mc: list[dict]) -> dict:

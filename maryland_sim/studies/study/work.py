@@ -16,6 +16,7 @@ from maryland_sim.studies.tuning.evaluation import set_threads
 from maryland_sim.studies.tuning.executors import open_workers
 from maryland_sim.studies.tuning.search import TuningError, tune
 from maryland_sim.studies.tuning.settings import TuningSettings, decision_space
+from maryland_sim.studies.tuning.window import head_run, simulate_with_window
 
 #: One gain set run by the robustness tests: (label, controller, ControllersConfig).
 GainSet = tuple
@@ -24,7 +25,8 @@ GainSet = tuple
 def search(rig: Rig, run: Run, base: ControllersConfig, controller: str,
            settings: TuningSettings, threads: int) -> dict:
     """One NSGA-II search in this process (`threads` numba threads, 0: numba's default): its
-    front (X, F), every evaluation's gains and stability, and its cost. A search that found no
+    front (X, F), every evaluation's gains and stability, each generation's stable front (rows
+    of objectives), and its cost. A search that found no
     stable candidate gives an empty front and says why."""
     with open_workers(1, None, threads) as pool:
         try:
@@ -35,23 +37,32 @@ def search(rig: Rig, run: Run, base: ControllersConfig, controller: str,
                     "lower": lo, "upper": hi, "X": np.empty((0, len(names))),
                     "F": np.empty((0, len(settings.objectives))),
                     "archive_X": np.empty((0, len(names))),
-                    "archive_stable": np.empty(0, bool), "evaluations": None, "unstable": None,
+                    "archive_stable": np.empty(0, bool), "generation_fronts": [],
+                    "evaluations": None, "unstable": None,
                     "wall_time": None, "simulated_runs": None, "error": str(exc)}
     return {"controller": controller, "seed": settings.seed, "variables": r.variables,
             "lower": r.lower, "upper": r.upper, "X": r.X, "F": r.F,
             "archive_X": r.archive_X, "archive_stable": r.archive_stable,
+            "generation_fronts": [rec["front"] for rec in r.progress],
             "evaluations": r.evaluations, "unstable": r.unstable, "wall_time": r.wall_time,
             "simulated_runs": r.simulated_runs, "error": None}
 
 
-def _records(results, sets: Sequence[GainSet], figures: Sequence[str], limb: int) -> list:
+def _records(results, sets: Sequence[GainSet], figures: Sequence[str], limb: int,
+             settled: Sequence | None = None) -> list:
+    """Records of `limb`'s figures of each gain set's result (None where unstable); with
+    `settled` (per result: the figures after the settling window, or None), its SSE after the
+    window too (`sse_rad2_after`)."""
     out = []
-    for (label, controller, _), r in zip(sets, results):
+    for j, ((label, controller, _), r) in enumerate(zip(sets, results)):
         rec = {"label": label, "controller": controller, "stable": bool(r.stable),
                "failure": r.failure}
         for f in figures:
             v = float(getattr(r.totals[limb], f))
             rec[f] = v if r.stable else None
+        if settled is not None:
+            after = settled[j] or r.totals
+            rec["sse_rad2_after"] = float(after[limb].sse_rad2) if r.stable else None
         out.append(rec)
     return out
 
@@ -61,13 +72,16 @@ def _cases(sets: Sequence[GainSet], **disturbance) -> list:
 
 
 def sweep(rig: Rig, run: Run, sets: Sequence[GainSet], amplitudes: Sequence[float],
-          frequency: float, limb: int, figures: Sequence[str], threads: int) -> dict:
-    """The gain sets on the run as it is (`nominal`: limb 1's figures), then at every
-    disturbance amplitude A_d [N m] at `frequency` [Hz] on `limb` (`sweep`: the disturbed limb's
-    figures); None where unstable."""
+          frequency: float, limb: int, figures: Sequence[str], threads: int,
+          settling: float = 0.0) -> dict:
+    """The gain sets on the run as it is (`nominal`: limb 1's figures, and its SSE after the
+    settling window t_s [s]), then at every disturbance amplitude A_d [N m] at `frequency` [Hz]
+    on `limb` (`sweep`: the disturbed limb's figures); None where unstable."""
     set_threads(threads)
     runner = Runner(rig, run)
-    nominal = _records(runner.simulate(_cases(sets), record=False), sets, figures, 1)
+    head = Runner(rig, head_run(run, settling)) if settling > 0.0 else None
+    runs = simulate_with_window(runner, head, _cases(sets))
+    nominal = _records([r for r, _ in runs], sets, figures, 1, [a for _, a in runs])
     out = []
     for a in amplitudes:
         set_threads(threads)

@@ -2,10 +2,12 @@
 unstable candidate.
 
 A candidate is a row x of decision variables (gains named by `EvalSpec.names`, in their units).
-Every limb runs the candidate gains, as the rig will once the gains file is loaded. A chunk of
-candidates is one batch of `Runner.simulate(cases, record=False)` (cases in parallel over the
-numba threads); a population is split into chunks that an executor runs side by side. Cases
-are independent and deterministic, so the split never changes a number.
+Every limb runs the candidate gains, as the rig will once the gains file is loaded. With a
+settling window (`EvalSpec.settling`) the tracking objectives leave the run's start out
+(`window`). A chunk of candidates is one batch of `Runner.simulate(cases, record=False)`
+(cases in parallel over the numba threads); a population is split into chunks that an
+executor runs side by side. Cases are independent and deterministic, so the split never
+changes a number.
 
 What counts as unstable, and nothing else: a run the runner reports as not stable
 (`CaseResult.stable` False: the tracking error left the run's error bound, or the state stopped
@@ -43,6 +45,7 @@ from maryland_control.gains import GAINS_CLASSES, ControllersConfig
 from maryland_sim.base.config import Rig, Run, build
 from maryland_sim.loop.runner import Case, Runner
 from maryland_sim.studies.tuning.executors import idle_core_share
+from maryland_sim.studies.tuning.window import head_run, objective_value, simulate_with_window
 
 PENALTY_LOW, PENALTY_HIGH = 2.0, 3.0   # penalty = B * (PENALTY_HIGH - completed fraction)
 RUNNER_CACHE_SIZE = 4                  # Runners a worker process keeps (one per rig/run/base)
@@ -59,6 +62,7 @@ class EvalSpec:
     names: tuple                # the decision variables, the columns of a candidate matrix
     objectives: tuple           # Objective, the columns of F
     threads: int = 0            # numba threads per chunk (0: leave numba's default)
+    settling: float = 0.0       # s: the window the tracking objectives leave out (`window`)
 
     @property
     def key(self) -> str:
@@ -139,12 +143,14 @@ def evaluate_chunk(spec_: EvalSpec, X: np.ndarray) -> Evaluation:
     cases = [Case((name, name, name), candidate_config(spec_.base, name, spec_.names, x),
                   label=f"candidate {j}") for j, x in enumerate(X)]
     runner = runner_for(spec_)
+    head = (runner_for(dataclasses.replace(spec_, run=head_run(spec_.run, spec_.settling)))
+            if spec_.settling > 0.0 else None)
     with _dynamic_schedule():
-        results = runner.simulate(cases, record=False)
+        results = simulate_with_window(runner, head, cases)
     B = spec_.penalty_bounds()
     duration = spec_.run.duration
-    for j, r in enumerate(results):
-        vals = np.array([o.value(r.totals) for o in spec_.objectives])
+    for j, (r, settled) in enumerate(results):
+        vals = np.array([objective_value(o, r.totals, settled) for o in spec_.objectives])
         if r.stable and np.all(np.isfinite(vals)):
             F[j], stable[j], completed[j] = vals, True, 1.0
             continue

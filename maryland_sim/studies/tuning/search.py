@@ -39,6 +39,7 @@ from maryland_sim.studies.tuning.settings import (
     load_tuning,
     log_scaled,
 )
+from maryland_sim.studies.tuning.window import check_window
 
 
 class TuningError(RuntimeError):
@@ -148,10 +149,23 @@ def format_duration(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
+def generation_front(algorithm, penalty_bounds: np.ndarray) -> list:
+    """The stable members of the algorithm's current non-dominated set (`algorithm.opt`), as a
+    list of objective rows sorted by the first objective (a stable value is below every
+    penalty, so these are the population's stable front)."""
+    opt = algorithm.opt
+    F = np.atleast_2d(opt.get("F")) if opt is not None and len(opt) else np.empty((0, 0))
+    if F.size == 0:
+        return []
+    F = F[np.all(F <= penalty_bounds, axis=1)]
+    return F[np.argsort(F[:, 0], kind="stable")].tolist()
+
+
 class Progress(Callback):
     """After each generation, one record (evaluations, unstable count, best stable objectives,
-    elapsed and estimated time left [s]) in `records`, and one line to `printer` (None:
-    silent)."""
+    the population's stable non-dominated front `front` as rows of objectives, elapsed and
+    estimated time left [s]) in `records`, and one line to `printer` (None: silent). The fronts
+    are the search's convergence: a hypervolume per generation (`studies.study.measures`)."""
 
     def __init__(self, problem: GainsProblem, t0: float, printer: Callable[[str], None] | None,
                  prefix: str = ""):
@@ -171,6 +185,7 @@ class Progress(Callback):
                "unstable": int(problem.n_unstable), "unstable_last": int(problem.last_unstable),
                "best": {o.name: (float(b) if np.isfinite(b) else None)
                         for o, b in zip(objectives, best)},
+               "front": generation_front(algorithm, problem.spec.penalty_bounds()),
                "elapsed_s": elapsed, "left_s": left if math.isfinite(left) else None}
         self.records.append(rec)
         if self.printer is not None:
@@ -236,12 +251,13 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
     names, xl, xu = decision_space(settings, controller)
     termination = make_termination(settings)
     check_workspace(rig, run)
+    check_window(settings.settling, run, settings.objectives, "tuning")
     t0 = time.perf_counter()
     own = pool is None
     pool = open_workers(workers, dask) if pool is None else pool
     with pool if own else contextlib.nullcontext():   # closed here only if opened here
         spec = EvalSpec(rig, run, base, controller, names, tuple(settings.objectives),
-                        threads=pool.threads)
+                        threads=pool.threads, settling=float(settings.settling))
         problem = GainsProblem(spec, xl, xu, pool, log_scaled(settings, controller))
         if printer is not None:
             lim = ", ".join(f"{k} {v}" for k, v in (("generations", settings.generations),
@@ -249,8 +265,10 @@ def tune(rig: Rig, run: Run, base: ControllersConfig | None, controller: str = "
                                                     ("wall time [s]", settings.wall_time)) if v)
             printer(f"{prefix}NSGA-II on {controller} ({', '.join(names)}): population "
                     f"{settings.population}, stop at {lim}; seed {settings.seed}; objectives "
-                    f"{', '.join(o.name for o in settings.objectives)}; {run.duration:g} s runs; "
-                    f"evaluated {pool.description}")
+                    f"{', '.join(o.name for o in settings.objectives)}"
+                    + (f" (tracking after a {settings.settling:g} s settling window)"
+                       if settings.settling else "")
+                    + f"; {run.duration:g} s runs; evaluated {pool.description}")
         progress = Progress(problem, t0, printer, prefix)
         res = minimize(problem, make_algorithm(settings), termination, seed=settings.seed,
                        verbose=False, callback=progress)

@@ -50,6 +50,9 @@ class TuningSettings:
     seed: int = field(default=1, metadata=spec("random seed of the search", "", 0, 2 ** 32 - 1))
     objectives: tuple = field(default=tuple(Objective.parse(t) for t in DEFAULT_OBJECTIVES),
                               metadata=spec("objectives FIGURE:LIMB, all minimised"))
+    settling: float = field(default=0.0, metadata=spec(
+        "settling window: the start of each run the tracking objectives leave out (0.0: "
+        "the whole run, the paper's)", "s", 0.0, 1e6))
     algorithm: AlgorithmSettings = field(default_factory=AlgorithmSettings)
     bounds: Mapping = field(default_factory=dict, metadata=spec(
         "per controller: {gain: (lower, upper)}"))
