@@ -19,6 +19,9 @@
       # "all" (sum over the three limbs). [paper] w1 = sum e11^2 (limb-1 SSE, rad^2) and
       # w2 = sum u1^2 (limb-1 effort, V^2) over the whole run.
       objectives: ["sse_rad2:1", "effort:1"]
+      # Settling window [s]: the start of each run the tracking objectives (sse_rad2, sse_deg2,
+      # iae, itae, rms) leave out; efforts count the whole run. 0.0 = the whole run [paper].
+      settling: 0.0
       algorithm:            # NSGA-II operators as the paper lists them; values [default]
         crossover_prob: 0.9      # SBX: probability that a pair of parents is crossed
         crossover_eta: 15.0      # SBX distribution index

@@ -393,3 +393,22 @@ def test_a_log_scale_gain_is_searched_uniformly_in_log10(inputs):
     assert 0.3 < np.mean(k1 < 1.0) < 0.7, np.sort(k1)
     assert np.all((r.X[:, 0] >= 1e-3) & (r.X[:, 0] <= 1e3))
     assert r.gains.k1 == pytest.approx(r.X[r.chosen, 0])
+
+
+def test_a_settling_window_leaves_the_start_out_of_the_tracking_objective(inputs, settings):
+    """With settling 0.25 s the SSE objective is the sum over the recorded steps from 250 on,
+    the effort the whole run's; each generation's stable front is recorded, the last one the
+    search's front."""
+    from maryland_sim.loop.runner import Runner
+
+    rig, run, base = inputs
+    r = tune(rig, run, base, "pid", settings.replace(settling=0.25), printer=None)
+    rec = Runner(rig, run, base).run_one(("pid",) * 3, gains=r.config)
+    e = rec.series[1].error
+    assert r.F[r.chosen, 0] == pytest.approx(float(np.sum(e[250:] ** 2)), rel=1e-9)
+    assert r.F[r.chosen, 0] < rec.totals[1].sse_rad2
+    assert r.F[r.chosen, 1] == pytest.approx(rec.totals[1].effort, rel=1e-9)
+    assert [p["generation"] for p in r.progress] == [1, 2, 3]
+    assert {tuple(f) for f in r.progress[-1]["front"]} == {tuple(f) for f in r.F.tolist()}
+    with pytest.raises(ConfigError, match="settling: 1 s leaves no step"):
+        tune(rig, run, base, "pid", settings.replace(settling=1.0), printer=None)
