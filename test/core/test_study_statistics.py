@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from maryland_control.gains import ControllersConfig
-from maryland_sim.base.config import ConfigError, Rig, Run, read_yaml
+from maryland_sim.base.config import ConfigError, Rig, Run, load_rig, load_run, read_yaml
 from maryland_sim.loop.metrics import Figures
 from maryland_sim.loop.runner import Case, Runner
 from maryland_sim.studies.study import DEFAULT_STUDY, build_study, measures
@@ -38,7 +38,7 @@ def test_a12_of_identical_separated_and_overlapping_samples():
     rng = np.random.default_rng(7)
     u, v = rng.normal(size=9), rng.normal(0.5, 1.0, size=6)
     assert a12(u, v) + a12(v, u) == pytest.approx(1.0)
-    assert [a12_magnitude(a) for a in (0.5, 0.44, 0.6, 0.3, 0.95)] == [
+    assert [a12_magnitude(a) for a in (0.52, 0.42, 0.6, 0.3, 0.95)] == [
         "negligible", "small", "small", "medium", "large"]
     with pytest.raises(ValueError, match="non-empty"):
         a12([], [1.0])
@@ -118,8 +118,9 @@ def test_after_window_subtracts_the_head_and_objectives_pick_their_span():
 
 def test_the_settling_window_equals_the_recorded_tail_of_the_run():
     """SSE after t_s from the whole run less the head run equals the sum over the recorded
-    steps from n_s on, for every controller."""
-    rig, run = Rig(), Run(duration=1.0)
+    steps from n_s on, for every controller, on the configured rig and run (whatever profile
+    they describe: the head run must be the whole run's first steps)."""
+    rig, run = load_rig(), dataclasses.replace(load_run(), duration=1.0)
     settling = 0.3
     n_s = window_steps(run, settling)
     assert n_s == 300 and head_run(run, settling).steps == 300

@@ -1,12 +1,16 @@
 """`maryland study`: the four controllers tuned alike over several seeds, their fronts measured
-(hypervolume, rank tests), two fair choices each, and the chosen gains' robustness
-(disturbance sweep, model-uncertainty Monte Carlo). Configured by config/study.yaml.
+(hypervolume, its convergence, rank tests with effect sizes), two fair choices each, and the
+chosen gains' robustness (disturbance sweep, model-uncertainty Monte Carlo) and held-out runs.
+Configured by config/study.yaml.
 
 - `settings`: `StudySettings` from config/study.yaml (and its --quick preset);
 - `tasks`: the study as independent tasks kept on disk (resumable), on any executor;
 - `task_json`: a task's value as JSON that reads back to the same numbers and runs nothing;
 - `work`: what a task computes (a search, a sweep, a chunk of model draws);
-- `measures`: merged fronts, hypervolume, rank tests, the two choices, bound warnings;
+- `statistics`: the Vargha-Delaney A12 and Holm's step-down correction;
+- `measures`: merged fronts, hypervolume (the SSE floored), rank tests, the two choices, bound
+  warnings;
+- `validation`: the held-out runs of the chosen gains;
 - `study`: `run_study`, the stages in order;
 - `report`: study.json, study.md, CSVs, PNGs, gains files.
 """

@@ -8,12 +8,15 @@ One job per module, bottom up:
 
 - `objectives`: `Objective` (FIGURE:LIMB), its value from a run and its bound over stable runs;
 - `settings`: `TuningSettings` from `config/tuning.yaml`, the bounds, the `DecisionSpace`;
+- `window`: the settling window the tracking objectives leave out, from the whole run and the
+  run of the window alone;
 - `evaluation`: `EvalSpec` and `evaluate` / `evaluate_chunk`, candidates as batches of the
   runner, the penalty of an unstable candidate and exactly what counts as unstable;
 - `executors`: `open_workers`, one `concurrent.futures.Executor` in this process, in local
   processes or on a dask cluster;
 - `front`: the Pareto front (pymoo's non-dominated sorting) and the chosen point;
-- `search`: `GainsProblem` (pymoo), NSGA-II, termination, progress, `tune` given a seed;
+- `search`: `GainsProblem` (pymoo), NSGA-II, termination, progress (each generation's front
+  too), `tune` given a seed;
 - `outputs`: front.csv, front.json, front.png and gains.yaml;
 - `fair`: `fair_comparison`, the four controllers tuned alike, then the paper's comparison.
 
