@@ -55,12 +55,21 @@
     - rig/markers
     - reference/joint_trajectory
     - reference/platform_target
+    - /tf
+    - /tf_static
+    - robot_description
     qos_depth: 100000
     flush_period: 1.0
 /**/markers:
   ros__parameters:
     publish_period: 0.03333333333333333
     wait_for_viewers: 0
+    parent_frame: world
+    base_translation:
+    - 0.0
+    - 0.0
+    - 0.0
+    frame_prefix: ''
 /**/rig:
   ros__parameters:
     record: false

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import yaml
 
 from maryland_control.gains import GAINS_CLASSES
-from maryland_control.schema import choice, flag, integers, names, number, path, spec
+from maryland_control.schema import choice, flag, integers, names, number, path, spec, vector
 from maryland_sim.base import topics
 
 CONTROLLER_TYPES = tuple(GAINS_CLASSES)
@@ -117,6 +117,13 @@ class MarkerOptions:
                                       "rig/markers subscriptions have matched, so a recorder "
                                       "gets the run's first pictures (0: always; 1 with a "
                                       "recorder in separate processes)", "", 0, 100)
+    parent_frame: str = field(default="world", metadata=spec(
+        "frame the rig's base is placed in (/tf_static parent_frame -> <frame_prefix>base)"))
+    base_translation: tuple = vector((0.0, 0.0, 0.0), "position of the base frame in "
+                                                      "parent_frame", "m", -1e3, 1e3)
+    frame_prefix: str = field(default="", metadata=spec(
+        "prefix of every frame the node publishes, as robot_state_publisher's (e.g. rig1/); "
+        "empty: the node's namespace (rig1/ in /rig1, none in the root namespace)"))
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,12 @@ RUN_COMPLETED, RUN_UNSTABLE, RUN_FAILED, RUN_INTERRUPTED = ("completed", "unstab
 LIMBS = (1, 2, 3)
 JOINT_NAMES = ("theta11", "theta12", "theta13")
 BASE_FRAME = "base"
+#: TF, as tf2 names it: absolute, shared by every rig of a domain, whose frames a per-rig
+#: `frame_prefix` keeps apart (rig1/base, rig2/base).
+TF = "/tf"
+TF_STATIC = "/tf_static"
+#: The rig's URDF (std_msgs/String, latched), in the rig's namespace as robot_state_publisher's.
+ROBOT_DESCRIPTION = "robot_description"
 
 
 def limb_error(limb: int) -> str:
@@ -75,6 +81,9 @@ RIG_TOPIC_TYPES: dict[str, str] = {
     RIG_MARKERS: "visualization_msgs/msg/MarkerArray",
     REFERENCE_JOINT_TRAJECTORY: "trajectory_msgs/msg/JointTrajectory",
     REFERENCE_PLATFORM_TARGET: "geometry_msgs/msg/PointStamped",
+    TF: "tf2_msgs/msg/TFMessage",
+    TF_STATIC: "tf2_msgs/msg/TFMessage",
+    ROBOT_DESCRIPTION: "std_msgs/msg/String",
 }
 #: The rig topics a run may leave without a message (so a bag may not hold them).
 OPTIONAL_TOPICS = (REFERENCE_JOINT_TRAJECTORY, REFERENCE_PLATFORM_TARGET)

@@ -1,14 +1,20 @@
 """marker_node: a picture of the rig for RViz and Foxglove, as visualization_msgs/MarkerArray.
 
 From /joint_states (and, when it is published, the platform reference) it draws, in the frame
-`base` (the rig's base frame: z up, origin at the base centre, metres): the base triangle, the
-three input links, the parallelogram rods, the joints, the platform and its centre, and the
-reference position of the centre. It publishes `rig/markers` once every `publish_period`
-seconds of sim time (default 1/30 s), stamped in sim time, so a live graph in RViz (fixed frame
-`base`) or a recorded mcap in Foxglove (display frame `base`) shows the manipulator moving.
-While nothing subscribes to `rig/markers` it draws nothing. With `wait_for_viewers` N > 0 (1
-with a recorder) it holds its /joint_states subscription only while N subscriptions of
-`rig/markers` have matched its publisher and a /joint_states publisher is known: a lockstep
+`<frame_prefix>base` (the rig's base frame: z up, origin at the base centre, metres): the base
+triangle, the three input links, the parallelogram rods, the joints, the platform and its
+centre, and the reference position of the centre. It publishes `rig/markers` once every
+`publish_period` seconds of sim time (default 1/30 s), stamped in sim time, so a live graph in
+RViz (fixed frame `base`) or a recorded mcap in Foxglove (display frame `base`) shows the
+manipulator moving. With the same period and stamps it publishes /tf, the frames of the rig's
+links from the same joint state (`model.rig_frames`), as robot_state_publisher does from joint
+states; at start it latches /tf_static (`parent_frame` -> base, at `base_translation`) and
+`robot_description`, the URDF of the links TF places. Every frame it publishes carries
+`frame_prefix` (default: the node's namespace, `rig1/` in /rig1), so rigs sharing a domain keep
+their frames apart. While nothing subscribes to `rig/markers` or /tf it draws nothing. With
+`wait_for_viewers` N > 0 (1 with a recorder) it holds its /joint_states subscription only while
+N subscriptions of `rig/markers` have matched its publisher and a /joint_states publisher is
+known: a lockstep
 simulator that counts that subscription starts the run only once the recorder's has matched
 (DDS discovers each pair of processes on its own, so the simulator seeing the recorder says
 nothing of this node seeing it), the subscription has matched the simulator as it was created,
@@ -22,14 +28,15 @@ import sys
 import numpy as np
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PointStamped
+from geometry_msgs.msg import Point, PointStamped, TransformStamped
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, String
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from maryland_sim.base import topics
-from maryland_sim.base.config import Rig, build_section, flatten
+from maryland_sim.base.config import ConfigError, Rig, build_section, flatten
 from maryland_sim.base.node_config import MarkerOptions
 from maryland_sim.model.kinematics import (
     WorkspaceError,
@@ -37,10 +44,25 @@ from maryland_sim.model.kinematics import (
     inverse_kinematics,
     rig_points,
 )
+from maryland_sim.model.rig_frames import (
+    BASE,
+    PART_COLOURS,
+    FramePose,
+    check_frame_id,
+    namespace_prefix,
+    rig_frame_poses,
+    robot_description,
+)
 from maryland_sim.ros.cdr import DropCounter, MessageCodec
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
-from maryland_sim.ros.qos import MARKER_QOS, VIEWER_STATE_QOS, lean_subscription_events
+from maryland_sim.ros.qos import (
+    LATCHED_QOS,
+    MARKER_QOS,
+    TF_QOS,
+    VIEWER_STATE_QOS,
+    lean_subscription_events,
+)
 from maryland_sim.ros.raw_input import PublisherNames, RawInput
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
 from maryland_sim.ros.spinning import create_steady_timer
@@ -48,20 +70,30 @@ from maryland_sim.ros.spinning import create_steady_timer
 #: Wall seconds between two looks at the matched viewers (with `wait_for_viewers`).
 VIEWER_CHECK_PERIOD = 0.05
 
-#: (r, g, b, a) of each part.
-COLOURS = {"base": (0.2, 0.2, 0.2, 1.0), "links": (0.12, 0.47, 0.71, 1.0),
-           "rods": (0.74, 0.74, 0.13, 1.0), "joints": (0.1, 0.1, 0.1, 1.0),
-           "platform": (0.17, 0.63, 0.17, 1.0), "centre": (0.58, 0.4, 0.74, 1.0),
-           "reference": (0.6, 0.6, 0.6, 0.6)}
-
-
 def _colour(part: str) -> ColorRGBA:
-    r, g, b, a = COLOURS[part]
+    r, g, b, a = PART_COLOURS[part]
     return ColorRGBA(r=r, g=g, b=b, a=a)
 
 
 def _points(rows) -> list[Point]:
     return [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in rows]
+
+
+def transform(parent: str, child: str, translation, rotation, stamp) -> TransformStamped:
+    """The TransformStamped of frame `child` in `parent`: translation [m], quaternion (x, y, z,
+    w)."""
+    t = TransformStamped(child_frame_id=child)
+    t.header.stamp, t.header.frame_id = stamp, parent
+    tr, q = t.transform.translation, t.transform.rotation
+    tr.x, tr.y, tr.z = (float(v) for v in translation)
+    q.x, q.y, q.z, q.w = (float(v) for v in rotation)
+    return t
+
+
+def rig_transforms(poses: list[FramePose], prefix: str, stamp) -> TFMessage:
+    """The /tf message of one pose of the rig (`rig_frames.rig_frame_poses`), frames prefixed."""
+    return TFMessage(transforms=[transform(prefix + p.parent, prefix + p.child, p.translation,
+                                           p.rotation, stamp) for p in poses])
 
 
 def rig_markers(pts: dict, reference, stamp, frame: str = topics.BASE_FRAME) -> MarkerArray:
@@ -112,6 +144,8 @@ class MarkerNode(RigNode):
         self.samples = 0              # joint states taken
         self.pictures = 0             # marker arrays published
         self.pub = self.create_publisher(MarkerArray, topics.RIG_MARKERS, MARKER_QOS)
+        self.tf_pub = self.create_publisher(TFMessage, topics.TF, TF_QOS)
+        self._latch_frames()
         # joint states and references come every step: taken as CDR bytes (`ros.cdr`)
         self.joint_codec = MessageCodec(JointState)
         self.reference_codec = MessageCodec(PointStamped)
@@ -131,6 +165,25 @@ class MarkerNode(RigNode):
             self._follow_viewers()
         else:
             self._subscribe(True)
+
+    def _latch_frames(self) -> None:
+        """Check the frame parameters, then latch /tf_static (parent_frame -> base) and
+        robot_description (ConfigError naming a bad frame parameter)."""
+        prefix = check_frame_id("frame_prefix", self.get_parameter("frame_prefix").value,
+                                empty_ok=True)
+        self.frame_prefix = prefix or namespace_prefix(self.get_namespace())
+        self.base_frame = self.frame_prefix + BASE
+        parent = check_frame_id("parent_frame", self.get_parameter("parent_frame").value)
+        if parent == self.base_frame:
+            raise ConfigError(f"parent_frame: {parent!r} is the rig's own base frame; expected "
+                              f"the frame the base is placed in, e.g. 'world'")
+        static = transform(parent, self.base_frame, self.get_parameter("base_translation").value,
+                           (0.0, 0.0, 0.0, 1.0), self.get_clock().now().to_msg())
+        self.static_pub = self.create_publisher(TFMessage, topics.TF_STATIC, LATCHED_QOS)
+        self.static_pub.publish(TFMessage(transforms=[static]))
+        self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION,
+                                                     LATCHED_QOS)
+        self.description_pub.publish(String(data=robot_description(self.rig)))
 
     def warm_up(self) -> None:
         """Compile the kinematics kernels now, at the home pose, so the first picture of a run
@@ -179,7 +232,8 @@ class MarkerNode(RigNode):
         t_ns = msg.header_stamp_sec * 1_000_000_000 + msg.header_stamp_nanosec
         if t_ns < self.next_ns or len(msg.position) != 3:
             return
-        if not self.pub.get_subscription_count():
+        drawn, placed = self.pub.get_subscription_count(), self.tf_pub.get_subscription_count()
+        if not (drawn or placed):
             # nobody looks: building and converting a picture is a sizeable part of a 1 kHz
             # step, and would make the step it falls in late when free-running
             return
@@ -190,7 +244,12 @@ class MarkerNode(RigNode):
         except WorkspaceError:
             return                    # no picture of a rig that cannot be assembled
         stamp = Time(sec=msg.header_stamp_sec, nanosec=msg.header_stamp_nanosec)
-        self.pub.publish(rig_markers(rig_points(self.p, M, theta), self.reference, stamp))
+        if placed:
+            self.tf_pub.publish(rig_transforms(rig_frame_poses(self.p, M, theta),
+                                               self.frame_prefix, stamp))
+        if drawn:
+            self.pub.publish(rig_markers(rig_points(self.p, M, theta), self.reference, stamp,
+                                         self.base_frame))
         self.pictures += 1
 
 
@@ -199,7 +258,7 @@ def main(args=None) -> int:
     return run_node("marker_node", MarkerNode, args, usage=NodeUsage(
         __doc__, lambda: {**flatten(Rig(), "rig"), **flatten(MarkerOptions(), "")},
         subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.PLATFORM_REFERENCE],
-        publishes=[topics.RIG_MARKERS]))
+        publishes=[topics.RIG_MARKERS, topics.TF, topics.TF_STATIC, topics.ROBOT_DESCRIPTION]))
 
 
 if __name__ == "__main__":

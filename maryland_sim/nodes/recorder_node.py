@@ -60,7 +60,7 @@ TABLE = flatten(RecorderOptions(), "")
 #: Topics only the simulator publishes: another publisher's messages are not recorded.
 SIMULATOR_TOPICS = (topics.JOINT_STATES, topics.CLOCK, topics.APPLIED_COMMANDS)
 #: Topics whose publishers latch (transient local): recorded as such.
-LATCHED_TOPICS = (topics.RUN_STATUS,)
+LATCHED_TOPICS = (topics.RUN_STATUS, topics.TF_STATIC, topics.ROBOT_DESCRIPTION)
 
 
 class RecorderError(ConfigError):
@@ -107,7 +107,10 @@ def rig_topic_type(name: str) -> str | None:
     """The type of a rig topic named relative (`limb1/error`) or absolute in any namespace
     (`/limb1/error`, `/rig1/limb1/error`); None if `name` is no rig topic."""
     for topic, msgtype in RIG_TOPIC_TYPES.items():
-        if name.lstrip("/") == topic or name.endswith("/" + topic):
+        if topic.startswith("/"):              # an absolute rig topic (/tf): by that name only
+            if name == topic:
+                return msgtype
+        elif name.lstrip("/") == topic or name.endswith("/" + topic):
             return msgtype
     return None
 

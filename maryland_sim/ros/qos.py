@@ -37,6 +37,13 @@ VIEWER_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+#: /tf as tf2's TransformBroadcaster and TransformListener use it.
+TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+#: /tf_static and robot_description: latched, as tf2's StaticTransformBroadcaster and
+#: robot_state_publisher publish them (a viewer that comes late still gets them): /run/status's.
+LATCHED_QOS = STATUS_QOS
 
 
 def lockstep_qos(lockstep: bool) -> QoSProfile:

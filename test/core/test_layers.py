@@ -30,7 +30,7 @@ LAYERS = [
 #: The lowest layer allowed to import rclpy (and other ROS client packages).
 ROS_FROM = "ros"
 ROS_PACKAGES = ("rclpy", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs", "geometry_msgs",
-                "maryland_msgs", "std_msgs")
+                "maryland_msgs", "std_msgs", "tf2_msgs")
 RANK = {name: i for i, (name, _) in enumerate(LAYERS)}
 
 

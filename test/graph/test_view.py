@@ -24,7 +24,7 @@ from processes import executable, start_separate, wait_until
 
 PERIOD = 1.0 / 30.0          # s, marker_node's default publish_period
 MARKER_NAMESPACES = {"base", "links", "rods", "joints", "platform", "centre", "reference"}
-#: marker_node's colours as 0..255 RGB (its COLOURS), the parts a person must see.
+#: marker_node's colours as 0..255 RGB (rig_frames.PART_COLOURS), the parts a person must see.
 PART_RGB = {"links": (31, 120, 181), "rods": (189, 189, 33), "platform": (43, 161, 43),
             "base": (51, 51, 51)}
 #: Where rerun 0.46's web viewer, at 1280 x 800 with its default layout, draws the 3D view (left

@@ -25,7 +25,8 @@ from maryland_sim.bags.bagio import BagWriter
 from maryland_sim.base import topics
 from maryland_sim.base.config import Rig
 from maryland_sim.model.kinematics import forward_kinematics, inverse_kinematics, rig_points
-from maryland_sim.nodes.marker_node import COLOURS, rig_markers
+from maryland_sim.model.rig_frames import PART_COLOURS
+from maryland_sim.nodes.marker_node import rig_markers
 
 P = Rig().vector()
 CENTRES = [(0.0, 0.0, 0.3), (0.02, -0.01, 0.31), (-0.015, 0.02, 0.29)]
@@ -67,7 +68,7 @@ def test_pictures_are_the_markers_drawn(tmp_path):
         assert {k: v.kind for k, v in s.items()} == {
             "base": "lines", "links": "lines", "rods": "lines", "platform": "lines",
             "joints": "points", "centre": "points", "reference": "points"}
-        assert s["links"].rgba == tuple(round(255 * c) for c in COLOURS["links"])
+        assert s["links"].rgba == tuple(round(255 * c) for c in PART_COLOURS["links"])
         assert s["links"].radius == pytest.approx(0.006)        # half the 12 mm line width
 
 
