@@ -21,6 +21,21 @@ PARAM_FILES = ["--params-file", str(CONFIG / "rig.yaml"), "--params-file", str(C
                "--params-file", str(CONFIG / "controllers.yaml")]
 
 
+def decoded_messages(bag: Path, topics) -> dict[str, list]:
+    """{topic: [decoded message, ...] in log order} of `topics` in the .mcap of `bag`, decoded by
+    the mcap package from the definitions the bag embeds (an independent reader)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    (path,) = Path(bag).glob("*.mcap")
+    out: dict[str, list] = {t: [] for t in topics}
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=list(topics)):
+            out[channel.topic].append(msg)
+    return out
+
+
 def executable(name: str) -> str:
     """Path of a console script of the package (as `ros2 run maryland_sim <name>` runs it)."""
     path = shutil.which(name)

@@ -13,6 +13,8 @@ from maryland_sim.bags.bagio import open_bag
 from maryland_sim.base import topics
 from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
+from maryland_sim.model import rig_frames
+from processes import decoded_messages
 
 DURATION = 1.0
 
@@ -22,6 +24,22 @@ def offline_result(controller: str, duration: float = DURATION):
     return run, Runner(load_rig(), run, load_controllers()).run_one((controller,) * 3)
 
 
+def assert_frames_carry_the_prefix(bag, namespace: str) -> None:
+    """Every frame of the rig in `namespace` carries its prefix (rig1/base, rig1/platform, ...),
+    and only the rigs' prefixed frames are on the domain's shared /tf: two rigs never draw in one
+    frame. The robot model is in the namespace."""
+    prefix = namespace.strip("/") + "/"
+    got = decoded_messages(bag, ["/tf", "/tf_static", f"{namespace}/robot_description"])
+    children = {t.child_frame_id for tf in got["/tf"] for t in tf.transforms}
+    ours = {prefix + child for child, _ in rig_frames.MOVING_FRAMES}
+    assert ours <= children, sorted(ours - children)
+    assert all(c.startswith(("rig1/", "rig2/")) for c in children), sorted(children)
+    static = {(t.header.frame_id, t.child_frame_id) for tf in got["/tf_static"]
+              for t in tf.transforms}
+    assert ("world", prefix + "base") in static, static
+    assert len(got[f"{namespace}/robot_description"]) == 1
+
+
 def assert_namespaced_bag_equals_offline(bag, namespace: str, run, expected) -> None:
     """The bag holds the rig's topics under `namespace` only, and its figures are the runner's."""
     with open_bag(bag) as opened:
@@ -29,6 +47,7 @@ def assert_namespaced_bag_equals_offline(bag, namespace: str, run, expected) -> 
     want = {topics.resolve(t, namespace) for t in topics.RIG_TOPIC_TYPES}
     optional = {topics.resolve(t, namespace) for t in topics.OPTIONAL_TOPICS}
     assert want - optional <= names <= want, f"topics outside {namespace}: {sorted(names - want)}"
+    assert_frames_carry_the_prefix(bag, namespace)
     series, info = load_bag(bag)                 # the namespace is found in the bag
     assert info.status is not None and info.status.state == "completed", info.status
     for limb in topics.LIMBS:

@@ -9,29 +9,15 @@ import subprocess
 import xml.etree.ElementTree as ET
 
 import numpy as np
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
 
 from maryland_sim.base import topics
 from maryland_sim.base.config import load_rig
 from maryland_sim.model import rig_frames
 from maryland_sim.model.kinematics import forward_kinematics, rig_points
-from processes import PARAM_FILES, executable
+from processes import PARAM_FILES, decoded_messages, executable
 
 DURATION = 0.5
 TF_TOPICS = ("/tf", "/tf_static", "/robot_description", "/joint_states")
-
-
-def recorded(bag) -> dict[str, list]:
-    """{topic: [decoded message, ...] in log order} of TF_TOPICS, decoded by the mcap package
-    from the definitions the bag embeds."""
-    (path,) = bag.glob("*.mcap")
-    out: dict[str, list] = {t: [] for t in TF_TOPICS}
-    with open(path, "rb") as fh:
-        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        for _, channel, _, msg in reader.iter_decoded_messages(topics=list(TF_TOPICS)):
-            out[channel.topic].append(msg)
-    return out
 
 
 def stamp(header) -> int:
@@ -43,7 +29,7 @@ def test_a_recorded_rig_holds_tf_where_the_kinematics_puts_the_links(graph, tmp_
     graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}",
                 "-p", f"output:={bag}")
     assert graph.wait("rig", 120) == 0, graph.log("rig")
-    got = recorded(bag)
+    got = decoded_messages(bag, TF_TOPICS)
     p = load_rig().vector()
     thetas = {stamp(js.header): np.array(js.position) for js in got["/joint_states"]}
     # a picture every 1/30 s of sim time: all but the first few of the run's 15
