@@ -44,6 +44,9 @@ gid, from its message info, named through the graph). A command of a limb from a
 publisher than the one before, while that one still publishes, stops the run before it is
 applied.
 
+Once a second of wall time it reports its health on /diagnostics (`nodes/sim/health.py`: the
+step rate, per limb a stale command, rejected and clipped commands, the fresh share).
+
 The node is the only source of /clock; its own timers run on the steady (wall) clock whatever
 `use_sim_time` says, so a `use_sim_time:=true` given to every node cannot stall it.
 """
@@ -67,9 +70,11 @@ from maryland_sim.base.config import Rig, Run, build, build_section, flatten
 from maryland_sim.base.node_config import SimOptions
 from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.nodes.sim.free_running import FreeRunningStepping
+from maryland_sim.nodes.sim.health import SimHealth
 from maryland_sim.nodes.sim.lockstep import LockstepStepping
 from maryland_sim.nodes.sim.monitor import GraphMonitor
 from maryland_sim.ros.cdr import DropCounter, MessageCodec
+from maryland_sim.ros.diagnostics import DIAGNOSTICS, DiagnosticsPublisher
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import (
@@ -123,6 +128,10 @@ class SimNode(RigNode):
                                  self.get_logger())
         period = min(self.options.resend_period, 0.05) if self.lockstep else self.run.period
         self.timer = create_steady_timer(self, period, self._on_timer)
+        self.health = SimHealth(self.stepping, self.lockstep)
+        self.diagnostics = DiagnosticsPublisher(
+            self, lambda: self.health.reports(self.stepping.clock(), self.failure),
+            lambda: topics.stamp_of_step(self.k, self.period_ns))
         self.get_logger().info(
             f"{'lockstep' if self.lockstep else 'free-running'} run of {self.steps} steps at "
             f"T = {self.run.period * 1e3:g} ms, disturbance {self.run.disturbance.amplitude:g} N m "
@@ -378,7 +387,7 @@ def main(args=None) -> int:
                           **flatten(SimOptions(), "")},
         subscribes=[topics.limb_command(i) for i in topics.LIMBS],
         publishes=[topics.CLOCK, topics.JOINT_STATES, topics.PLATFORM_POSITION,
-                   topics.RUN_STATUS, topics.APPLIED_COMMANDS]))
+                   topics.RUN_STATUS, topics.APPLIED_COMMANDS, DIAGNOSTICS]))
 
 
 if __name__ == "__main__":

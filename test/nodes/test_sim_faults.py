@@ -232,3 +232,31 @@ def test_a_command_stamped_ahead_is_named_with_its_publisher_not_a_silent_contro
     assert sim.exit_code == 1 and not sim.failure.endswith("dead or silent"), sim.failure
     assert "limb 1: a command stamped step 1000000, beyond step 0 the rig is at, came from " \
            "/intruder and was rejected" in sim.failure, sim.failure
+
+
+def test_a_stale_limb_is_warn_on_diagnostics_and_the_others_ok(context):
+    """Limb 1's controller never answers: once a second /diagnostics says limb 1 is WARN,
+    waiting for its command (past resend_period), limbs 2 and 3 OK, under the node's name."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    sim = SimNode(context=context, parameter_overrides=sim_params(
+        command_timeout=30.0, startup_timeout=30.0, resend_period=0.1,
+        **{"run.duration": 1.0}))
+    fake = FakeControllers(context, answer=(2, 3))
+    arrays: list = []
+    fake.node.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, 10)
+    spin = spinner(context, sim, fake.node)
+
+    def limb1_warn():
+        return any(s.name == "/sim: limb 1" and s.level == DiagnosticStatus.WARN
+                   for a in arrays for s in a.status)
+
+    wait_until(limb1_warn, spin, 15.0, "limb 1 WARN on /diagnostics")
+    last = {s.name: s for s in arrays[-1].status}
+    assert set(last) == {"/sim: run", "/sim: limb 1", "/sim: limb 2", "/sim: limb 3"}
+    assert last["/sim: limb 1"].message.startswith("waiting ")
+    assert last["/sim: limb 1"].message.endswith(" s for its command of step 0")
+    assert last["/sim: limb 2"].level == last["/sim: limb 3"].level == DiagnosticStatus.OK
+    assert last["/sim: run"].message == "step 0 of 1000"
+    assert (arrays[-1].header.stamp.sec, arrays[-1].header.stamp.nanosec) == (0, 0)
+    assert not sim.finished
