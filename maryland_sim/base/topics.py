@@ -28,6 +28,9 @@ RUN_STATUS = "run/status"
 REFERENCE_JOINT_TRAJECTORY = "reference/joint_trajectory"
 #: A platform target from other systems (geometry_msgs/PointStamped in frame `base`).
 REFERENCE_PLATFORM_TARGET = "reference/platform_target"
+#: A platform path from other systems (trajectory_msgs/MultiDOFJointTrajectory, joint
+#: `platform`, frame `base`).
+REFERENCE_PLATFORM_PATH = "reference/platform_path"
 #: What the simulator applied at every step, and whose command it was.
 APPLIED_COMMANDS = "run/applied_commands"
 #: The `state` of a maryland_msgs/RunStatus: how a run ended.
@@ -75,9 +78,11 @@ RIG_TOPIC_TYPES: dict[str, str] = {
     RIG_MARKERS: "visualization_msgs/msg/MarkerArray",
     REFERENCE_JOINT_TRAJECTORY: "trajectory_msgs/msg/JointTrajectory",
     REFERENCE_PLATFORM_TARGET: "geometry_msgs/msg/PointStamped",
+    REFERENCE_PLATFORM_PATH: "trajectory_msgs/msg/MultiDOFJointTrajectory",
 }
 #: The rig topics a run may leave without a message (so a bag may not hold them).
-OPTIONAL_TOPICS = (REFERENCE_JOINT_TRAJECTORY, REFERENCE_PLATFORM_TARGET)
+OPTIONAL_TOPICS = (REFERENCE_JOINT_TRAJECTORY, REFERENCE_PLATFORM_TARGET,
+                   REFERENCE_PLATFORM_PATH)
 #: The maryland_msgs interfaces (their .msg files), derived from the topics that carry them.
 MARYLAND_MSGS = tuple(dict.fromkeys(t.rsplit("/", 1)[1] for t in RIG_TOPIC_TYPES.values()
                                     if t.startswith("maryland_msgs/")))

@@ -43,7 +43,12 @@ from maryland_sim.loop.step import (
     tracking_error,
 )
 from maryland_sim.model.dynamics import static_torques_rows
-from maryland_sim.model.joint_path import JointPath, followed_reference, moved_to_target
+from maryland_sim.model.joint_path import (
+    JointPath,
+    followed_reference,
+    moved_along,
+    moved_to_target,
+)
 from maryland_sim.model.kinematics import (  # noqa: F401  (platform_positions: re-exported)
     inverse_kinematics,
     platform_positions,
@@ -323,6 +328,14 @@ class Runner:
         target; returns the first step changed. Raises as `follow` does."""
         return self._take_reference(moved_to_target(
             self.p, target, start, duration, self.run.period, self.t, self.theta_ref,
+            self.thetadot_ref, self.M_ref))
+
+    def move_along(self, points, times, start: float) -> int:
+        """Move the platform centre through `points` (n, 3) [m] reached `times` (n,) [s] after
+        `start` (`model.joint_path.moved_along`), as the trajectory node does with a platform
+        path; returns the first step changed. Raises as `follow` does."""
+        return self._take_reference(moved_along(
+            self.p, points, times, start, self.run.period, self.t, self.theta_ref,
             self.thetadot_ref, self.M_ref))
 
     def _take_reference(self, rows) -> int:

@@ -12,10 +12,11 @@ samples a trajectory:
   give only angles (its rate is the line's slope);
 - after the last waypoint, its angles held at rest.
 
-A platform target (`moved_to_target`) is a move of the platform centre from the reference's
-pose at the first step to the target, in a straight line over a stated duration with the
-reference's quintic blend (zero rate and acceleration at both ends), then held; the joints
-follow through the same inverse kinematics as every reference.
+A platform path (`moved_along`) moves the platform centre from the reference's pose at the
+first step through points at stated times, in straight lines with the reference's quintic
+blend (zero rate and acceleration at each point), the last one held; a target
+(`moved_to_target`) is a path of one point. The joints follow through the same inverse
+kinematics as every reference.
 
 A new path or target replaces the reference from its first step on. The offline runner and the
 trajectory node call the same function on the same rows, so they follow a path alike;
@@ -151,26 +152,43 @@ def moved_to_target(p: np.ndarray, target: np.ndarray, start: float, duration: f
                     period: float, t: np.ndarray, theta_ref: np.ndarray,
                     thetadot_ref: np.ndarray,
                     M_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """The reference rows (theta_ref, thetadot_ref, M_ref, first step) with a move to the
-    platform `target` (3,) [m] from sim time `start` over `duration` [s] (the module doc); the
-    rows given are left as they are. Raises JointPathRejected for a bad target or duration,
-    and WorkspaceError naming the time, the point and the limb for a move the rig cannot make."""
-    target = np.asarray(target, dtype=np.float64)
-    if target.shape != (3,) or not np.all(np.isfinite(target)):
-        raise JointPathRejected(f"the target must be a finite point (x, y, z), got {target}")
-    if not (math.isfinite(start) and start >= 0.0 and math.isfinite(duration)
-            and duration > 0.0):
-        raise JointPathRejected(f"a move needs a start >= 0 and a duration > 0 s, got "
-                                f"{start} and {duration}")
+    """`moved_along` one point: the platform to `target` (3,) [m] from sim time `start` over
+    `duration` [s], then held."""
+    return moved_along(p, np.asarray(target, dtype=np.float64)[None, :],
+                       np.array([duration], dtype=np.float64), start, period, t, theta_ref,
+                       thetadot_ref, M_ref)
+
+
+def moved_along(p: np.ndarray, points: np.ndarray, times: np.ndarray, start: float,
+                period: float, t: np.ndarray, theta_ref: np.ndarray, thetadot_ref: np.ndarray,
+                M_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The reference rows (theta_ref, thetadot_ref, M_ref, first step) with the platform centre
+    moved through `points` (n, 3) [m], reached `times` (n,) [s] after sim time `start`: from the
+    reference's pose at the first step, straight lines with the reference's quintic blend
+    between points (at rest at each), the last point held. The rows given are left as they
+    are. Raises JointPathRejected for bad points or times, and WorkspaceError naming the time,
+    the point and the limb for a move the rig cannot make."""
+    points = np.asarray(points, dtype=np.float64)
+    times = np.asarray(times, dtype=np.float64)
+    n = times.shape[0]
+    if n == 0 or n > MAX_WAYPOINTS or points.shape != (n, 3):
+        raise JointPathRejected(f"a move needs 1 to {MAX_WAYPOINTS} points (x, y, z) with a "
+                                f"time each, got {points.shape[0]} points and {n} times")
+    if not (np.all(np.isfinite(points)) and np.all(np.isfinite(times))):
+        raise JointPathRejected("a point or a time is not finite")
+    if not (math.isfinite(start) and start >= 0.0):
+        raise JointPathRejected(f"its start {start} s is not a sim time >= 0")
+    if times[0] <= 0.0 or np.any(np.diff(times) <= 0.0):
+        raise JointPathRejected(f"the points' times must be > 0 s and strictly increasing, got "
+                                f"{times[:6]}")
     first = JointPath(start, np.zeros(1), np.zeros((1, 3))).first_step(period)
     theta, thetadot, M = theta_ref.copy(), thetadot_ref.copy(), M_ref.copy()
     if first >= t.shape[0]:
         return theta, thetadot, M, first
     ts = np.ascontiguousarray(t[first:])
-    n = ts.shape[0]
-    wp_t = np.array([start, start + duration])
-    wp_d = np.ascontiguousarray(np.vstack((M_ref[first], target)))
-    rows = [np.empty((n, 3)) for _ in range(5)]
+    wp_t = np.concatenate(([start], start + times))
+    wp_d = np.ascontiguousarray(np.vstack((M_ref[first], points)))
+    rows = [np.empty((ts.shape[0], 3)) for _ in range(5)]
     k, limb = reference_path_kernel(p, KIND_WAYPOINTS, np.zeros(3), np.zeros(1), wp_t, wp_d,
                                     ts, *rows)
     if k >= 0:

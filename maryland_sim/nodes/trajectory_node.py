@@ -44,7 +44,7 @@ from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, build_section, flatten
 from maryland_sim.base.node_config import TrajectoryOptions
 from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
-from maryland_sim.model.joint_path import JointPath, followed_reference, moved_to_target
+from maryland_sim.model.joint_path import JointPath, followed_reference, moved_along
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
 from maryland_sim.ros.cdr import MessageCodec
@@ -127,8 +127,8 @@ class TrajectoryNode(RigNode):
         # joint trajectories and platform targets from other systems replace the reference
         self.target_duration = float(self.get_parameter("target_duration").value)
         self.reference_input = ExternalReferences(
-            self, self.follow, self.move_to, lambda: (self.last_step + 1) * self.run.period,
-            self.joint_input.names.name)
+            self, self.follow, self.move_along, lambda: self.target_duration,
+            lambda: (self.last_step + 1) * self.run.period, self.joint_input.names.name)
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
         self.samples = 0
@@ -188,13 +188,13 @@ class TrajectoryNode(RigNode):
                    f"{topics.REFERENCE_JOINT_TRAJECTORY} from {publisher}: "
                    f"{path.times.size} points, followed")
 
-    def move_to(self, target, start: float, publisher: str) -> None:
-        """Move the platform to `target` [m] from `start` [s] over `target_duration`."""
-        self._take(moved_to_target(self.rig.vector(), target, start, self.target_duration,
-                                   self.run.period, self.t_ref, self.theta_ref,
-                                   self.thetadot_ref, self.M_ref),
-                   f"{topics.REFERENCE_PLATFORM_TARGET} from {publisher}: to ({target[0]:.6g}, "
-                   f"{target[1]:.6g}, {target[2]:.6g}) m in {self.target_duration:g} s")
+    def move_along(self, points, times, start: float, publisher: str) -> None:
+        """Move the platform centre through `points` [m] reached `times` [s] after `start`."""
+        end = points[-1]
+        self._take(moved_along(self.rig.vector(), points, times, start, self.run.period,
+                               self.t_ref, self.theta_ref, self.thetadot_ref, self.M_ref),
+                   f"platform move from {publisher}: {len(times)} point(s), to ({end[0]:.6g}, "
+                   f"{end[1]:.6g}, {end[2]:.6g}) m at {times[-1]:g} s")
 
     def _take(self, rows, what: str) -> None:
         self.theta_ref, self.thetadot_ref, self.M_ref, first = rows
@@ -269,7 +269,8 @@ def main(args=None) -> int:
         __doc__, lambda: {**flatten(Rig(), "rig"), **flatten(Run(), "run"),
                           **flatten(TrajectoryOptions(), "")},
         subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.RUN_STATUS,
-                    topics.REFERENCE_JOINT_TRAJECTORY, topics.REFERENCE_PLATFORM_TARGET],
+                    topics.REFERENCE_JOINT_TRAJECTORY, topics.REFERENCE_PLATFORM_TARGET,
+                    topics.REFERENCE_PLATFORM_PATH],
         publishes=[*(topics.limb_error(i) for i in topics.LIMBS), topics.PLATFORM_REFERENCE,
                    topics.RUN_STATUS]))
 

@@ -1,7 +1,10 @@
 """References from other ROS 2 systems: a `trajectory_msgs/JointTrajectory` on
 `reference/joint_trajectory`, taken as ros2_control's joint_trajectory_controller takes one,
-and a platform target (`geometry_msgs/PointStamped`, frame `base`) on
-`reference/platform_target`, reached in a straight line over the node's `target_duration`.
+a platform target (`geometry_msgs/PointStamped`, frame `base`) on
+`reference/platform_target`, reached in a straight line over the node's `target_duration`, and
+a platform path (`trajectory_msgs/MultiDOFJointTrajectory` of one joint, `platform`, frame
+`base`: each point's first transform's translation is the platform centre [m], reached at its
+`time_from_start`; rotations and rates are not used, the platform only translates).
 
 - `joint_names` are the three actuated joints (`topics.JOINT_NAMES`, in any order); each point
   gives their positions [rad], and velocities [rad/s] for all points or for none (cubic or
@@ -24,7 +27,7 @@ import numpy as np
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from maryland_sim.base import topics
 from maryland_sim.model.joint_path import JointPath, JointPathRejected
@@ -77,16 +80,41 @@ def target_of(msg: PointStamped) -> np.ndarray:
     return np.array([msg.point.x, msg.point.y, msg.point.z])
 
 
+#: The name of the platform centre's joint in a MultiDOFJointTrajectory.
+PLATFORM_JOINT = "platform"
+
+
+def platform_path_of(msg: MultiDOFJointTrajectory) -> tuple[np.ndarray, np.ndarray]:
+    """(points (n, 3) [m], times (n,) [s from the stamp]) of a MultiDOFJointTrajectory of the
+    platform joint in the base frame (JointPathRejected otherwise)."""
+    if list(msg.joint_names) != [PLATFORM_JOINT]:
+        raise JointPathRejected(f"joint_names must be [{PLATFORM_JOINT!r}] (the platform "
+                                f"centre), got {list(msg.joint_names)[:6]}")
+    if msg.header.frame_id not in ("", topics.BASE_FRAME):
+        raise JointPathRejected(f"frame_id {msg.header.frame_id!r}: give the path in "
+                                f"{topics.BASE_FRAME!r}")
+    if not msg.points or any(len(p.transforms) != 1 for p in msg.points):
+        raise JointPathRejected("give one transform (the platform's) on every point, and at "
+                                "least one point")
+    points = np.array([[p.transforms[0].translation.x, p.transforms[0].translation.y,
+                        p.transforms[0].translation.z] for p in msg.points])
+    times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+                      for p in msg.points])
+    return points, times
+
+
 class ExternalReferences:
     """`node`'s subscriptions of reference/joint_trajectory and reference/platform_target.
-    A JointPath goes to `follow(path, publisher)`, a target to `move_to(target, start,
-    publisher)` [m, s]; each applies it or raises JointPathRejected / WorkspaceError
+    A JointPath goes to `follow(path, publisher)`, a target or a platform path to
+    `move_along(points, times, start, publisher)` [m, s] (a target is one point reached in
+    `target_duration()` s); each applies it or raises JointPathRejected / WorkspaceError
     (`model.joint_path`), and a refusal is warned about, naming the publisher. `earliest()` is
     the sim time [s] of the next step the node answers."""
 
     def __init__(self, node: Node, follow: Callable[[JointPath, str], None],
-                 move_to: Callable[[np.ndarray, float, str], None],
-                 earliest: Callable[[], float], publisher_name: Callable[[str, bytes], str]):
+                 move_along: Callable[[np.ndarray, np.ndarray, float, str], None],
+                 target_duration: Callable[[], float], earliest: Callable[[], float],
+                 publisher_name: Callable[[str, bytes], str]):
         self.node = node
         self.earliest = earliest
         self.publisher_name = publisher_name
@@ -100,8 +128,12 @@ class ExternalReferences:
                 (JointTrajectory, topics.REFERENCE_JOINT_TRAJECTORY,
                  lambda msg, who: follow(joint_path_of(msg, self.earliest()), who)),
                 (PointStamped, topics.REFERENCE_PLATFORM_TARGET,
-                 lambda msg, who: move_to(target_of(msg),
-                                          start_time(msg.header.stamp, self.earliest()), who)))]
+                 lambda msg, who: move_along(target_of(msg)[None, :],
+                                             np.array([target_duration()]),
+                                             start_time(msg.header.stamp, self.earliest()), who)),
+                (MultiDOFJointTrajectory, topics.REFERENCE_PLATFORM_PATH,
+                 lambda msg, who: move_along(*platform_path_of(msg),
+                                             start_time(msg.header.stamp, self.earliest()), who)))]
 
     def _on_message(self, apply, topic: str, msg, info=None) -> None:
         who = self.publisher_name(topic, publisher_gid(info))

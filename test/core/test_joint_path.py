@@ -134,5 +134,19 @@ def test_a_target_out_of_reach_is_refused_naming_the_limb_and_the_point():
     with pytest.raises(WorkspaceError, match=r"reference at t = .* limb \d cannot reach M = "):
         runner.move_to(far, 0.2, 0.5)
     assert np.array_equal(runner.theta_ref, before)
-    with pytest.raises(JointPathRejected, match="duration > 0"):
+    with pytest.raises(JointPathRejected, match="times must be > 0 s"):
         runner.move_to(far, 0.2, 0.0)
+
+
+def test_a_platform_path_passes_its_points_at_their_times_at_rest():
+    rig = load_rig()
+    runner = Runner(rig, dataclasses.replace(load_run(), duration=2.0), load_controllers())
+    home = np.asarray(rig.home, float)
+    points = home + np.array([[0.01, 0.0, 0.0], [0.01, 0.01, 0.0], [0.0, 0.0, 0.0]])
+    assert runner.move_along(points, np.array([0.2, 0.5, 0.9]), 0.4) == 400
+    for k, q in ((600, points[0]), (900, points[1]), (1300, points[2])):
+        np.testing.assert_allclose(runner.M_ref[k], q, atol=1e-15)
+        assert np.abs(runner.thetadot_ref[k]).max() < 1e-12      # at rest at each point
+    assert np.all(runner.M_ref[1300:] == points[2])
+    with pytest.raises(JointPathRejected, match="strictly increasing"):
+        runner.move_along(points, np.array([0.2, 0.2, 0.9]), 0.4)

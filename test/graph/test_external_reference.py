@@ -1,12 +1,13 @@
-"""A joint trajectory and a platform target from another ROS 2 system move the real rig as they
-move the runner.
+"""A joint trajectory, a platform target and a platform path from another ROS 2 system move
+the real rig as they move the runner.
 
 A peer in the test process publishes, as a planner would, a `trajectory_msgs/JointTrajectory`
 on `reference/joint_trajectory` and a `geometry_msgs/PointStamped` on
-`reference/platform_target`: for each, first one the rig cannot take (refused, naming the
+`reference/platform_target`, then a `MultiDOFJointTrajectory` of the platform on
+`reference/platform_path`: for the first two, first one the rig cannot take (refused, naming the
 publisher and why, the reference unchanged), then one stamped for a later sim time. The
 lockstep graph follows them from those steps, and its recorded SSE equals the offline runner
-fed the same path and target (`Runner.follow`, `Runner.move_to`) to 1e-9. The simulator
+fed the same references (`Runner.follow`, `move_to`, `move_along`) to 1e-9. The simulator
 waits for the peer's /joint_states subscription before step 0, and the peer subscribes only
 once everything is out, so all of it reaches the trajectory node before the run starts; the
 target goes once the path is taken (a later reference replaces an earlier one from its start
@@ -20,10 +21,15 @@ import re
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, Transform
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import (
+    JointTrajectory,
+    JointTrajectoryPoint,
+    MultiDOFJointTrajectory,
+    MultiDOFJointTrajectoryPoint,
+)
 
 from maryland_sim.bags.analysis import load_bag
 from maryland_sim.base import topics
@@ -34,13 +40,27 @@ from maryland_sim.model.kinematics import inverse_kinematics
 from processes import PARAM_FILES, wait_until
 from test_graph import Observer, assert_bag_equals_offline
 
-DURATION = 1.5
+DURATION = 2.0
 START = 0.6                       # s, the sim time the path counts from
 TIMES = (0.2, 0.5)                # s from START
 OFFSETS = (0.03, 0.0)             # rad, added to the home angles at each point
 RATES = ((0.05, -0.02, 0.0), (0.0, 0.0, 0.0))   # rad/s at each point
 TARGET_START, TARGET_DURATION = 1.2, 0.25       # s
 TARGET_OFFSET = (0.01, -0.01, 0.005)            # m from home
+PATH_START, PATH_TIMES = 1.5, (0.2, 0.4)         # s
+PATH = ((0.0, 0.01, 0.305), (0.0, 0.0, 0.3))     # m, the platform centre at each time
+
+
+def platform_path(t: float, points, times) -> MultiDOFJointTrajectory:
+    msg = MultiDOFJointTrajectory(joint_names=["platform"])
+    msg.header.stamp, msg.header.frame_id = stamp(t), "base"
+    for q, dt in zip(points, times):
+        point = MultiDOFJointTrajectoryPoint(transforms=[Transform()])
+        (point.transforms[0].translation.x, point.transforms[0].translation.y,
+         point.transforms[0].translation.z) = (float(v) for v in q)
+        point.time_from_start = Duration(sec=int(dt), nanosec=int(round((dt % 1) * 1e9)))
+        msg.points.append(point)
+    return msg
 
 
 def stamp(t: float) -> Time:
@@ -78,15 +98,17 @@ def test_a_trajectory_and_a_target_move_the_rig_as_they_move_the_runner(graph, t
         publisher = peer.node.create_publisher(JointTrajectory, "/reference/joint_trajectory",
                                                qos)
         targets = peer.node.create_publisher(PointStamped, "/reference/platform_target", qos)
+        paths = peer.node.create_publisher(MultiDOFJointTrajectory, "/reference/platform_path",
+                                           qos)
         bag = tmp_path / "bag"
         graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}",
                     "-p", "controller_type:=pid", "-p", f"output:={bag}",
                     "-p", f"trajectory:target_duration:={TARGET_DURATION}",
                     "-p", "sim:wait_for_subscribers:=4")    # trajectory, recorder, markers, peer
         # the trajectory node and the recorder
-        wait_until(lambda: min(publisher.get_subscription_count(),
-                               targets.get_subscription_count()) >= 2, 120,
-                   "the rig subscribing reference/joint_trajectory and platform_target")
+        wait_until(lambda: min(pub.get_subscription_count()
+                               for pub in (publisher, targets, paths)) >= 2, 120,
+                   "the rig subscribing the reference/ topics")
         publisher.publish(trajectory(START, [home + 1.5, home]))          # out of reach
         publisher.publish(trajectory(START, angles, RATES))
         # a later reference replaces an earlier one from its start on: the target goes second
@@ -94,6 +116,9 @@ def test_a_trajectory_and_a_target_move_the_rig_as_they_move_the_runner(graph, t
                    "the trajectory node following the path")
         targets.publish(target(TARGET_START, (0.0, 0.0, -5.0)))          # out of reach
         targets.publish(target(TARGET_START, goal))
+        wait_until(lambda: "m at 0.25 s from step" in graph.log("rig"), 60,
+                   "the trajectory node taking the target")
+        paths.publish(platform_path(PATH_START, PATH, PATH_TIMES))
         peer.node.create_subscription(JointState, "/joint_states", lambda msg: None, qos)
         assert graph.wait("rig", 180) == 0, graph.log("rig")[-3000:]
     finally:
@@ -108,12 +133,16 @@ def test_a_trajectory_and_a_target_move_the_rig_as_they_move_the_runner(graph, t
     first = round(START / load_run().period)
     assert f"2 points, followed from step {first} (t = {START:g} s)" in log, log[-3000:]
     moved = round(TARGET_START / load_run().period)
-    assert f"in {TARGET_DURATION:g} s from step {moved} (t = {TARGET_START:g} s)" in log
+    assert f"at {TARGET_DURATION:g} s from step {moved} (t = {TARGET_START:g} s)" in log
+    along = round(PATH_START / load_run().period)
+    assert f"2 point(s), to ({', '.join(f'{v:.6g}' for v in PATH[-1])}) m at {PATH_TIMES[-1]:g} " \
+           f"s from step {along} (t = {PATH_START:g} s)" in log, log[-3000:]
 
     offline = Runner(rig, dataclasses.replace(load_run(), duration=DURATION), load_controllers())
     assert offline.follow(JointPath(START, np.array(TIMES), np.array(angles),
                                     np.array(RATES))) == first
     assert offline.move_to(goal, TARGET_START, TARGET_DURATION) == moved
+    assert offline.move_along(np.array(PATH), np.array(PATH_TIMES), PATH_START) == along
     expected = offline.run_one(("pid",) * 3)
     assert_bag_equals_offline(bag, expected, offline.run.steps)
     # the reference did move: the followed path is what the limbs were sent
