@@ -55,6 +55,7 @@
     - rig/markers
     - reference/joint_trajectory
     - reference/platform_target
+    - reference/platform_path
     - /tf
     - /tf_static
     - robot_description
