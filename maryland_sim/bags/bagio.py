@@ -6,11 +6,17 @@ imported from.
   serve bags that embed none). A bag its writer did not close (killed), or whose data is damaged
   (an mcap chunk failing its CRC, an sqlite3 file with a corrupt page), is an error naming what
   was found, unless `recover=True` (`maryland analyze --recover`): then `maryland_sim.bags.
-  recovery` salvages what can be read and `OpenBag.warnings` says what was lost.
+  recovery` salvages what can be read and `OpenBag.warnings` says what was lost. The topics
+  and counts are the storage's own; metadata.yaml is checked (`bag_metadata`: garbage is one
+  line, a disagreement with the storage one warning).
 - `OpenBag.read()`: the serialized messages of some topics as `RawTopic`s in time order. Complete
   mcap files are read through their chunk and message indexes with mcap's public record readers
   (every chunk's CRC checked), the messages cut out of each chunk with numpy; anything else goes
-  through AnyReader's message loop. Both give the same messages (tested).
+  through AnyReader's message loop. Both give the same messages (tested). sqlite3 files are
+  read directly, each message's digest checked where the rig's writer stored one
+  (`sqlite_digests`); a message failing it is damage, as a chunk failing its CRC is.
+- `OpenBag.decode()`: the columns of one topic, a message that does not decode left out with
+  a warning naming the topic and its index.
 - `decode_columns()` (module `decode`): the vectorised CDR decoder.
 - `BagWriter` (module `writer`) and the rig's types (module `typestore`), re-exported here.
 """
@@ -18,6 +24,7 @@ imported from.
 from __future__ import annotations
 
 import re
+import sqlite3
 import struct
 import tempfile
 from dataclasses import dataclass, field
@@ -32,8 +39,10 @@ from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
 from rosbags.highlevel import AnyReader
 
 from maryland_sim.bags import recovery
+from maryland_sim.bags.bag_metadata import disagreement, read_metadata, reader_paths
 from maryland_sim.bags.decode import decode_columns, decode_flat, flat_layout
 from maryland_sim.bags.raw import BagError, RawTopic, TopicMeta, concat_raw
+from maryland_sim.bags.sqlite_digests import read_checked, unchecked_note
 from maryland_sim.bags.typestore import (
     BASE_STORE,
     MARYLAND_MSGS,
@@ -55,6 +64,8 @@ _SQLITE_MAGIC = b"SQLite format 3\x00"
 _EXPECTED = ("expected a rosbag2 bag: a folder holding metadata.yaml and .mcap or .db3 storage "
              "files, or a single .mcap or .db3 file")
 RECOVER_HINT = "add --recover to analyse what can be recovered"
+#: How many damaged or undecodable messages a warning names one by one.
+_NAMED = 5
 #: Message record header in an mcap chunk: opcode, length, channel id, sequence, log and
 #: publish time (mcap spec, Message record) [bytes].
 _MESSAGE_HEAD = 1 + 8 + 2 + 4 + 8 + 8
@@ -71,6 +82,8 @@ class OpenBag:
     message_count: int
     recovered: bool = False
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)     # normal but worth knowing
+    recover: bool = False                               # damage is left out, not an error
     _reader: Any = field(default=None, repr=False)      # the AnyReader while open
     _read_files: list[Path] = field(default_factory=list, repr=False)
     _tmp: tempfile.TemporaryDirectory | None = field(default=None, repr=False)
@@ -113,6 +126,8 @@ class OpenBag:
                     parts[topic].append(raw)
             else:                                          # every file had its indexes
                 return {t: concat_raw(parts[t]).in_time_order() for t in wanted}
+        if self.storage == "sqlite3" and not self._reader_compressed():
+            return self._read_sqlite(wanted)
         conns = [c for c in self._reader.connections if c.topic in wanted]
         stamps: dict[str, list] = {t: [] for t in wanted}
         datas: dict[str, list] = {t: [] for t in wanted}
@@ -124,6 +139,65 @@ class OpenBag:
             raise BagError(f"{self.path}: reading its messages failed, the storage is damaged "
                            f"({type(exc).__name__}: {exc}); {RECOVER_HINT}") from None
         return {t: RawTopic.from_list(stamps[t], datas[t]).in_time_order() for t in wanted}
+
+    def _read_sqlite(self, wanted: list[str]) -> dict[str, RawTopic]:
+        """read() of sqlite3 files, straight from each file with every digest checked."""
+        stamps: dict[str, list] = {t: [] for t in wanted}
+        datas: dict[str, list] = {t: [] for t in wanted}
+        for f in self._read_files:
+            try:
+                got = read_checked(f, wanted)
+            except sqlite3.Error as exc:
+                raise BagError(f"{self.path}: reading its messages failed, the storage is "
+                               f"damaged (sqlite3: {exc}); {RECOVER_HINT}") from None
+            for t in wanted:
+                stamps[t] += got.stamps[t]
+                datas[t] += got.datas[t]
+            if got.damaged:
+                self._digest_damage(f, got.damaged)
+            if got.unchecked and got.digests:
+                self._warn(f"{f.name}: {got.unchecked} message(s) of {', '.join(wanted)} have "
+                           f"no digest and could not be checked for damage")
+        return {t: RawTopic.from_list(stamps[t], datas[t]).in_time_order() for t in wanted}
+
+    def _digest_damage(self, file: Path, damaged: list) -> None:
+        """A BagError for messages failing their digest, or with `recover` a warning (the
+        messages are then left out)."""
+        named = ", ".join(f"{t} message {k} (row {row})" for t, k, row in damaged[:_NAMED])
+        more = ", ..." if len(damaged) > _NAMED else ""
+        if not self.recover:
+            raise BagError(f"{file}: {len(damaged)} message(s) fail their digest check, the "
+                           f"data is damaged: {named}{more}; {RECOVER_HINT} (the damaged "
+                           f"messages are then left out)")
+        self.recovered = True
+        self._warn(f"{file.name}: {len(damaged)} message(s) fail their digest check (the data "
+                   f"is damaged) and were left out: {named}{more}")
+
+    def _warn(self, text: str) -> None:
+        if text not in self.warnings:
+            self.warnings.append(text)
+
+    def decode(self, topic: str, msgtype: str, fields, raw: RawTopic | None = None,
+               required: bool = False) -> tuple[dict, RawTopic]:
+        """(columns, raw messages) of `topic` (`raw`, or read now) decoded as `msgtype`: a
+        message that does not decode is left out, with a warning naming the topic and its
+        index (in time order). With `required`, a topic none of whose messages decodes is a
+        BagError naming the first."""
+        if raw is None:
+            raw = self.read([topic])[topic]
+        bad: list = []
+        cols = decode_columns(self.typestore(msgtype), msgtype, raw, fields, topic=topic,
+                              undecodable=bad)
+        if not bad:
+            return cols, raw
+        k, reason = bad[0]
+        if required and len(bad) == len(raw):
+            raise BagError(f"topic {topic} message {k} {reason}")
+        index = [j for j, _ in bad]
+        named = ", ".join(map(str, index[:_NAMED])) + (", ..." if len(bad) > _NAMED else "")
+        self._warn(f"topic {topic}: {len(bad)} of {len(raw)} message(s) do not decode and "
+                   f"were left out (messages {named}; the first {reason})")
+        return cols, raw.subset(np.setdiff1d(np.arange(len(raw)), index))
 
     def _reader_compressed(self) -> bool:
         """Whether rosbag2 compressed the files or messages (not chunks: those mcap decodes)."""
@@ -275,14 +349,16 @@ def open_bag(path: str | Path, *, recover: bool = False) -> OpenBag:
     `maryland_sim.bags.recovery`) and `warnings` says what was found and lost.
     """
     path, files, kind = _locate(Path(path))
-    bag = OpenBag(path=path, storage=kind, files=files, topics={}, message_count=0)
+    bag = OpenBag(path=path, storage=kind, files=files, topics={}, message_count=0,
+                  recover=recover)
     try:
         closed = path.is_file() or (path / "metadata.yaml").exists()
         reason = "" if closed else ("no metadata.yaml (its writer did not close the bag, e.g. "
                                     "it was killed)")
+        meta = _checked_metadata(bag) if closed and path.is_dir() else None
         if closed and not any(recovery.hot_journal(f) for f in files):
             try:
-                bag._reader = _any_reader([path])
+                bag._reader = _any_reader(reader_paths(path, files, meta))
                 bag._read_files = files
             except Exception as exc:  # noqa: BLE001 - a damaged file raises many kinds in rosbags
                 reason = f"it does not open as a complete bag ({type(exc).__name__}: {exc})"
@@ -296,10 +372,40 @@ def open_bag(path: str | Path, *, recover: bool = False) -> OpenBag:
         if bag._reader is None:
             _recover(bag, reason, recover)
         _list_topics(bag)
+        _compare_metadata(bag, meta)
+        if bag.storage == "sqlite3" and (note := unchecked_note(bag._read_files)):
+            bag.notes.append(note)
     except BaseException:
         bag.close()
         raise
     return bag
+
+
+def _checked_metadata(bag: OpenBag) -> dict | None:
+    """The bag's metadata.yaml (`bag_metadata.read_metadata`); when it is no rosbag2 metadata,
+    a BagError, or with `recover` a warning and None (the storage files are read alone)."""
+    try:
+        return read_metadata(bag.path)
+    except BagError as exc:
+        if not bag.recover:
+            raise BagError(f"{exc}; add --recover to analyse the storage files without it") \
+                from None
+        bag.warnings.append(f"{exc}; the storage files were read without it (--recover)")
+        bag.recovered = True
+        return None
+
+
+def _compare_metadata(bag: OpenBag, meta: dict | None) -> None:
+    """One warning when metadata.yaml and the storage read disagree (not for a recovered
+    bag, whose losses recovery reports, nor one read through its metadata)."""
+    if meta is None or bag.recovered or bag._read_files != bag.files or \
+            reader_paths(bag.path, bag.files, meta) != bag.files:
+        return
+    found = disagreement(meta, bag.storage, bag.files, bag.topics)
+    if found:
+        more = "; ..." if len(found) > _NAMED else ""
+        bag.warnings.append(f"{bag.path / 'metadata.yaml'} disagrees with the storage, which "
+                            f"the analysis reads: {'; '.join(found[:_NAMED])}{more}")
 
 
 def _recover(bag: OpenBag, reason: str, recover: bool) -> None:

@@ -154,14 +154,17 @@ def _getpath(obj, dotted: str):
 
 
 def decode_columns(store, msgtype: str, raw: "RawTopic | Sequence[bytes]", fields: Sequence[str],
-                   topic: str = "") -> dict[str, np.ndarray]:
+                   topic: str = "", undecodable: list | None = None) -> dict[str, np.ndarray]:
     """{field: array} of the dotted `fields` of serialized messages of `msgtype`.
 
     Flat types take the vectorised CDR path; others, or messages that do not fit the layout,
-    go through `store.deserialize_cdr` one by one. Raises BagError naming the topic, the
-    message index and the reason when a message cannot be decoded.
+    go through `store.deserialize_cdr` one by one. A message that cannot be decoded raises
+    BagError naming the topic, the message index and the reason; or, when an `undecodable`
+    list is given, is left out of the columns and appended to it as (index, reason).
     """
     where = f"topic {topic} " if topic else ""
+    if not isinstance(raw, RawTopic):
+        raw = RawTopic.from_list([0] * len(raw), raw)
     layout = flat_layout(store, msgtype)
     if layout is not None:
         names = {name for name, _ in layout}
@@ -174,22 +177,44 @@ def decode_columns(store, msgtype: str, raw: "RawTopic | Sequence[bytes]", field
     if msgtype not in store.fielddefs:
         raise BagError(f"{where}cannot decode type {msgtype}: the bag embeds no definition for "
                        f"it and it is not one of the known types")
-    datas = raw.messages() if isinstance(raw, RawTopic) else raw
-    values: dict[str, list] = {f: [] for f in fields}
-    for k, data in enumerate(datas):
-        try:
-            msg = store.deserialize_cdr(data, msgtype)
+    values = {f: np.empty(len(raw), dtype=object) for f in fields}
+    good = np.ones(len(raw), dtype=bool)
+    for rows, mat in raw.groups:
+        cols = None if layout is None else \
+            decode_flat(RawTopic(raw.timestamps[rows], [(np.arange(rows.size), mat)]), layout)
+        if cols is not None:
             for f in fields:
-                values[f].append(_getpath(msg, f))
-        except AttributeError as exc:
-            raise BagError(f"{where}type {msgtype} has no field {exc.name}") from None
-        except Exception as exc:  # noqa: BLE001 - the deserializer raises many kinds
-            raise BagError(f"{where}message {k} ({len(data)} bytes) does not decode as "
-                           f"{msgtype}: {type(exc).__name__}: {exc}") from None
+                values[f][rows] = cols[f]
+            continue
+        for k, row in zip(rows.tolist(), mat):
+            reason = _decode_one(store, msgtype, row.tobytes(), fields, values, k, where)
+            if reason:
+                if undecodable is None:
+                    raise BagError(f"{where}message {k} {reason}")
+                undecodable.append((k, reason))
+                good[k] = False
+    bases = dict(layout) if layout is not None else {}
     out = {}
     for f in fields:
-        v = values[f]
-        out[f] = np.array(v, dtype=object) if v and isinstance(v[0], str) else np.asarray(v)
+        v = values[f][good]
+        if f in bases:
+            out[f] = v.astype(_np_type(bases[f]))
+        else:
+            out[f] = v if v.size and isinstance(v[0], str) else np.asarray(v.tolist())
     return out
 
 
+def _decode_one(store, msgtype: str, data: bytes, fields, values: dict, k: int,
+                where: str) -> str:
+    """Decode message `k` into `values[field][k]`; '' when it decodes, else why it does not."""
+    try:
+        msg = store.deserialize_cdr(data, msgtype)
+        got = [_getpath(msg, f) for f in fields]
+    except AttributeError as exc:
+        raise BagError(f"{where}type {msgtype} has no field {exc.name}") from None
+    except Exception as exc:  # noqa: BLE001 - the deserializer raises many kinds
+        why = str(exc).splitlines()[0] if str(exc) else ""
+        return f"({len(data)} bytes) does not decode as {msgtype}: {type(exc).__name__}: {why}"
+    for f, value in zip(fields, got):
+        values[f][k] = value
+    return ""

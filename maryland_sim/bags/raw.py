@@ -76,6 +76,19 @@ class RawTopic:
                 out[r] = row.tobytes()
         return out
 
+    def subset(self, keep: np.ndarray) -> "RawTopic":
+        """The messages at the ascending positions `keep`, in the same order."""
+        keep = np.asarray(keep, dtype=np.int64)
+        position = np.full(len(self), -1, dtype=np.int64)
+        position[keep] = np.arange(keep.size)
+        groups = []
+        for rows, mat in self.groups:
+            new_rows = position[rows]
+            sel = new_rows >= 0
+            if np.any(sel):
+                groups.append((new_rows[sel], mat[sel]))
+        return RawTopic(self.timestamps[keep], groups)
+
     def in_time_order(self) -> "RawTopic":
         """The same messages ordered by timestamp (stable: equal stamps keep bag order); a bag
         may hold log times that run backwards (e.g. across chunks or files)."""

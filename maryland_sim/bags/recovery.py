@@ -35,6 +35,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from maryland_sim.bags.raw import BagError
+from maryland_sim.bags.sqlite_digests import DIGEST_TABLE
 from maryland_sim.bags.writer import LIBRARY, SQLITE_SCHEMA
 
 #: Message rows read per query when copying a damaged sqlite3 file.
@@ -242,7 +243,7 @@ def _copy_readable(src: Path, dst: Path) -> tuple[int, list[tuple[int, int]], in
             dst.unlink()
             new = sqlite3.connect(str(dst))
             new.executescript(SQLITE_SCHEMA)
-        for table in ("schema", "metadata", "topics", "message_definitions"):
+        for table in ("schema", "metadata", "topics", "message_definitions", DIGEST_TABLE):
             try:
                 rows = old.execute(f"SELECT * FROM {table}").fetchall()
                 if rows:

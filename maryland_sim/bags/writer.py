@@ -5,7 +5,8 @@
   definition with dependencies, encoding `ros2msg`), one channel per topic whose metadata holds
   `offered_qos_profiles` and `topic_type_hash` (RIHS01), as rosbag2's mcap plugin writes them.
 - sqlite3: the stdlib `sqlite3` module and rosbag2's schema version 4 (tables schema, metadata,
-  topics, message_definitions, messages).
+  topics, message_definitions, messages), plus a table of its own holding every message's CRC32
+  (`bags.sqlite_digests`), which rosbag2 and rosbags ignore and the rig's reader checks.
 
 `flush()` makes everything written so far durable against a killed process (mcap: the writer's
 own `flush()`, which ends the chunk in progress with its message indexes; sqlite3: a commit), so
@@ -34,6 +35,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2.metadata import dump_qos_v9
 
 from maryland_sim.bags.raw import BagError
+from maryland_sim.bags.sqlite_digests import DIGEST_SCHEMA, DIGEST_TABLE, message_digest
 from maryland_sim.bags.typestore import ROS_DISTRO, rig_typestore
 
 STORAGES = ("mcap", "sqlite3")
@@ -146,7 +148,7 @@ class BagWriter:
                 self._mcap.start(profile="ros2", library=LIBRARY)
             else:
                 self._db = sqlite3.connect(str(self.file))
-                self._db.executescript(SQLITE_SCHEMA)
+                self._db.executescript(SQLITE_SCHEMA + DIGEST_SCHEMA)
                 self._db.execute("INSERT INTO schema(schema_version, ros_distro) VALUES (4, ?)",
                                  (ROS_DISTRO,))
                 self._db.commit()
@@ -221,8 +223,11 @@ class BagWriter:
             self._mcap.add_message(channel_id=t.id, log_time=ns, data=bytes(data),
                                    publish_time=ns, sequence=t.count)
         else:
-            self._db.execute("INSERT INTO messages (topic_id, timestamp, data) VALUES (?, ?, ?)",
-                             (t.id, ns, bytes(data)))
+            row = bytes(data)
+            cur = self._db.execute("INSERT INTO messages (topic_id, timestamp, data) "
+                                   "VALUES (?, ?, ?)", (t.id, ns, row))
+            self._db.execute(f"INSERT INTO {DIGEST_TABLE} VALUES (?, ?)",
+                             (cur.lastrowid, message_digest(t.id, ns, row)))
         t.count += 1
         self.counts[topic] = t.count
         self._t_min = ns if self._t_min is None else min(self._t_min, ns)

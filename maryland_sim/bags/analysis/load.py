@@ -39,7 +39,7 @@ from maryland_sim.bags.analysis.reconcile import (
     taken_errors,
     voltage_limit,
 )
-from maryland_sim.bags.bagio import BagError, bag_summary, decode_columns, open_bag
+from maryland_sim.bags.bagio import BagError, bag_summary, open_bag
 from maryland_sim.loop.metrics import LimbSeries
 
 
@@ -90,17 +90,18 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     extra = _platform_topics(bag, topics) if platform else {}
     try:
         raw = bag.read(list(need) + list(extra.values()))
-        cols = {t: decode_columns(bag.typestore(want), want, raw[t],
-                                  ERROR_FIELDS if want == ERROR_TYPE else COMMAND_FIELDS, topic=t)
-                for t, want in need.items()}
-        pcols = {key: decode_columns(bag.typestore(POINT_TYPE), POINT_TYPE, raw[t], POINT_FIELDS,
-                                     topic=t) for key, t in extra.items()}
+        cols = {}
+        for t, want in need.items():           # undecodable messages left out, with a warning
+            cols[t], raw[t] = bag.decode(t, want, ERROR_FIELDS if want == ERROR_TYPE else
+                                         COMMAND_FIELDS, raw[t], required=True)
+        pcols = {key: bag.decode(t, POINT_TYPE, POINT_FIELDS, raw[t])[0]
+                 for key, t in extra.items()}
         status = run_status(bag, topics.status)
         applied = applied_record(bag, topics.applied)
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
     warnings: list[str] = list(bag.warnings)
-    notes: list[str] = []
+    notes: list[str] = list(bag.notes)
     status_warnings(bag, status, topics.status, warnings)
     v_max = voltage_limit(cols, [topics.command_topic(i) for i in topics.limbs])
     aligned, stats = {}, {}

@@ -17,7 +17,6 @@ from maryland_sim.bags.analysis.messages import (
     STATUS_TYPE,
     stamp_ns,
 )
-from maryland_sim.bags.bagio import decode_columns
 from maryland_sim.base.config import Rig
 from maryland_sim.loop.metrics import LimbSeries
 from maryland_sim.loop.step import command_fault, error_fault
@@ -125,8 +124,9 @@ def run_status(bag, topic: str) -> RunStatus | None:
     meta = bag.topics.get(topic)
     if meta is None or meta.msgtype != STATUS_TYPE or not meta.count:
         return None
-    sc = decode_columns(bag.typestore(STATUS_TYPE), STATUS_TYPE, bag.read([topic])[topic],
-                        STATUS_FIELDS, topic=topic)
+    sc, _ = bag.decode(topic, STATUS_TYPE, STATUS_FIELDS)   # undecodable ones: a warning
+    if not sc["step"].size:
+        return None
     ns = stamp_ns(sc)
     last = int(np.argmax(ns))
     return RunStatus(state=str(sc["state"][last]), step=int(sc["step"][last]),
@@ -140,8 +140,8 @@ def applied_record(bag, topic: str) -> dict | None:
     meta = bag.topics.get(topic)
     if meta is None or meta.msgtype != APPLIED_TYPE or not meta.count:
         return None
-    return decode_columns(bag.typestore(APPLIED_TYPE), APPLIED_TYPE, bag.read([topic])[topic],
-                          APPLIED_FIELDS, topic=topic)
+    cols, _ = bag.decode(topic, APPLIED_TYPE, APPLIED_FIELDS)  # undecodable ones: a warning
+    return cols if cols["step"].size else None
 
 
 def take_applied(name: str, limb: int, series: LimbSeries, rec: dict,
