@@ -121,12 +121,17 @@ def disagreement(info: dict, storage: str, files: list[Path],
     if info["message_count"] != total:
         found.append(f"{info['message_count']} messages in metadata, {total} in the storage")
     stated = metadata_topics(info)
-    for name in sorted(set(stated) | set(topics)):
+    for name in sorted(set(stated) | set(topics)):    # a topic absent is one of 0 messages
         if name not in topics:
-            found.append(f"{name} in metadata only")
+            if stated[name][1]:
+                found.append(f"{name} in metadata only")
         elif name not in stated:
-            found.append(f"{name} in the storage only")
-        elif stated[name] != (topics[name].msgtype, topics[name].count):
-            found.append(f"{name}: {stated[name][1]} {stated[name][0]} in metadata, "
-                         f"{topics[name].count} {topics[name].msgtype} in the storage")
+            if topics[name].count:
+                found.append(f"{name} in the storage only")
+        elif stated[name][0] != topics[name].msgtype:
+            found.append(f"{name}: type {stated[name][0]} in metadata, "
+                         f"{topics[name].msgtype} in the storage")
+        elif stated[name][1] != topics[name].count:
+            found.append(f"{name}: {stated[name][1]} messages in metadata, "
+                         f"{topics[name].count} in the storage")
     return found

@@ -134,6 +134,10 @@ def _wrong_counts(info):
     info["topics_with_message_count"][0]["message_count"] = 3
 
 
+def _wrong_type(info):
+    info["topics_with_message_count"][1]["topic_metadata"]["type"] = "std_msgs/msg/String"
+
+
 def _wrong_topics(info):
     info["topics_with_message_count"][0]["topic_metadata"]["name"] = "/limb9/error"
     info["topics_with_message_count"].pop(1)
@@ -142,7 +146,8 @@ def _wrong_topics(info):
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 @pytest.mark.parametrize("change, needle", [
     (_no_messages, "0 messages in metadata, 2000 in the storage"),
-    (_wrong_counts, "/limb1/error: 3 maryland_msgs/msg/LimbError in metadata, 1000"),
+    (_wrong_counts, "/limb1/error: 3 messages in metadata, 1000 in the storage"),
+    (_wrong_type, "/limb1/command: type std_msgs/msg/String in metadata, maryland_msgs"),
     (_wrong_topics, "/limb9/error in metadata only"),
 ])
 def test_lying_metadata_is_one_warning_and_the_storage_is_read(tmp_path, storage, change,
