@@ -48,6 +48,7 @@ from maryland_sim.model.joint_path import JointPath, followed_reference, moved_a
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
 from maryland_sim.ros.cdr import MessageCodec
+from maryland_sim.ros.follow_joint_trajectory import FollowJointTrajectoryServer
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import (
@@ -129,6 +130,9 @@ class TrajectoryNode(RigNode):
         self.reference_input = ExternalReferences(
             self, self.follow, self.move_along, lambda: self.target_duration,
             lambda: (self.last_step + 1) * self.run.period, self.joint_input.names.name)
+        self.follow_server = FollowJointTrajectoryServer(
+            self, self.follow, self.hold, lambda: (self.last_step + 1) * self.run.period,
+            self.run.period)
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
         self.samples = 0
@@ -160,7 +164,8 @@ class TrajectoryNode(RigNode):
             if not self.ready:
                 return  # the simulator re-publishes this step until it is answered
         self.samples += 1
-        if k > self.last_step:
+        new_step = k > self.last_step
+        if new_step:
             self.last_step = k
         e, edot = self.e, self.edot
         for i in range(3):
@@ -171,6 +176,8 @@ class TrajectoryNode(RigNode):
             self._publish_verdict(k, Time(sec=sec, nanosec=nsec), code, limb)
             return
         theta_ref, thetadot_ref = self.theta_ref[k_ref], self.thetadot_ref[k_ref]
+        if new_step:
+            self.follow_server.on_step(k, theta_ref, thetadot_ref, msg.position, msg.velocity)
         for i, pub in enumerate(self.error_pubs):
             pub.publish(self.error_codec.encode(
                 sec, nsec, self.error_frames[i], k, i + 1, e[i], edot[i], theta_ref[i],
@@ -187,6 +194,12 @@ class TrajectoryNode(RigNode):
                                       self.theta_ref, self.thetadot_ref, self.M_ref),
                    f"{topics.REFERENCE_JOINT_TRAJECTORY} from {publisher}: "
                    f"{path.times.size} points, followed")
+
+    def hold(self, publisher: str) -> None:
+        """Hold the reference angles from the next step on (rates 0)."""
+        first = min(self.last_step + 1, len(self.theta_ref) - 1)
+        self.follow(JointPath(first * self.run.period, np.zeros(1),
+                              self.theta_ref[first][None, :].copy()), publisher)
 
     def move_along(self, points, times, start: float, publisher: str) -> None:
         """Move the platform centre through `points` [m] reached `times` [s] after `start`."""
@@ -210,6 +223,7 @@ class TrajectoryNode(RigNode):
         if msg.state in (topics.RUN_COMPLETED, topics.RUN_UNSTABLE, topics.RUN_FAILED,
                          topics.RUN_INTERRUPTED):
             self.run_ended = True
+            self.follow_server.end_of_run(f"{msg.state} at step {msg.step}")
 
     def _stop_run(self, reason: str) -> None:
         """Have the simulator end the run with `reason` (a stream of bad states)."""

@@ -30,6 +30,7 @@ STANDARD_KEYS = {"python3-numpy", "python3-scipy", "python3-yaml", "python3-matp
 #: ROS packages (of the ROS 2 distribution, and maryland_msgs of this repository).
 ROS_PACKAGES = {"rclpy", "builtin_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",
                 "rosgraph_msgs", "visualization_msgs", "trajectory_msgs", "diagnostic_msgs",
+                "control_msgs", "action_msgs",
                 "rcl_interfaces",
                 "ament_index_python",
                 "launch", "launch_ros", "maryland_msgs"}

@@ -1,0 +1,93 @@
+"""A MoveIt-style client drives the real rig through control_msgs/action/FollowJointTrajectory.
+
+A peer in the test process sends, as MoveIt's trajectory execution would, first a goal the rig
+cannot follow (rejected), then one stamped for a later sim time with a goal tolerance. The goal
+succeeds once its last point is due and every joint is within its tolerance; the feedback
+carries the reference the limbs were sent; and the run's SSE equals the offline runner fed the
+same trajectory (`Runner.follow`) to 1e-9. As in test_external_reference, the simulator waits
+for the peer's /joint_states subscription, made once the goal is accepted, before step 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from action_msgs.msg import GoalStatus
+from control_msgs.action import FollowJointTrajectory
+from control_msgs.msg import JointTolerance
+from rclpy.action import ActionClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from maryland_sim.base import topics
+from maryland_sim.base.config import load_controllers, load_rig, load_run
+from maryland_sim.loop.runner import Runner
+from maryland_sim.model.joint_path import JointPath
+from maryland_sim.model.kinematics import inverse_kinematics
+from processes import PARAM_FILES, wait_until
+from test_external_reference import RATES, START, TIMES, trajectory
+from test_graph import Observer, assert_bag_equals_offline
+
+DURATION = 1.5
+OFFSETS = (0.03, 0.0)             # rad, added to the home angles at each point
+
+
+def goal_of(msg, tolerance: float | None = None):
+    goal = FollowJointTrajectory.Goal(trajectory=msg)
+    if tolerance is not None:
+        goal.goal_tolerance = [JointTolerance(name=name, position=tolerance)
+                               for name in topics.JOINT_NAMES]
+    return goal
+
+
+def test_a_follow_joint_trajectory_goal_moves_the_rig_as_the_runner_and_succeeds(
+        graph, tmp_path, ros_domain_id):
+    rig = load_rig()
+    home = inverse_kinematics(rig.vector(), np.asarray(rig.home, float))
+    angles = [home + offset for offset in OFFSETS]
+    peer = Observer(ros_domain_id)
+    feedback: list = []
+    try:
+        client = ActionClient(peer.node, FollowJointTrajectory, "/follow_joint_trajectory")
+        bag = tmp_path / "bag"
+        graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}",
+                    "-p", "controller_type:=llfc", "-p", f"output:={bag}",
+                    "-p", "sim:wait_for_subscribers:=4")    # trajectory, recorder, markers, peer
+        assert client.wait_for_server(timeout_sec=120), graph.log("rig")[-3000:]
+        refused = client.send_goal_async(goal_of(trajectory(START, [home + 1.5, home])))
+        wait_until(refused.done, 30, "the answer to the unreachable goal")
+        assert not refused.result().accepted
+        sent = client.send_goal_async(goal_of(trajectory(START, angles, RATES), 0.2),
+                                      feedback_callback=feedback.append)
+        wait_until(sent.done, 30, "the answer to the goal")
+        handle = sent.result()
+        assert handle.accepted
+        result = handle.get_result_async()
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        peer.node.create_subscription(JointState, "/joint_states", lambda msg: None, qos)
+        wait_until(result.done, 120, "the goal's result")
+        assert graph.wait("rig", 180) == 0, graph.log("rig")[-3000:]
+    finally:
+        peer.close()
+    assert result.result().status == GoalStatus.STATUS_SUCCEEDED, result.result()
+    assert result.result().result.error_code == FollowJointTrajectory.Result.SUCCESSFUL
+    log = graph.log("rig")
+    assert "follow_joint_trajectory: goal rejected: reference at t = " in log, log[-3000:]
+
+    offline = Runner(rig, dataclasses.replace(load_run(), duration=DURATION), load_controllers())
+    first = offline.follow(JointPath(START, np.array(TIMES), np.array(angles), np.array(RATES)))
+    assert first == round(START / offline.run.period)
+    expected = offline.run_one(("llfc",) * 3)
+    assert_bag_equals_offline(bag, expected, offline.run.steps)
+    # the feedback: the reference, the measured state and their difference at its step
+    assert len(feedback) > 10
+    for fb in (feedback[0].feedback, feedback[-1].feedback):
+        k = round((fb.header.stamp.sec + 1e-9 * fb.header.stamp.nanosec) / offline.run.period)
+        assert k >= first and list(fb.joint_names) == list(topics.JOINT_NAMES)
+        np.testing.assert_array_equal(fb.desired.positions, offline.theta_ref[k])
+        np.testing.assert_allclose(np.subtract(fb.desired.positions, fb.actual.positions),
+                                   fb.error.positions, atol=1e-15)
+        np.testing.assert_allclose(fb.actual.positions,
+                                   [expected.series[limb].position[k] for limb in (1, 2, 3)],
+                                   rtol=1e-9, atol=1e-12)
