@@ -20,6 +20,7 @@ from rclpy.action import ActionClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from maryland_sim.bags.analysis import load_bag
 from maryland_sim.base import topics
 from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
@@ -91,3 +92,43 @@ def test_a_follow_joint_trajectory_goal_moves_the_rig_as_the_runner_and_succeeds
         np.testing.assert_allclose(fb.actual.positions,
                                    [expected.series[limb].position[k] for limb in (1, 2, 3)],
                                    rtol=1e-9, atol=1e-12)
+
+
+def test_a_canceled_goal_ends_canceled_and_the_reference_holds_where_it_was(
+        graph, tmp_path, ros_domain_id):
+    """A slow 10 s move, canceled once it runs: the goal ends CANCELED, and from the step the
+    cancel took effect the limbs' reference stays where the move had brought it."""
+    rig = load_rig()
+    home = inverse_kinematics(rig.vector(), np.asarray(rig.home, float))
+    peer = Observer(ros_domain_id)
+    feedback: list = []
+    try:
+        client = ActionClient(peer.node, FollowJointTrajectory, "/follow_joint_trajectory")
+        bag = tmp_path / "bag"
+        graph.start("rig", "rig", *PARAM_FILES, "-p", "run.duration:=3.0",
+                    "-p", "controller_type:=llfc", "-p", f"output:={bag}")
+        assert client.wait_for_server(timeout_sec=120), graph.log("rig")[-3000:]
+        move = trajectory(0.0, [home + 0.05, home + 0.1])
+        move.points[0].time_from_start.sec, move.points[1].time_from_start.sec = 5, 10
+        sent = client.send_goal_async(goal_of(move), feedback_callback=feedback.append)
+        wait_until(sent.done, 30, "the answer to the goal")
+        handle = sent.result()
+        assert handle.accepted
+        wait_until(lambda: len(feedback) >= 3, 60, "the goal's feedback")
+        canceled = handle.cancel_goal_async()
+        result = handle.get_result_async()
+        wait_until(lambda: canceled.done() and result.done(), 60, "the cancel and the result")
+        assert graph.wait("rig", 180) == 0, graph.log("rig")[-3000:]
+    finally:
+        peer.close()
+    assert result.result().status == GoalStatus.STATUS_CANCELED, result.result()
+    log = graph.log("rig")
+    held = [line for line in log.splitlines()
+            if "a canceled follow_joint_trajectory goal: 1 points, followed from step" in line]
+    assert len(held) == 1, log[-3000:]
+    k = int(held[0].rsplit("from step ", 1)[1].split()[0])
+    series, _info = load_bag(bag)
+    reference = series[1].reference
+    assert 0 < k < reference.size - 1
+    assert np.all(reference[k:] == reference[k])           # held from the cancel on
+    assert reference[k] > home[0] + 1e-4                   # where the move had brought it
