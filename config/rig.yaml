@@ -26,3 +26,15 @@
       gravity: 9.81      # m/s^2 along -z
       joint_friction: 0.0  # [default] extra joint viscous friction b_theta, N m s/rad
       home: [0.0, 0.0, 0.30]  # [default] home pose M0, m
+      # The lab rig's non-ideal effects (MODEL.md, "The lab rig"), all off here: the ideal loop.
+      # A profile in config/profiles/ (`--profile lab`) lays its values over these.
+      friction:
+        coulomb: 0.0           # Coulomb torque F_c at each joint, N m (0: none)
+        velocity_scale: 0.001  # tanh(thetadot / v_s) velocity scale v_s, rad/s
+      sensing:
+        encoder_counts: 0      # counts per motor revolution after quadrature (0: exact angle)
+        angle_noise: 0.0       # white Gaussian angle noise, rad (0: none)
+        velocity_cutoff: 0.0   # low-pass on the backward difference, Hz (0: true velocity)
+      actuation:
+        delay: 0               # samples from a measurement to its command at the motor
+        pwm_bits: 0            # PWM / DAC resolution over +/- V_max (0: real-valued voltage)

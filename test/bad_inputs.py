@@ -88,7 +88,28 @@ CASES = [
                      "got 'mpc'"], True),
     ("100 kB value", params("controller_type: " + "x" * 100_000), "controllers",
      ["controller_type: expected one of", "(100002 chars)"], True),
+    ("negative encoder counts", params("rig: {sensing: {encoder_counts: -2000}}"), "rig",
+     ["rig.sensing.encoder_counts: -2000 is outside the allowed range; expected an int in "
+      "[0, 1000000000] (counts/rev)"], True),
+    ("delay beyond 10 samples", params("rig: {actuation: {delay: 11}}"), "rig",
+     ["rig.actuation.delay: 11 is outside the allowed range; expected an int in [0, 10] "
+      "(samples)"], True),
+    ("negative PWM bits", params("rig: {actuation: {pwm_bits: -1}}"), "rig",
+     ["rig.actuation.pwm_bits: -1 is outside the allowed range; expected an int in [0, 32] "
+      "(bits)"], True),
+    ("negative angle noise", params("rig: {sensing: {angle_noise: -1.0e-4}}"), "rig",
+     ["rig.sensing.angle_noise: -0.0001 is outside the allowed range"], True),
+    ("zero Coulomb velocity scale", params("rig: {friction: {velocity_scale: 0.0}}"), "rig",
+     ["rig.friction.velocity_scale: 0.0 is outside the allowed range"], True),
     # -- cross-field checks
+    ("velocity cut-off above Nyquist", params("rig: {sensing: {velocity_cutoff: 600.0}}"),
+     "rig", ["rig.sensing.velocity_cutoff: 600 Hz is above the Nyquist frequency 1/(2 T) = "
+             "500 Hz of run.period = 0.001 s; expected 0.0 (off) or a cut-off in (0, 500] Hz"],
+     True),
+    ("cut-off above the Nyquist of a slower run",
+     params("rig: {sensing: {velocity_cutoff: 150.0}}\nrun: {period: 0.005}"), "run",
+     ["rig.sensing.velocity_cutoff: 150 Hz is above the Nyquist frequency 1/(2 T) = 100 Hz"],
+     True),
     ("rod too short", params("rig: {geometry: {l2: 0.05}, home: [0.0, 0.1, 0.3]}"), "rig",
      ["rig.geometry.l2: 0.05 m is too short to assemble limb"], True),
     ("cannot reach", params("rig: {geometry: {l1: 0.01}}"), "rig",

@@ -106,6 +106,48 @@ class Motor:
 
 
 @dataclass(frozen=True)
+class Sensing:
+    """What the controller sees of each joint (MODEL.md, "The lab rig"): an incremental encoder on
+    the motor shaft, optional angle noise and a velocity estimated from the measured angle.
+    Every field's off value (0) gives the controller the exact angle and velocity."""
+
+    encoder_counts: int = field(default=0, metadata=spec(
+        "encoder counts per motor revolution after quadrature (the joint angle is read in steps "
+        "of 2 pi / (counts N)); 0: the exact angle", "counts/rev", 0, 1_000_000_000))
+    angle_noise: float = _f(0.0, "standard deviation of white Gaussian noise on the measured "
+                            "angle, before the encoder reads it; 0: none", "rad", 0.0, 1.0)
+    velocity_cutoff: float = _f(0.0, "cut-off f_c of the first-order low-pass on the backward "
+                                "difference of the measured angle, at most the Nyquist frequency "
+                                "1/(2 T); 0: the controller sees the true velocity", "Hz",
+                                0.0, 1e6)
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """What the motor gets of each command: a computation and transport delay of whole samples and
+    a voltage of finite resolution. The off values (0) apply the command at once, as computed."""
+
+    delay: int = field(default=0, metadata=spec(
+        "samples d between a measurement and the command computed from it reaching the motor "
+        "(applied over [t_k+d, t_k+d+1]; the motor holds the command before until then)",
+        "samples", 0, 10))
+    pwm_bits: int = field(default=0, metadata=spec(
+        "resolution of the sign-magnitude PWM (or DAC) over +/- V_max: levels V_max / "
+        "(2^bits - 1); 0: a real-valued voltage", "bits", 0, 32))
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Coulomb friction at each actuated joint, tau_f = coulomb tanh(thetadot / velocity_scale),
+    smooth so that RK4 integrates it accurately (MODEL.md, "The lab rig"). coulomb = 0: none."""
+
+    coulomb: float = _f(0.0, "Coulomb friction torque F_c at each actuated joint; 0: none",
+                        "N*m", 0.0, 1e3)
+    velocity_scale: float = _f(1.0e-3, "joint speed v_s over which the Coulomb torque builds up "
+                               "(tanh(thetadot / v_s))", "rad/s", 1e-9, 1e3)
+
+
+@dataclass(frozen=True)
 class Rig:
     """Everything physical about the simulated rig."""
 
@@ -117,6 +159,9 @@ class Rig:
                                "N*m*s/rad", 0.0, 1e3)
     home: tuple = vector((0.0, 0.0, 0.30), "home pose M0 of the platform centre (x, y, z)", "m",
                          -10.0, 10.0)
+    friction: Friction = field(default_factory=Friction)
+    sensing: Sensing = field(default_factory=Sensing)
+    actuation: Actuation = field(default_factory=Actuation)
 
     def vector(self) -> np.ndarray:
         """The flat float64 parameter vector the compiled kernels take (indices `P_*` below)."""
@@ -130,14 +175,16 @@ class Rig:
         v[P_MPLAT] = m.m_p + 3.0 * m.m_b
         v[P_I1] = m.m_a * g.l1 ** 2 / 3.0 + m.m_b * g.l1 ** 2 + mo.N ** 2 * mo.Jm
         v[P_GLINK] = (0.5 * m.m_a + m.m_b) * self.gravity * g.l1
+        v[P_FC], v[P_VS] = self.friction.coulomb, self.friction.velocity_scale
         return v
 
 
 # Indices into Rig.vector(): the kernels read parameters by these names, never by bare numbers.
 (P_A, P_B, P_L1, P_L2, P_MA, P_MB, P_MP, P_G, P_BTHETA, P_R, P_L, P_KT, P_KB, P_JM, P_BM, P_N,
- P_VMAX, P_MPLAT, P_I1, P_GLINK, P_SIZE) = range(21)
+ P_VMAX, P_MPLAT, P_I1, P_GLINK, P_FC, P_VS, P_SIZE) = range(23)
 # P_MPLAT: translating mass m_P = m_p + 3 m_b [kg]; P_I1: joint-side inertia I_1 [kg m^2];
-# P_GLINK: link gravity moment coefficient (m_a/2 + m_b) g l1 [N m].
+# P_GLINK: link gravity moment coefficient (m_a/2 + m_b) g l1 [N m]; P_FC, P_VS: Coulomb
+# friction F_c [N m] and its velocity scale v_s [rad/s].
 
 
 # --------------------------------------------------------------------------------------------
@@ -195,6 +242,9 @@ class Run:
     error_bound_deg: float = _f(20.0, "|e| beyond this marks the run unstable", "deg", 1e-6, 360.0)
     disturbance: Disturbance = field(default_factory=Disturbance)
     reference: Reference = field(default_factory=Reference)
+    noise_seed: int = field(default=0, metadata=spec(
+        "seed of the angle noise: limb i's draws are a stream of its own from (seed, i), so a "
+        "noisy run is reproducible", "", 0, 2 ** 31 - 1))
 
     @property
     def steps(self) -> int:
@@ -243,6 +293,16 @@ def check_run(run: Run, prefix: str = "run") -> None:
                 b <= a for a, b in zip(ref.waypoint_times, ref.waypoint_times[1:])):
             raise ConfigError(f"{prefix}.reference.waypoint_times: expected at least two strictly "
                               f"increasing times starting at 0.0, got {list(ref.waypoint_times)}")
+
+
+def check_sampling(rig: Rig, run: Run) -> None:
+    """Reject a rig whose sensing the run's sample period T cannot carry: a velocity filter's
+    cut-off above the Nyquist frequency 1/(2 T)."""
+    cutoff, nyquist = rig.sensing.velocity_cutoff, 0.5 / run.period
+    if cutoff > nyquist:
+        raise ConfigError(f"rig.sensing.velocity_cutoff: {cutoff:g} Hz is above the Nyquist "
+                          f"frequency 1/(2 T) = {nyquist:g} Hz of run.period = {run.period:g} s; "
+                          f"expected 0.0 (off) or a cut-off in (0, {nyquist:g}] Hz")
 
 
 # --------------------------------------------------------------------------------------------
@@ -328,14 +388,14 @@ def check_parameter_files(paths: Iterable[str | Path]) -> dict:
             for prefix in SECTIONS:
                 if any(k.startswith(prefix + ".") for k in flat):
                     build_section(flat, prefix)
+            check_sampling(build_section(flat, "rig"), build_section(flat, "run"))
             if any(k.startswith("options.") for k in flat):
                 build_controllers(flat)
         except ConfigError as exc:
             raise ConfigError(f"{p}: {exc}") from None
         merged.update(flat)
     try:
-        for prefix in ("rig", "run"):
-            build_section(merged, prefix)
+        check_sampling(build_section(merged, "rig"), build_section(merged, "run"))
         build_controllers(merged)
     except ConfigError as exc:  # a cross-field check failing only on the combination
         raise ConfigError(f"{' + '.join(map(str, paths))}: {exc}") from None
@@ -358,14 +418,50 @@ def load_section(path: str | Path, prefix: str):
     then the section's cross-field check); errors name the file and the dotted key."""
     flat = read_parameters(path)
     try:
-        return build_section(flat, prefix)
+        section = build_section(flat, prefix)
+        if prefix in ("rig", "run"):
+            check_sampling(build_section(flat, "rig"), build_section(flat, "run"))
+        return section
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
 
 
-def load_rig(path: str | Path | None = None) -> Rig:
-    """Load and check the rig from a YAML file (default `config/rig.yaml`)."""
-    return load_section(CONFIG_DIR / "rig.yaml" if path is None else Path(path), "rig")
+#: The folder of the named profiles (`profile_path`).
+PROFILES_DIR = CONFIG_DIR / "profiles"
+
+
+def profile_names() -> list[str]:
+    """The names of the shipped profiles (config/profiles/NAME.yaml)."""
+    return sorted(f.stem for f in PROFILES_DIR.glob("*.yaml"))
+
+
+def profile_path(profile: str | Path) -> Path:
+    """The file of a profile: a shipped one by name ('ideal', 'lab') or a parameter file's path.
+    A profile is a parameter file of rig values laid over the rig file."""
+    text = str(profile)
+    if text in profile_names():
+        return PROFILES_DIR / f"{text}.yaml"
+    if text.endswith((".yaml", ".yml")) or "/" in text:
+        if not Path(text).is_file():
+            raise ConfigError(f"--profile {text}: no such file")
+        return Path(text)
+    raise ConfigError(f"--profile {text}: no such profile; expected one of "
+                      f"{', '.join(profile_names())} or a parameter file's path")
+
+
+def load_rig(path: str | Path | None = None, profile: str | Path | None = None) -> Rig:
+    """Load and check the rig from a YAML file (default `config/rig.yaml`), with a profile's
+    values (`profile_path`: 'ideal', 'lab' or a file) laid over it when one is given."""
+    path = CONFIG_DIR / "rig.yaml" if path is None else Path(path)
+    if profile is None:
+        return load_section(path, "rig")
+    over = profile_path(profile)
+    flat = read_parameters(path)
+    flat.update(read_parameters(over))
+    try:
+        return build_section(flat, "rig")
+    except ConfigError as exc:
+        raise ConfigError(f"{path} + {over}: {exc}") from None
 
 
 def load_run(path: str | Path | None = None) -> Run:

@@ -19,6 +19,10 @@ def add_config_options(p: argparse.ArgumentParser) -> None:
     """The options every offline tool shares: where the rig, run and gains come from."""
     p.add_argument("--rig", type=Path, default=CONFIG_DIR / "rig.yaml",
                    help="rig parameters (default: %(default)s)")
+    p.add_argument("--profile", metavar="NAME|FILE",
+                   help="a profile laid over --rig: 'ideal' (every non-ideal effect off, the "
+                        "paper's rig), 'lab' (encoder, velocity filter, delay, PWM, Coulomb "
+                        "friction) or a parameter file (default: --rig as it is)")
     p.add_argument("--run", type=Path, default=CONFIG_DIR / "run.yaml",
                    help="run description: period, duration, reference, disturbance "
                         "(default: %(default)s)")
@@ -34,15 +38,16 @@ def load_inputs(args):
     """(rig, run, controllers config) from the shared options."""
     import dataclasses
 
-    from maryland_sim.base.config import load_controllers, load_rig, load_run
+    from maryland_sim.base.config import check_sampling, load_controllers, load_rig, load_run
 
-    rig = load_rig(args.rig)
+    rig = load_rig(args.rig, getattr(args, "profile", None))
     run = load_run(args.run)
     if getattr(args, "duration", None) is not None:
         if not (math.isfinite(args.duration) and args.duration > 0):
             raise ConfigError(f"--duration: expected a positive, finite number of seconds, "
                               f"got {args.duration}")
         run = dataclasses.replace(run, duration=float(args.duration))
+    check_sampling(rig, run)
     gains = load_controllers(args.controllers, overlays=args.gains)
     return rig, run, gains
 

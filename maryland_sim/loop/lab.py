@@ -94,3 +94,71 @@ def applied_voltage(u: float, v_max: float, step: float) -> float:
     level of the PWM (`pwm_step`), never beyond the rails."""
     q = quantise(u, step)
     return min(max(q, -v_max), v_max)
+
+
+# --------------------------------------------------------------------------------------------
+# One joint's sensing and one motor's actuation at a step: the runner's lanes and the simulator
+# node call these, so the two loops cannot drift apart.
+# --------------------------------------------------------------------------------------------
+# The lab settings of a run as the kernels take them (`lab_vector`): encoder resolution q [rad],
+# low-pass gain a, delay d [samples], PWM step [V].
+LAB_RESOLUTION, LAB_GAIN, LAB_DELAY, LAB_PWM_STEP, LAB_SIZE = range(5)
+
+
+def lab_vector(rig, run) -> np.ndarray:
+    """The settings (LAB_SIZE,) of `rig`'s sensing and actuation at `run`'s period: what the
+    kernels below take (every entry 0 on the ideal rig)."""
+    v = np.zeros(LAB_SIZE)
+    s, a, mo = rig.sensing, rig.actuation, rig.motor
+    v[LAB_RESOLUTION] = encoder_resolution(float(s.encoder_counts), mo.N)
+    v[LAB_GAIN] = lowpass_gain(s.velocity_cutoff, run.period)
+    v[LAB_DELAY] = a.delay
+    v[LAB_PWM_STEP] = pwm_step(a.pwm_bits, mo.V_max)
+    return v
+
+
+def angle_noise(rig, run, limb: int, steps: int) -> np.ndarray:
+    """Limb `limb`'s (1-3) angle noise [rad] at steps 0..steps-1: standard normal draws of a
+    stream of its own, seeded by (run.noise_seed, limb) with numpy's Generator, times the rig's
+    sigma. Empty when the rig has no angle noise. The same draws in the runner and the graph."""
+    sigma = rig.sensing.angle_noise
+    if sigma == 0.0:
+        return np.zeros(0)
+    draws = np.random.default_rng([run.noise_seed, limb]).standard_normal(steps)
+    return sigma * draws
+
+
+@njit(cache=True, error_model='numpy')
+def sense_joint(theta: float, thetadot: float, noise: float, lab: np.ndarray,
+                period: float, previous_angle: float, previous_estimate: float,
+                first: bool) -> tuple[float, float]:
+    """What one joint's driver reports at a step: (measured angle [rad], velocity [rad/s]) of
+    the true theta [rad], thetadot [rad/s] with this step's `noise` draw [rad] (0: none),
+    `lab` from `lab_vector`. Without a velocity filter the velocity is the true one; with one,
+    the filtered backward difference of the measured angles (previous_angle [rad] and
+    previous_estimate [rad/s] are the step before's; at the `first` step the joint is at rest:
+    no difference yet, the estimate 0)."""
+    value = theta + noise if noise != 0.0 else theta
+    angle = quantise(value, lab[LAB_RESOLUTION])
+    gain = lab[LAB_GAIN]
+    if gain == 0.0:
+        return angle, thetadot
+    if first:
+        return angle, 0.0
+    return angle, estimated_velocity(previous_estimate, angle, previous_angle, period, gain)
+
+
+@njit(cache=True, error_model='numpy')
+def actuate_motor(line: np.ndarray, flags: np.ndarray, head: int, command: float,
+                  saturated: bool, v_max: float, lab: np.ndarray) -> tuple[float, bool, int]:
+    """What one motor gets over this step for the controller's `command` [V] (within +/- v_max)
+    and its saturation flag: the command d steps old (`delay_command` over `line`, with its flag
+    through `flags`, both of length d), at the PWM's resolution. Returns (applied voltage [V],
+    its command's flag, the lines' new head). A command that is not finite passes as it is
+    (the plant refuses it)."""
+    applied, new_head = delay_command(line, head, command)
+    flag, _ = delay_command(flags, head, 1.0 if saturated else 0.0)
+    step = lab[LAB_PWM_STEP]
+    if step > 0.0 and math.isfinite(applied):
+        applied = applied_voltage(applied, v_max, step)
+    return applied, flag != 0.0, new_head

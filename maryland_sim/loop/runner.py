@@ -29,12 +29,13 @@ from maryland_control.controllers import (
     kind_code,
 )
 from maryland_control.gains import ControllersConfig
-from maryland_sim.base.config import P_KT, P_N, P_R, P_VMAX, Rig, Run
+from maryland_sim.base.config import P_KT, P_N, P_R, P_VMAX, Rig, Run, check_sampling
+from maryland_sim.loop.lab import LAB_DELAY, actuate_motor, angle_noise, lab_vector, sense_joint
+from maryland_sim.loop.lanes import new_lab_lanes, new_lanes, refill, settle_lanes, start_case
 from maryland_sim.loop.metrics import Figures, LimbSeries, figures_from_accumulator, limb_report
 from maryland_sim.loop.step import (
     ACC_SIZE,
     FAIL_NONE,
-    FAIL_NOT_FINITE,
     accumulate_figures,
     apply_switch,
     failure_message,
@@ -44,7 +45,7 @@ from maryland_sim.loop.step import (
 )
 from maryland_sim.model.dynamics import static_torques_rows
 from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
-from maryland_sim.model.plant import LANES, STEP_OK, lane_scratch, step_lanes
+from maryland_sim.model.plant import LANES, lane_scratch, step_lanes
 from maryland_sim.model.references import check_workspace, joint_reference_run
 
 
@@ -94,10 +95,12 @@ class CaseResult:
 @njit(cache=True, error_model='numpy', parallel=True)
 def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v_max,
                  kinds, gains, state, sw_step, sw_kind, sw_gains,
-                 dist_amp, dist_freq, dist_limb, record,
+                 dist_amp, dist_freq, dist_limb, lab, noise, record,
                  out_e, out_edot, out_u, out_sat, out_theta, out_kind, out_epoch,
                  acc, fail_step, fail_limb, fail_code, groups, lanes):
-    """Advance every case of the batch through all steps of the run: the step of `loop.step`.
+    """Advance every case of the batch through all steps of the run: the step of `loop.step`,
+    with the lab rig's sensing and actuation (`loop.lab`: `lab` its settings, noise (3, n) the
+    angle noise [rad] per limb and step, or (3, 0) for none).
 
     The cases are dealt to `groups` groups (g, g + groups, ...), which run on numba's threads.
     A group steps up to `lanes` cases side by side through `plant.step_lanes`, each lane at its
@@ -108,21 +111,21 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
     """
     n = theta_ref.shape[0]
     for grp in prange(groups):
-        lane = _new_lanes(lanes, gains.shape[2], x0)
+        lane = new_lanes(lanes, gains.shape[2], x0)
+        lab_lane = new_lab_lanes(lanes, int(lab[LAB_DELAY]))
         X, U, amp, freq, dlimb, case, k_lane, kind, g, epoch, nxt = lane
         XN = np.empty((9, lanes))
         UA = np.empty((3, lanes))
         t_lane = np.zeros(lanes)
         status = np.zeros(lanes, dtype=np.int64)
         scratch = np.empty(state.shape[2])
-        e = np.empty(3)
-        ed = np.empty(3)
+        e, ed, e_true, ed_true = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
         work = lane_scratch(lanes)
         upcoming = np.int64(grp)      # (a prange index is unsigned: int64 + uint64 is a float)
         live = 0
         while live < lanes and upcoming < kinds.shape[0]:
-            _start_case(lane, live, upcoming, x0, kinds, gains, dist_amp, dist_freq, dist_limb,
-                        fail_step, n)
+            start_case(lane, lab_lane, live, upcoming, x0, kinds, gains, dist_amp, dist_freq,
+                       dist_limb, fail_step, n)
             upcoming += groups
             live += 1
         while live > 0:
@@ -131,39 +134,60 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
             while c < live:
                 b = case[c]
                 k = k_lane[c]
-                for i in range(3):
-                    e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], X[i, c],
-                                                 X[3 + i, c])
+                _sense_lane(lab_lane, c, k, X, theta_ref, thetadot_ref, lab, noise, T, e, ed,
+                            e_true, ed_true)
                 code, limb = first_violation(e, ed, e_bound)
                 if code != FAIL_NONE:
                     fail_step[b] = k
                     fail_limb[b] = limb
                     fail_code[b] = code
-                    live, upcoming = _refill(lane, c, live, upcoming, groups, x0, kinds, gains,
-                                             dist_amp, dist_freq, dist_limb, fail_step, n)
+                    live, upcoming = refill(lane, lab_lane, c, live, upcoming, groups, x0,
+                                            kinds, gains, dist_amp, dist_freq, dist_limb,
+                                            fail_step, n)
                     continue                  # lane c holds another case now (or none is left)
-                _control_lane(lane, c, e, ed, T, v_max, u_hold, state, scratch, sw_step, sw_kind,
-                              sw_gains, acc, record, out_e, out_edot, out_u, out_sat, out_theta,
-                              out_kind, out_epoch)
+                _control_lane(lane, lab_lane, c, e, ed, e_true, ed_true, T, v_max, lab, u_hold,
+                              state, scratch, sw_step, sw_kind, sw_gains, acc, record, out_e,
+                              out_edot, out_u, out_sat, out_theta, out_kind, out_epoch)
                 t_lane[c] = k * T
                 c += 1
             if live == 0:
                 break
             step_lanes(p, X, U, t_lane, T, substeps, amp, freq, dlimb, XN, UA, status, work,
                        live)
-            live, upcoming = _settle_lanes(lane, live, upcoming, status, XN, groups, x0, kinds,
-                                           gains, dist_amp, dist_freq, dist_limb, fail_step,
-                                           fail_limb, fail_code, n)
+            live, upcoming = settle_lanes(lane, lab_lane, live, upcoming, status, XN, groups, x0,
+                                          kinds, gains, dist_amp, dist_freq, dist_limb,
+                                          fail_step, fail_limb, fail_code, n)
 
 
 @njit(cache=True, error_model='numpy')
-def _control_lane(lane, c, e, ed, T, v_max, u_hold, state, scratch, sw_step, sw_kind, sw_gains,
-                  acc, record, out_e, out_edot, out_u, out_sat, out_theta, out_kind, out_epoch):
-    """Lane c's controllers at its step k, given its errors e, ed (rad, rad/s): for each limb the
-    switches due at k, then the voltage [V] into U, the figures accumulated and (`record`) the
-    step written to the out_* series of its case."""
+def _sense_lane(lab_lane, c, k, X, theta_ref, thetadot_ref, lab, noise, T, e, ed, e_true,
+                ed_true):
+    """Lane c's joints at step k as their drivers report them (`lab.sense_joint`, the measured
+    angle and velocity kept for the next step): the errors e, ed the controllers see and the
+    true errors e_true, ed_true (rad, rad/s)."""
+    angle, rate = lab_lane[0], lab_lane[1]
+    for i in range(3):
+        draw = noise[i, k] if noise.shape[1] > 0 else 0.0
+        angle[i, c], rate[i, c] = sense_joint(X[i, c], X[3 + i, c], draw, lab, T, angle[i, c],
+                                              rate[i, c], k == 0)
+        e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], angle[i, c],
+                                     rate[i, c])
+        e_true[i], ed_true[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], X[i, c],
+                                               X[3 + i, c])
+
+
+@njit(cache=True, error_model='numpy')
+def _control_lane(lane, lab_lane, c, e, ed, e_true, ed_true, T, v_max, lab, u_hold, state,
+                  scratch, sw_step, sw_kind, sw_gains, acc, record, out_e, out_edot, out_u,
+                  out_sat, out_theta, out_kind, out_epoch):
+    """Lane c's controllers at its step k, given the errors e, ed (rad, rad/s) they see: for each
+    limb the switches due at k, then the command through the delay and the PWM
+    (`lab.actuate_motor`), the voltage applied into U, the figures accumulated on the true
+    errors e_true (the applied voltage, its command's saturation flag) and (`record`) the step
+    written to the out_* series of its case (the true errors, the applied voltage)."""
     X, U, case, k_lane = lane[0], lane[1], lane[5], lane[6]
     kind, g, epoch, nxt = lane[7], lane[8], lane[9], lane[10]
+    line, flags, head, u_out = lab_lane[2], lab_lane[3], lab_lane[4], lab_lane[5]
     W = sw_step.shape[2]
     b = case[c]
     k = k_lane[c]
@@ -173,110 +197,25 @@ def _control_lane(lane, c, e, ed, T, v_max, u_hold, state, scratch, sw_step, sw_
             j = nxt[c, i]
             kind[c, i] = apply_switch(kind[c, i], g[c, i], state[b, i], scratch,
                                       sw_kind[b, i, j], sw_gains[b, i, j], True,
-                                      e[i], ed[i], T, v_max, U[i, c])
+                                      e[i], ed[i], T, v_max, u_out[i, c])
             g[c, i, :] = sw_gains[b, i, j, :]
             epoch[c, i] += 1
             nxt[c, i] += 1
-        ui, sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T, v_max)
-        accumulate_figures(acc[b, i], t, e[i], ui, sat, u_hold[k, i], U[i, c])
+        command, commanded_sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T,
+                                           v_max)
+        ui, sat, head[c, i] = actuate_motor(line[c, i], flags[c, i], head[c, i], command,
+                                            commanded_sat, v_max, lab)
+        accumulate_figures(acc[b, i], t, e_true[i], ui, sat, u_hold[k, i], U[i, c])
         U[i, c] = ui
+        u_out[i, c] = command
         if record:
-            out_e[b, k, i] = e[i]
-            out_edot[b, k, i] = ed[i]
+            out_e[b, k, i] = e_true[i]
+            out_edot[b, k, i] = ed_true[i]
             out_u[b, k, i] = ui
             out_sat[b, k, i] = sat
             out_theta[b, k, i] = X[i, c]
             out_kind[b, k, i] = kind[c, i]
             out_epoch[b, k, i] = epoch[c, i]
-
-
-@njit(cache=True, error_model='numpy')
-def _settle_lanes(lane, live, upcoming, status, XN, groups, x0, kinds, gains, dist_amp,
-                  dist_freq, dist_limb, fail_step, fail_limb, fail_code, n):
-    """After a plant step of the `live` lanes: each lane's outcome (its new state XN, a failure
-    recorded, or its run done), then the ended lanes refilled or closed up. Returns
-    (live, upcoming)."""
-    X, case, k_lane = lane[0], lane[5], lane[6]
-    ended = 0
-    for c in range(live):
-        b = case[c]
-        if status[c] != STEP_OK:
-            fail_step[b] = k_lane[c] + 1
-            fail_limb[b] = 0
-            fail_code[b] = FAIL_NOT_FINITE
-            case[c] = -1
-            ended += 1
-            continue
-        for j in range(9):
-            X[j, c] = XN[j, c]
-        k_lane[c] += 1
-        if k_lane[c] == n:
-            case[c] = -1
-            ended += 1
-    c = 0
-    while ended > 0 and c < live:
-        if case[c] < 0:
-            ended -= 1
-            live, upcoming = _refill(lane, c, live, upcoming, groups, x0, kinds, gains,
-                                     dist_amp, dist_freq, dist_limb, fail_step, n)
-            # lane c holds a new case, or the last lane (already settled), or nothing
-        else:
-            c += 1
-    return live, upcoming
-
-@njit(cache=True, error_model='numpy')
-def _new_lanes(lanes, gains_size, x0):
-    """What the closed loop keeps per lane, as a tuple: the plant state X (9, L) and the command
-    U (3, L) [V], the disturbance (amplitude [N m], frequency [Hz], limb), and the case index
-    (-1: none), its step k, its controllers' kinds, gains, switch epochs and next switches."""
-    X = np.empty((9, lanes))
-    for c in range(lanes):
-        X[:, c] = x0
-    return (X, np.zeros((3, lanes)), np.zeros(lanes), np.zeros(lanes),
-            np.zeros(lanes, dtype=np.int64), np.full(lanes, -1, dtype=np.int64),
-            np.zeros(lanes, dtype=np.int64), np.zeros((lanes, 3), dtype=np.int64),
-            np.zeros((lanes, 3, gains_size)), np.zeros((lanes, 3), dtype=np.int64),
-            np.zeros((lanes, 3), dtype=np.int64))
-
-
-@njit(cache=True, error_model='numpy')
-def _start_case(lane, c, b, x0, kinds, gains, dist_amp, dist_freq, dist_limb, fail_step, n):
-    """Lane c takes case b at its first step: at rest at x0, no command yet, its controllers."""
-    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt = lane
-    case[c] = b
-    k[c] = 0
-    X[:, c] = x0
-    U[:, c] = 0.0
-    kind[c] = kinds[b]
-    g[c] = gains[b]
-    epoch[c] = 0
-    nxt[c] = 0
-    amp[c], freq[c], dlimb[c] = dist_amp[b], dist_freq[b], dist_limb[b]
-    fail_step[b] = n
-
-
-@njit(cache=True, error_model='numpy')
-def _refill(lane, c, live, upcoming, groups, x0, kinds, gains, dist_amp, dist_freq, dist_limb,
-            fail_step, n):
-    """Lane c's case has ended: it takes the group's next case (`upcoming`), or, none being
-    left, the last live lane moves into it. Returns (live, upcoming)."""
-    if upcoming < kinds.shape[0]:
-        _start_case(lane, c, upcoming, x0, kinds, gains, dist_amp, dist_freq, dist_limb,
-                    fail_step, n)
-        return live, upcoming + groups
-    last = live - 1
-    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt = lane
-    if c != last:
-        X[:, c] = X[:, last]
-        U[:, c] = U[:, last]
-        amp[c], freq[c], dlimb[c] = amp[last], freq[last], dlimb[last]
-        case[c], k[c] = case[last], k[last]
-        kind[c] = kind[last]
-        g[c] = g[last]
-        epoch[c] = epoch[last]
-        nxt[c] = nxt[last]
-    case[last] = -1
-    return last, upcoming
 
 
 def lane_layout(cases: int, threads: int) -> tuple[int, int]:
@@ -305,6 +244,10 @@ class Runner:
         self.x0 = np.zeros(9)
         self.x0[:3] = inverse_kinematics(self.p, np.asarray(rig.home, dtype=float))
         self.v_max = float(self.p[P_VMAX])
+        check_sampling(rig, run)
+        self.lab = lab_vector(rig, run)
+        self.noise = np.ascontiguousarray(np.stack([angle_noise(rig, run, limb, n)
+                                                    for limb in (1, 2, 3)]))
 
     # ------------------------------------------------------------------------------------
     def _pack(self, cases: Sequence[Case]):
@@ -393,7 +336,8 @@ class Runner:
         _closed_loop(self.p, run.period, run.substeps, self.theta_ref, self.thetadot_ref,
                      self.u_hold, self.x0,
                      e_bound, self.v_max, kinds, gains, state, sw_step, sw_kind, sw_gains,
-                     dist_amp, dist_freq, dist_limb, record, out_e, out_edot, out_u, out_sat,
+                     dist_amp, dist_freq, dist_limb, self.lab, self.noise, record, out_e,
+                     out_edot, out_u, out_sat,
                      out_theta, out_kind, out_epoch, acc, fail_step, fail_limb, fail_code,
                      *lane_layout(B, numba.get_num_threads()))
         return [self._result(b, c, record, out_e, out_edot, out_u, out_sat, out_theta, out_kind,

@@ -1,12 +1,14 @@
 """The simulated plant: manipulator dynamics + one PMDC motor per limb (MODEL.md sections 2, 3, 8).
 
 State x (9,) float64 = [theta (3) rad, thetadot (3) rad/s, current (3) A].
-Joint torque   tau_i = N Kt i_i - N^2 Bm thetadot_i + tau_d,i            [N m]
+Joint torque   tau_i = N Kt i_i - N^2 Bm thetadot_i - tau_f,i + tau_d,i  [N m]
+Coulomb        tau_f,i = F_c tanh(thetadot_i / v_s)                        [N m]
 Armature       L di_i/dt = u_i - R i_i - Kb N thetadot_i                  [V]
 with u the applied voltage, the command clipped at +/- V_max.  The b_theta friction and gravity are
-in the manipulator's h (see `dynamics`).  Integration: classical RK4 with `substeps` equal
-sub-steps per control period T, the voltage held over the period (zero-order hold) and the
-disturbance tau_d = A_d sin(2 pi f_d t) on one joint evaluated at every RK stage time.
+in the manipulator's h (see `dynamics`); the joint's torques and the Coulomb friction are
+`motor`'s.  Integration: classical RK4 with `substeps` equal sub-steps per control period T, the
+voltage held over the period (zero-order hold) and the disturbance tau_d = A_d sin(2 pi f_d t)
+on one joint evaluated at every RK stage time.
 
 The kernels are numba-compiled. `step_lanes` is the one integrator: it advances several independent
 cases side by side, one per SIMD lane, with caller-owned scratch (the closed loop,
@@ -21,9 +23,10 @@ import numpy as np
 from numba import njit, prange
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from maryland_sim.base.config import P_BM, P_KB, P_KT, P_L, P_N, P_R, P_SIZE, P_VMAX, Rig, Run
+from maryland_sim.base.config import P_BM, P_KT, P_N, P_SIZE, P_VMAX, Rig, Run
 from maryland_sim.model.dynamics import forward_dynamics_scalar
 from maryland_sim.model.kinematics import fk_kernel, inverse_kinematics
+from maryland_sim.model.motor import coulomb_torque, current_rate, joint_torque, motor_constants
 
 STATE_SIZE = 9
 # step status codes (see `step_status`)
@@ -61,24 +64,12 @@ def saturate_voltage(u, v_max):
     return out
 
 
-@njit(**HOT_KERNEL_OPTIONS, inline='always')
-def _joint_torque(N, Kt, Bm, current, rate, tau_d):
-    """tau = N Kt i - N^2 Bm thetadot + tau_d [N m] of one joint."""
-    return N * Kt * current - N * N * Bm * rate + tau_d
-
-
-@njit(**HOT_KERNEL_OPTIONS, inline='always')
-def _current_rate(R, L, Kb, N, u, current, rate):
-    """di/dt [A/s] of one motor: (u - R i - Kb N thetadot) / L."""
-    return (u - R * current - Kb * N * rate) / L
-
-
 @njit(**HOT_KERNEL_OPTIONS)
 def derivative_lanes(p, X, UA, TD, XD, OK, CS, live):
     """State derivatives of the first `live` of L lanes (columns), a case each: X (9, L) states,
     UA (3, L) applied voltages [V] (not clipped here), TD (3, L) disturbance torques [N m] ->
     XD (9, L); OK (L,) is False where the platform cannot be assembled (that lane's XD is then
-    garbage). CS (6, L) is scratch: the angles' cosines and sines.
+    garbage). CS (9, L) is scratch: the angles' cosines and sines, the Coulomb torques.
 
     The angles' sin and cos are taken lane by lane (libm calls); the rest is one loop over the
     lanes of branch-free arithmetic (`dynamics.forward_dynamics_scalar`), which the compiler
@@ -89,33 +80,34 @@ def derivative_lanes(p, X, UA, TD, XD, OK, CS, live):
     # the parameters as a tuple: loads the compiler hoists out of the loop over the lanes (reads
     # of the array there might alias the lanes' stores, and then the loop is not vectorised)
     q = to_fixed_tuple(p, P_SIZE)
-    N, Kt, Bm = q[P_N], q[P_KT], q[P_BM]
-    R, L, Kb = q[P_R], q[P_L], q[P_KB]
+    N, Kt, Bm, R, L, Kb, F_c, v_s = motor_constants(q)
     if live == 1:
         t0, t1, t2 = X[0, 0], X[1, 0], X[2, 0]
         td0, td1, td2 = X[3, 0], X[4, 0], X[5, 0]
         ok, a0, a1, a2 = forward_dynamics_scalar(
             q, math.cos(t0), math.cos(t1), math.cos(t2), math.sin(t0), math.sin(t1),
-            math.sin(t2), td0, td1, td2, _joint_torque(N, Kt, Bm, X[6, 0], td0, TD[0, 0]),
-            _joint_torque(N, Kt, Bm, X[7, 0], td1, TD[1, 0]),
-            _joint_torque(N, Kt, Bm, X[8, 0], td2, TD[2, 0]))
+            math.sin(t2), td0, td1, td2,
+            joint_torque(N, Kt, Bm, X[6, 0], td0, coulomb_torque(F_c, v_s, td0), TD[0, 0]),
+            joint_torque(N, Kt, Bm, X[7, 0], td1, coulomb_torque(F_c, v_s, td1), TD[1, 0]),
+            joint_torque(N, Kt, Bm, X[8, 0], td2, coulomb_torque(F_c, v_s, td2), TD[2, 0]))
         OK[0] = ok
         XD[0, 0], XD[1, 0], XD[2, 0] = td0, td1, td2
         XD[3, 0], XD[4, 0], XD[5, 0] = a0, a1, a2
         for j in range(3):
-            XD[6 + j, 0] = _current_rate(R, L, Kb, N, UA[j, 0], X[6 + j, 0], X[3 + j, 0])
+            XD[6 + j, 0] = current_rate(R, L, Kb, N, UA[j, 0], X[6 + j, 0], X[3 + j, 0])
         return
     for j in range(3):
         for c in range(live):
             CS[j, c] = math.cos(X[j, c])
             CS[3 + j, c] = math.sin(X[j, c])
+            CS[6 + j, c] = coulomb_torque(F_c, v_s, X[3 + j, c])
     for c in range(live):
         td0, td1, td2 = X[3, c], X[4, c], X[5, c]
         ok, a0, a1, a2 = forward_dynamics_scalar(
             q, CS[0, c], CS[1, c], CS[2, c], CS[3, c], CS[4, c], CS[5, c], td0, td1, td2,
-            _joint_torque(N, Kt, Bm, X[6, c], td0, TD[0, c]),
-            _joint_torque(N, Kt, Bm, X[7, c], td1, TD[1, c]),
-            _joint_torque(N, Kt, Bm, X[8, c], td2, TD[2, c]))
+            joint_torque(N, Kt, Bm, X[6, c], td0, CS[6, c], TD[0, c]),
+            joint_torque(N, Kt, Bm, X[7, c], td1, CS[7, c], TD[1, c]),
+            joint_torque(N, Kt, Bm, X[8, c], td2, CS[8, c], TD[2, c]))
         OK[c] = ok
         XD[3, c], XD[4, c], XD[5, c] = a0, a1, a2
     # (a loop of its own: with these stores and the voltages' loads in the loop above, the
@@ -123,7 +115,7 @@ def derivative_lanes(p, X, UA, TD, XD, OK, CS, live):
     for j in range(3):
         for c in range(live):
             XD[j, c] = X[3 + j, c]
-            XD[6 + j, c] = _current_rate(R, L, Kb, N, UA[j, c], X[6 + j, c], X[3 + j, c])
+            XD[6 + j, c] = current_rate(R, L, Kb, N, UA[j, c], X[6 + j, c], X[3 + j, c])
 
 
 @njit(cache=True, error_model='numpy')
@@ -132,7 +124,7 @@ def derivative_kernel(p, x, u_applied, tau_d, xdot_out):
     clipped here) and disturbance torques tau_d (3,) [N m].  False if the platform cannot be
     assembled at x (xdot_out is then garbage)."""
     X, XD = np.empty((STATE_SIZE, 1)), np.empty((STATE_SIZE, 1))
-    UA, TD, CS = np.empty((3, 1)), np.empty((3, 1)), np.empty((6, 1))
+    UA, TD, CS = np.empty((3, 1)), np.empty((3, 1)), np.empty((9, 1))
     OK = np.empty(1, np.bool_)
     X[:, 0] = x
     UA[:, 0] = u_applied
@@ -163,9 +155,9 @@ def _disturbance_lanes(t, s, h, stage, dist_amp, dist_freq, dist_limb, TD, live)
 @njit(cache=True, error_model='numpy')
 def lane_scratch(lanes):
     """Scratch of `step_lanes` for `lanes` lanes: (S (7, 9, L) the RK4 states and stages,
-    TD (3, L) disturbance torques, CS (6, L) cosines and sines, OK (L,) assembly flags).
-    Allocate once, reuse every step."""
-    return (np.empty((7, STATE_SIZE, lanes)), np.empty((3, lanes)), np.empty((6, lanes)),
+    TD (3, L) disturbance torques, CS (9, L) cosines, sines and Coulomb torques, OK (L,)
+    assembly flags). Allocate once, reuse every step."""
+    return (np.empty((7, STATE_SIZE, lanes)), np.empty((3, lanes)), np.empty((9, lanes)),
             np.empty(lanes, np.bool_))
 
 
@@ -256,12 +248,12 @@ def one_lane_work():
     """Scratch of `step_status_ws`: `step_lanes`'s arrays for one lane, carved out of three
     allocations. Allocate once, reuse every step."""
     n = STATE_SIZE
-    f = np.empty(n + 3 + 3 + 3 + 7 * n + 3 + 6)
+    f = np.empty(n + 3 + 3 + 3 + 7 * n + 3 + 9)
     i = np.empty(2, np.int64)
     X, U, UA = f[0:n].reshape((n, 1)), f[n:n + 3].reshape((3, 1)), f[n + 3:n + 6].reshape((3, 1))
     t, amp, freq = f[n + 6:n + 7], f[n + 7:n + 8], f[n + 8:n + 9]
     S = f[n + 9:8 * n + 9].reshape((7, n, 1))
-    TD, CS = f[8 * n + 9:8 * n + 12].reshape((3, 1)), f[8 * n + 12:8 * n + 18].reshape((6, 1))
+    TD, CS = f[8 * n + 9:8 * n + 12].reshape((3, 1)), f[8 * n + 12:8 * n + 21].reshape((9, 1))
     return X, U, UA, t, amp, freq, i[0:1], i[1:2], (S, TD, CS, np.empty(1, np.bool_))
 
 

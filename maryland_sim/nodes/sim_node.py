@@ -63,7 +63,7 @@ from sensor_msgs.msg import JointState
 
 from maryland_msgs.msg import AppliedCommands, LimbCommand, RunStatus
 from maryland_sim.base import topics
-from maryland_sim.base.config import Rig, Run, build, build_section, flatten
+from maryland_sim.base.config import Rig, Run, build, build_section, check_sampling, flatten
 from maryland_sim.base.node_config import SimOptions
 from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.nodes.sim.free_running import FreeRunningStepping
@@ -102,6 +102,7 @@ class SimNode(RigNode):
         values = read_table(self, self.table)
         self.rig = build_section(values, "rig")
         self.run = build_section(values, "run")
+        check_sampling(self.rig, self.run)
         self.options = build(SimOptions, {k: v for k, v in values.items() if "." not in k}, "")
         self.lockstep = self.options.lockstep
 

@@ -38,7 +38,7 @@ from sensor_msgs.msg import JointState
 
 from maryland_msgs.msg import LimbError, RunStatus
 from maryland_sim.base import topics
-from maryland_sim.base.config import ConfigError, Rig, Run, build_section, flatten
+from maryland_sim.base.config import ConfigError, Rig, Run, build_section, check_sampling, flatten
 from maryland_sim.base.node_config import TrajectoryOptions
 from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, tracking_error
 from maryland_sim.model.kinematics import WorkspaceError
@@ -74,6 +74,7 @@ class TrajectoryNode(RigNode):
         values = read_table(self, table)
         self.rig = build_section(values, "rig")
         self.run = build_section(values, "run")
+        check_sampling(self.rig, self.run)
         ref = joint_reference_run(self.rig, self.run)
         check_workspace(self.rig, self.run, ref=ref)
         self.theta_ref = ref["theta_ref"]

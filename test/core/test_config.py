@@ -65,7 +65,8 @@ def test_bad_file_is_rejected_in_one_line_naming_the_file(tmp_path, case_id, tex
 
 @pytest.mark.parametrize("case_id, text, section, words, rcl_parses",
                          [c for c in CASES if "cannot" not in c[0] and "short" not in c[0]
-                          and "upside" not in c[0]], ids=lambda c: c if isinstance(c, str) else "")
+                          and "upside" not in c[0] and "Nyquist" not in c[0]],
+                         ids=lambda c: c if isinstance(c, str) else "")
 def test_every_loader_rejects_a_bad_file_alike(tmp_path, case_id, text, section, words,
                                                rcl_parses):
     """A file-level fault (layout, name, value) is the file's, whichever section is read: the

@@ -1,0 +1,143 @@
+"""What the closed loop keeps per lane (`runner._closed_loop`): a lane's case, its plant state,
+controllers and lab-rig memories, and the bookkeeping of lanes whose case ends (refilled with
+the group's next case, or closed up so that the cases in hand fill the first lanes).
+
+The lane tuple (`new_lanes`) holds the plant state X (9, L), the voltage applied U (3, L) [V],
+the disturbance, the case index and step, its controllers' kinds, gains, switch epochs and next
+switches. The lab tuple (`new_lab_lanes`) holds what the sensing and actuation remember
+(`loop.lab`): the measured angle and the velocity estimate of the step before, the delay lines
+of the commands and their saturation flags with their heads, and the controller's last output.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from maryland_sim.loop.step import FAIL_NOT_FINITE
+from maryland_sim.model.plant import STEP_OK
+
+
+@njit(cache=True, error_model='numpy')
+def new_lab_lanes(lanes, delay):
+    """The lab memories of `lanes` lanes with a delay of `delay` samples (see the module)."""
+    return (np.zeros((3, lanes)), np.zeros((3, lanes)), np.zeros((lanes, 3, delay)),
+            np.zeros((lanes, 3, delay)), np.zeros((lanes, 3), dtype=np.int64),
+            np.zeros((3, lanes)))
+
+
+@njit(cache=True, error_model='numpy')
+def start_lab_lane(lab_lane, c):
+    """Lane c's lab memories at a case's start: no command yet (the motor unpowered)."""
+    angle, rate, line, flags, head, u_out = lab_lane
+    angle[:, c] = 0.0
+    rate[:, c] = 0.0
+    line[c] = 0.0
+    flags[c] = 0.0
+    head[c] = 0
+    u_out[:, c] = 0.0
+
+
+@njit(cache=True, error_model='numpy')
+def move_lab_lane(lab_lane, c, last):
+    """Lane `last`'s lab memories into lane c."""
+    angle, rate, line, flags, head, u_out = lab_lane
+    angle[:, c] = angle[:, last]
+    rate[:, c] = rate[:, last]
+    line[c] = line[last]
+    flags[c] = flags[last]
+    head[c] = head[last]
+    u_out[:, c] = u_out[:, last]
+
+
+@njit(cache=True, error_model='numpy')
+def settle_lanes(lane, lab_lane, live, upcoming, status, XN, groups, x0, kinds, gains, dist_amp,
+                 dist_freq, dist_limb, fail_step, fail_limb, fail_code, n):
+    """After a plant step of the `live` lanes: each lane's outcome (its new state XN, a failure
+    recorded, or its run done), then the ended lanes refilled or closed up. Returns
+    (live, upcoming)."""
+    X, case, k_lane = lane[0], lane[5], lane[6]
+    ended = 0
+    for c in range(live):
+        b = case[c]
+        if status[c] != STEP_OK:
+            fail_step[b] = k_lane[c] + 1
+            fail_limb[b] = 0
+            fail_code[b] = FAIL_NOT_FINITE
+            case[c] = -1
+            ended += 1
+            continue
+        for j in range(9):
+            X[j, c] = XN[j, c]
+        k_lane[c] += 1
+        if k_lane[c] == n:
+            case[c] = -1
+            ended += 1
+    c = 0
+    while ended > 0 and c < live:
+        if case[c] < 0:
+            ended -= 1
+            live, upcoming = refill(lane, lab_lane, c, live, upcoming, groups, x0, kinds, gains,
+                                    dist_amp, dist_freq, dist_limb, fail_step, n)
+            # lane c holds a new case, or the last lane (already settled), or nothing
+        else:
+            c += 1
+    return live, upcoming
+
+
+@njit(cache=True, error_model='numpy')
+def new_lanes(lanes, gains_size, x0):
+    """What the closed loop keeps per lane, as a tuple: the plant state X (9, L) and the command
+    U (3, L) [V], the disturbance (amplitude [N m], frequency [Hz], limb), and the case index
+    (-1: none), its step k, its controllers' kinds, gains, switch epochs and next switches."""
+    X = np.empty((9, lanes))
+    for c in range(lanes):
+        X[:, c] = x0
+    return (X, np.zeros((3, lanes)), np.zeros(lanes), np.zeros(lanes),
+            np.zeros(lanes, dtype=np.int64), np.full(lanes, -1, dtype=np.int64),
+            np.zeros(lanes, dtype=np.int64), np.zeros((lanes, 3), dtype=np.int64),
+            np.zeros((lanes, 3, gains_size)), np.zeros((lanes, 3), dtype=np.int64),
+            np.zeros((lanes, 3), dtype=np.int64))
+
+
+@njit(cache=True, error_model='numpy')
+def start_case(lane, lab_lane, c, b, x0, kinds, gains, dist_amp, dist_freq, dist_limb,
+               fail_step, n):
+    """Lane c takes case b at its first step: at rest at x0, no command yet, its controllers."""
+    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt = lane
+    case[c] = b
+    k[c] = 0
+    X[:, c] = x0
+    U[:, c] = 0.0
+    kind[c] = kinds[b]
+    g[c] = gains[b]
+    epoch[c] = 0
+    nxt[c] = 0
+    amp[c], freq[c], dlimb[c] = dist_amp[b], dist_freq[b], dist_limb[b]
+    fail_step[b] = n
+    start_lab_lane(lab_lane, c)
+
+
+@njit(cache=True, error_model='numpy')
+def refill(lane, lab_lane, c, live, upcoming, groups, x0, kinds, gains, dist_amp, dist_freq,
+           dist_limb, fail_step, n):
+    """Lane c's case has ended: it takes the group's next case (`upcoming`), or, none being
+    left, the last live lane moves into it. Returns (live, upcoming)."""
+    if upcoming < kinds.shape[0]:
+        start_case(lane, lab_lane, c, upcoming, x0, kinds, gains, dist_amp, dist_freq,
+                   dist_limb, fail_step, n)
+        return live, upcoming + groups
+    last = live - 1
+    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt = lane
+    if c != last:
+        X[:, c] = X[:, last]
+        U[:, c] = U[:, last]
+        amp[c], freq[c], dlimb[c] = amp[last], freq[last], dlimb[last]
+        case[c], k[c] = case[last], k[last]
+        kind[c] = kind[last]
+        g[c] = g[last]
+        epoch[c] = epoch[last]
+        nxt[c] = nxt[last]
+        move_lab_lane(lab_lane, c, last)
+    case[last] = -1
+    return last, upcoming
