@@ -149,16 +149,14 @@ def sense_joint(theta: float, thetadot: float, noise: float, lab: np.ndarray,
 
 
 @njit(cache=True, error_model='numpy')
-def actuate_motor(line: np.ndarray, flags: np.ndarray, head: int, command: float,
-                  saturated: bool, v_max: float, lab: np.ndarray) -> tuple[float, bool, int]:
-    """What one motor gets over this step for the controller's `command` [V] (within +/- v_max)
-    and its saturation flag: the command d steps old (`delay_command` over `line`, with its flag
-    through `flags`, both of length d), at the PWM's resolution. Returns (applied voltage [V],
-    its command's flag, the lines' new head). A command that is not finite passes as it is
-    (the plant refuses it)."""
+def actuate_motor(line: np.ndarray, head: int, command: float, v_max: float,
+                  lab: np.ndarray) -> tuple[float, int]:
+    """What one motor gets over this step for the controller's `command` [V] (within +/- v_max):
+    the command d steps old (`delay_command` over `line`, of length d), at the PWM's resolution.
+    Returns (applied voltage [V], the line's new head). A command that is not finite passes as
+    it is (the plant refuses it)."""
     applied, new_head = delay_command(line, head, command)
-    flag, _ = delay_command(flags, head, 1.0 if saturated else 0.0)
     step = lab[LAB_PWM_STEP]
     if step > 0.0 and math.isfinite(applied):
         applied = applied_voltage(applied, v_max, step)
-    return applied, flag != 0.0, new_head
+    return applied, new_head

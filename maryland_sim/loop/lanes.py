@@ -6,7 +6,7 @@ The lane tuple (`new_lanes`) holds the plant state X (9, L), the voltage applied
 the disturbance, the case index and step, its controllers' kinds, gains, switch epochs and next
 switches. The lab tuple (`new_lab_lanes`) holds what the sensing and actuation remember
 (`loop.lab`): the measured angle and the velocity estimate of the step before, the delay lines
-of the commands and their saturation flags with their heads, and the controller's last output.
+of the commands with their heads, and the controller's last output.
 """
 
 from __future__ import annotations
@@ -22,18 +22,16 @@ from maryland_sim.model.plant import STEP_OK
 def new_lab_lanes(lanes, delay):
     """The lab memories of `lanes` lanes with a delay of `delay` samples (see the module)."""
     return (np.zeros((3, lanes)), np.zeros((3, lanes)), np.zeros((lanes, 3, delay)),
-            np.zeros((lanes, 3, delay)), np.zeros((lanes, 3), dtype=np.int64),
-            np.zeros((3, lanes)))
+            np.zeros((lanes, 3), dtype=np.int64), np.zeros((3, lanes)))
 
 
 @njit(cache=True, error_model='numpy')
 def start_lab_lane(lab_lane, c):
     """Lane c's lab memories at a case's start: no command yet (the motor unpowered)."""
-    angle, rate, line, flags, head, u_out = lab_lane
+    angle, rate, line, head, u_out = lab_lane
     angle[:, c] = 0.0
     rate[:, c] = 0.0
     line[c] = 0.0
-    flags[c] = 0.0
     head[c] = 0
     u_out[:, c] = 0.0
 
@@ -41,11 +39,10 @@ def start_lab_lane(lab_lane, c):
 @njit(cache=True, error_model='numpy')
 def move_lab_lane(lab_lane, c, last):
     """Lane `last`'s lab memories into lane c."""
-    angle, rate, line, flags, head, u_out = lab_lane
+    angle, rate, line, head, u_out = lab_lane
     angle[:, c] = angle[:, last]
     rate[:, c] = rate[:, last]
     line[c] = line[last]
-    flags[c] = flags[last]
     head[c] = head[last]
     u_out[:, c] = u_out[:, last]
 

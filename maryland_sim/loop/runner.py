@@ -183,11 +183,12 @@ def _control_lane(lane, lab_lane, c, e, ed, e_true, ed_true, T, v_max, lab, u_ho
     """Lane c's controllers at its step k, given the errors e, ed (rad, rad/s) they see: for each
     limb the switches due at k, then the command through the delay and the PWM
     (`lab.actuate_motor`), the voltage applied into U, the figures accumulated on the true
-    errors e_true (the applied voltage, its command's saturation flag) and (`record`) the step
-    written to the out_* series of its case (the true errors, the applied voltage)."""
+    errors e_true with the applied voltage and the controller's own saturation flag of step k
+    (its output clipped at +/- V_max), and (`record`) the step written to the out_* series of
+    its case (the true errors, the applied voltage, the flag)."""
     X, U, case, k_lane = lane[0], lane[1], lane[5], lane[6]
     kind, g, epoch, nxt = lane[7], lane[8], lane[9], lane[10]
-    line, flags, head, u_out = lab_lane[2], lab_lane[3], lab_lane[4], lab_lane[5]
+    line, head, u_out = lab_lane[2], lab_lane[3], lab_lane[4]
     W = sw_step.shape[2]
     b = case[c]
     k = k_lane[c]
@@ -201,10 +202,8 @@ def _control_lane(lane, lab_lane, c, e, ed, e_true, ed_true, T, v_max, lab, u_ho
             g[c, i, :] = sw_gains[b, i, j, :]
             epoch[c, i] += 1
             nxt[c, i] += 1
-        command, commanded_sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T,
-                                           v_max)
-        ui, sat, head[c, i] = actuate_motor(line[c, i], flags[c, i], head[c, i], command,
-                                            commanded_sat, v_max, lab)
+        command, sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T, v_max)
+        ui, head[c, i] = actuate_motor(line[c, i], head[c, i], command, v_max, lab)
         accumulate_figures(acc[b, i], t, e_true[i], ui, sat, u_hold[k, i], U[i, c])
         U[i, c] = ui
         u_out[i, c] = command

@@ -143,7 +143,9 @@ def test_a_delay_of_d_samples_holds_the_motor_unpowered_then_applies_step_0s_com
         u, u0 = late.series[limb].voltage, ideal.series[limb].voltage
         assert not u[:d].any()                       # before the first command arrives: 0 V
         assert u0[0] != 0.0 and u[d] == u0[0]        # step 0's command, d steps late
-        assert not late.series[limb].saturated[:d].any()
+        # the flag is the controller's own, at the step it computed the command (step 0: the
+        # same state, the same command in both runs)
+        assert late.series[limb].saturated[0] == ideal.series[limb].saturated[0]
 
 
 def test_the_controller_sees_the_encoders_reading():
