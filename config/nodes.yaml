@@ -41,6 +41,7 @@
     topics:
     - clock
     - joint_states
+    - sim/true_joint_states
     - platform/position
     - platform/reference
     - limb1/error

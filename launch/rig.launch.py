@@ -130,6 +130,16 @@ def _rig(context):
     config = config_dir()
     params = [os.path.join(config, f)
               for f in ("rig.yaml", "run.yaml", "controllers.yaml", "nodes.yaml")]
+    profile = LaunchConfiguration("profile").perform(context)
+    if profile:
+        # a profile's values over the rig file (config/profiles/NAME.yaml, or a file)
+        named = os.path.join(config, "profiles", f"{profile}.yaml")
+        chosen = named if os.path.isfile(named) else profile
+        if not os.path.isfile(chosen):
+            raise NodeFailure(f"rig.launch.py: profile:={profile}: no such profile (one of "
+                              f"config/profiles/*.yaml by name, or a file)")
+        params.insert(1, os.path.abspath(chosen))
+    rig_files = params[:2] if profile else params[:1]
     extra = LaunchConfiguration("params_file").perform(context)
     if extra and not os.path.isfile(extra):
         raise NodeFailure(f"rig.launch.py: params_file:={extra}: no such file")
@@ -168,7 +178,7 @@ def _rig(context):
                           "storage": LaunchConfiguration("storage")}] + mine,
              condition=IfCondition(record), **common),
         Node(package="maryland_sim", executable="marker_node", name="markers",
-             parameters=[params[0], params[3], {"wait_for_viewers": viewers}] + mine,
+             parameters=rig_files + [params[-1], {"wait_for_viewers": viewers}] + mine,
              condition=IfCondition(markers), **common),
     ]
     last_lines: dict = {}
@@ -193,6 +203,9 @@ def generate_launch_description():
                               description="run the marker node (rig/markers for RViz, Foxglove)"),
         DeclareLaunchArgument("namespace", default_value="",
                               description="namespace of the whole rig, e.g. rig1"),
+        DeclareLaunchArgument("profile", default_value="",
+                              description="ideal | lab (config/profiles/), or a file: the rig's "
+                                          "sensing, actuation and friction over config/rig.yaml"),
         DeclareLaunchArgument("params_file", default_value="",
                               description="a ROS 2 parameter file applied over config/*.yaml"),
         DeclareLaunchArgument("output",

@@ -17,6 +17,9 @@ CLOCK = "clock"
 #: The topic rclpy's TimeSource subscribes for a node on sim time (before remapping).
 TIME_SOURCE_CLOCK = "/clock"
 JOINT_STATES = "joint_states"
+#: The simulator's ground truth: the true joint state, beside what the drivers report on
+#: joint_states (the measured angle and the estimated velocity of a lab rig).
+TRUE_JOINT_STATES = "sim/true_joint_states"
 PLATFORM_POSITION = "platform/position"
 PLATFORM_REFERENCE = "platform/reference"
 LIMB_ERROR = "limb{limb}/error"
@@ -61,6 +64,7 @@ def step_of_stamp(sec: int, nanosec: int, period_ns: int) -> int:
 RIG_TOPIC_TYPES: dict[str, str] = {
     CLOCK: "rosgraph_msgs/msg/Clock",
     JOINT_STATES: "sensor_msgs/msg/JointState",
+    TRUE_JOINT_STATES: "sensor_msgs/msg/JointState",
     PLATFORM_POSITION: "geometry_msgs/msg/PointStamped",
     PLATFORM_REFERENCE: "geometry_msgs/msg/PointStamped",
     **{LIMB_ERROR.format(limb=i): "maryland_msgs/msg/LimbError" for i in LIMBS},

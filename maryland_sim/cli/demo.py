@@ -16,15 +16,17 @@ import sys
 import time
 from pathlib import Path
 
-from maryland_sim.base.config import ConfigError
+from maryland_sim.base.config import ConfigError, profile_path
 from maryland_sim.base.output_paths import output_dir
 
 
 def rig_command(args, bag: Path, controller: str) -> list[str]:
     """The `rig` command line for the inputs of the shared options."""
     cmd = [sys.executable, "-m", "maryland_sim.nodes.rig", "--ros-args", "--log-level", "warn",
-           "--params-file", str(args.rig), "--params-file", str(args.run),
-           "--params-file", str(args.controllers)]
+           "--params-file", str(args.rig)]
+    if getattr(args, "profile", None):                # the profile's values over the rig file
+        cmd += ["--params-file", str(profile_path(args.profile))]
+    cmd += ["--params-file", str(args.run), "--params-file", str(args.controllers)]
     for g in args.gains:
         cmd += ["--params-file", str(g)]
     cmd += ["-p", f"controller_type:={controller}", "-p", f"output:={bag}"]

@@ -70,6 +70,9 @@ def cmd_simulate(args) -> int:
           f"controllers {', '.join(names)}, disturbance "
           f"{run.disturbance.amplitude if args.disturbance is None else args.disturbance:g} N m "
           f"({wall:.2f} s wall)")
+    if args.profile:
+        print(f"profile {args.profile}: the figures are of the true tracking error; the "
+              f"controllers saw the measured state")
     print_run_summary(result, run)
     if args.out:
         import json

@@ -20,6 +20,7 @@ import numpy as np
 from maryland_control.controllers import KIND_NAMES, gains_vector
 from maryland_control.limb import LimbLoop
 from maryland_sim.base.config import Rig, Run, load_controllers
+from maryland_sim.loop.rig_io import RigIO
 from maryland_sim.loop.runner import Case, Runner, platform_positions
 from maryland_sim.loop.step import first_violation, tracking_error
 from maryland_sim.model.plant import Plant, step_batch_kernel
@@ -27,8 +28,8 @@ from maryland_sim.model.plant import Plant, step_batch_kernel
 
 def compile_kernels() -> None:
     """Run each compiled path once on a few steps: the batched runner (recorded and not, with and
-    without a disturbance), the simulator's plant and the batch kernel, a node's limb loop (an
-    update and a switch) and the trajectory node's error kernels."""
+    without a disturbance), the simulator's plant, sensors and drives and the batch kernel, a
+    node's limb loop (an update and a switch) and the trajectory node's error kernels."""
     rig, run = Rig(), dataclasses.replace(Run(), duration=0.005)
     controllers = load_controllers()
     runner = Runner(rig, run, controllers)
@@ -37,7 +38,9 @@ def compile_kernels() -> None:
     for record in (False, True):
         runner.simulate(cases, record=record)
     plant = Plant(rig, run)
-    plant.step(np.zeros(3))
+    io = RigIO(rig, run)                            # the simulator node's sensors and drives
+    io.sense(0, plant.state)
+    plant.step(io.actuate(np.zeros(3)))
     plant.platform_position()
     plant.joint_torques()
     platform_positions(rig.vector(), np.zeros((1, 3)))

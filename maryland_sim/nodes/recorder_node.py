@@ -58,7 +58,8 @@ from maryland_sim.ros.spinning import StopSignal, create_steady_timer
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 TABLE = flatten(RecorderOptions(), "")
 #: Topics only the simulator publishes: another publisher's messages are not recorded.
-SIMULATOR_TOPICS = (topics.JOINT_STATES, topics.CLOCK, topics.APPLIED_COMMANDS)
+SIMULATOR_TOPICS = (topics.JOINT_STATES, topics.TRUE_JOINT_STATES, topics.CLOCK,
+                    topics.APPLIED_COMMANDS)
 #: Topics whose publishers latch (transient local): recorded as such.
 LATCHED_TOPICS = (topics.RUN_STATUS,)
 

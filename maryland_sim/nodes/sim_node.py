@@ -65,8 +65,10 @@ from maryland_msgs.msg import AppliedCommands, LimbCommand, RunStatus
 from maryland_sim.base import topics
 from maryland_sim.base.config import Rig, Run, build, build_section, check_sampling, flatten
 from maryland_sim.base.node_config import SimOptions
+from maryland_sim.loop.rig_io import RigIO
 from maryland_sim.model.plant import Plant, PlantFailure
 from maryland_sim.nodes.sim.free_running import FreeRunningStepping
+from maryland_sim.nodes.sim.inbox import SOURCE_FALLBACK
 from maryland_sim.nodes.sim.lockstep import LockstepStepping
 from maryland_sim.nodes.sim.monitor import GraphMonitor
 from maryland_sim.ros.cdr import DropCounter, MessageCodec
@@ -108,6 +110,7 @@ class SimNode(RigNode):
 
         self.plant = Plant(self.rig, self.run)
         self.plant.reset()
+        self.rig_io = RigIO(self.rig, self.run)    # the joint drivers and motor drives
         self.warm_up()
         self.v_max = self.rig.motor.V_max
         self.period_ns = int(round(self.run.period * 1e9))
@@ -139,6 +142,9 @@ class SimNode(RigNode):
         qos = lockstep_qos(self.lockstep)
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos,
                                                event_callbacks=lean_publisher_events())
+        # the ground truth, with the QoS of the joint states it stands beside
+        self.true_joint_pub = self.create_publisher(JointState, topics.TRUE_JOINT_STATES, qos,
+                                                    event_callbacks=lean_publisher_events())
         self.platform_pub = self.create_publisher(PointStamped, topics.PLATFORM_POSITION, qos,
                                                   event_callbacks=lean_publisher_events())
         # the step's messages go as their CDR bytes (`ros.cdr`: rclpy's message objects cost
@@ -169,6 +175,9 @@ class SimNode(RigNode):
         scratch.step(np.zeros(3))
         scratch.platform_position()
         scratch.joint_torques()
+        io = RigIO(self.rig, self.run)
+        io.sense(0, scratch.state)
+        io.actuate(np.zeros(3))
 
     # -------------------------------------------------------------------------------- state
     @property
@@ -251,22 +260,28 @@ class SimNode(RigNode):
         sec, nsec = topics.stamp_of_step(self.k, self.period_ns)
         self.clock_pub.publish(self.clock_codec.encode(sec, nsec))
         x = self.plant.state
+        effort = self.plant.joint_torques()
+        angle, rate = self.rig_io.sense(self.k, x)
         self.joint_pub.publish(self.joint_codec.encode(
-            sec, nsec, topics.BASE_FRAME, topics.JOINT_NAMES, x[0:3], x[3:6],
-            self.plant.joint_torques()))
+            sec, nsec, topics.BASE_FRAME, topics.JOINT_NAMES, angle, rate, effort))
+        if self.true_joint_pub.get_subscription_count():
+            self.true_joint_pub.publish(self.joint_codec.encode(
+                sec, nsec, topics.BASE_FRAME, topics.JOINT_NAMES, x[0:3], x[3:6], effort))
         if self.platform_pub.get_subscription_count():
             self.platform_pub.publish(self.platform_codec.encode(
                 sec, nsec, topics.BASE_FRAME, M[0], M[1], M[2]))
 
     def integrate(self, u: np.ndarray) -> bool:
-        """Integrate [t_k, t_k+1] with the voltages `u` held; record what was applied."""
+        """Integrate [t_k, t_k+1] with the commands `u` [V] through the drives (`RigIO`: the
+        commands d steps old at the PWM's resolution) held; record what was applied."""
+        driven = self.rig_io.actuate(u)
         try:
-            applied = self.plant.step(u)
+            applied = self.plant.step(driven)
         except PlantFailure as exc:
             self._plant_failed(exc)
             return False
         if self.applied_pub.get_subscription_count():
-            self._publish_applied(u, applied)
+            self._publish_applied(self.rig_io.delayed, applied)
         return True
 
     def complete(self) -> None:
@@ -276,22 +291,29 @@ class SimNode(RigNode):
             f"run complete: {self.steps} steps in {wall:.2f} s wall "
             f"({self.steps / max(wall, 1e-9):.0f} steps/s), " + self.stepping.log_summary())
         self._end(topics.RUN_COMPLETED, f"{self.steps} steps" + self.stepping.reason_summary()
-                  + self._fault_summary())
+                  + self._fault_summary() + "".join(f"; {s}" for s in [self.rig_io.summary()]
+                                                    if s))
 
     def _publish_applied(self, u: np.ndarray, applied: np.ndarray) -> None:
-        """Publish what was applied over [t_k, t_k+1]: per limb the voltage the plant applied
-        (`applied`, its clipping of u), how it came (command, held, fallback), the step its
-        command answers and its publisher."""
+        """Publish what was applied over [t_k, t_k+1]: per limb the voltage the motor got
+        (`applied`: the command u it comes from, clipped, at the PWM's resolution), how it came
+        (command, held, fallback), the step its command answers and its publisher. With a delay
+        of d samples the command is the one of step k - d; before the first arrives the motor
+        holds 0 V (recorded as the fallback)."""
         m = self.applied_msg
         m.header.stamp.sec, m.header.stamp.nanosec = topics.stamp_of_step(self.k, self.period_ns)
         m.step = self.k
         m.voltage = applied
-        m.clipped = (applied != u).tolist()
+        m.clipped = (np.abs(u) > self.v_max).tolist() if not self.rig_io.ideal \
+            else (applied != u).tolist()
         inboxes = self.stepping.inboxes
-        m.source = [inbox.source for inbox in inboxes]
-        m.command_step = [inbox.source_step for inbox in inboxes]
-        m.publisher = [self.monitor.publisher_name(limb, inbox.source_gid)
-                       if inbox.source_gid else "" for limb, inbox in zip(topics.LIMBS, inboxes)]
+        d = self.rig_io.delay
+        waiting = self.k < d                      # no command has reached the motors yet
+        m.source = [SOURCE_FALLBACK if waiting else inbox.source for inbox in inboxes]
+        m.command_step = [0 if waiting else max(inbox.source_step - d, 0) for inbox in inboxes]
+        m.publisher = ["" if waiting or not inbox.source_gid else
+                       self.monitor.publisher_name(limb, inbox.source_gid)
+                       for limb, inbox in zip(topics.LIMBS, inboxes)]
         self.applied_pub.publish(m)
 
     def wait_until_received(self, timeout: float) -> bool:
@@ -301,8 +323,8 @@ class SimNode(RigNode):
             timeout = min(timeout, FAILED_ACK_WAIT)   # a dead peer would hold it to the bound
         bound = Duration(nanoseconds=int(timeout * 1e9))
         return all(pub.wait_for_all_acked(bound)
-                   for pub in (self.joint_pub, self.platform_pub, self.clock_pub,
-                               self.applied_pub, self.status_pub))
+                   for pub in (self.joint_pub, self.true_joint_pub, self.platform_pub,
+                               self.clock_pub, self.applied_pub, self.status_pub))
 
     # -------------------------------------------------------------------------------- the end
     def interrupt(self) -> None:

@@ -2,6 +2,7 @@
 sensing, delay and PWM, each effect of its stated size; the ideal profile is today's loop."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -21,9 +22,10 @@ from maryland_sim.base.config import (
     profile_names,
 )
 from maryland_sim.loop.lab import angle_noise, encoder_resolution, pwm_step
+from maryland_sim.loop.rig_io import RigIO
 from maryland_sim.loop.runner import Case, Runner
 from maryland_sim.model.kinematics import inverse_kinematics
-from maryland_sim.model.plant import derivative_kernel
+from maryland_sim.model.plant import Plant, derivative_kernel
 
 DURATION = 0.4      # s
 
@@ -207,3 +209,47 @@ def test_a_batch_gives_each_case_the_numbers_it_has_alone_on_the_lab_profile():
         for limb in (1, 2, 3):
             assert got.totals[limb].sse_rad2 == alone.totals[limb].sse_rad2
             assert got.totals[limb].effort == alone.totals[limb].effort
+
+
+# ------------------------------------------------------------------------------ the graph's way
+@pytest.mark.parametrize("controller", ["pid", "fofp_fopid"])
+def test_the_simulators_drivers_and_drives_give_the_runners_run(controller):
+    """What the graph does, without DDS: the plant one step at a time with `RigIO` as its
+    sensors and drives and `LimbLoop` as each limb's controller node equals the runner's lanes
+    on the lab profile with angle noise, number for number."""
+    rig = with_lab(load_rig(profile="lab"), angle_noise=2e-5)
+    r = runner(rig, duration=0.3)
+    expected = r.run_one((controller,) * 3)
+    plant, io = Plant(rig, r.run), RigIO(rig, r.run)
+    gains = gains_vector(r.controllers.gains(controller), r.controllers.options, r.run.period,
+                         r.run.steps)
+    loops = [LimbLoop(controller, gains, r.run.period, r.v_max) for _ in range(3)]
+    for k in range(r.run.steps):
+        x = plant.state
+        io.sense(k, x)                                  # a step published twice reads once
+        angle, rate = io.sense(k, x)
+        u = np.empty(3)
+        for i in range(3):
+            u[i], saturated = loops[i].step(r.theta_ref[k, i] - angle[i],
+                                            r.thetadot_ref[k, i] - rate[i])
+            assert saturated == expected.series[i + 1].saturated[k]
+        applied = plant.step(io.actuate(u))
+        for i in range(3):
+            s = expected.series[i + 1]
+            assert applied[i] == s.voltage[k], (k, i)
+            assert r.theta_ref[k, i] - x[i] == s.error[k]
+
+
+def test_maryland_simulate_takes_a_profile(tmp_path, capsys):
+    from maryland_sim.cli.main import main
+    assert main(["simulate", "--profile", "lab", "--duration", str(DURATION), "--controller",
+                 "fopid", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "profile lab: the figures are of the true tracking error" in printed
+    got = json.loads((tmp_path / "simulate.json").read_text())
+    want = runner(load_rig(profile="lab")).run_one(("fopid",) * 3)
+    for limb in (1, 2, 3):
+        assert got["limbs"][str(limb)]["sse_rad2"] == want.totals[limb].sse_rad2
+    assert main(["simulate", "--profile", "nosuch", "--duration", "0.1"]) == 2
+    assert "--profile nosuch: no such profile; expected one of ideal, lab" in \
+        capsys.readouterr().err

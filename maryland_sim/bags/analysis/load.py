@@ -21,7 +21,11 @@ from maryland_sim.bags.analysis.messages import (
     COMMAND_FIELDS,
     COMMAND_TYPE,
     ERROR_FIELDS,
+    ERROR_MEASURED,
+    ERROR_TRUE,
     ERROR_TYPE,
+    JOINT_STATE_FIELDS,
+    JOINT_STATE_TYPE,
     POINT_FIELDS,
     POINT_TYPE,
     RIG_TOPICS,
@@ -62,6 +66,9 @@ class BagInfo:
     status: RunStatus | None = None    # the run's last /run/status
     publishers: dict = field(default_factory=dict)  # {limb: publisher name per series step}
                                                     # (from run/applied_commands, if recorded)
+    error_source: str = ERROR_MEASURED  # the figures' error: "true" (of the simulator's ground
+                                        # truth, sim/true_joint_states) or "measured" (the
+                                        # controllers' errors, of the drivers' joint states)
 
 
 def load_bag(path: str | Path, topics: TopicNames = RIG_TOPICS, *,
@@ -97,6 +104,7 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                                      topic=t) for key, t in extra.items()}
         status = run_status(bag, topics.status)
         applied = applied_record(bag, topics.applied)
+        truth = _true_states(bag, topics.true_states)
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
     warnings: list[str] = list(bag.warnings)
@@ -113,6 +121,9 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     T, source = control_period(aligned, period, path, bag, warnings)
     series = {i: _series(f"limb {i}", aligned[i], cols[topics.error_topic(i)],
                          cols[topics.command_topic(i)], T, warnings) for i in topics.limbs}
+    seen = {i: cols[topics.error_topic(i)]["velocity"][aligned[i].error_index].astype(float)
+            for i in topics.limbs}
+    error_source = _take_true_errors(series, seen, truth, T, topics.true_states, warnings)
     publishers = {} if applied is None else {
         i: take_applied(f"limb {i}", i, series[i], applied, status, warnings, notes)
         for i in topics.limbs if 1 <= i <= 3}
@@ -122,7 +133,7 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                            for m in sorted(bag.topics.values(), key=lambda m: m.name)},
                    message_count=bag.message_count, period=T, period_source=source,
                    limbs=stats, platform=_platform_tracks(pcols), status=status,
-                   publishers=publishers)
+                   publishers=publishers, error_source=error_source)
     return series, info
 
 
@@ -182,6 +193,48 @@ def _series(name: str, al: Aligned, ec: dict, cc: dict, T: float, warnings: list
         k0 = int(s.step[np.argmax(~np.isfinite(s.error))])
         warnings.append(f"{name}: {bad} non-finite error value(s), the first at step {k0}")
     return s
+
+
+def _true_states(bag, topic: str) -> dict | None:
+    """The simulator's ground truth (sim/true_joint_states) as columns, or None when the bag
+    holds none."""
+    meta = bag.topics.get(topic)
+    if meta is None or meta.msgtype != JOINT_STATE_TYPE or not meta.count:
+        return None
+    return decode_columns(bag.typestore(JOINT_STATE_TYPE), JOINT_STATE_TYPE,
+                          bag.read([topic])[topic], JOINT_STATE_FIELDS, topic=topic)
+
+
+def _take_true_errors(series: dict[int, LimbSeries], seen: dict, truth: dict | None, T: float,
+                      topic: str, warnings: list) -> str:
+    """Put the true tracking errors (reference - true angle; reference rate - true velocity,
+    the rate from the measured error's and the velocity `seen` by the controller) and the true
+    angles in place of the measured ones where the bag holds the ground truth of every step of
+    the series; returns which the figures use (ERROR_TRUE or ERROR_MEASURED)."""
+    if truth is None:
+        return ERROR_MEASURED
+    steps = np.rint(stamp_ns(truth) / (T * 1e9)).astype(np.int64)
+    order = np.argsort(steps, kind="stable")
+    steps = steps[order]
+    position = np.array([np.asarray(p, float) for p in truth["position"]])[order]
+    velocity = np.array([np.asarray(v, float) for v in truth["velocity"]])[order]
+    updates = {}
+    for i, s in series.items():
+        if not 1 <= i <= 3 or position.ndim != 2 or position.shape[1] < 3:
+            return ERROR_MEASURED
+        at = np.clip(np.searchsorted(steps, s.step), 0, max(steps.size - 1, 0))
+        missing = steps.size == 0 or not np.array_equal(steps[at], s.step)
+        if missing:
+            warnings.append(f"{topic}: the ground truth lacks steps of limb {i}; the figures "
+                            f"take the measured errors")
+            return ERROR_MEASURED
+        updates[i] = at
+    for i, at in updates.items():
+        s, j = series[i], i - 1
+        s.error = s.reference - position[at, j]
+        s.error_rate = (s.error_rate + seen[i]) - velocity[at, j]
+        s.position = position[at, j].copy()
+    return ERROR_TRUE
 
 
 def _platform_tracks(pcols: dict) -> dict:

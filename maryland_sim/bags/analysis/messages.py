@@ -23,6 +23,10 @@ ERROR_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "limb", "err
 COMMAND_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "step", "limb", "voltage",
                   "saturated", "controller_type", "controller_epoch")
 POINT_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "point.x", "point.y", "point.z")
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+JOINT_STATE_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "position", "velocity")
+#: BagInfo.error_source: the tracking figures' error, of the true state or as measured.
+ERROR_TRUE, ERROR_MEASURED = "true", "measured"
 
 
 class AnalysisError(Exception):
@@ -45,6 +49,7 @@ class TopicNames:
     namespace: str | None = None
     status: str = rig_topics.RUN_STATUS
     applied: str = rig_topics.APPLIED_COMMANDS
+    true_states: str = rig_topics.TRUE_JOINT_STATES
 
     def in_bag(self, bag_topics, path) -> "TopicNames":
         """These names resolved (absolute) in the bag's namespace: `namespace`, or the one
@@ -64,7 +69,8 @@ class TopicNames:
         namespace = "/" + namespace.strip("/")
         resolved: dict[str, str] = {
             key: rig_topics.resolve(getattr(self, key), namespace)
-            for key in ("error", "command", "position", "reference", "status", "applied")}
+            for key in ("error", "command", "position", "reference", "status", "applied",
+                        "true_states")}
         return replace(self, namespace=namespace, **resolved)  # type: ignore[arg-type]
 
     def error_topic(self, i: int) -> str:

@@ -44,6 +44,9 @@ def format_bag(bag: BagReport) -> str:
     lines.append("  run: no /run/status recorded" if st is None else
                  f"  run: {st.state} at step {st.step} (t = {st.t:.3f} s)"
                  + (f": {st.reason}" if st.reason and st.state != "completed" else ""))
+    lines.append("  errors: of the true state (the simulator's sim/true_joint_states)"
+                 if bag.error_source == "true" else
+                 "  errors: as measured (the controllers' errors; no ground truth in the bag)")
     lines += [f"  warning: {w}" for w in bag.warnings]
     lines += [f"  note: {n}" for n in bag.notes]
     widths = [max(len(h), 11) for _, h, _ in TABLE_COLUMNS]

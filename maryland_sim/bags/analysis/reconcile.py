@@ -26,6 +26,15 @@ from maryland_sim.loop.step import command_fault, error_fault
 SOURCE_COMMAND, SOURCE_HELD, SOURCE_FALLBACK = 0, 1, 2
 #: The simulator's summary of a free-running run, in its final status reason.
 FRESH_PATTERN = re.compile(r"free-running: fresh ([0-9.]+) % of limb-steps")
+#: The simulator's summary of a lab rig (`RigIO.summary`), in its final status reason.
+LAB_PATTERN = re.compile(r"lab rig: delay (\d+) sample\(s\), PWM step ([0-9.eE+-]+) V")
+
+
+def drive_settings(status: RunStatus | None) -> tuple[int, float]:
+    """(delay d [samples], PWM step [V]) of the recorded rig, from its final status: (0, 0.0),
+    the ideal drives, when it says none (or the bag holds no status)."""
+    found = LAB_PATTERN.search(status.reason) if status is not None else None
+    return (int(found.group(1)), float(found.group(2))) if found else (0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -158,11 +167,18 @@ def take_applied(name: str, limb: int, series: LimbSeries, rec: dict,
     applied = rec[f"voltage.{j}"][at].astype(float)
     source = rec[f"source.{j}"][at].astype(np.int64)
     clipped = rec[f"clipped.{j}"][at].astype(bool)
-    # the recorded command of a step applied as it came must be the applied voltage (clipped:
-    # at least as large, of the same sign)
-    sent = series.voltage
+    # the recorded command of the step the applied one answers (a lab rig's drives apply step
+    # k - d's, at their PWM step) must be the applied voltage (clipped: at least as large, of
+    # the same sign)
+    _, pwm = drive_settings(status)
+    answered = rec[f"command_step.{j}"][at].astype(np.int64)
+    where = np.clip(np.searchsorted(series.step, answered), 0, max(series.step.size - 1, 0))
+    sent = series.voltage[where] if series.step.size else series.voltage
+    near = np.abs(sent - applied) <= 0.5 * pwm * (1.0 + 1e-9) if pwm > 0.0 else sent == applied
     same = np.where(clipped, (np.sign(sent) == np.sign(applied))
-                    & (np.abs(sent) >= np.abs(applied)), sent == applied)
+                    & (np.abs(sent) >= np.abs(applied)), near)
+    same |= series.step[where] != answered if series.step.size else True   # none recorded
+    sent = series.voltage
     differs = found & (source == SOURCE_COMMAND) & ~same
     series.voltage = np.where(found, applied, sent)
     series.saturated = series.saturated | (found & clipped)
@@ -205,8 +221,14 @@ def _applied_messages(name: str, steps: np.ndarray, found: np.ndarray, differs: 
                         f"besides those of {main} ({counts[order[0]]}); the segments name the "
                         f"controller of the recorded commands, the figures take the applied "
                         f"voltages")
+    delay, _ = drive_settings(status)
+    waiting = found & (source == SOURCE_FALLBACK) & (steps < delay)
+    if np.any(waiting):
+        notes.append(f"{name}: {int(np.count_nonzero(waiting))} step(s) at 0 V at the start: "
+                     f"the drives' delay of {delay} sample(s) (no command had reached the "
+                     f"motor yet)")
     held = int(np.count_nonzero(found & (source == SOURCE_HELD)))
-    fallback = int(np.count_nonzero(found & (source == SOURCE_FALLBACK)))
+    fallback = int(np.count_nonzero(found & (source == SOURCE_FALLBACK) & ~waiting))
     if held or fallback:
         notes.append(f"{name}: free-running, {held} step(s) applied an older command held "
                      f"and {fallback} 0 V (no command within command_timeout), as the "

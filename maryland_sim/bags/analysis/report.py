@@ -90,6 +90,7 @@ class BagReport:
     topics: dict                        # {name: {"type": ..., "count": ...}}
     status: RunStatus | None
     limbs: dict[int, LimbReport]
+    error_source: str = "measured"      # the tracking figures' error: "true" or "measured"
 
     @property
     def name(self) -> str:
@@ -103,6 +104,7 @@ class BagReport:
                 "period": self.period, "period_source": self.period_source,
                 "message_count": self.message_count, "topics": self.topics,
                 "status": None if self.status is None else asdict(self.status),
+                "error_source": self.error_source,
                 "limbs": {str(i): limb.to_json_dict() for i, limb in self.limbs.items()}}
 
 
@@ -188,7 +190,7 @@ def analyze_bag(path: str | Path, topics: TopicNames = RIG_TOPICS, *,
         path=info.path, storage=info.storage, files=info.files, recovered=info.recovered,
         warnings=info.warnings, notes=info.notes, period=info.period,
         period_source=info.period_source, message_count=info.message_count,
-        topics=info.topics, status=info.status,
+        topics=info.topics, status=info.status, error_source=info.error_source,
         limbs={i: limb_entry(series[i], info.limbs[i], info.period, info.publishers.get(i))
                for i in series})
     return BagAnalysis(series=series, info=info, report=report)
