@@ -114,6 +114,8 @@ for folder in config launch; do
   mkdir "$share/$folder"
   for file in "$repo/$folder"/*; do
     if [ -f "$file" ]; then ln -s "$file" "$share/$folder/$(basename "$file")"; fi
+    # (a sub-folder, config/profiles, as a link: no launch file is looked for in it)
+    if [ -d "$file" ]; then ln -s "$file" "$share/$folder/$(basename "$file")"; fi
   done
 done
 for exe in $(sed -n 's/^ *"\([a-z_]*\) = maryland_[a-z_.]*:main",*$/\1/p' "$repo/setup.py"); do
