@@ -2,7 +2,10 @@
 
 At step k (t_k = k T) the controller of limb i sees e_i(t_k) = theta_ref,i(t_k) - theta_i(t_k) and
 de_i(t_k) from the state's velocity and the reference rate; its voltage is held over
-[t_k, t_k+1] while the plant integrates (DESIGN.md, "Lockstep"). Every part of the step (error,
+[t_k, t_k+1] while the plant integrates (DESIGN.md, "Lockstep"). On a lab rig (`loop.lab`,
+MODEL.md section 11) it sees the measured angle and the estimated velocity instead, and the
+motor gets its command d steps later at the PWM's resolution; the figures are of the true error
+and the applied voltage. Every part of the step (error,
 error bound, switch, controller update, saturation flag, figures) is a kernel of `loop.step` that
 the ROS 2 graph's nodes call too, with the same compiled plant, so the two give the same numbers.
 
