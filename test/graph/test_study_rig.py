@@ -1,4 +1,6 @@
-"""The study's chosen gains reproduce their objective through the rig (the ROS 2 graph)."""
+"""The study's chosen gains reproduce their figures through the rig (the ROS 2 graph): the
+whole run's SSE (the paper's figure, which the study reports beside its objective, the SSE
+after the settling window)."""
 
 import json
 
@@ -18,5 +20,5 @@ def test_chosen_pid_gains_give_their_sse_through_the_rig(tmp_path, ros_domain_id
                  str(study["duration"]), "--out", str(out), "--domain", str(ros_domain_id)]) == 0
     report = json.loads((out / "report.json").read_text())
     limb1 = report["bags"][0]["limbs"]["1"]["total"]
-    want = study["choices"]["pid"]["equal_effort"]["objectives"]["sse_rad2_limb1"]
-    assert limb1["sse_rad2"] == pytest.approx(want, rel=1e-9)
+    chosen = study["choices"]["pid"]["equal_effort"]
+    assert limb1["sse_rad2"] == pytest.approx(chosen["nominal"]["sse_rad2"], rel=1e-9)
