@@ -6,9 +6,11 @@ test and no participant on this machine is on), so tests never hear each other o
 the machine, in one pytest process, across pytest-xdist workers and across suites.
 """
 
+import contextlib
 import os
 import sys
 from pathlib import Path
+from typing import Callable, ContextManager, Iterator
 
 import pytest
 
@@ -31,10 +33,11 @@ except DomainPoolError as exc:
 DOMAIN_EMPTY_TIMEOUT = 10.0
 
 
-@pytest.fixture
-def ros_domain_id():
+@contextlib.contextmanager
+def leased_domain() -> Iterator[int]:
     """A ROS_DOMAIN_ID that no other test on this machine uses and that no participant is on
-    (`dds_domains`); after the test, every participant it started must have left it."""
+    (`dds_domains`), held while the `with` block runs; at its end every participant started on
+    it must have left it."""
     lease = lease_domain(_pool)
     try:
         yield lease.domain
@@ -47,11 +50,37 @@ def ros_domain_id():
         lease.release()
 
 
+def env_on_domain(domain: int) -> dict:
+    """Environment for a process a test starts: localhost-only DDS on `domain`."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@pytest.fixture
+def ros_domain_id():
+    """A domain of the test's own (`leased_domain`) for the test's whole run."""
+    with leased_domain() as domain:
+        yield domain
+
+
 @pytest.fixture
 def ros_env(ros_domain_id) -> dict:
     """Environment for a process a test starts: localhost-only DDS on the test's own domain."""
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(ros_domain_id)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+    return env_on_domain(ros_domain_id)
+
+
+@pytest.fixture(scope="session")
+def leased_ros_env() -> Callable[[], ContextManager[dict]]:
+    """For module-scoped fixtures that start processes shared by several read-only tests (one
+    recording that several tests check): `with leased_ros_env() as env:` gives the environment
+    of a domain of their own (`leased_domain`, `env_on_domain`)."""
+
+    @contextlib.contextmanager
+    def leased() -> Iterator[dict]:
+        with leased_domain() as domain:
+            yield env_on_domain(domain)
+
+    return leased

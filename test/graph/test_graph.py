@@ -34,9 +34,13 @@ def offline():
     return Runner(load_rig(), run, load_controllers())
 
 
-def assert_bag_equals_offline(bag, expected, steps):
+def assert_bag_equals_offline(bag, expected, steps, limbs=(1, 2, 3)):
+    """The bag's run is the runner's `expected` on `limbs` (the others recorded whole), and it
+    ended as the runner's did; returns the bag's (series, info)."""
     series, info = load_bag(bag)
     for limb in (1, 2, 3):
+        assert len(series[limb]) == steps, f"limb {limb}: {len(series[limb])} of {steps} steps"
+    for limb in limbs:
         s = series[limb]
         st = info.limbs[limb]
         assert len(s) == steps, f"limb {limb}: {len(s)} of {steps} steps recorded"
@@ -65,24 +69,58 @@ def assert_bag_equals_offline(bag, expected, steps):
     return series, info
 
 
-@pytest.mark.parametrize("controller", NAMES)
-def test_separate_processes_record_the_offline_runners_sse(graph, tmp_path, offline, controller):
-    bag = tmp_path / "bag"
-    start_separate(graph, controller, DURATION, bag)
-    assert graph.wait("sim", 180) == 0, graph.log("sim")
-    assert graph.stop("recorder") == 0, graph.log("recorder")
-    expected = offline.run_one((controller,) * 3)
-    assert_bag_equals_offline(bag, expected, offline.run.steps)
+#: The limbs' controllers of the mixed graphs that the recorded-run tests share: each kind runs
+#: on some limb (the first mix that has it is its test's), and each graph is recorded once per
+#: module and layout (`mixed_recording`).
+MIXES = (("pid", "fopid", "llfc"), ("fofp_fopid", "llfc", "pid"))
+
+
+@pytest.fixture(scope="module")
+def mixed_recording(module_graphs, offline):
+    """`mixed_recording(layout, controller)`: (bag, the runner's result, the limbs running
+    `controller`) of the first mix that has `controller`, as separate processes
+    (`layout` "separate", with a recorder) or as the composed `rig` ("rig"); each recorded on
+    first use, on a domain of its own."""
+    done: dict = {}
+
+    def recording(layout: str, controller: str):
+        mix = next(m for m in MIXES if controller in m)
+        if (layout, mix) not in done:
+            g = module_graphs(f"{layout}_{'_'.join(mix)}")
+            bag = g.workdir / "bag"
+            if layout == "separate":
+                start_separate(g, mix, DURATION, bag)
+                assert g.wait("sim", 180) == 0, g.log("sim")
+                assert g.stop("recorder") == 0, g.log("recorder")
+            else:
+                limbs = [a for limb, name in zip((1, 2, 3), mix)
+                         for a in ("-p", f"limb{limb}_controller:controller_type:={name}")]
+                g.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}", *limbs,
+                        "-p", f"output:={bag}")
+                assert g.wait("rig", 120) == 0, g.log("rig")
+            g.stop_all()
+            done[layout, mix] = bag, offline.run_one(mix)
+        bag, expected = done[layout, mix]
+        return bag, expected, tuple(limb for limb, name in zip((1, 2, 3), mix)
+                                    if name == controller)
+
+    return recording
 
 
 @pytest.mark.parametrize("controller", NAMES)
-def test_composed_rig_records_the_offline_runners_sse(graph, tmp_path, offline, controller):
-    bag = tmp_path / "bag"
-    graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}",
-                "-p", f"controller_type:={controller}", "-p", f"output:={bag}")
-    assert graph.wait("rig", 120) == 0, graph.log("rig")
-    expected = offline.run_one((controller,) * 3)
-    assert_bag_equals_offline(bag, expected, offline.run.steps)
+def test_separate_processes_record_the_offline_runners_sse(mixed_recording, offline, controller):
+    bag, expected, limbs = mixed_recording("separate", controller)
+    series, _ = assert_bag_equals_offline(bag, expected, offline.run.steps, limbs)
+    for limb in limbs:
+        assert set(series[limb].controller) == {controller}, f"limb {limb}"
+
+
+@pytest.mark.parametrize("controller", NAMES)
+def test_composed_rig_records_the_offline_runners_sse(mixed_recording, offline, controller):
+    bag, expected, limbs = mixed_recording("rig", controller)
+    series, _ = assert_bag_equals_offline(bag, expected, offline.run.steps, limbs)
+    for limb in limbs:
+        assert set(series[limb].controller) == {controller}, f"limb {limb}"
 
 
 def assert_steps_in_order(steps, payloads, n):

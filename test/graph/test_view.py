@@ -74,6 +74,10 @@ def warm_up_marker_node(domain_id: int, timeout: float = 60.0) -> None:
         context.try_shutdown()
 
 
+#: Sim seconds of the recording the tests share (`recorded_markers`).
+DURATION = 1.5
+
+
 def record_with_markers(graph, bag, duration: float) -> None:
     # as a recording launch starts it: it takes joint states (and the simulator, counting its
     # subscription, starts) only while the recorder's subscription of rig/markers has matched
@@ -85,14 +89,22 @@ def record_with_markers(graph, bag, duration: float) -> None:
     assert graph.stop("recorder") == 0, graph.log("recorder")
 
 
-def test_recorded_markers_decode_as_foxglove_reads_them(graph, tmp_path):
+@pytest.fixture(scope="module")
+def recorded_markers(module_graphs):
+    """The bag of one run with the marker node, recorded once for the module's read-only
+    checks."""
+    graph = module_graphs("markers")
+    bag = graph.workdir / "bag"
+    record_with_markers(graph, bag, DURATION)
+    graph.stop_all()
+    return bag
+
+
+def test_recorded_markers_decode_as_foxglove_reads_them(recorded_markers):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    duration = 0.6
-    bag = tmp_path / "bag"
-    record_with_markers(graph, bag, duration)
-    (path,) = bag.glob("*.mcap")
+    (path,) = recorded_markers.glob("*.mcap")
     pictures, joints = [], {}
     markers, joint_states = topics.resolve(topics.RIG_MARKERS), topics.resolve(topics.JOINT_STATES)
     with open(path, "rb") as fh:
@@ -111,7 +123,7 @@ def test_recorded_markers_decode_as_foxglove_reads_them(graph, tmp_path):
                        for m in pictures])
     assert PERIOD <= stamps[0] < 2 * PERIOD
     assert np.all(np.diff(stamps) >= PERIOD - 1e-9)
-    assert duration / PERIOD * 0.6 <= len(pictures) <= duration / PERIOD + 1
+    assert DURATION / PERIOD * 0.6 <= len(pictures) <= DURATION / PERIOD + 1
     p = load_rig().vector()
     for msg in pictures:
         parts = {m.ns: m for m in msg.markers}
@@ -183,12 +195,11 @@ def wait_for_picture(browser, what: str, accept, timeout: float = 90.0):
     return shot["png"], shot["img"]
 
 
-def test_rerun_web_viewer_shows_the_recorded_rig(graph, tmp_path):
+def test_rerun_web_viewer_shows_the_recorded_rig(graph, tmp_path, recorded_markers):
     if chromium_executable() is None:
         pytest.skip("no chromium on PATH (apt-get install chromium)")
     pytest.importorskip("rerun", reason="rerun-sdk is not installed (requirements/python.txt)")
-    bag = tmp_path / "bag"
-    record_with_markers(graph, bag, 1.5)
+    bag = recorded_markers
     graph.env["RERUN_ANALYTICS"] = "0"                   # no usage data from the viewer
     graph.start_command("view", [executable("maryland"), "view", str(bag), "--out",
                                  str(tmp_path / "run.rrd"), "--serve"])
