@@ -56,6 +56,7 @@ def env_on_domain(domain: int) -> dict:
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONUNBUFFERED"] = "1"
+    env["PYTHONFAULTHANDLER"] = "1"        # a hung process's stacks on SIGABRT (Graph.wait)
     return env
 
 

@@ -21,6 +21,7 @@ that is behind): `wait_for_readers`.
 
 from __future__ import annotations
 
+import time
 from typing import Callable, Iterable
 
 from rclpy.duration import Duration
@@ -38,8 +39,8 @@ FINAL_STATES = (topics.RUN_COMPLETED, topics.RUN_UNSTABLE, topics.RUN_FAILED,
                 topics.RUN_INTERRUPTED)
 #: Wall seconds between two looks at the graph for the simulator's /run/status writers.
 SIMULATOR_LOOK_PERIOD = 0.25
-#: Wall seconds a node ending with its run waits for its readers to acknowledge what it
-#: published (a recorder that is behind; as long as the simulator waits for one).
+#: Wall seconds a node ending with its run waits, in all, for its readers to acknowledge what
+#: it published (a recorder that is behind; as long as the simulator waits for one).
 READER_WAIT = 10.0
 
 
@@ -94,11 +95,15 @@ class RunEnd:
         return bool(gid) and gid not in self.known_writers()
 
     def wait_for_readers(self, publishers: Iterable[Publisher]) -> None:
-        """Once the run has ended: wait (bounded) until every reader has acknowledged what
-        `publishers` sent, so a recorder's bag has the node's last messages."""
+        """Once the run has ended: wait until every reader has acknowledged what `publishers`
+        sent, so a recorder's bag has the node's last messages; READER_WAIT bounds the whole
+        wait, over all the publishers."""
         if self.ended:
+            deadline = time.monotonic() + READER_WAIT
             for pub in publishers:
-                pub.wait_for_all_acked(Duration(seconds=READER_WAIT))
+                left = max(deadline - time.monotonic(), 0.0)
+                if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                    return
 
     def _on_status(self, msg: RunStatus, info) -> None:
         if self.ended or not self.belongs_to_this_run(msg, publisher_gid(info)):

@@ -19,6 +19,8 @@ REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config"
 PARAM_FILES = ["--params-file", str(CONFIG / "rig.yaml"), "--params-file", str(CONFIG / "run.yaml"),
                "--params-file", str(CONFIG / "controllers.yaml")]
+#: Wall seconds a process that overran its bound is given to write its stacks to its log.
+STACK_DUMP_WAIT = 5.0
 
 
 def executable(name: str) -> str:
@@ -30,10 +32,12 @@ def executable(name: str) -> str:
 
 
 class Graph:
-    """The processes one test started; `stop_all` ends them cleanly."""
+    """The processes one test started; `stop_all` ends them cleanly. Each runs with `env`, or
+    with `env_of[name]` where a test gives one process an environment of its own."""
 
     def __init__(self, env: dict, workdir: Path):
         self.env, self.workdir = env, workdir
+        self.env_of: dict[str, dict] = {}
         self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, exe: str, *ros_args: str) -> subprocess.Popen:
@@ -43,8 +47,8 @@ class Graph:
     def start_command(self, name: str, argv: list) -> subprocess.Popen:
         """Start any command (e.g. `python -m ...`) as one of the graph's processes."""
         log = open(self.workdir / f"{name}.log", "w")
-        proc = subprocess.Popen(argv, env=self.env, cwd=self.workdir, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(argv, env=self.env_of.get(name, self.env), cwd=self.workdir,
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         proc.log_path = self.workdir / f"{name}.log"
         self.procs[name] = proc
         return proc
@@ -53,11 +57,20 @@ class Graph:
         return self.procs[name].log_path.read_text()
 
     def wait(self, name: str, timeout: float) -> int:
+        """The exit status of `name`, which must end within `timeout` s; else it is sent
+        SIGABRT (its Python threads' stacks go to its log: PYTHONFAULTHANDLER is set) and the
+        test fails with the end of its log."""
+        proc = self.procs[name]
         try:
-            return self.procs[name].wait(timeout=timeout)
+            return proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            raise AssertionError(f"{name} still running after {timeout} s; its log:\n"
-                                 + self.log(name)[-3000:]) from None
+            os.kill(proc.pid, signal.SIGABRT)
+            try:
+                proc.wait(timeout=STACK_DUMP_WAIT)
+            except subprocess.TimeoutExpired:
+                pass
+            raise AssertionError(f"{name} still running after {timeout} s; the end of its log "
+                                 "(its stacks, SIGABRT):\n" + self.log(name)[-6000:]) from None
 
     def stop(self, name: str, sig=signal.SIGINT, bound: float = 10.0) -> int:
         proc = self.procs[name]

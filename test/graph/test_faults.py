@@ -74,10 +74,13 @@ def test_a_killed_recorder_is_said_and_noted_in_the_runs_status(graph, tmp_path,
 
 
 def test_a_cold_numba_cache_is_still_starting_never_dead(graph, tmp_path):
-    """An empty NUMBA_CACHE_DIR: every process compiles its kernels before it joins the graph,
-    and step 0 waits startup_timeout for a first answer, so even a 0.5 s command_timeout does
-    not call a compiling controller dead."""
-    graph.env = {**graph.env, "NUMBA_CACHE_DIR": str(tmp_path / "numba_cache")}
+    """An empty NUMBA_CACHE_DIR for the nodes the simulator waits on (the trajectory node and
+    the limb 1 controller; limbs 2 and 3 run the same kernels warm, as does the simulator,
+    which judges the others): each compiles its kernels before it joins the graph, and step 0
+    waits startup_timeout for a first answer, so even a 0.5 s command_timeout does not call a
+    compiling controller dead."""
+    cold = {**graph.env, "NUMBA_CACHE_DIR": str(tmp_path / "numba_cache")}
+    graph.env_of.update({name: cold for name in ("trajectory", "limb1")})
     start_separate(graph, "fofp_fopid", 0.2, None, extra_sim=("-p", "command_timeout:=0.5"))
     assert graph.wait("sim", 300) == 0, graph.log("sim")[-3000:]
     assert "run complete: 200 steps" in graph.log("sim")

@@ -2,9 +2,9 @@
 
 Runs where `ros2` (launch_ros) is on PATH and skips cleanly where it is not. The launch file
 is this checkout's (launch/rig.launch.py, given as a path: the ament index entry points at the
-checkout scripts/setup.sh ran in), and once by package name, as the installed one; its nodes are
-the console scripts on PATH, running this
-checkout's code through PYTHONPATH as the other graph tests do. The run's length comes from a
+checkout scripts/setup.sh ran in), and once by package name, as the installed one (one launch
+that two tests check); its nodes are the console scripts on PATH, running this checkout's code
+through PYTHONPATH as the other graph tests do. The run's length comes from a
 params file (`params_file:=`), the way a user shortens it.
 """
 
@@ -64,34 +64,41 @@ def finish(proc: subprocess.Popen, timeout: float = 180.0) -> tuple[int, str]:
     return code, proc.log_path.read_text()
 
 
-def test_a_short_recorded_launch_exits_0_with_the_runners_sse(ros_env, tmp_path):
+@pytest.fixture(scope="module")
+def package_launch(leased_ros_env, tmp_path_factory):
+    """One recorded 2 s launch that the two tests below check: by package name
+    (`ros2 launch maryland_sim rig.launch.py`), and without FASTDDS_DEFAULT_PROFILES_FILE;
+    (exit code, log, bag folder, the offline run and result)."""
+    tmp_path = tmp_path_factory.mktemp("package_launch")
+    run, expected = offline_result("pid", 2.0)
+    with leased_ros_env() as env:
+        env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)   # nothing the user must know to set
+        code, log = finish(start_launch(env, tmp_path, "launch", "controller_type:=pid",
+                                        "record:=true", f"output:={tmp_path / 'bag'}",
+                                        f"params_file:={short_run(tmp_path, 2.0)}",
+                                        launch_file=("maryland_sim", "rig.launch.py")))
+    return code, log, tmp_path / "bag", run, expected
+
+
+def test_a_short_recorded_launch_exits_0_with_the_runners_sse(package_launch):
     """Without FASTDDS_DEFAULT_PROFILES_FILE too: every node applies the rig's profile itself
     (test/nodes/test_dds_profile.py checks it; with Fast DDS's 3 s heartbeat each
     `sync_every` wait would take seconds); the recorded run equals the offline runner."""
-    env = dict(ros_env)
-    env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)       # nothing the user must know to set
-    run, expected = offline_result("pid", 2.0)
-    code, log = finish(start_launch(env, tmp_path, "launch", "controller_type:=pid",
-                                    "record:=true", f"output:={tmp_path / 'bag'}",
-                                    f"params_file:={short_run(tmp_path, 2.0)}"))
+    code, log, bag, run, expected = package_launch
     assert code == 0, log[-3000:]
     done = re.search(rf"run complete: {run.steps} steps in ([0-9.]+) s wall", log)
     assert done, log[-3000:]
     assert "marker_node" in log and "failed" not in log
-    assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
+    assert_namespaced_bag_equals_offline(bag, "/", run, expected)
 
 
-def test_the_package_name_form_finds_the_installed_launch_file(ros_env, tmp_path):
+def test_the_package_name_form_finds_the_installed_launch_file(package_launch):
     """`ros2 launch maryland_sim rig.launch.py`: the launch file and the config through the
     ament index (in the venv: the share/maryland_sim folders scripts/setup.sh makes)."""
-    run, expected = offline_result("pid")
-    code, log = finish(start_launch(ros_env, tmp_path, "launch", "controller_type:=pid",
-                                    "record:=true", f"output:={tmp_path / 'bag'}",
-                                    f"params_file:={short_run(tmp_path)}",
-                                    launch_file=("maryland_sim", "rig.launch.py")))
+    code, log, bag, run, expected = package_launch
     assert code == 0 and "was not found" not in log, log[-3000:]
     assert re.search(rf"run complete: {run.steps} steps", log), log[-3000:]
-    assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
+    assert_namespaced_bag_equals_offline(bag, "/", run, expected)
 
 
 def test_a_failed_node_fails_the_launch_naming_it_and_why(ros_env, tmp_path):
