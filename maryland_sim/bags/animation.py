@@ -150,7 +150,8 @@ def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT
     fig.tight_layout()
     start = int(np.searchsorted(motion.t_all, motion.t[0]))
 
-    def draw(f: int):
+    def draw(f: int) -> None:
+        """Set the artists to frame `f`."""
         pts = rig_points(p, motion.M[f], motion.theta[f])
         for i in range(3):
             links[i].set_data_3d(*np.vstack([pts["U"][i], pts["V"][i]]).T)
@@ -160,15 +161,18 @@ def animate_bag(bag: str | Path, out: str | Path, rig: Rig, fps: float = DEFAULT
         trace.set_data_3d(*motion.path[start:upto].T)
         cursor.set_xdata([motion.t[f], motion.t[f]])
         title.set_text(f"t = {motion.t[f]:6.2f} s")
-        return [*links, *rods, platform, trace, cursor, title]
 
     rate = max(1, round(fps))           # the writers take whole frames per second
     writer = (animation.PillowWriter(fps=rate) if fmt == "gif"
               else animation.FFMpegWriter(fps=rate))
     out.parent.mkdir(parents=True, exist_ok=True)
-    anim = animation.FuncAnimation(fig, draw, frames=len(motion.t), blit=False)
     try:
-        anim.save(str(out), writer=writer)
+        # each frame drawn once, by the writer's grab (FuncAnimation.save draws each one more
+        # time on the way)
+        with writer.saving(fig, str(out), fig.dpi):
+            for f in range(len(motion.t)):
+                draw(f)
+                writer.grab_frame()
     except OSError as exc:
         raise AnalysisError(f"{out}: cannot write: {exc.strerror or exc}") from None
     finally:
