@@ -75,9 +75,9 @@ def ros_env(ros_domain_id) -> dict:
 
 @pytest.fixture(scope="session")
 def leased_ros_env() -> Callable[[], ContextManager[dict]]:
-    """For module-scoped fixtures that start processes shared by several read-only tests (one
-    recording that several tests check): `with leased_ros_env() as env:` gives the environment
-    of a domain of their own (`leased_domain`, `env_on_domain`)."""
+    """For fixtures that start processes shared by several read-only tests (one recording that
+    several tests check): `with leased_ros_env() as env:` gives the environment of a domain of
+    their own (`leased_domain`, `env_on_domain`)."""
 
     @contextlib.contextmanager
     def leased() -> Iterator[dict]:

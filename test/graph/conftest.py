@@ -1,10 +1,17 @@
 """Fixtures of the whole-graph tests (helpers in processes.py)."""
 
-import contextlib
+import fcntl
+import os
+import shutil
+from pathlib import Path
+from typing import Callable
 
 import pytest
 
 from processes import Graph
+
+#: The file that marks a shared recording's folder as complete.
+DONE = "recorded"
 
 
 @pytest.fixture
@@ -14,16 +21,31 @@ def graph(ros_env, tmp_path):
     g.stop_all()
 
 
-@pytest.fixture(scope="module")
-def module_graphs(leased_ros_env, tmp_path_factory):
-    """A module's shared graphs: `module_graphs(name)` starts a `Graph` on a domain of its own
-    (in a folder of its own), for a recording that several read-only tests of the module check;
-    every process of them is stopped and every domain released when the module is done."""
-    with contextlib.ExitStack() as stack:
+@pytest.fixture(scope="session")
+def recorded_once(leased_ros_env, tmp_path_factory) -> Callable[[str, Callable], Path]:
+    """`recorded_once(name, record)`: the folder in which `record(graph)` ran once for the whole
+    pytest run, for read-only tests that check one recording. The first test to ask runs it,
+    on a `Graph` of its own domain in that folder, whose processes are all stopped after; the
+    tests that ask meanwhile, on any pytest-xdist worker, wait for it (a lock file) and then
+    read the same folder. A recording that failed is made again by the next test that asks."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent                          # the run's folder, above the workers'
 
-        def new_graph(name: str) -> Graph:
-            g = Graph(stack.enter_context(leased_ros_env()), tmp_path_factory.mktemp(name))
-            stack.callback(g.stop_all)
-            return g
+    def once(name: str, record: Callable[[Graph], None]) -> Path:
+        folder = root / f"recorded-once-{name}"
+        with open(root / f"recorded-once-{name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not (folder / DONE).exists():
+                shutil.rmtree(folder, ignore_errors=True)
+                folder.mkdir()
+                with leased_ros_env() as env:
+                    g = Graph(env, folder)
+                    try:
+                        record(g)
+                    finally:
+                        g.stop_all()
+                (folder / DONE).write_text(name)
+        return folder
 
-        yield new_graph
+    return once

@@ -71,38 +71,40 @@ def assert_bag_equals_offline(bag, expected, steps, limbs=(1, 2, 3)):
 
 #: The limbs' controllers of the mixed graphs that the recorded-run tests share: each kind runs
 #: on some limb (the first mix that has it is its test's), and each graph is recorded once per
-#: module and layout (`mixed_recording`).
+#: layout (`mixed_recording`).
 MIXES = (("pid", "fopid", "llfc"), ("fofp_fopid", "llfc", "pid"))
 
 
+def record_mix(graph, layout: str, mix: tuple) -> None:
+    """A `DURATION` run of the limbs' controllers `mix` into graph.workdir/bag: separate
+    processes with a recorder (`layout` "separate") or the composed `rig` ("rig")."""
+    bag = graph.workdir / "bag"
+    if layout == "separate":
+        start_separate(graph, mix, DURATION, bag)
+        assert graph.wait("sim", 180) == 0, graph.log("sim")
+        assert graph.stop("recorder") == 0, graph.log("recorder")
+    else:
+        limbs = [a for limb, name in zip((1, 2, 3), mix)
+                 for a in ("-p", f"limb{limb}_controller:controller_type:={name}")]
+        graph.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}", *limbs,
+                    "-p", f"output:={bag}")
+        assert graph.wait("rig", 120) == 0, graph.log("rig")
+
+
 @pytest.fixture(scope="module")
-def mixed_recording(module_graphs, offline):
+def mixed_recording(recorded_once, offline):
     """`mixed_recording(layout, controller)`: (bag, the runner's result, the limbs running
-    `controller`) of the first mix that has `controller`, as separate processes
-    (`layout` "separate", with a recorder) or as the composed `rig` ("rig"); each recorded on
-    first use, on a domain of its own."""
-    done: dict = {}
+    `controller`) of the first of MIXES that has `controller`, recorded once (`record_mix`)."""
+    expected: dict = {}
 
     def recording(layout: str, controller: str):
         mix = next(m for m in MIXES if controller in m)
-        if (layout, mix) not in done:
-            g = module_graphs(f"{layout}_{'_'.join(mix)}")
-            bag = g.workdir / "bag"
-            if layout == "separate":
-                start_separate(g, mix, DURATION, bag)
-                assert g.wait("sim", 180) == 0, g.log("sim")
-                assert g.stop("recorder") == 0, g.log("recorder")
-            else:
-                limbs = [a for limb, name in zip((1, 2, 3), mix)
-                         for a in ("-p", f"limb{limb}_controller:controller_type:={name}")]
-                g.start("rig", "rig", *PARAM_FILES, "-p", f"run.duration:={DURATION}", *limbs,
-                        "-p", f"output:={bag}")
-                assert g.wait("rig", 120) == 0, g.log("rig")
-            g.stop_all()
-            done[layout, mix] = bag, offline.run_one(mix)
-        bag, expected = done[layout, mix]
-        return bag, expected, tuple(limb for limb, name in zip((1, 2, 3), mix)
-                                    if name == controller)
+        folder = recorded_once(f"{layout}-{'-'.join(mix)}",
+                               lambda g: record_mix(g, layout, mix))
+        if mix not in expected:
+            expected[mix] = offline.run_one(mix)
+        return folder / "bag", expected[mix], tuple(
+            limb for limb, name in zip((1, 2, 3), mix) if name == controller)
 
     return recording
 

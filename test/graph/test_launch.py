@@ -64,20 +64,27 @@ def finish(proc: subprocess.Popen, timeout: float = 180.0) -> tuple[int, str]:
     return code, proc.log_path.read_text()
 
 
+def launch_by_package_name(graph) -> None:
+    """A recorded 2 s launch by package name (`ros2 launch maryland_sim rig.launch.py`),
+    without FASTDDS_DEFAULT_PROFILES_FILE, in graph.workdir: launch.log, exit_code, bag."""
+    env = dict(graph.env)
+    env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)       # nothing the user must know to set
+    folder = graph.workdir
+    code, _ = finish(start_launch(env, folder, "launch", "controller_type:=pid", "record:=true",
+                                  f"output:={folder / 'bag'}",
+                                  f"params_file:={short_run(folder, 2.0)}",
+                                  launch_file=("maryland_sim", "rig.launch.py")))
+    (folder / "exit_code").write_text(str(code))
+
+
 @pytest.fixture(scope="module")
-def package_launch(leased_ros_env, tmp_path_factory):
-    """One recorded 2 s launch that the two tests below check: by package name
-    (`ros2 launch maryland_sim rig.launch.py`), and without FASTDDS_DEFAULT_PROFILES_FILE;
+def package_launch(recorded_once):
+    """The launch of `launch_by_package_name`, made once, that the two tests below check:
     (exit code, log, bag folder, the offline run and result)."""
-    tmp_path = tmp_path_factory.mktemp("package_launch")
+    folder = recorded_once("package-launch", launch_by_package_name)
     run, expected = offline_result("pid", 2.0)
-    with leased_ros_env() as env:
-        env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)   # nothing the user must know to set
-        code, log = finish(start_launch(env, tmp_path, "launch", "controller_type:=pid",
-                                        "record:=true", f"output:={tmp_path / 'bag'}",
-                                        f"params_file:={short_run(tmp_path, 2.0)}",
-                                        launch_file=("maryland_sim", "rig.launch.py")))
-    return code, log, tmp_path / "bag", run, expected
+    return (int((folder / "exit_code").read_text()), (folder / "launch.log").read_text(),
+            folder / "bag", run, expected)
 
 
 def test_a_short_recorded_launch_exits_0_with_the_runners_sse(package_launch):

@@ -90,14 +90,10 @@ def record_with_markers(graph, bag, duration: float) -> None:
 
 
 @pytest.fixture(scope="module")
-def recorded_markers(module_graphs):
-    """The bag of one run with the marker node, recorded once for the module's read-only
-    checks."""
-    graph = module_graphs("markers")
-    bag = graph.workdir / "bag"
-    record_with_markers(graph, bag, DURATION)
-    graph.stop_all()
-    return bag
+def recorded_markers(recorded_once):
+    """The bag of one run with the marker node, recorded once for the read-only checks."""
+    return recorded_once("markers", lambda g: record_with_markers(
+        g, g.workdir / "bag", DURATION)) / "bag"
 
 
 def test_recorded_markers_decode_as_foxglove_reads_them(recorded_markers):
