@@ -19,6 +19,7 @@
 /**/trajectory:
   ros__parameters:
     lockstep: true
+    target_duration: 2.0
 /**/limb1_controller:
   ros__parameters:
     limb: 1
@@ -52,6 +53,8 @@
     - run/status
     - run/applied_commands
     - rig/markers
+    - reference/joint_trajectory
+    - reference/platform_target
     qos_depth: 100000
     flush_period: 1.0
 /**/markers:
@@ -61,3 +64,7 @@
 /**/rig:
   ros__parameters:
     record: false
+    limbs:
+    - 1
+    - 2
+    - 3

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import yaml
 
 from maryland_control.gains import GAINS_CLASSES
-from maryland_control.schema import choice, flag, names, number, path, spec
+from maryland_control.schema import choice, flag, integers, names, number, path, spec
 from maryland_sim.base import topics
 
 CONTROLLER_TYPES = tuple(GAINS_CLASSES)
@@ -72,6 +72,9 @@ class TrajectoryOptions:
     lockstep: bool = _lockstep()
     wait_for_subscribers: int = _wait("matched subscriptions of each error topic to wait for "
                                       "before a step is answered (the simulator re-publishes it)")
+    target_duration: float = number(2.0, "how long the platform takes to reach a target sent on "
+                                          "reference/platform_target (a straight line, quintic "
+                                          "blend)", "s", 1e-3, 1e4)
 
 
 @dataclass(frozen=True)
@@ -122,6 +125,9 @@ class RigOptions:
 
     record: bool = flag(False, "compose a recorder into the rig (it records also when the "
                                "recorder's output is set)")
+    limbs: tuple = integers((1, 2, 3), "the limbs whose controller the rig composes; a limb "
+                                       "left out is driven by an outside controller on "
+                                       "limb<i>/command (e.g. [2, 3])", 1, 3)
 
 
 #: Node name -> its options class, as the nodes are named in config/nodes.yaml.
