@@ -2,9 +2,9 @@
 
 Runs where `ros2` (launch_ros) is on PATH and skips cleanly where it is not. The launch file
 is this checkout's (launch/rig.launch.py, given as a path: the ament index entry points at the
-checkout scripts/setup.sh ran in), and once by package name, as the installed one; its nodes are
-the console scripts on PATH, running this
-checkout's code through PYTHONPATH as the other graph tests do. The run's length comes from a
+checkout scripts/setup.sh ran in), and once by package name, as the installed one (one launch
+that two tests check); its nodes are the console scripts on PATH, running this checkout's code
+through PYTHONPATH as the other graph tests do. The run's length comes from a
 params file (`params_file:=`), the way a user shortens it.
 """
 
@@ -69,45 +69,66 @@ def finish(proc: subprocess.Popen, timeout: float = 180.0) -> tuple[int, str]:
     return code, proc.log_path.read_text()
 
 
-def test_a_short_recorded_launch_exits_0_with_the_runners_sse(ros_env, tmp_path):
+#: The limbs' controllers of `launch_by_package_name`: limb 3 is the outside controller (a PID).
+PACKAGE_LAUNCH_LIMBS = ("pid", "fopid", "outside_pid")
+
+
+def launch_by_package_name(graph) -> None:
+    """A recorded 2 s launch by package name (`ros2 launch maryland_sim rig.launch.py`),
+    without FASTDDS_DEFAULT_PROFILES_FILE, in graph.workdir (launch.log, exit_code, bag): limb 2
+    gets a controller type of its own, and limb 3 is left (`limbs:=1,2`) to the installed
+    outside controller, started as a user would: `ros2 run maryland_sim outside_pid` (which
+    must end with the run, exit 0)."""
+    folder = graph.workdir
+    graph.start_command("outside", ["ros2", "run", "maryland_sim", "outside_pid", "--ros-args",
+                                    "-p", "limb:=3", "-p", "use_sim_time:=true"])
+    env = dict(graph.env)
+    env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)       # nothing the user must know to set
+    code, _ = finish(start_launch(env, folder, "launch", "controller_type:=pid",
+                                  "limb2_controller_type:=fopid", "limbs:=1,2", "record:=true",
+                                  f"output:={folder / 'bag'}",
+                                  f"params_file:={short_run(folder, 2.0)}",
+                                  launch_file=("maryland_sim", "rig.launch.py")))
+    (folder / "exit_code").write_text(str(code))
+    assert graph.wait("outside", 30) == 0, graph.log("outside")[-3000:]
+
+
+@pytest.fixture(scope="module")
+def package_launch(recorded_once):
+    """The launch of `launch_by_package_name`, made once, that the two tests below check:
+    (exit code, log, bag folder, the offline run and result)."""
+    folder = recorded_once("package-launch", launch_by_package_name)
+    run = dataclasses.replace(load_run(), duration=2.0)
+    expected = Runner(load_rig(), run, load_controllers()).run_one(("pid", "fopid", "pid"))
+    return (int((folder / "exit_code").read_text()), (folder / "launch.log").read_text(),
+            folder / "bag", run, expected)
+
+
+def test_a_short_recorded_launch_exits_0_with_the_runners_sse(package_launch):
     """Without FASTDDS_DEFAULT_PROFILES_FILE too: every node applies the rig's profile itself
     (test/nodes/test_dds_profile.py checks it; with Fast DDS's 3 s heartbeat each
     `sync_every` wait would take seconds); the recorded run equals the offline runner."""
-    env = dict(ros_env)
-    env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)       # nothing the user must know to set
-    run, expected = offline_result("pid", 2.0)
-    code, log = finish(start_launch(env, tmp_path, "launch", "controller_type:=pid",
-                                    "record:=true", f"output:={tmp_path / 'bag'}",
-                                    f"params_file:={short_run(tmp_path, 2.0)}"))
+    code, log, bag, run, expected = package_launch
     assert code == 0, log[-3000:]
     done = re.search(rf"run complete: {run.steps} steps in ([0-9.]+) s wall", log)
     assert done, log[-3000:]
     assert "marker_node" in log and "failed" not in log
-    assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
+    assert_namespaced_bag_equals_offline(bag, "/", run, expected)
 
 
-def test_the_package_name_form_finds_the_installed_launch_file(ros_env, tmp_path, graph):
+def test_the_package_name_form_finds_the_installed_launch_file(package_launch):
     """`ros2 launch maryland_sim rig.launch.py`: the launch file and the config through the
-    ament index (in the venv: the share/maryland_sim folders scripts/setup.sh makes). Limb 2
-    gets a controller type of its own, and limb 3 is left (`limbs:=1,2`) to the installed
-    outside controller, started as a user would: `ros2 run maryland_sim outside_pid`."""
-    run = dataclasses.replace(load_run(), duration=DURATION)
-    expected = Runner(load_rig(), run, load_controllers()).run_one(("pid", "fopid", "pid"))
-    graph.start_command("outside", ["ros2", "run", "maryland_sim", "outside_pid", "--ros-args",
-                                    "-p", "limb:=3", "-p", "use_sim_time:=true"])
-    code, log = finish(start_launch(ros_env, tmp_path, "launch", "controller_type:=pid",
-                                    "limb2_controller_type:=fopid", "limbs:=1,2",
-                                    "record:=true", f"output:={tmp_path / 'bag'}",
-                                    f"params_file:={short_run(tmp_path)}",
-                                    launch_file=("maryland_sim", "rig.launch.py")))
+    ament index (in the venv: the share/maryland_sim folders scripts/setup.sh makes); the
+    launch's `controller_type`, `limb2_controller_type` and `limbs` arguments give each limb its
+    controller, limb 3 the outside one (`launch_by_package_name`)."""
+    code, log, bag, run, expected = package_launch
     assert code == 0 and "was not found" not in log, log[-3000:]
     assert re.search(rf"run complete: {run.steps} steps", log), log[-3000:]
     assert "limb3_controller" not in log, log[-3000:]
-    assert graph.wait("outside", 30) == 0, graph.log("outside")[-3000:]
-    assert_namespaced_bag_equals_offline(tmp_path / "bag", "/", run, expected)
-    series, _info = load_bag(tmp_path / "bag")
+    assert_namespaced_bag_equals_offline(bag, "/", run, expected)
+    series, _info = load_bag(bag)
     assert [set(series[limb].controller) for limb in (1, 2, 3)] == [
-        {"pid"}, {"fopid"}, {"outside_pid"}]
+        {name} for name in PACKAGE_LAUNCH_LIMBS]
 
 
 @pytest.mark.parametrize("text, limbs", [("1,2,3", [1, 2, 3]), ("[3, 1]", [1, 3]), ("2", [2])])
