@@ -128,7 +128,9 @@ class ControllerNode(RigNode):
                                                   lockstep_qos(self.lockstep),
                                                   raw=True,
                                                   event_callbacks=lean_subscription_events())
-        self.run_end = RunEnd(self, lambda: self.last_step)
+        # the run's end: the simulator's final status alone (another node's is ignored)
+        self.run_end = RunEnd(self, lambda: self.last_step,
+                              newest_step=None if self.lockstep else lambda: self.steps)
         self.guard_clock()
         if "limb" not in given and not limb and not named:
             self.get_logger().warning(

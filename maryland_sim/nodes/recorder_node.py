@@ -12,7 +12,11 @@ DDS acknowledges a sample once it is in that history, not once this node has wri
 depth is what a recorder that falls behind may owe (100 s of 1 kHz lockstep traffic) before a
 sample is lost. The history grows only as far as it is used. Each topic enters the bag at its
 first message with the QoS profiles its publishers offer (as rosbag2 records them, not the
-recorder's own subscription QoS); a topic nothing arrived on is listed at close.
+recorder's own subscription QoS); a topic nothing arrived on is listed at close. Some topics
+are recorded only from their one rightful writer, since a bag keeps no publisher gids: the
+states, /clock and the applied commands from the simulator, /run/status from the rig's own
+nodes (the simulator, the trajectory node, a controller: `ros.status_writers`); another
+publisher's messages there are refused and named in a warning.
 
 The bag is closed cleanly (summary and metadata.yaml written) on SIGINT, on SIGTERM, and when the
 context is shut down from elsewhere (e.g. a composed `rig` process). Before closing on a signal
@@ -44,7 +48,9 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 
+from maryland_msgs.msg import RunStatus
 from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, BagError, BagWriter, known_type, qos_record
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, build, flatten
@@ -52,13 +58,16 @@ from maryland_sim.base.node_config import RecorderOptions
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.raw_input import PublisherNames, SoleSource
-from maryland_sim.ros.rclpy_compat import WithMessageInfo
+from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid
 from maryland_sim.ros.spinning import StopSignal, create_steady_timer
+from maryland_sim.ros.status_writers import CONTROLLER, SIMULATOR, TRAJECTORY, StatusWriters
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
 TABLE = flatten(RecorderOptions(), "")
 #: Topics only the simulator publishes: another publisher's messages are not recorded.
 SIMULATOR_TOPICS = (topics.JOINT_STATES, topics.CLOCK, topics.APPLIED_COMMANDS)
+#: Wall seconds between two looks at the graph for the /run/status writers of the rig.
+STATUS_LOOK_PERIOD = 0.5
 #: Topics whose publishers latch (transient local): recorded as such.
 LATCHED_TOPICS = (topics.RUN_STATUS,)
 
@@ -110,6 +119,15 @@ def rig_topic_type(name: str) -> str | None:
         if name.lstrip("/") == topic or name.endswith("/" + topic):
             return msgtype
     return None
+
+
+def status_of(data: bytes) -> RunStatus:
+    """The RunStatus of serialized `data` (what a warning about it names); one saying
+    "undecodable" if the bytes are not a RunStatus."""
+    try:
+        return deserialize_message(data, RunStatus)
+    except Exception:  # noqa: BLE001 - rclpy raises several kinds for bytes that do not decode
+        return RunStatus(state="(undecodable)", step=-1)
 
 
 def message_class(msgtype: str):
@@ -195,6 +213,11 @@ class RecorderNode(RigNode):
         self.sources = {t: SoleSource(self, t, names=names, what="simulator")
                         for t in map(self.resolve_topic_name, SIMULATOR_TOPICS)
                         if t in self.topic_types}
+        # how the run ended, as the rig's nodes said it: another node's status is not recorded
+        # (refused and named), since a bag keeps no publisher gids to tell it by afterwards
+        self.status_topic = self.resolve_topic_name(topics.RUN_STATUS)
+        self.status_writers = StatusWriters(self, (SIMULATOR, TRAJECTORY, CONTROLLER),
+                                            names=names, look_every=STATUS_LOOK_PERIOD)
         self._flush_timer = None
         if flush_period > 0:
             self._flush_timer = create_steady_timer(self, flush_period, self.flush)
@@ -244,6 +267,14 @@ class RecorderNode(RigNode):
         if source is not None and not source.takes(info):
             return
         stamp = self.get_clock().now().nanoseconds
+        if topic == self.status_topic:
+            self.status_writers.sort(status_of(data), publisher_gid(info),
+                                     lambda _msg, _role: self._write(topic, stamp, data))
+            return
+        self._write(topic, stamp, data)
+
+    def _write(self, topic: str, stamp: int, data: bytes) -> None:
+        """Write one message of `topic` received at `stamp` [ns]."""
         with self._lock:
             if self.closed:
                 self.dropped += 1

@@ -82,6 +82,7 @@ from maryland_sim.ros.qos import (
 from maryland_sim.ros.raw_input import PublisherNames, RawInput
 from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer, spin_until
+from maryland_sim.ros.status_writers import CONTROLLER, TRAJECTORY, StatusWriters
 
 #: Wall seconds a failed run waits for its last messages to be acknowledged (a dead reader
 #: never acknowledges; a completed run waits up to 10 s for a recorder).
@@ -132,7 +133,7 @@ class SimNode(RigNode):
         """The run's status, the step's publishers (as CDR bytes) and the command subscriptions."""
         self.status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
         self.status_sub = self.create_subscription(RunStatus, topics.RUN_STATUS,
-                                                   self._on_status, STATUS_QOS)
+                                                   WithMessageInfo(self._on_status), STATUS_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS,
                                                event_callbacks=lean_publisher_events())
         qos = lockstep_qos(self.lockstep)
@@ -147,6 +148,9 @@ class SimNode(RigNode):
         self.platform_codec = MessageCodec(PointStamped)
         self.command_codec = MessageCodec(LimbCommand)
         drops, names = DropCounter(), PublisherNames(self)
+        # who may stop the run: the trajectory node (its verdict, a stop request), a
+        # controller (a stop request); another node's status is named and ignored
+        self.status_writers = StatusWriters(self, (TRAJECTORY, CONTROLLER), names=names)
         self.command_inputs = [RawInput(self, topics.limb_command(i), self.command_codec,
                                         on_stream=self.fail, drops=drops, names=names)
                                for i in topics.LIMBS]
@@ -221,20 +225,27 @@ class SimNode(RigNode):
                 return
         self.stepping.on_timer(now)
 
-    def _on_status(self, msg: RunStatus) -> None:
+    def _on_status(self, msg: RunStatus, info=None) -> None:
         """The trajectory node's verdict "unstable" for a step the stepping takes it for
         (lockstep: the step it is at; free-running: any step up to it): the run stops there.
-        A node's request to stop ("failed": `raw_input.stop_request`, a hostile or broken
-        peer it named) for the step the simulator is at or the one before: the run stops at
-        its current step with that reason."""
+        A request to stop ("failed": `raw_input.stop_request`, a hostile or broken peer it
+        named) of the trajectory node or a controller, for the step the simulator is at or the
+        one before: the run stops at its current step with that reason. Another writer's
+        status is named in a warning and ignored (`status_writers`)."""
+        if self.finished or msg.state not in (topics.RUN_UNSTABLE, topics.RUN_FAILED):
+            return
+        roles = (TRAJECTORY,) if msg.state == topics.RUN_UNSTABLE else (TRAJECTORY, CONTROLLER)
+        self.status_writers.sort(msg, publisher_gid(info), self._take_status, roles)
+
+    def _take_status(self, msg: RunStatus, role: str) -> None:
         if self.finished:
             return
         step = int(msg.step)
         if msg.state == topics.RUN_UNSTABLE:
             if self.stepping.takes_verdict(step):
                 self._fail(msg.reason, topics.RUN_UNSTABLE, int(msg.limb), step)
-        elif msg.state == topics.RUN_FAILED and self.started and (
-                self.stepping.takes_verdict(step) or self.stepping.takes_verdict(step + 1)):
+        elif self.started and (self.stepping.takes_verdict(step)
+                               or self.stepping.takes_verdict(step + 1)):
             self._fail(msg.reason)
 
     # -------------------------------------------------------------------------------- output

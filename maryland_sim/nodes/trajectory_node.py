@@ -17,8 +17,9 @@ verdict again.
 When the simulator goes away without having ended the run (killed: nothing publishes
 /joint_states any more, and no final /run/status came), the node says so, latches the verdict
 "failed" on /run/status at the last step it saw (so a recorder's bag says the run was cut), and
-exits 1. Started as a process of its own, it exits 0 on the simulator's final /run/status of
-its run (`ros.run_end`). A /clock going back to a negative time (another publisher's mistake)
+exits 1; a final status from another node than the simulator does not hide that. Started as a
+process of its own, it exits 0 on the simulator's final /run/status of its run
+(`ros.run_end`). A /clock going back to a negative time (another publisher's mistake)
 is dropped with a warning. The kernels are compiled before any endpoint exists, so a node
 compiling from a cold cache is one that is not there yet, never one that is silent.
 """
@@ -87,7 +88,6 @@ class TrajectoryNode(RigNode):
         self.done = Latch()                         # set when the node must stop
         self.exit_code = 0
         self.last_step = -1                         # the newest step a sample came for
-        self.run_ended = False                      # a final /run/status was seen
 
         qos = lockstep_qos(bool(self.get_parameter("lockstep").value))
         self.error_pubs = [self.create_publisher(LimbError, topics.limb_error(i), qos,
@@ -103,11 +103,12 @@ class TrajectoryNode(RigNode):
         self.reference_codec = MessageCodec(PointStamped)
         self.error_frames = [f"limb{i}" for i in topics.LIMBS]
         self.status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
-        self.status_sub = self.create_subscription(RunStatus, topics.RUN_STATUS,
-                                                   self._on_status, STATUS_QOS)
         self.simulator_check = create_steady_timer(self, SIMULATOR_CHECK_PERIOD,
                                                    self._check_simulator)
-        self.run_end = RunEnd(self, lambda: self.last_step)
+        # the run's end: the simulator's final status alone (another node's is ignored)
+        steps = len(self.theta_ref)
+        self.run_end = RunEnd(self, lambda: self.last_step, newest_step=None
+                              if self.get_parameter("lockstep").value else lambda: steps)
         self.guard_clock()
         self.joint_input = RawInput(self, topics.JOINT_STATES, self.joint_codec,
                                     on_stream=self._stop_run)
@@ -174,20 +175,15 @@ class TrajectoryNode(RigNode):
         tracking_error(0.0, 0.0, 0.0, 0.0)
         first_violation(self.e, self.edot, self.error_bound)
 
-    def _on_status(self, msg: RunStatus) -> None:
-        """A final status (the simulator's, or a verdict): the run ended, the simulator may go."""
-        if msg.state in (topics.RUN_COMPLETED, topics.RUN_UNSTABLE, topics.RUN_FAILED,
-                         topics.RUN_INTERRUPTED):
-            self.run_ended = True
-
     def _stop_run(self, reason: str) -> None:
         """Have the simulator end the run with `reason` (a stream of bad states)."""
         self.status_pub.publish(stop_request(self.last_step, self.period_ns, reason))
 
     def _check_simulator(self) -> None:
-        """The simulator gone mid-run (nothing publishes /joint_states, no final status): say
-        so, latch "failed" at the last step seen, and stop."""
-        if self.done or self.run_ended or self.samples == 0 or self.verdict is not None:
+        """The simulator gone mid-run (nothing publishes /joint_states, and it never sent the
+        run's final status: another node's does not count): say so, latch "failed" at the last
+        step seen, and stop."""
+        if self.done or self.run_end.ended or self.samples == 0 or self.verdict is not None:
             return
         if self.count_publishers(topics.JOINT_STATES):
             return
@@ -203,7 +199,6 @@ class TrajectoryNode(RigNode):
         self.status_pub.publish(status)
         self.get_logger().error(reason)
         self.exit_code = 1
-        self.run_ended = True
         self.done.set()
 
     def _publish_verdict(self, k: int, stamp, code: int, limb: int) -> None:

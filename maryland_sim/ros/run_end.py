@@ -7,12 +7,13 @@ ends its process on it (`RunEnd.ended`, a latch for `run_node`), but only on the
 by another node, ends nothing:
 
 - the node must have seen steps of this run (`last_step` >= 0), and the status's step must be at
-  or after the newest step it saw (a run ends at or after every step it published);
-- the status must come from the simulator: a /run/status writer of the node that publishes
-  /joint_states. The node learns those writers from the graph while the run goes
-  (`SIMULATOR_LOOK_PERIOD`) and again when the status comes; a status whose writer the graph no
-  longer knows (the simulator finished and left before the status was taken) is believed on the
-  step test alone.
+  or after the newest step it saw (a run ends at or after every step it published) and at most
+  the newest step the run can have reached (`newest_step`: by default one after the newest
+  step seen, as lockstep goes): a status from beyond is not believed, and said so;
+- the status must come from the simulator's writer (`status_writers`: a /run/status writer of
+  the node, in its participant, that publishes /joint_states). The node learns the writers
+  from the graph while the run goes (`SIMULATOR_LOOK_PERIOD`); any other writer's final
+  status is named in a warning and ignored.
 
 A status latched before the node saw a step (an earlier run's) is thus never taken: it is not
 delivered again. Before the node goes, what it published must reach every reader (a recorder
@@ -30,8 +31,10 @@ from rclpy.publisher import Publisher
 from maryland_msgs.msg import RunStatus
 from maryland_sim.base import topics
 from maryland_sim.ros.qos import STATUS_QOS
+from maryland_sim.ros.raw_input import MAX_STEP_LEAD
 from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid
-from maryland_sim.ros.spinning import Latch, create_steady_timer
+from maryland_sim.ros.spinning import Latch
+from maryland_sim.ros.status_writers import SIMULATOR, StatusWriters
 
 #: The states of a final /run/status.
 FINAL_STATES = (topics.RUN_COMPLETED, topics.RUN_UNSTABLE, topics.RUN_FAILED,
@@ -43,55 +46,32 @@ SIMULATOR_LOOK_PERIOD = 0.25
 READER_WAIT = 10.0
 
 
-def node_key(info) -> tuple[str, str]:
-    """(namespace, name) of a TopicEndpointInfo's node."""
-    return info.node_namespace, info.node_name
-
-
 class RunEnd:
     """The end of `node`'s run, from the simulator's final /run/status (module doc).
 
-    `last_step`: the newest step of the run the node has seen (-1: none yet). `ended` is set
-    once the run's final status came; `status` is that status."""
+    `last_step`: the newest step of the run the node has seen (-1: none yet); `newest_step`:
+    the newest step the run can have ended at (default: `last_step() + MAX_STEP_LEAD`).
+    `ended` is set once the run's final status came; `status` is that status."""
 
-    def __init__(self, node: Node, last_step: Callable[[], int]):
+    def __init__(self, node: Node, last_step: Callable[[], int],
+                 newest_step: Callable[[], int] | None = None):
         self.node = node
         self.last_step = last_step
+        self.newest_step = newest_step or (lambda: last_step() + MAX_STEP_LEAD)
         self.ended = Latch()
         self.status: RunStatus | None = None
-        self.simulator_writers: set[bytes] = set()   # /run/status gids of the simulator
+        self.writers = StatusWriters(node, (SIMULATOR,), look_every=SIMULATOR_LOOK_PERIOD)
         self.subscription = node.create_subscription(
             RunStatus, topics.RUN_STATUS, WithMessageInfo(self._on_status), STATUS_QOS)
-        self.timer = create_steady_timer(node, SIMULATOR_LOOK_PERIOD, self.look_for_simulator)
 
-    def look_for_simulator(self) -> None:
-        """Remember the /run/status writers of the node(s) publishing /joint_states."""
-        if self.ended:
-            return
-        simulators = {node_key(i)
-                      for i in self.node.get_publishers_info_by_topic(
-                          self.node.resolve_topic_name(topics.JOINT_STATES))}
-        for info in self.node.get_publishers_info_by_topic(
-                self.node.resolve_topic_name(topics.RUN_STATUS)):
-            if node_key(info) in simulators:
-                self.simulator_writers.add(bytes(info.endpoint_gid))
+    @property
+    def simulator_writers(self) -> set[bytes]:
+        """The /run/status gids of the simulator known so far."""
+        return self.writers.writers(SIMULATOR)
 
-    def known_writers(self) -> set[bytes]:
-        """The gids of every /run/status writer the graph knows now."""
-        return {bytes(i.endpoint_gid) for i in self.node.get_publishers_info_by_topic(
-            self.node.resolve_topic_name(topics.RUN_STATUS))}
-
-    def belongs_to_this_run(self, msg: RunStatus, gid: bytes) -> bool:
-        """Whether `msg` (from writer `gid`) is the final status of the node's run."""
-        if msg.state not in FINAL_STATES:
-            return False
-        seen = self.last_step()
-        if seen < 0 or msg.step < seen:
-            return False
-        self.look_for_simulator()
-        if gid in self.simulator_writers:
-            return True
-        return bool(gid) and gid not in self.known_writers()
+    def beyond_the_run(self, msg: RunStatus) -> bool:
+        """Whether the final status `msg` is for a step the run cannot have reached."""
+        return msg.step > max(self.newest_step(), self.last_step())
 
     def wait_for_readers(self, publishers: Iterable[Publisher]) -> None:
         """Once the run has ended: wait (bounded) until every reader has acknowledged what
@@ -101,7 +81,21 @@ class RunEnd:
                 pub.wait_for_all_acked(Duration(seconds=READER_WAIT))
 
     def _on_status(self, msg: RunStatus, info) -> None:
-        if self.ended or not self.belongs_to_this_run(msg, publisher_gid(info)):
+        if self.ended or msg.state not in FINAL_STATES:
+            return
+        seen = self.last_step()
+        if seen < 0 or msg.step < seen:
+            return              # an earlier run's (latched), or older than this run's steps
+        gid = publisher_gid(info)
+        if self.beyond_the_run(msg):
+            self.writers.ignore(msg, gid, self.writers.role(gid),
+                                f"step {msg.step} is beyond any step this run can have "
+                                f"reached ({max(self.newest_step(), seen)}): not believed")
+            return
+        self.writers.sort(msg, gid, self._take)
+
+    def _take(self, msg: RunStatus, role: str) -> None:
+        if self.ended:
             return
         self.status = msg
         self.node.get_logger().info(f"the run ended: {msg.state} at step {msg.step}")

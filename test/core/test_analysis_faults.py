@@ -16,11 +16,13 @@ from maryland_sim.bags.typestore import message, rig_typestore
 N = 200
 
 
-def write_bag(path, series, extra=(), status=None, status_topic=True, applied=None):
+def write_bag(path, series, extra=(), status=None, status_topic=True, applied=None,
+              later_statuses=()):
     """A one-limb bag of `series`; `extra` (ns, cmd) commands written just before the real
     command of their step; `status` a RunStatus reason ('completed') or None (topic left
     empty, or absent when not `status_topic`); `applied` the simulator's record of limb 1 as
-    (voltage, source, publisher) per step, or None (no run/applied_commands topic)."""
+    (voltage, source, publisher) per step, or None (no run/applied_commands topic);
+    `later_statuses` (state, step) statuses written after it, each stamped at its step."""
     msgs = list(series_messages(series, 1, PERIOD_NS))
     types = rig_typestore().types
     with bagio.BagWriter(path) as bag:
@@ -54,6 +56,13 @@ def write_bag(path, series, extra=(), status=None, status_topic=True, applied=No
             st = message(A.STATUS_TYPE, header=hdr, state="completed", step=N, limb=0,
                          reason=status)
             bag.write("/run/status", N * PERIOD_NS, bagio.serialize(st, A.STATUS_TYPE))
+        for state, step in later_statuses:
+            stamp = types["builtin_interfaces/msg/Time"](sec=step * PERIOD_NS // 10 ** 9,
+                                                         nanosec=step * PERIOD_NS % 10 ** 9)
+            hdr = types["std_msgs/msg/Header"](stamp=stamp, frame_id="base")
+            st = message(A.STATUS_TYPE, header=hdr, state=state, step=step, limb=0,
+                         reason="spoofed")
+            bag.write("/run/status", step * PERIOD_NS, bagio.serialize(st, A.STATUS_TYPE))
     return path
 
 
@@ -93,6 +102,20 @@ def test_a_bag_whose_run_status_holds_nothing_says_the_run_was_cut(tmp_path):
     assert ("/run/status holds no message: the run never ended in this bag (the simulator was "
             "killed, or the recording stopped early); the figures cover the steps recorded"
             in info.warnings)
+
+
+def test_a_status_beyond_the_last_recorded_step_is_not_believed(tmp_path):
+    """A "completed at step 999999" after the run's own final status (the recorded steps end
+    at N - 1) is left out with a warning: the run's status stays the simulator's."""
+    series = synthetic_series(N, seed=5, limbs=(1,))[1]
+    _, info = load(write_bag(tmp_path / "bag", series, status=f"{N} steps",
+                             later_statuses=[("completed", 999_999), ("unstable", N + 2)]))
+    assert (info.status.state, info.status.step, info.status.reason) == ("completed", N,
+                                                                         f"{N} steps")
+    assert (f"/run/status: 2 status(es) for a step beyond the last one recorded ({N - 1}) not "
+            f"believed (the first: 'unstable' at step {N + 2}, 'spoofed')" in info.warnings)
+    _, alone = load(write_bag(tmp_path / "bag2", series, later_statuses=[("completed", 999_999)]))
+    assert alone.status is None
 
 
 def test_a_free_running_run_that_was_not_all_fresh_is_a_warning(tmp_path):

@@ -14,3 +14,14 @@ def context(ros_domain_id):
     yield ctx
     ctx.try_shutdown()
     ctx.destroy()
+
+
+@pytest.fixture
+def foreign_context(ros_domain_id):
+    """A second rclpy Context on the test's domain: a participant of its own, as a node of
+    another process on the machine is (its gids carry another participant prefix)."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    yield ctx
+    ctx.try_shutdown()
+    ctx.destroy()

@@ -278,3 +278,38 @@ def test_another_publishers_joint_states_are_left_out_of_the_bag(tmp_path, conte
     _wait(lambda: rec.sources["/joint_states"].refused == 5, 10.0, spin, "the peer refused")
     assert rec.counts["/joint_states"] == 4
     rec.close()
+
+
+def test_only_the_rig_nodes_statuses_are_recorded(tmp_path, context, foreign_context):
+    """A bag keeps no publisher gids, so the recorder checks the writer of every /run/status
+    as it records: the simulator's (the node publishing the states) is recorded, a node of
+    another process named /sim that publishes no states is refused and named."""
+    from sensor_msgs.msg import JointState
+
+    from maryland_msgs.msg import RunStatus
+    from maryland_sim.ros.qos import STATUS_QOS
+
+    out = tmp_path / "bag"
+    rec = RecorderNode(context=context, output=str(out), topics=["/run/status"])
+    sim = rclpy.create_node("sim", context=context)
+    sim.create_publisher(JointState, "/joint_states", QOS)
+    sim_status = sim.create_publisher(RunStatus, "/run/status", STATUS_QOS)
+    impostor = rclpy.create_node("sim", context=foreign_context)
+    impostor_status = impostor.create_publisher(RunStatus, "/run/status", STATUS_QOS)
+    ex = SingleThreadedExecutor(context=context)
+    for node in (rec, sim):
+        ex.add_node(node)
+    spin = lambda: ex.spin_once(timeout_sec=0.01)  # noqa: E731
+    _wait(lambda: sim_status.get_subscription_count() >= 1
+          and impostor_status.get_subscription_count() >= 1, 10.0, spin, "the recorder to match")
+    impostor_status.publish(RunStatus(state="completed", step=999_999, reason="spoofed"))
+    _wait(lambda: rec.status_writers.foreign, 10.0, spin, "the impostor's status refused")
+    sim_status.publish(RunStatus(state="completed", step=300, reason="300 steps"))
+    _wait(lambda: rec.received == 1, 10.0, spin, "the simulator's status recorded")
+    assert rec.counts["/run/status"] == 1
+    rec.close()
+    from maryland_sim.bags.analysis.reconcile import run_status
+    with bagio.open_bag(out) as bag:
+        assert bag.topics["/run/status"].count == 1
+        status = run_status(bag, "/run/status")
+    assert (status.state, status.step, status.reason) == ("completed", 300, "300 steps")

@@ -100,3 +100,30 @@ def test_the_simulators_final_status_of_this_run_ends_it(rig, state):
     deliver(watcher, sim_pub, status(state, 42), spin)
     assert watcher.run_end.ended
     assert watcher.run_end.status.state == state and watcher.run_end.status.step == 42
+
+
+def test_a_final_status_beyond_the_run_is_not_believed(rig):
+    """A run ends at most one step after the newest step the node saw: the simulator's own
+    writer saying "completed at step 999999" ends nothing."""
+    watcher, sim_pub, _, spin = rig
+    watcher.step = 41
+    deliver(watcher, sim_pub, status(topics.RUN_COMPLETED, 999_999), spin)
+    assert not watcher.run_end.ended
+    assert sum(watcher.run_end.writers.foreign.values()) == 1
+
+
+def test_a_node_of_another_process_named_sim_ends_nothing(rig, foreign_context):
+    """The simulator is known by its participant, not its name alone: a /sim of another
+    process that publishes no states is named and ignored; the simulator's status then ends
+    the run."""
+    watcher, sim_pub, _, spin = rig
+    impostor = Node("sim", context=foreign_context)
+    impostor_pub = impostor.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+    wait_until(lambda: impostor_pub.get_subscription_count() >= 2, spin, 10,
+               "the impostor matching the watcher")
+    watcher.step = 41
+    deliver(watcher, impostor_pub, status(topics.RUN_COMPLETED, 42), spin)
+    wait_until(lambda: watcher.run_end.writers.foreign, spin, 10, "the impostor to be ignored")
+    assert not watcher.run_end.ended
+    deliver(watcher, sim_pub, status(topics.RUN_COMPLETED, 42), spin)
+    assert watcher.run_end.ended and watcher.run_end.status.step == 42

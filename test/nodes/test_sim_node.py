@@ -334,13 +334,15 @@ def _latched_status(context, spin):
 def test_an_unstable_verdict_stops_the_run_at_its_step(context):
     """The trajectory node's verdict "unstable" for the step the simulator is at stops the run
     there, exit status 1, the verdict latched as the run's status; a stale verdict (another
-    step) changes nothing."""
-    from maryland_msgs.msg import RunStatus
+    step) changes nothing. (The fake publishes a limb's error too: it is the trajectory node,
+    the one node whose verdict the simulator takes.)"""
+    from maryland_msgs.msg import LimbError, RunStatus
     from maryland_sim.ros.qos import STATUS_QOS
 
     bad, reason = 10, "limb 2 at t = 0.010 s: the tracking error exceeded the run's error bound"
     sim = SimNode(context=context, parameter_overrides=sim_params(**{"run.duration": 0.1}))
     fake = FakeControllers(context)
+    fake.node.create_publisher(LimbError, topics.limb_error(1), LOCKSTEP_QOS)
     status_pub = fake.node.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
 
     def verdict(k):
@@ -359,6 +361,39 @@ def test_an_unstable_verdict_stops_the_run_at_its_step(context):
     st = _latched_status(context, spin)
     assert (st.state, st.step, st.limb, st.reason) == ("unstable", bad, 2, reason)
     assert (st.header.stamp.sec, st.header.stamp.nanosec) == topics.stamp_of_step(bad, PERIOD_NS)
+
+
+def test_only_the_trajectory_nodes_verdict_stops_the_run(context, foreign_context):
+    """An "unstable" verdict for the step the simulator is at, from a controller (a node that
+    publishes commands, not errors) and from a node of another process named /trajectory
+    (that publishes no errors), is named in a warning and ignored: the run completes."""
+    from maryland_msgs.msg import RunStatus
+    from maryland_sim.ros.qos import STATUS_QOS
+
+    sim = SimNode(context=context, parameter_overrides=sim_params(
+        resend_period=0.05, **{"run.duration": 0.03}))
+    fake = FakeControllers(context)
+    fake_pub = fake.node.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+    intruder = rclpy.create_node("trajectory", context=foreign_context)
+    intruder_pub = intruder.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+    verdict = RunStatus(state="unstable", step=10, limb=2, reason="spoofed")
+    spoofed = []
+
+    def spoof(k):
+        if k == 10 and not spoofed:
+            spoofed.append(k)
+            fake.answer = ()                  # the step waits while the verdicts come
+            intruder_pub.publish(verdict)
+            fake_pub.publish(verdict)
+
+    fake.on_state = spoof
+    spin = spinner(context, sim, fake.node)
+    wait_until(lambda: len(sim.status_writers.foreign) >= 2, spin, 10.0,
+               "both verdicts to be ignored")
+    assert not sim.finished and sim.k == 10
+    fake.answer = (1, 2, 3)
+    wait_until(lambda: sim.finished, spin, 10.0, "the run to complete")
+    assert sim.exit_code == 0 and sim.status.state == "completed" and sim.k == 30
 
 
 def test_a_completed_run_latches_its_status(context):

@@ -220,3 +220,33 @@ def test_a_simulator_gone_mid_run_is_latched_as_failed_at_its_last_step(context)
     assert st.reason == ("the simulator is gone: nothing publishes /joint_states since step 3 "
                          "(t = 0.003 s) and it never said the run ended (killed?); the run "
                          "was cut there")
+
+
+def test_a_crash_after_a_foreign_completed_is_still_the_simulator_gone(context, foreign_context):
+    """A node of another process named like the simulator says "completed" just before the
+    simulator is killed: its status is not the simulator's (it publishes no states), so the
+    node still latches "failed", the simulator gone, and names the impostor in a warning."""
+    from maryland_msgs.msg import RunStatus
+    from maryland_sim.ros.qos import STATUS_QOS
+
+    h = Harness(context)
+    statuses = []
+    h.peer.create_subscription(RunStatus, topics.RUN_STATUS, statuses.append, STATUS_QOS)
+    impostor = rclpy.create_node("sim", context=foreign_context)
+    fake_end = impostor.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+    ref = joint_reference_run(Rig(), Run(duration=DURATION))
+    for k in range(4):
+        h.publish(k, *sample(k, ref))
+    h.wait_for(4)
+    wait_until(lambda: fake_end.get_subscription_count() >= 2, h.spin, 10.0,
+               "the impostor's status reaching the node")
+    fake_end.publish(RunStatus(state="completed", step=4, limb=0, reason="500 steps"))
+    wait_until(lambda: h.node.run_end.writers.foreign, h.spin, 10.0,
+               "the impostor's status to be ignored")
+    h.peer.destroy_publisher(h.joint_pub)
+    wait_until(lambda: h.node.done and statuses and statuses[-1].state == "failed", h.spin,
+               10.0, "the node to notice")
+    assert not h.node.run_end.ended and h.node.exit_code == 1
+    assert (statuses[-1].state, statuses[-1].step) == ("failed", 3)
+    assert statuses[-1].reason.startswith("the simulator is gone")
+    assert sum(h.node.run_end.writers.foreign.values()) == 1

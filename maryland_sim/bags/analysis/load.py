@@ -95,11 +95,11 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                 for t, want in need.items()}
         pcols = {key: decode_columns(bag.typestore(POINT_TYPE), POINT_TYPE, raw[t], POINT_FIELDS,
                                      topic=t) for key, t in extra.items()}
-        status = run_status(bag, topics.status)
+        warnings: list[str] = list(bag.warnings)
+        status = run_status(bag, topics.status, last_recorded_step(cols), warnings)
         applied = applied_record(bag, topics.applied)
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
-    warnings: list[str] = list(bag.warnings)
     notes: list[str] = []
     status_warnings(bag, status, topics.status, warnings)
     v_max = voltage_limit(cols, [topics.command_topic(i) for i in topics.limbs])
@@ -124,6 +124,12 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                    limbs=stats, platform=_platform_tracks(pcols), status=status,
                    publishers=publishers)
     return series, info
+
+
+def last_recorded_step(cols: dict) -> int | None:
+    """The newest step an error or a command of the bag carries (None: none)."""
+    steps = [int(np.max(c["step"])) for c in cols.values() if len(c["step"])]
+    return max(steps) if steps else None
 
 
 def _empty(bag, path: Path, what: str) -> AnalysisError:

@@ -119,16 +119,32 @@ def status_warnings(bag, status: RunStatus | None, topic: str, warnings: list) -
                         f"{status.reason}); the figures are not a lockstep run's")
 
 
-def run_status(bag, topic: str) -> RunStatus | None:
+def run_status(bag, topic: str, last_step: int | None = None,
+               warnings: list | None = None) -> RunStatus | None:
     """The run's last verdict on `topic` (run/status), or None when the bag holds none (the
-    trajectory node's and the simulator's agree)."""
+    trajectory node's and the simulator's agree). A status for a step beyond `last_step` + 1
+    (the newest step recorded; a run ends at most one step after its last answered step) is
+    not believed: left out, and said in `warnings`. (The recorder records only the rig's own
+    nodes' statuses: a bag holds no publisher gids, so the writer is checked as it records.)"""
     meta = bag.topics.get(topic)
     if meta is None or meta.msgtype != STATUS_TYPE or not meta.count:
         return None
     sc = decode_columns(bag.typestore(STATUS_TYPE), STATUS_TYPE, bag.read([topic])[topic],
                         STATUS_FIELDS, topic=topic)
     ns = stamp_ns(sc)
-    last = int(np.argmax(ns))
+    steps = sc["step"].astype(np.int64)
+    believed = np.ones(steps.size, dtype=bool)
+    if last_step is not None:
+        believed = steps <= last_step + 1
+        if not np.all(believed) and warnings is not None:
+            j = int(np.argmax(~believed))
+            warnings.append(f"{topic}: {int(np.count_nonzero(~believed))} status(es) for a step "
+                            f"beyond the last one recorded ({last_step}) not believed (the "
+                            f"first: '{sc['state'][j]}' at step {int(steps[j])}, "
+                            f"{str(sc['reason'][j])[:80]!r})")
+        if not np.any(believed):
+            return None
+    last = int(np.flatnonzero(believed)[np.argmax(ns[believed])])
     return RunStatus(state=str(sc["state"][last]), step=int(sc["step"][last]),
                      limb=int(sc["limb"][last]), reason=str(sc["reason"][last]),
                      t=int(ns[last]) / 1e9)
