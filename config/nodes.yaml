@@ -24,16 +24,19 @@
     limb: 1
     controller_type: llfc
     lockstep: true
+    min_swap_interval: 0.01
 /**/limb2_controller:
   ros__parameters:
     limb: 2
     controller_type: llfc
     lockstep: true
+    min_swap_interval: 0.01
 /**/limb3_controller:
   ros__parameters:
     limb: 3
     controller_type: llfc
     lockstep: true
+    min_swap_interval: 0.01
 /**/recorder:
   ros__parameters:
     output: ''

@@ -85,6 +85,9 @@ class ControllerNodeOptions:
     lockstep: bool = _lockstep()
     wait_for_subscribers: int = _wait("matched subscriptions of the command topic to wait for "
                                       "before a step is answered (the simulator re-publishes it)")
+    min_swap_interval: float = number(0.01, "least sim time between two controller swaps (a "
+                                            "type or gain change); one sooner is rejected",
+                                      "s", 0.0, 3600.0)
 
 
 @dataclass(frozen=True)

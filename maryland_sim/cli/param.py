@@ -10,13 +10,16 @@ It makes the same SetParameters / GetParameters / DescribeParameters service cal
 as rcl types a parameter file's YAML: `3.0`, `1.0e9` and `-.inf` are doubles, `3` an integer,
 `true` a bool, `[1.0, 2.0]` a double array, anything else a string (the value is everything after
 the name, so a leading minus needs no `--`). A rejected request prints the node's reason and what
-the parameter allows (its descriptor), and exits 1; a value no ROS parameter can hold exits 2.
+the parameter allows (its descriptor), and exits 1; a value no ROS parameter can hold exits 2; a
+node that does not answer exits 3. When two nodes on the domain have the target's name, it talks
+to neither (one of them is an impostor, and which one answers would vary) and exits 4.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from maryland_control.schema import INT64_MAX, INT64_MIN, show
 from maryland_sim.base.schema import parse_value
@@ -24,6 +27,10 @@ from maryland_sim.base.schema import parse_value
 EXIT_REJECTED = 1
 EXIT_BAD_INPUT = 2
 EXIT_UNREACHABLE = 3
+EXIT_AMBIGUOUS = 4
+#: Seconds the graph is given, once the target answers, to show every node of its name
+#: (a second node's name comes with its participant's discovery data, after its services).
+SETTLE_SEC = 1.0
 #: Longest node reason printed in full.
 REASON_CHARS = 300
 
@@ -76,6 +83,8 @@ def run(args) -> int:
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
+    from maryland_sim.ros.node_names import nodes_named
+
     node_name = args.node if args.node.startswith("/") else "/" + args.node
     if args.action == "set":
         try:
@@ -90,6 +99,15 @@ def run(args) -> int:
             print(f"maryland param: no node {node_name} answers on ROS_DOMAIN_ID "
                   f"{_domain()} (is it running, on this domain?)", file=sys.stderr)
             return EXIT_UNREACHABLE
+        deadline, same = time.monotonic() + SETTLE_SEC, nodes_named(node, node_name)
+        while time.monotonic() < deadline and same < 2:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            same = nodes_named(node, node_name)
+        if same > 1:
+            print(f"maryland param: {same} nodes on ROS_DOMAIN_ID {_domain()} are named "
+                  f"{node_name}: not talking to either (one is not the rig's, and either may "
+                  f"answer); stop the other one first", file=sys.stderr)
+            return EXIT_AMBIGUOUS
 
         def call(future):
             rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)

@@ -4,7 +4,10 @@ Subscribes /limb{i}/error and publishes /limb{i}/command for the same step. `con
 (pid | fopid | fofp_fopid | llfc) and every gain are parameters. A change is validated in the
 on-set callback (a rejected request changes nothing and says what is allowed), queued, and
 applied at the next step boundary, atomically: the new controller is activated bumplessly from
-the last command before it computes that step. The switch, the update and the saturation flag
+the last command before it computes that step. Swaps (a change of type or of the running
+controller's gains) come at most once per `min_swap_interval` of sim time: one sooner is
+rejected with a reason naming the parameter and counted (`swaps_rejected`), and the controller
+stays as it was. The switch, the update and the saturation flag
 are the offline runner's own kernels (`maryland_sim.loop.step`, through
 `maryland_control.limb.LimbLoop`). Every
 command names the controller that made it and the switch epoch, so a bag shows where each switch
@@ -56,7 +59,7 @@ from maryland_sim.ros.spinning import Latch, StopSignal
 
 #: Fixed at start-up; controller_type and the gains change at run time.
 READ_ONLY = ("limb", "run.period", "run.duration", "rig.motor.V_max", "wait_for_subscribers",
-             "lockstep")
+             "lockstep", "min_swap_interval")
 RUNTIME_SECTIONS = "pid.*, fopid.*, fofp_fopid.*, llfc.*, options.*"
 #: The controller's share of the rig and the run (the same declarations the simulator uses).
 SHARED = ("run.period", "run.duration", "rig.motor.V_max")
@@ -93,6 +96,8 @@ class ControllerNode(RigNode):
         self.v_max = float(values["rig.motor.V_max"])
         self.wait_for_subscribers = int(values["wait_for_subscribers"])
         self.lockstep = bool(values["lockstep"])
+        self.min_swap_interval = float(values["min_swap_interval"])   # [s] of sim time
+        self.swaps_rejected = 0                 # swaps sooner than min_swap_interval
         self.ready = self.wait_for_subscribers == 0
         ctype = values["controller_type"]
         self.config: ControllersConfig = from_parameters(read_table(self, self.gain_table))
@@ -148,6 +153,9 @@ class ControllerNode(RigNode):
         scratch.step(0.0, 0.0)
         scratch.switch(ctype, self._gains(ctype, self.config), True, 0.0, 0.0)
 
+    def in_run(self) -> bool:
+        return self.last_step >= 0
+
     def _gains(self, ctype: str, config: ControllersConfig):
         """Kernel gains vector of `ctype` in `config` (what the runner builds for a case)."""
         return gains_vector(config.gains(ctype), config.options, self.period, self.steps)
@@ -172,10 +180,36 @@ class ControllerNode(RigNode):
 
     def _validate(self, params) -> SetParametersResult:
         try:
-            self._candidate(params)
+            ctype, config = self._candidate(params)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        too_soon = self._too_soon(ctype, config)
+        if too_soon:
+            self.swaps_rejected += 1
+            self.get_logger().warning(f"limb {self.limb}: rejected a swap: {too_soon}",
+                                      throttle_duration_sec=2.0)
+            return SetParametersResult(successful=False, reason=too_soon)
         return SetParametersResult(successful=True)
+
+    def _runs_already(self, ctype: str, config: ControllersConfig) -> bool:
+        """Whether (ctype, config) is what runs now: setting it makes no switch."""
+        return (ctype == self.controller_type
+                and getattr(config, ctype) == getattr(self.config, ctype)
+                and config.options == self.config.options)
+
+    def _too_soon(self, ctype: str, config: ControllersConfig) -> str:
+        """Why a new switch to (ctype, config) is refused ('' if it is not): it would come
+        less than min_swap_interval of sim time after the last switch (a change while a switch
+        is queued joins that one; one that makes no switch is never refused)."""
+        if self.pending is not None or not self.switch_steps or self._runs_already(ctype, config):
+            return ""
+        last, at = self.switch_steps[-1], self.last_step + 1   # the step it would apply at
+        if (at - last) * self.period >= self.min_swap_interval - 1e-12:
+            return ""
+        return (f"min_swap_interval = {self.min_swap_interval:g} s: the last swap was at "
+                f"t = {last * self.period:.3f} s, this one would be at t = "
+                f"{at * self.period:.3f} s (sim time); swap again from t = "
+                f"{last * self.period + self.min_swap_interval:.3f} s")
 
     def _queue(self, params) -> None:
         if not any(p.name == "controller_type" or p.name in self.gain_table for p in params):
@@ -184,8 +218,7 @@ class ControllerNode(RigNode):
         for p in params:
             if p.name == "controller_type":
                 ctype = p.value
-        if (ctype == self.controller_type and getattr(config, ctype) == getattr(self.config, ctype)
-                and config.options == self.config.options):
+        if self._runs_already(ctype, config):
             # what runs already: no switch (a gain of another controller, or the running type
             # set again, must not restart the running one); a queued switch is called off
             self.pending = None

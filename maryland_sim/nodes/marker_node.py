@@ -132,6 +132,9 @@ class MarkerNode(RigNode):
         else:
             self._subscribe(True)
 
+    def in_run(self) -> bool:
+        return self.samples > 0
+
     def warm_up(self) -> None:
         """Compile the kinematics kernels now, at the home pose, so the first picture of a run
         does not wait for them (and miss the start of the run)."""

@@ -230,6 +230,9 @@ class RecorderNode(RigNode):
             f"{topic}: a publisher offers an incompatible QoS (the recorder subscribes "
             f"reliable); its messages are not recorded")
 
+    def in_run(self) -> bool:
+        return self.received > 0
+
     # ----------------------------------------------------------------------------- data
     @property
     def bag(self) -> BagWriter:

@@ -75,6 +75,7 @@ from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import (
     CLOCK_QOS,
     STATUS_QOS,
+    STATUS_READER_QOS,
     lean_publisher_events,
     lean_subscription_events,
     lockstep_qos,
@@ -133,7 +134,8 @@ class SimNode(RigNode):
         """The run's status, the step's publishers (as CDR bytes) and the command subscriptions."""
         self.status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
         self.status_sub = self.create_subscription(RunStatus, topics.RUN_STATUS,
-                                                   WithMessageInfo(self._on_status), STATUS_QOS)
+                                                   WithMessageInfo(self._on_status),
+                                                   STATUS_READER_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS,
                                                event_callbacks=lean_publisher_events())
         qos = lockstep_qos(self.lockstep)
@@ -189,6 +191,9 @@ class SimNode(RigNode):
         """Step 0 went out."""
         return self.stepping.started
 
+    def in_run(self) -> bool:
+        return self.started
+
     @property
     def rejected(self) -> list[int]:
         """Commands rejected per limb 1, 2, 3."""
@@ -217,6 +222,8 @@ class SimNode(RigNode):
         """The wall-clock timer: the graph check when due, then the stepping's tick."""
         if self.finished:
             return
+        if not self.started and not self.name_guard.check():
+            return                 # another node is named like it: step 0 never goes out
         now = time.monotonic()
         if self.monitor.due(now):
             failure = self.monitor.check(self.stepping.k, self.stepping.started)

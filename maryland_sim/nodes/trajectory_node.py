@@ -170,6 +170,9 @@ class TrajectoryNode(RigNode):
             self.reference_pub.publish(self.reference_codec.encode(
                 sec, nsec, topics.BASE_FRAME, M[0], M[1], M[2]))
 
+    def in_run(self) -> bool:
+        return self.samples > 0
+
     def warm_up(self) -> None:
         """Compile the error kernels before any endpoint exists (seconds from a cold cache)."""
         tracking_error(0.0, 0.0, 0.0, 0.0)

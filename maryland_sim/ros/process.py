@@ -8,7 +8,8 @@ until Ctrl-C, SIGTERM or one of the process's own latches, lets the process fini
 drains, the simulator waits for its readers) and closes it. Bad input ends with one line on
 stderr and exit 2; a second signal or an external shutdown ends it quietly. `-h`/`--help`
 before `--ros-args` prints the executable's usage (`NodeUsage`) and exits 0 before rclpy is
-initialised, so no DDS participant is created.
+initialised, so no DDS participant is created. A node that finds its name taken at start-up
+(`node_names`) ends the process with exit 1.
 """
 
 from __future__ import annotations
@@ -17,12 +18,14 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from maryland_control.schema import allowed
 from maryland_sim.base.config import ConfigError
+from maryland_sim.ros.node_names import NameGuard
 from maryland_sim.ros.parameters import (
     NODE_KWARGS,
     check_params_files,
@@ -33,6 +36,10 @@ from maryland_sim.ros.spinning import Latch, StopSignal, guard_clock, make_execu
 
 #: The exit status of a node given bad input (a params file, a -p value).
 EXIT_BAD_INPUT = 2
+#: rclpy's parameter that puts a node's clock on /clock.
+USE_SIM_TIME = "use_sim_time"
+#: The exit status of a node that refused to run because another node has its name.
+EXIT_NAME_TAKEN = 1
 #: The command-line words that ask for the usage (before --ros-args; after it, ROS's).
 HELP_FLAGS = ("-h", "--help")
 
@@ -100,11 +107,13 @@ class NodeProcess(Protocol):
 
 class RigNode(Node):
     """A node of the rig: created with the rig's node options (`NODE_KWARGS`), on sim time by
-    default (`SIM_TIME`: a use_sim_time given by the user still wins), with its numba kernels
+    default (`SIM_TIME`: a use_sim_time given by the user still wins; read-only once the node
+    exists, so a `ros2 param set` of it is rejected), with its numba kernels
     compiled before any endpoint exists (`warm_up`, which each node calls once, after reading
     its parameters and before creating its publishers and subscriptions: a cold numba cache
     takes seconds, and a node still compiling must be one that is not there yet, never one
-    that is silent). As a `NodeProcess` it is a process of one node."""
+    that is silent). It refuses to run when another node has its name (`node_names.NameGuard`).
+As a `NodeProcess` it is a process of one node."""
 
     #: Whether the node's clock follows /clock unless use_sim_time is given.
     SIM_TIME = True
@@ -114,9 +123,20 @@ class RigNode(Node):
         overrides = list(parameter_overrides)
         if self.SIM_TIME:
             # first, so that a use_sim_time among the given overrides wins
-            overrides.insert(0, Parameter("use_sim_time", value=True))
+            overrides.insert(0, Parameter(USE_SIM_TIME, value=True))
         super().__init__(node_name, parameter_overrides=overrides, **NODE_KWARGS, **kwargs)
+        # the node's clock is chosen once: a stamp of wall time mid-run would be silent in a bag
+        self.set_descriptor(USE_SIM_TIME, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, read_only=True,
+            description="whether the node's clock follows /clock (read-only: fixed at start-up)"))
         self.dropped_clocks = 0          # negative /clock times dropped (`guard_clock`)
+        # one node per name: refused at start-up, warned about later (`node_names`)
+        self.name_guard = NameGuard(self, self.in_run)
+
+    def in_run(self) -> bool:
+        """Whether the node has taken part in a run (a step seen or sent); until then a node of
+        its name elsewhere makes it refuse to run (`NameGuard`)."""
+        return False
 
     def warm_up(self) -> None:
         """Compile the node's kernels (nothing by default)."""
@@ -171,7 +191,11 @@ def run_node(program: str, build: Callable[[], NodeProcess], args: list[str] | N
                 executor = make_executor(nodes[0].context)
                 for node in nodes:
                     executor.add_node(node)
-                spin_until(executor, stop, *process.end_latches(), context=nodes[0].context)
+                refusals = [n.name_guard.refused for n in nodes if isinstance(n, RigNode)]
+                spin_until(executor, stop, *process.end_latches(), *refusals,
+                           context=nodes[0].context)
+                if any(refusals):
+                    return EXIT_NAME_TAKEN    # said by the node (one line naming the name)
                 return process.after_spin(executor, stop)
             finally:
                 process.close()

@@ -25,6 +25,13 @@ FREE_RUNNING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: /run/status as the nodes that act on it take it: a reader's keep-last history holds the
+#: samples of every writer together, so with depth 1 a status that comes just before another
+#: writer's is lost before it is taken; a deeper history keeps a node of the rig from missing
+#: the status it must act on when another writer (a hostile peer's flood) sends at once.
+STATUS_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: The picture is a view: joint states are taken best-effort, so a slow viewer never holds the
 #: lockstep simulator (which waits for its reliable readers' acknowledgements); the pictures
 #: themselves go out reliably, so a recorder gets every one. Keep-last 50 (50 ms at 1 kHz): the

@@ -30,7 +30,7 @@ from rclpy.publisher import Publisher
 
 from maryland_msgs.msg import RunStatus
 from maryland_sim.base import topics
-from maryland_sim.ros.qos import STATUS_QOS
+from maryland_sim.ros.qos import STATUS_READER_QOS
 from maryland_sim.ros.raw_input import MAX_STEP_LEAD
 from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid
 from maryland_sim.ros.spinning import Latch
@@ -62,7 +62,7 @@ class RunEnd:
         self.status: RunStatus | None = None
         self.writers = StatusWriters(node, (SIMULATOR,), look_every=SIMULATOR_LOOK_PERIOD)
         self.subscription = node.create_subscription(
-            RunStatus, topics.RUN_STATUS, WithMessageInfo(self._on_status), STATUS_QOS)
+            RunStatus, topics.RUN_STATUS, WithMessageInfo(self._on_status), STATUS_READER_QOS)
 
     @property
     def simulator_writers(self) -> set[bytes]:

@@ -181,8 +181,7 @@ def share_clock_subscription(nodes: Sequence[Node]) -> Subscription | None:
     Every rclpy node on sim time subscribes to /clock for itself; composed, that is one executor
     event per node for the same message every step. This replaces those subscriptions by one
     (on the first node on sim time) that sets the time of every one of those nodes' clocks, as
-    their own would have. `use_sim_time` stays what it was, and setting it later still works:
-    false hands the node back to the system clock, true subscribes it again for itself.
+    their own would have. `use_sim_time` stays what it was (a rig node's is read-only).
     A malformed /clock message is dropped (`raw_input.RawInput`: counted, warned about), and
     the time comes from one publisher only, the simulator's (`raw_input.SoleSource`: another
     one's messages are refused and it is named). Neither ends the run: another /clock

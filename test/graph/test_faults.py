@@ -132,8 +132,10 @@ def start_with_faulty_limb_1(graph, bag, fault: str, step: int, duration: float,
     graph.start_command("faulty", [sys.executable, FAULTY, fault, str(step), "--ros-args",
                                    "-p", "limb:=1", "-p", "use_sim_time:=true"])
     for limb in (2, 3):
+        # one node per name: each controller named for its limb
         graph.start(f"limb{limb}", "controller_node", *PARAM_FILES, *run, *wait,
-                    "-p", f"limb:={limb}", "-p", "controller_type:=pid")
+                    "-r", f"__node:=limb{limb}_controller", "-p", f"limb:={limb}",
+                    "-p", "controller_type:=pid")
     graph.start("trajectory", "trajectory_node", *PARAM_FILES, *run, *wait)
     graph.start("sim", "sim_node", *PARAM_FILES, *run, *wait, "-p", "sync_every:=250",
                 *extra_sim)

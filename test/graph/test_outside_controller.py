@@ -27,8 +27,10 @@ def test_an_outside_pid_on_limb_1_gives_the_runners_sse(graph, tmp_path):
     graph.start_command("outside", [sys.executable, "-m", "maryland_control.examples.outside_pid",
                                     "--ros-args", "-p", "limb:=1", "-p", "use_sim_time:=true"])
     for limb in (2, 3):
+        # one node per name: each controller named for its limb
         graph.start(f"limb{limb}", "controller_node", *PARAM_FILES, *run, *wait,
-                    "-p", f"limb:={limb}", "-p", "controller_type:=pid")
+                    "-r", f"__node:=limb{limb}_controller", "-p", f"limb:={limb}",
+                    "-p", "controller_type:=pid")
     graph.start("trajectory", "trajectory_node", *PARAM_FILES, *run, *wait)
     graph.start("sim", "sim_node", *PARAM_FILES, *run, "-p", "wait_for_subscribers:=2",
                 "-p", "sync_every:=250")

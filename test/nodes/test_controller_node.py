@@ -279,6 +279,45 @@ def test_switch_of_type_and_of_gain_is_bumpless_at_the_next_step(context):
         expect(h.step(k), ref, k, "llfc", 2)
 
 
+def test_a_swap_sooner_than_min_swap_interval_is_rejected_and_changes_nothing(context):
+    """min_swap_interval (0.01 s of sim time by default, 10 steps of 1 ms): a swap 2 steps
+    after the last one is rejected, naming the parameter; the controller runs on as it was,
+    and the same swap 10 steps after the last one is taken. The interval is read-only."""
+    h = Harness(context, controller_type="pid")
+    node = h.node
+    assert node.min_swap_interval == 0.01
+    ref = reference_for(node, "pid")
+    for k in range(10):
+        last = h.step(k)
+        expect(last, ref, k, "pid", 0)
+    assert h.set("controller_type", "llfc").successful
+    first = h.step(10)
+    ref = reference_for(node, "llfc", last.voltage)
+    expect(first, ref, 10, "llfc", 1)
+    expect(h.step(11), ref, 11, "llfc", 1)
+    state = node.controller.state.copy()
+    for name, value in (("controller_type", "pid"), ("llfc.ku", 4.0)):
+        result = h.set(name, value)
+        assert not result.successful, name
+        assert result.reason == ("min_swap_interval = 0.01 s: the last swap was at t = 0.010 s, "
+                                 "this one would be at t = 0.012 s (sim time); swap again from "
+                                 "t = 0.020 s")
+    assert node.swaps_rejected == 2 and node.pending is None and node.epoch == 1
+    assert node.get_parameter("controller_type").value == "llfc"
+    assert node.get_parameter("llfc.ku").value != 4.0
+    assert np.array_equal(node.controller.state, state)
+    for k in range(12, 19):
+        expect(h.step(k), ref, k, "llfc", 1)
+    assert not h.set("controller_type", "pid").successful    # at t = 0.019 s: still too soon
+    expect(h.step(19), ref, 19, "llfc", 1)
+    assert h.set("controller_type", "pid").successful        # at t = 0.020 s
+    switched = h.step(20)
+    assert (switched.controller_type, switched.controller_epoch) == ("pid", 2)
+    assert node.switch_steps == [10, 20] and node.swaps_rejected == 3
+    result = h.set("min_swap_interval", 0.0)
+    assert not result.successful and "read-only parameter: min_swap_interval" in result.reason
+
+
 def test_gain_and_type_set_together_apply_as_one_switch(context):
     h = Harness(context, controller_type="pid")
     node = h.node

@@ -56,14 +56,17 @@ def test_one_clock_subscription_drives_every_composed_nodes_sim_time(rig_context
     for node in others:
         assert sim_time_ns(node) == last, node.get_name()
 
-    # use_sim_time still works per node: off hands it to the system clock, on brings it back
-    ctrl = others[1]
-    ctrl.set_parameters([rclpy.parameter.Parameter("use_sim_time", value=False)])
-    assert not ctrl.get_clock().ros_time_is_active
-    assert sim_time_ns(ctrl) > 10**18      # system time, ns since 1970
-    ctrl.set_parameters([rclpy.parameter.Parameter("use_sim_time", value=True)])
-    assert ctrl.get_clock().ros_time_is_active and sim_time_ns(ctrl) == last
-    assert len(clock_subscriptions(nodes)) == 2    # it subscribed again for itself
+    # use_sim_time is fixed once a node exists: a set is rejected with a reason, on every
+    # node, and the clock stays on sim time
+    for node in nodes:
+        (result,) = node.set_parameters([rclpy.parameter.Parameter("use_sim_time",
+                                                                   value=node is sim)])
+        assert not result.successful
+        assert result.reason == "Trying to set a read-only parameter: use_sim_time."
+        assert node.get_parameter("use_sim_time").value is (node is not sim)
+    for node in others:
+        assert node.get_clock().ros_time_is_active and sim_time_ns(node) == last
+    assert len(clock_subscriptions(nodes)) == 1
     executor.shutdown()
     for node in nodes:
         node.destroy_node()

@@ -372,10 +372,18 @@ def test_only_the_trajectory_nodes_verdict_stops_the_run(context, foreign_contex
 
     sim = SimNode(context=context, parameter_overrides=sim_params(
         resend_period=0.05, **{"run.duration": 0.03}))
-    fake = FakeControllers(context)
-    fake_pub = fake.node.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
     intruder = rclpy.create_node("trajectory", context=foreign_context)
     intruder_pub = intruder.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
+    # the intruder is in the simulator's graph, by name, before the run starts (no controller
+    # yet: no step 0)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(sim)
+    spin = lambda: ex.spin_once(timeout_sec=0.01)  # noqa: E731
+    wait_until(lambda: intruder_pub.get_subscription_count() >= 1
+               and ("trajectory", "/") in sim.get_node_names_and_namespaces(), spin, 30.0,
+               "the intruder in the simulator's graph")
+    fake = FakeControllers(context)
+    fake_pub = fake.node.create_publisher(RunStatus, topics.RUN_STATUS, STATUS_QOS)
     verdict = RunStatus(state="unstable", step=10, limb=2, reason="spoofed")
     spoofed = []
 
@@ -387,8 +395,8 @@ def test_only_the_trajectory_nodes_verdict_stops_the_run(context, foreign_contex
             fake_pub.publish(verdict)
 
     fake.on_state = spoof
-    spin = spinner(context, sim, fake.node)
-    wait_until(lambda: len(sim.status_writers.foreign) >= 2, spin, 10.0,
+    ex.add_node(fake.node)
+    wait_until(lambda: len(sim.status_writers.foreign) >= 2, spin, 30.0,
                "both verdicts to be ignored")
     assert not sim.finished and sim.k == 10
     fake.answer = (1, 2, 3)

@@ -219,9 +219,13 @@ class GraphMonitor:
 
     def _check_clock(self) -> None:
         if self.node.count_publishers(topics.CLOCK) > 1:
-            clocks = [n for n in self.publisher_names(topics.CLOCK)
-                      if n != self.node.get_fully_qualified_name()]
-            if clocks:
+            # every publisher but this node's one: a second node of its name is named too
+            clocks = self.publisher_names(topics.CLOCK)
+            me = self.node.get_fully_qualified_name()
+            if me in clocks:
+                clocks.remove(me)
+            # a name rmw does not know yet is asked again at the next check, never printed
+            if clocks and not any(n.endswith(UNKNOWN_NODE) for n in clocks):
                 self._say("clock", f"{', '.join(clocks)} also publish(es) "
                                    f"{self.node.resolve_topic_name(topics.CLOCK)}: the nodes "
                                    f"on sim time follow two clocks (the lockstep goes by the "
