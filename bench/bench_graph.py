@@ -30,7 +30,7 @@ published once the whole graph is matched, to the last step; start-up is not cou
 
 It prints each figure beside its baseline from the same run: the composed rig against the
 separate processes (ratio) and every lockstep figure against real time (1,000 steps/s). Every
-process gets its own process group, ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST;
+process gets its own process group and ROS_DOMAIN_ID (DDS on loopback by the rig's profile);
 it is stopped with SIGINT to the group, SIGKILL after a bound. The figures depend on what else
 the machine runs: the load average is printed with them.
 """
@@ -81,7 +81,7 @@ class Result:
 
 def ros_env(**extra) -> dict:
     env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)   # the rig's profile keeps DDS on loopback
     env["ROS_DOMAIN_ID"] = str(next(_domains))
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(CONFIG / "fastdds_profile.xml"))

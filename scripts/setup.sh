@@ -130,10 +130,10 @@ case ":\$PATH:" in *":$venv/bin:"*) ;; *) export PATH="$venv/bin:\$PATH" ;; esac
 # the venv is the ROS prefix (wheels and maryland_msgs)
 export AMENT_PREFIX_PATH="$venv\${AMENT_PREFIX_PATH:+:\$AMENT_PREFIX_PATH}"
 export RMW_IMPLEMENTATION="\${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
-# DDS traffic stays on this machine unless the user says otherwise; Kilted ignores ROS_LOCALHOST_ONLY
-export ROS_AUTOMATIC_DISCOVERY_RANGE="\${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# DDS stays on 127.0.0.1 by the rig's Fast DDS profile (below) alone; ROS_AUTOMATIC_DISCOVERY_RANGE
+# is not set: with LOCALHOST, rmw_fastrtps would add UDP sockets on every interface
 export ROS_DOMAIN_ID="\${ROS_DOMAIN_ID:-42}"
-# quick discovery for participants that start at different moments
+# loopback only, quick discovery for participants that start at different moments
 export FASTDDS_DEFAULT_PROFILES_FILE="\${FASTDDS_DEFAULT_PROFILES_FILE:-$repo/config/fastdds_profile.xml}"
 export MPLBACKEND="\${MPLBACKEND:-Agg}"
 export NUMBA_CACHE_DIR="\${NUMBA_CACHE_DIR:-$venv/.numba-cache}"

@@ -1,6 +1,7 @@
 """Shared test set-up.
 
-Every DDS participant a test starts stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)
+Every DDS participant a test starts stays on this machine (the rig's Fast DDS profile: 127.0.0.1
+only; ROS_AUTOMATIC_DISCOVERY_RANGE unset, whose LOCALHOST would add sockets on every interface)
 and gets a ROS_DOMAIN_ID of its own from `ros_domain_id` (`dds_domains.py`: a domain no other
 test and no participant on this machine is on), so tests never hear each other or anything off
 the machine, in one pytest process, across pytest-xdist workers and across suites.
@@ -18,7 +19,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
 os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(REPO / "config" / "fastdds_profile.xml"))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -49,9 +50,9 @@ def ros_domain_id():
 
 @pytest.fixture
 def ros_env(ros_domain_id) -> dict:
-    """Environment for a process a test starts: localhost-only DDS on the test's own domain."""
+    """Environment for a process a test starts: loopback-only DDS on the test's own domain."""
     env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
     env["ROS_DOMAIN_ID"] = str(ros_domain_id)
     env["PYTHONUNBUFFERED"] = "1"
     return env

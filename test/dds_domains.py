@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import socket
 import tempfile
 import time
 from pathlib import Path
@@ -52,8 +53,9 @@ def pool_from_env(spec: str) -> tuple[int, ...]:
     return domains
 
 
-def udp_sockets():
-    """(local port, socket inode) of every UDP socket on this machine (IPv4 and IPv6)."""
+def udp_table():
+    """(local address, local port, socket inode, receive queue bytes) of every UDP socket on
+    this machine, from the kernel's tables (IPv4 as dotted quads, IPv6 as the table's hex)."""
     for table in ("/proc/net/udp", "/proc/net/udp6"):
         try:
             lines = Path(table).read_text().splitlines()[1:]
@@ -61,7 +63,29 @@ def udp_sockets():
             continue
         for line in lines:
             cols = line.split()
-            yield int(cols[1].rsplit(":", 1)[1], 16), cols[9]
+            addr_hex, port_hex = cols[1].rsplit(":", 1)
+            addr = (socket.inet_ntoa(int(addr_hex, 16).to_bytes(4, "little"))
+                    if len(addr_hex) == 8 else addr_hex)
+            yield addr, int(port_hex, 16), cols[9], int(cols[4].split(":")[1], 16)
+
+
+def udp_sockets():
+    """(local port, socket inode) of every UDP socket on this machine (IPv4 and IPv6)."""
+    for _addr, port, inode, _rx in udp_table():
+        yield port, inode
+
+
+def udp_sockets_of(pid: int) -> dict[str, tuple[str, int, int]]:
+    """{inode: (local address, port, receive queue bytes)} of the UDP sockets `pid` holds."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    return {inode: (addr, port, rx) for addr, port, inode, rx in udp_table() if inode in inodes}
 
 
 def bound_udp_ports() -> set[int]:

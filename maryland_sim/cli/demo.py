@@ -45,7 +45,6 @@ def demo_domain(requested: int | None) -> int:
 def run_rig(cmd: list[str], timeout: float, domain: int) -> int:
     """Run the rig in its own process group; Ctrl-C and the time bound stop it cleanly."""
     env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["ROS_DOMAIN_ID"] = str(domain)
     proc = subprocess.Popen(cmd, env=env, start_new_session=True)
     try:

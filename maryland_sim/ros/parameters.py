@@ -23,6 +23,7 @@ set for one node only.
 from __future__ import annotations
 
 import math
+import os
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterable, Mapping, TypedDict
@@ -47,7 +48,7 @@ from maryland_sim.base.config import (
     is_ros_parameter,
 )
 from maryland_sim.base.schema import node_pattern_matches, read_parameter_file
-from maryland_sim.ros.dds import use_rig_profile
+from maryland_sim.ros.dds import PROFILE_VARIABLE, loopback_warnings, use_rig_profile
 from maryland_sim.ros.rclpy_compat import RCLError, node_params_files
 
 
@@ -56,6 +57,10 @@ class NodeKwargs(TypedDict):
 
     automatically_declare_parameters_from_overrides: bool
 
+
+#: What the last `ros_init` found that puts DDS beyond 127.0.0.1 (`dds.loopback_warnings`),
+#: for the process's nodes to warn about.
+DDS_WARNINGS: list[str] = []
 
 #: Keyword arguments every node of the rig passes to rclpy's Node (see the module doc).
 NODE_KWARGS = NodeKwargs(automatically_declare_parameters_from_overrides=True)
@@ -217,7 +222,9 @@ def ros_init(argv):
     """`rclpy.init(args=argv)` with the rig's signal handling; what rcl rejects (a -p it cannot
     parse, a file it reads otherwise) is a one-line ConfigError. The rig's DDS profile applies
     unless the user chose another (`dds.use_rig_profile`)."""
+    given = os.environ.get(PROFILE_VARIABLE)
     use_rig_profile()
+    DDS_WARNINGS[:] = loopback_warnings(profile_given=given)
     try:
         manager = rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:

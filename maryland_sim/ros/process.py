@@ -27,6 +27,7 @@ from maryland_control.schema import allowed
 from maryland_sim.base.config import ConfigError
 from maryland_sim.ros.node_names import NameGuard
 from maryland_sim.ros.parameters import (
+    DDS_WARNINGS,
     NODE_KWARGS,
     check_params_files,
     params_file_warnings,
@@ -186,7 +187,7 @@ def run_node(program: str, build: Callable[[], NodeProcess], args: list[str] | N
             process = build()
             try:
                 nodes = process.process_nodes()
-                for warning in params_file_warnings(files, nodes):
+                for warning in [*params_file_warnings(files, nodes), *DDS_WARNINGS]:
                     process.warn(warning)
                 executor = make_executor(nodes[0].context)
                 for node in nodes:

@@ -1,8 +1,8 @@
 """Helpers of the whole-graph tests: the real executables as separate processes over DDS on this
 machine.
 
-Each process runs in its own process group, on the test's own ROS_DOMAIN_ID with
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; it is stopped with SIGINT to its group and SIGKILLed
+Each process runs in its own process group, on the test's own ROS_DOMAIN_ID, on loopback by the
+rig's Fast DDS profile; it is stopped with SIGINT to its group and SIGKILLed
 after a bound. Every wait is bounded.
 """
 

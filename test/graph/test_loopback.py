@@ -1,47 +1,29 @@
-"""DDS listens on loopback only: the sockets a running rig holds, read from /proc.
+"""DDS listens on loopback only: the UDP sockets of running rig processes, read from /proc.
 
-The shipped Fast DDS profile (config/fastdds_profile.xml) restricts the UDPv4 transport to
-127.0.0.1, so every socket a participant receives on is bound there. With
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps adds a UDPv4 transport of its own whose
-output sockets bind the wildcard address and each interface's address on ephemeral ports; they
-only send (to the 127.0.0.1 peers). This test holds the rig to exactly that: a wildcard socket
-must leave a datagram sent to it over loopback unread, and the only other non-loopback sockets
-are one ephemeral send socket per non-loopback interface address.
+The shipped Fast DDS profile (config/fastdds_profile.xml) alone keeps DDS on 127.0.0.1: its
+UDPv4 transport is restricted to 127.0.0.1, its discovery locators are 127.0.0.1 unicast ones
+(no multicast socket) and its initial peers are the domain's ports on 127.0.0.1. The
+environment file setup.sh writes leaves ROS_AUTOMATIC_DISCOVERY_RANGE unset (with LOCALHOST,
+rmw_fastrtps adds a UDPv4 transport of its own, on 0.0.0.0 and every interface's address). So
+every UDP socket of a node started with `.venv/maryland.env` as shipped is on 127.0.0.1; a node
+given an empty profile, or LOCALHOST, says that it listens beyond it.
 """
 
 from __future__ import annotations
 
 import os
-import socket
+import re
 import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from processes import executable, wait_until
+from dds_domains import udp_sockets_of
+from processes import REPO, executable, wait_until
 
-
-def udp_sockets(pid: int) -> dict[int, tuple[str, int, int]]:
-    """{inode: (local address, port, receive queue bytes)} of the UDP sockets `pid` holds."""
-    inodes = set()
-    for fd in Path(f"/proc/{pid}/fd").iterdir():
-        try:
-            target = os.readlink(fd)
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(int(target[8:-1]))
-    out = {}
-    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
-        f = line.split()
-        inode = int(f[9])
-        if inode in inodes:
-            addr_hex, port_hex = f[1].split(":")
-            addr = socket.inet_ntoa(int(addr_hex, 16).to_bytes(4, "little"))
-            rx_queue = int(f[4].split(":")[1], 16)
-            out[inode] = (addr, int(port_hex, 16), rx_queue)
-    return out
+ENV_FILE = Path(sys.prefix) / "maryland.env"
 
 
 def tcp_listeners(pid: int) -> int:
@@ -57,27 +39,68 @@ def tcp_listeners(pid: int) -> int:
     return count
 
 
-def interface_addresses() -> list[str]:
-    """This machine's non-loopback IPv4 interface addresses (SIOCGIFADDR per interface)."""
-    import fcntl
-    import struct
+def shipped_env(domain: int) -> dict:
+    """The environment of a shell that sourced the venv's maryland.env as setup.sh wrote it,
+    from a clean one (PATH and HOME only), on `domain`."""
+    if not ENV_FILE.is_file():
+        pytest.skip(f"{ENV_FILE} is missing (scripts/setup.sh writes it)")
+    clean = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root"),
+             "ROS_DOMAIN_ID": str(domain), "PYTHONUNBUFFERED": "1"}
+    out = subprocess.run(["bash", "-c", f". '{ENV_FILE}' && env -0"], env=clean,
+                         capture_output=True, check=True).stdout
+    return dict(item.split("=", 1) for item in out.decode().split("\0") if "=" in item)
 
-    out = []
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for _index, name in socket.if_nameindex():
-            try:
-                packed = fcntl.ioctl(s.fileno(), 0x8915,   # SIOCGIFADDR
-                                     struct.pack("256s", name.encode()[:15]))
-            except OSError:                                  # no IPv4 address
-                continue
-            addr = socket.inet_ntoa(packed[20:24])
-            if not addr.startswith("127."):
-                out.append(addr)
-    return out
+
+def sockets_once_up(proc: subprocess.Popen, least: int = 3) -> dict:
+    """The UDP sockets of `proc` once it holds at least `least` of them and a second later
+    (every transport open)."""
+    wait_until(lambda: len(udp_sockets_of(proc.pid)) >= least, 60.0, "the node's DDS sockets")
+    time.sleep(1.0)
+    return udp_sockets_of(proc.pid)
+
+
+def stop(proc: subprocess.Popen) -> None:
+    os.killpg(proc.pid, 2)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)
+        proc.wait(timeout=10)
+
+
+def test_the_env_file_leaves_the_discovery_range_to_the_profile():
+    """setup.sh's environment file sets the rig's profile and not
+    ROS_AUTOMATIC_DISCOVERY_RANGE (as the venv's file, when there is one, does too)."""
+    template = (REPO / "scripts" / "setup.sh").read_text()
+    assert not re.search(r"export ROS_AUTOMATIC_DISCOVERY_RANGE", template)
+    assert "export FASTDDS_DEFAULT_PROFILES_FILE=" in template
+    if ENV_FILE.is_file():
+        text = ENV_FILE.read_text()
+        assert "export ROS_AUTOMATIC_DISCOVERY_RANGE" not in text
+        assert "config/fastdds_profile.xml" in text
+
+
+def test_a_node_started_with_the_env_file_as_shipped_is_on_loopback_only(ros_domain_id,
+                                                                          tmp_path):
+    env = shipped_env(ros_domain_id)
+    assert "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env
+    log = tmp_path / "node.log"
+    with open(log, "w") as out:
+        node = subprocess.Popen([executable("controller_node"), "--ros-args", "-r",
+                                 "__node:=limb1_controller"], env=env, stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        sockets = sockets_once_up(node)
+        assert sockets and all(addr == "127.0.0.1" for addr, _p, _r in sockets.values()), \
+            sockets
+        assert tcp_listeners(node.pid) == 0
+    finally:
+        stop(node)
+    assert "listens on every interface" not in log.read_text()
 
 
 @pytest.mark.parametrize("variable", ["set", "unset"])
-def test_a_running_rig_receives_on_loopback_only(ros_env, tmp_path, variable):
+def test_a_running_rig_is_on_loopback_only(ros_env, variable):
     """Also without FASTDDS_DEFAULT_PROFILES_FILE: the node points it at the shipped profile."""
     env = dict(ros_env)
     if variable == "unset":
@@ -87,27 +110,27 @@ def test_a_running_rig_receives_on_loopback_only(ros_env, tmp_path, variable):
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            start_new_session=True)
     try:
-        sockets = wait_until(lambda: len(udp_sockets(rig.pid)) >= 4 and udp_sockets(rig.pid),
-                             timeout=60.0, what="the rig's DDS sockets")
-        time.sleep(1.0)                        # every transport open
-        sockets = udp_sockets(rig.pid)
-        loopback = {i: s for i, s in sockets.items() if s[0].startswith("127.")}
-        wildcard = {i: s for i, s in sockets.items() if s[0] == "0.0.0.0"}
-        others = {i: s for i, s in sockets.items() if i not in loopback and i not in wildcard}
-        assert loopback, sockets
-        # a wildcard socket nobody reads: a datagram sent to it stays in its receive queue
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        for inode, (_addr, port, _rx) in wildcard.items():
-            probe.sendto(b"maryland loopback probe", ("127.0.0.1", port))
-        time.sleep(0.5)
-        now = udp_sockets(rig.pid)
-        read = [s for i, s in wildcard.items() if i in now and now[i][2] == 0]
-        assert not read, f"sockets on all interfaces that read what they receive: {read}"
-        low = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
-        assert all(port >= low for _a, port, _r in others.values()), others
-        assert sorted(a for a, _p, _r in others.values()) == sorted(interface_addresses()), \
-            f"non-loopback sockets beyond one send socket per interface: {others}"
+        sockets = sockets_once_up(rig)
+        assert all(addr == "127.0.0.1" for addr, _p, _r in sockets.values()), sockets
         assert tcp_listeners(rig.pid) == 0
     finally:
-        os.killpg(rig.pid, 2)
-        rig.wait(timeout=30)
+        stop(rig)
+
+
+@pytest.mark.parametrize("variable, value, words", [
+    ("FASTDDS_DEFAULT_PROFILES_FILE", "", "FASTDDS_DEFAULT_PROFILES_FILE is empty: Fast DDS's "
+     "own defaults apply and this node listens on every interface, not only 127.0.0.1"),
+    ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST", "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: "
+     "rmw_fastrtps adds UDP sockets on every interface"),
+])
+def test_a_node_says_when_it_listens_beyond_loopback(ros_env, tmp_path, variable, value, words):
+    env = {**ros_env, variable: value}
+    log = tmp_path / "node.log"
+    with open(log, "w") as out:
+        node = subprocess.Popen([executable("controller_node"), "--ros-args", "-r",
+                                 "__node:=limb1_controller"], env=env, stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_until(lambda: words in log.read_text(), 60.0, "the node's warning")
+    finally:
+        stop(node)
