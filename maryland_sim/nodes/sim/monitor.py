@@ -8,6 +8,7 @@ It only looks and words what it sees: the node decides what ends the run.
 
 from __future__ import annotations
 
+import time
 from typing import Sequence
 
 from rclpy.duration import Duration
@@ -18,10 +19,13 @@ from rclpy.subscription import Subscription
 from maryland_sim.base import topics
 from maryland_sim.nodes.sim.inbox import LimbInbox
 from maryland_sim.ros.qos import lockstep_qos
-from maryland_sim.ros.raw_input import UNKNOWN_NODE, endpoint_name
+from maryland_sim.ros.raw_input import NAME_RETRY_SEC, UNKNOWN_NODE, endpoint_name
 
 #: Wall seconds between two looks at the graph (publishers, subscribers, QoS): off the 1 kHz path.
 GRAPH_CHECK_PERIOD = 0.5
+#: Wall seconds a graph check waits for rmw to learn a culprit's node name before it names the
+#: culprit as it can.
+NAME_WAIT = 3.0
 
 
 
@@ -46,6 +50,8 @@ class GraphMonitor:
         self.recorder_count = -1                 # subscribers of limb 1's commands, as last seen
         self.said: dict[str, str] = {}           # graph warnings given, by subject
         self.notes: list[str] = []               # faults the final status reason carries
+        self.unnamed_since: float | None = None  # since when a culprit's name is unknown
+        self.asked: dict[bytes, float] = {}      # when the graph was last asked for a gid's name
 
     # ------------------------------------------------------------------------ names
     def publisher_names(self, topic: str) -> list[str]:
@@ -53,16 +59,32 @@ class GraphMonitor:
 
     def publisher_name(self, limb: int, gid: bytes) -> str:
         """Node name of the publisher `gid` of `limb`'s command topic ('?' if the graph no
-        longer knows it); the graph is asked only for a gid not seen before."""
+        longer knows it, 'an unknown publisher (gid HEX)' while rmw does not know its node's
+        name yet: never kept, so the graph is asked again); the graph is asked only for a gid
+        whose name is not known."""
         name = self.publisher_of.get(gid)
         if name is None:
+            now = time.monotonic()
+            unknown = f"an unknown publisher (gid {gid[:16].hex()})"
+            if now - self.asked.get(gid, -NAME_RETRY_SEC) < NAME_RETRY_SEC:
+                return unknown                   # asked a moment ago (the 1 kHz path)
+            self.asked[gid] = now
+            found = False
             for info in self.node.get_publishers_info_by_topic(topics.limb_command(limb)):
-                self.publisher_of[bytes(info.endpoint_gid)] = endpoint_name(info)
-            name = self.publisher_of.setdefault(gid, "?")
+                found |= bytes(info.endpoint_gid) == gid
+                if UNKNOWN_NODE not in info.node_name:
+                    self.publisher_of[bytes(info.endpoint_gid)] = endpoint_name(info)
+            name = self.publisher_of.get(gid)
+            if name is None:
+                if found:
+                    return unknown
+                name = self.publisher_of.setdefault(gid, "?")
         return name
 
     def second_source(self, limb: int, step: int, before: bytes, gid: bytes) -> str:
         self.publisher_of.pop(before, None)       # ask the graph who is there now
+        self.asked.pop(before, None)
+        self.asked.pop(gid, None)
         old = self.publisher_name(limb, before)
         new = self.publisher_name(limb, gid)
         if old == "?":                            # the one before no longer publishes
@@ -205,7 +227,7 @@ class GraphMonitor:
             publishers = self.node.count_publishers(topic)
             if publishers > 1:
                 names = self.publisher_names(topic)
-                if len(names) > 1:
+                if len(names) > 1 and not self._names_pending(names):
                     if started:
                         return self.two_publishers(limb, names) + f"; stopped at {step}", limb
                     self._say(f"publishers{limb - 1}", self.two_publishers(limb, names))
@@ -216,6 +238,18 @@ class GraphMonitor:
         self._check_clock()
         self._check_recorders(step, started)
         return None
+
+    def _names_pending(self, names: list[str]) -> bool:
+        """Whether a culprit's name is still rmw's placeholder (its participant's discovery
+        data comes after its endpoints): the check asks again at its next look, for up to
+        NAME_WAIT s, before it names what it has."""
+        if not any(n.endswith(UNKNOWN_NODE) for n in names):
+            self.unnamed_since = None
+            return False
+        now = time.monotonic()
+        if self.unnamed_since is None:
+            self.unnamed_since = now
+        return now - self.unnamed_since < NAME_WAIT
 
     def _check_clock(self) -> None:
         if self.node.count_publishers(topics.CLOCK) > 1:
