@@ -185,6 +185,9 @@ class MarkerNode(RigNode):
                                                      LATCHED_QOS)
         self.description_pub.publish(String(data=robot_description(self.rig)))
 
+    def in_run(self) -> bool:
+        return self.samples > 0
+
     def warm_up(self) -> None:
         """Compile the kinematics kernels now, at the home pose, so the first picture of a run
         does not wait for them (and miss the start of the run)."""

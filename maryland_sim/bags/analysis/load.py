@@ -103,12 +103,13 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                                          COMMAND_FIELDS, raw[t], required=True)
         pcols = {key: bag.decode(t, POINT_TYPE, POINT_FIELDS, raw[t])[0]
                  for key, t in extra.items()}
-        status = run_status(bag, topics.status)
+        disbelieved: list[str] = []           # statuses beyond the last recorded step
+        status = run_status(bag, topics.status, last_recorded_step(cols), disbelieved)
         applied = applied_record(bag, topics.applied)
         truth = _true_states(bag, topics.true_states)
     except BagError as exc:
         raise AnalysisError(f"{path}: {exc}") from None
-    warnings: list[str] = list(bag.warnings)
+    warnings: list[str] = list(bag.warnings) + disbelieved
     notes: list[str] = list(bag.notes)
     status_warnings(bag, status, topics.status, warnings)
     v_max = voltage_limit(cols, [topics.command_topic(i) for i in topics.limbs])
@@ -136,6 +137,12 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
                    limbs=stats, platform=_platform_tracks(pcols), status=status,
                    publishers=publishers, error_source=error_source)
     return series, info
+
+
+def last_recorded_step(cols: dict) -> int | None:
+    """The newest step an error or a command of the bag carries (None: none)."""
+    steps = [int(np.max(c["step"])) for c in cols.values() if len(c["step"])]
+    return max(steps) if steps else None
 
 
 def _empty(bag, path: Path, what: str) -> AnalysisError:
