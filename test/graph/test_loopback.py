@@ -80,15 +80,21 @@ def test_the_env_file_leaves_the_discovery_range_to_the_profile():
         assert "config/fastdds_profile.xml" in text
 
 
-def test_a_node_started_with_the_env_file_as_shipped_is_on_loopback_only(ros_domain_id,
-                                                                          tmp_path):
-    env = shipped_env(ros_domain_id)
-    assert "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env
+def start_controller(env: dict, tmp_path: Path) -> tuple[subprocess.Popen, Path]:
+    """A limb 1 controller node in `env`, its output in tmp_path/node.log."""
     log = tmp_path / "node.log"
     with open(log, "w") as out:
         node = subprocess.Popen([executable("controller_node"), "--ros-args", "-r",
                                  "__node:=limb1_controller"], env=env, stdout=out,
                                 stderr=subprocess.STDOUT, start_new_session=True)
+    return node, log
+
+
+def test_a_node_started_with_the_env_file_as_shipped_is_on_loopback_only(ros_domain_id,
+                                                                          tmp_path):
+    env = shipped_env(ros_domain_id)
+    assert "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env
+    node, log = start_controller(env, tmp_path)
     try:
         sockets = sockets_once_up(node)
         assert sockets and all(addr == "127.0.0.1" for addr, _p, _r in sockets.values()), \
@@ -125,11 +131,7 @@ def test_a_running_rig_is_on_loopback_only(ros_env, variable):
 ])
 def test_a_node_says_when_it_listens_beyond_loopback(ros_env, tmp_path, variable, value, words):
     env = {**ros_env, variable: value}
-    log = tmp_path / "node.log"
-    with open(log, "w") as out:
-        node = subprocess.Popen([executable("controller_node"), "--ros-args", "-r",
-                                 "__node:=limb1_controller"], env=env, stdout=out,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+    node, log = start_controller(env, tmp_path)
     try:
         wait_until(lambda: words in log.read_text(), 60.0, "the node's warning")
     finally:
