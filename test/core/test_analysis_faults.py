@@ -180,3 +180,42 @@ def test_a_free_running_record_of_held_and_fallback_steps_is_what_the_figures_ta
                           "0 V (no command within command_timeout), as the simulator recorded "
                           "them"]
     assert (info.publishers[1] == "").sum() == 1
+
+
+def write_clock_switch_bag(path, n: int, switch_at: int | None):
+    """A bag of limb 1..3 errors and commands whose bag times are the stamps (sim time) up to
+    message `switch_at` and wall-clock times from there on (None: sim time throughout)."""
+    store = rig_typestore()
+    wall0 = 1_765_000_000_000_000_000
+    series = synthetic_series(n)
+    with bagio.BagWriter(path, "mcap") as bag:
+        for i in (1, 2, 3):
+            bag.add_topic(f"/limb{i}/error", A.ERROR_TYPE)
+            bag.add_topic(f"/limb{i}/command", A.COMMAND_TYPE)
+        for i in (1, 2, 3):
+            for k, (ns, err, cmd) in enumerate(series_messages(series[i], i, PERIOD_NS,
+                                                               store)):
+                at = ns if switch_at is None or k < switch_at else wall0 + ns
+                bag.write(f"/limb{i}/error", at, bytes(store.serialize_cdr(err, A.ERROR_TYPE)))
+                bag.write(f"/limb{i}/command", at,
+                          bytes(store.serialize_cdr(cmd, A.COMMAND_TYPE)))
+    return path
+
+
+def test_a_recorder_clock_switched_mid_run_is_named_per_topic(tmp_path):
+    """Bag times that leave sim time part-way (the recorder's use_sim_time set mid-run) are
+    one warning per topic naming the message it happened at; the figures still come from the
+    stamps."""
+    series, info = A.load_bag(write_clock_switch_bag(tmp_path / "bag", 400, 250))
+    switched = [w for w in info.warnings if "the recorder's clock changed during the run" in w]
+    assert len(switched) == 6, info.warnings
+    assert any(w.startswith("/limb1/error: 150 of 400 messages") and "from message 250 on" in w
+               for w in switched), switched
+    assert len(series[1]) == 400
+
+
+def test_one_clock_throughout_is_not_a_clock_change(tmp_path):
+    _series, info = A.load_bag(write_clock_switch_bag(tmp_path / "bag", 400, None))
+    assert not [w for w in info.warnings if "clock changed" in w], info.warnings
+    _series, info = A.load_bag(write_clock_switch_bag(tmp_path / "wall", 400, 0))  # wall only
+    assert not [w for w in info.warnings if "clock changed" in w], info.warnings

@@ -90,6 +90,28 @@ def load_bag(path: str | Path, topics: TopicNames = RIG_TOPICS, *,
         raise AnalysisError(str(exc)) from None
 
 
+#: A bag time this far [ns] from a message's stamp is not the recorder's sim time.
+SIM_TIME_SLACK_NS = 10_000_000_000
+
+
+def mixed_clocks(topic: str, bag_times: np.ndarray, stamps: np.ndarray) -> str:
+    """A warning when some messages of `topic` were recorded at their sim time and others
+    far from it (bag times and header stamps [ns]): the recorder's clock changed during the run
+    (its use_sim_time was set); '' when the topic keeps one clock (sim time, or wall time
+    throughout as `ros2 bag record` records)."""
+    if bag_times.size == 0:
+        return ""
+    on_sim = np.abs(bag_times.astype(np.int64) - stamps) <= SIM_TIME_SLACK_NS
+    off = int(np.count_nonzero(~on_sim))
+    if off == 0 or off == on_sim.size:
+        return ""
+    k = int(np.flatnonzero(on_sim != on_sim[0])[0])
+    return (f"{topic}: {off} of {on_sim.size} messages were recorded at a time more than "
+            f"{SIM_TIME_SLACK_NS / 1e9:g} s from their sim-time stamp and the others at it, from "
+            f"message {k} on: the recorder's clock changed during the run (was its use_sim_time "
+            f"set?); the bag's times are not one clock")
+
+
 def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     """The steps of load_bag on an open bag."""
     topics = topics.in_bag(bag.topics, path)
@@ -112,6 +134,10 @@ def _load(bag, path: Path, topics: TopicNames, period, platform: bool):
     warnings: list[str] = list(bag.warnings) + disbelieved
     notes: list[str] = list(bag.notes)
     status_warnings(bag, status, topics.status, warnings)
+    for t in need:
+        clock_change = mixed_clocks(t, raw[t].timestamps, stamp_ns(cols[t]))
+        if clock_change:
+            warnings.append(clock_change)
     v_max = voltage_limit(cols, [topics.command_topic(i) for i in topics.limbs])
     aligned, stats = {}, {}
     for i in topics.limbs:
