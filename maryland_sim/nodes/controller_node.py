@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import re
 import sys
+import time
 from typing import Sequence
 
 from rcl_interfaces.msg import SetParametersResult
@@ -44,6 +45,7 @@ from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, Rig, Run, check_value, flatten
 from maryland_sim.base.node_config import ControllerNodeOptions
 from maryland_sim.ros.cdr import MessageCodec
+from maryland_sim.ros.diagnostics import DIAGNOSTICS, OK, WARN, DiagnosticsPublisher, Report
 from maryland_sim.ros.parameters import TypeReasons, adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.qos import (
@@ -110,6 +112,7 @@ class ControllerNode(RigNode):
         self.last_msg: bytes | None = None      # the last command sent, serialized
         self.switch_steps: list[int] = []
         self.rejected = 0                       # error messages rejected (error_fault)
+        self.saturated_steps = 0                # steps whose raw output was clipped
         self.warm_up()
 
         self.type_reasons = TypeReasons(self, self.table)
@@ -137,6 +140,10 @@ class ControllerNode(RigNode):
         self.run_end = RunEnd(self, lambda: self.last_step,
                               newest_step=None if self.lockstep else lambda: self.steps)
         self.guard_clock()
+        self.health_marks = (time.monotonic(), -1, 0, 0, 0)
+        self.diagnostics = DiagnosticsPublisher(
+            self, self.health, lambda: topics.stamp_of_step(max(self.last_step, 0),
+                                                            self.period_ns))
         if "limb" not in given and not limb and not named:
             self.get_logger().warning(
                 f"no limb given: {self.get_fully_qualified_name()} drives limb {self.limb} "
@@ -155,6 +162,28 @@ class ControllerNode(RigNode):
 
     def in_run(self) -> bool:
         return self.last_step >= 0
+
+    def health(self) -> list[Report]:
+        """The controller's /diagnostics: WARN when an error message or a swap was rejected
+        since the last report; the law, its epoch, the steps per wall second and the share of
+        steps saturated since then."""
+        now = time.monotonic()
+        wall, step, saturated, rejected, swaps = self.health_marks
+        self.health_marks = (now, self.last_step, self.saturated_steps, self.rejected,
+                             self.swaps_rejected)
+        steps = self.last_step - step
+        words = [f"{n} {what} rejected" for n, what in (
+            (self.rejected - rejected, "error message(s)"),
+            (self.swaps_rejected - swaps, "swap(s)")) if n]
+        values = {"controller_type": self.controller_type, "controller_epoch": str(self.epoch),
+                  "step": str(self.last_step),
+                  "steps_per_wall_s": f"{steps / (now - wall):.1f}" if now > wall else "0",
+                  "saturated_share_since_last":
+                      f"{(self.saturated_steps - saturated) / steps:.4f}" if steps > 0 else "0",
+                  "errors_rejected": str(self.rejected),
+                  "swaps_rejected": str(self.swaps_rejected)}
+        return [Report(f"limb {self.limb}", WARN if words else OK,
+                       "; ".join(words) or f"{self.controller_type}, epoch {self.epoch}", values)]
 
     def _gains(self, ctype: str, config: ControllersConfig):
         """Kernel gains vector of `ctype` in `config` (what the runner builds for a case)."""
@@ -275,6 +304,7 @@ class ControllerNode(RigNode):
             self.switch_steps.append(int(msg.step))
             self.get_logger().info(f"limb {self.limb}: switched to {ctype} at step {msg.step}")
         u, saturated = self.controller.step(msg.error, msg.error_rate)
+        self.saturated_steps += bool(saturated)
         out = self.command_codec.encode(msg.header_stamp_sec, msg.header_stamp_nanosec,
                                         self.frame_id, msg.step, self.limb, u, saturated,
                                         self.controller_type, self.epoch)
@@ -300,7 +330,7 @@ def main(args=None) -> int:
     and exit 2."""
     return run_node("controller_node", ControllerNode, args, usage=NodeUsage(
         __doc__, node_table, subscribes=[topics.LIMB_ERROR, topics.CLOCK],
-        publishes=[topics.LIMB_COMMAND]))
+        publishes=[topics.LIMB_COMMAND, DIAGNOSTICS]))
 
 
 if __name__ == "__main__":

@@ -414,3 +414,28 @@ def test_malformed_errors_are_dropped_and_a_stream_of_them_asks_the_simulator_to
     assert st.reason.startswith(f"/limb1/error: {MALFORMED_STREAM} malformed messages in a "
                                 "row from /test_peer (gid "), st.reason
     expect(h.step(4), ref, 4, "pid", 0)                  # a valid one is still answered
+
+
+def test_diagnostics_say_the_law_and_warn_of_a_rejected_error_message(context):
+    """The controller's /diagnostics: its law and epoch while all is well; WARN naming the
+    rejected error message in the report after it; OK again in the next."""
+    h = Harness(context)
+    for k in range(5):
+        h.step(k)
+    first = h.node.health()[0]
+    assert (first.name, first.level, first.message) == ("limb 1", 0, "pid, epoch 0")
+    assert first.values["controller_type"] == "pid" and first.values["step"] == "4"
+    msg = LimbError(step=5, limb=2)             # another limb's: rejected
+    msg.header.stamp.sec, msg.header.stamp.nanosec = topics.stamp_of_step(5, PERIOD_NS)
+    h.error_pub.publish(msg)
+    wait_until(lambda: h.node.rejected == 1, h.spin, 10.0, "the rejection")
+    warned = h.node.health()[0]
+    assert (warned.level, warned.message) == (1, "1 error message(s) rejected")
+    assert warned.values["errors_rejected"] == "1"
+    assert h.node.health()[0].level == 0
+    # and on the topic, under the node's name
+    from diagnostic_msgs.msg import DiagnosticArray
+    arrays: list = []
+    h.peer.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, 10)
+    wait_until(lambda: any(s.name == "/limb1_controller: limb 1" for a in arrays
+                           for s in a.status), h.spin, 10.0, "the controller's diagnostics")
