@@ -153,8 +153,10 @@ def launch_file_module():
 
 
 def test_a_failed_node_fails_the_launch_naming_it_and_why(ros_env, tmp_path):
+    """Bounded by launch's own stop: the other nodes get STOP_TIMEOUT after SIGINT."""
+    bound = 60.0 + launch_file_module().STOP_TIMEOUT
     code, log = finish(start_launch(ros_env, tmp_path, "launch", "controller_type:=lqr",
-                                    f"params_file:={short_run(tmp_path)}"), timeout=60.0)
+                                    f"params_file:={short_run(tmp_path)}"), timeout=bound)
     assert code != 0, log[-3000:]
     failures = [line for line in log.splitlines() if "rig.launch.py: /limb" in line]
     assert failures, log[-3000:]
