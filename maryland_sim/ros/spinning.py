@@ -8,6 +8,7 @@ drives the sim time of nodes composed in one process from one /clock subscriptio
 from __future__ import annotations
 
 import signal
+import time
 from typing import Callable, Sequence
 
 from rclpy.node import Node
@@ -64,6 +65,10 @@ class Latch:
         return self.is_set
 
 
+#: Seconds after a first SIGINT/SIGTERM within which another is the same request (`StopSignal`).
+SIGNAL_ECHO_SEC = 1.0
+
+
 class StopSignal(Latch):
     """SIGINT and SIGTERM as a request to stop, which the spin loop takes between events.
 
@@ -72,7 +77,9 @@ class StopSignal(Latch):
     `rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)` and installs this right
     after instead leaves its spin loop, closes what it holds (a bag) and shuts down in order,
     also when the signal comes while its nodes are still being made. A second signal
-    interrupts at once (KeyboardInterrupt).
+    interrupts at once (KeyboardInterrupt), unless it comes within SIGNAL_ECHO_SEC of the
+    first: a terminal's Ctrl-C reaches every process of its group, and `ros2 launch` sends
+    each node SIGINT again on top, so one Ctrl-C arrives twice.
 
     The handler runs between any two bytecodes of the main thread, perhaps while that thread
     holds a lock of rclpy's futures or executor, so it takes none itself: it only sets the
@@ -82,14 +89,20 @@ class StopSignal(Latch):
     ignores SIGINT and SIGTERM alike). `spin_until` looks at the flag from a timer of its own,
     on the executor's thread, every STOP_POLL_SEC."""
 
+    first_signal = 0.0           # monotonic time [s] of the first signal
+
     def install(self) -> "StopSignal":
         signal.signal(signal.SIGINT, self._on_signal)
         signal.signal(signal.SIGTERM, self._on_signal)
         return self
 
     def _on_signal(self, signum, frame) -> None:
+        now = time.monotonic()
         if self.is_set:
-            raise KeyboardInterrupt
+            if now - self.first_signal > SIGNAL_ECHO_SEC:
+                raise KeyboardInterrupt
+            return                   # the same request again (the launch's relay)
+        self.first_signal = now
         self.is_set = True
 
 

@@ -23,7 +23,7 @@ import pytest
 from maryland_sim.bags.analysis import load_bag
 from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner
-from processes import REPO
+from processes import REPO, wait_until
 from test_namespaces import assert_namespaced_bag_equals_offline, offline_result
 
 pytestmark = pytest.mark.skipif(shutil.which("ros2") is None,
@@ -208,3 +208,25 @@ def generate_launch_description():
     code, log = finish(start_launch(ros_env, tmp_path, "launch", launch_file=outer))
     assert code == 0, log[-3000:]
     assert_namespaced_bag_equals_offline(tmp_path / "bag", "/lab/rig3", run, expected)
+
+
+def test_ctrl_c_of_a_recorded_launch_interrupts_the_run_and_closes_the_bag(ros_env, tmp_path):
+    """SIGINT to the launch's process group, as a terminal's Ctrl-C sends it, mid-run: the
+    simulator records `interrupted` at its step, the bag closes with it, the launch exits 0 and
+    no node prints a traceback."""
+    bag = tmp_path / "bag"
+    launch = start_launch(ros_env, tmp_path, "launch", "controller_type:=pid", "record:=true",
+                          f"output:={bag}", f"params_file:={short_run(tmp_path, 600.0)}")
+
+    def recorded_bytes() -> int:
+        return sum(f.stat().st_size for f in bag.glob("*.mcap")) if bag.exists() else 0
+
+    # steps flushed to the bag (the recorder flushes every second of wall time)
+    wait_until(lambda: recorded_bytes() > 100_000, 180.0, "the recorded launch stepping")
+    os.killpg(launch.pid, signal.SIGINT)
+    code, text = finish(launch, timeout=120.0)
+    assert code == 0, text[-3000:]
+    assert "Traceback" not in text and "FATAL" not in text, text[-3000:]
+    _series, info = load_bag(bag)
+    assert info.status is not None and info.status.state == "interrupted", info.status
+    assert info.status.step > 0

@@ -105,13 +105,18 @@ def test_composed_nodes_follow_clock_messages_step_by_step(rig_context):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_first_signal_asks_to_stop_and_a_second_interrupts(sig):
-    from maryland_sim.ros.spinning import StopSignal
+    """A second signal within SIGNAL_ECHO_SEC is the same request (one Ctrl-C reaches a
+    node from the terminal and again from ros2 launch); one after it interrupts at once."""
+    from maryland_sim.ros.spinning import SIGNAL_ECHO_SEC, StopSignal
     saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         stop = StopSignal().install()
         assert not stop
         os.kill(os.getpid(), sig)
         assert stop                           # asked, nothing raised under a callback
+        os.kill(os.getpid(), sig)             # the echo: nothing raised
+        time.sleep(0.01)
+        stop.first_signal -= SIGNAL_ECHO_SEC   # as if the first came longer ago
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), sig)
             time.sleep(1.0)                    # the handler runs before this returns
