@@ -182,8 +182,9 @@ def test_a_namespaced_launch_beside_a_namespaced_rig_on_one_domain(ros_env, tmp_
     code, log = finish(launch)
     assert code == 0, log[-3000:]
     assert graph.wait("rig2", 180) == 0, graph.log("rig2")
-    assert_namespaced_bag_equals_offline(tmp_path / "rig1", "/rig1", run, expected)
-    assert_namespaced_bag_equals_offline(tmp_path / "rig2", "/rig2", run, expected)
+    for ns in ("/rig1", "/rig2"):
+        assert_namespaced_bag_equals_offline(tmp_path / ns.strip("/"), ns, run, expected,
+                                             rigs_on_domain=("/rig1", "/rig2"))
 
 
 def test_an_include_under_push_ros_namespace_puts_the_rig_in_it(ros_env, tmp_path):

@@ -24,30 +24,38 @@ def offline_result(controller: str, duration: float = DURATION):
     return run, Runner(load_rig(), run, load_controllers()).run_one((controller,) * 3)
 
 
-def assert_frames_carry_the_prefix(bag, namespace: str) -> None:
-    """Every frame of the rig in `namespace` carries its prefix (rig1/base, rig1/platform, ...),
-    and only the rigs' prefixed frames are on the domain's shared /tf: two rigs never draw in one
-    frame. The robot model is in the namespace."""
-    prefix = namespace.strip("/") + "/"
-    got = decoded_messages(bag, ["/tf", "/tf_static", f"{namespace}/robot_description"])
+def assert_frames_carry_the_prefix(bag, namespace: str, rigs_on_domain=()) -> None:
+    """Every frame of the rig in `namespace` carries its prefix (rig1/base, rig1/platform, ...;
+    none in the root namespace), and only the prefixed frames of the rigs on the domain (the
+    namespaces `rigs_on_domain`, this one's by default) are on the shared /tf: two rigs never
+    draw in one frame. The robot model is in the namespace."""
+    def prefix_of(ns: str) -> str:
+        return ns.strip("/") + "/" if ns.strip("/") else ""
+
+    prefix = prefix_of(namespace)
+    description = topics.resolve("robot_description", namespace)
+    got = decoded_messages(bag, ["/tf", "/tf_static", description])
     children = {t.child_frame_id for tf in got["/tf"] for t in tf.transforms}
     ours = {prefix + child for child, _ in rig_frames.MOVING_FRAMES}
     assert ours <= children, sorted(ours - children)
-    assert all(c.startswith(("rig1/", "rig2/")) for c in children), sorted(children)
+    allowed = tuple(prefix_of(ns) for ns in (rigs_on_domain or (namespace,)))
+    assert all(c.startswith(allowed) for c in children), sorted(children)
     static = {(t.header.frame_id, t.child_frame_id) for tf in got["/tf_static"]
               for t in tf.transforms}
     assert ("world", prefix + "base") in static, static
-    assert len(got[f"{namespace}/robot_description"]) == 1
+    assert len(got[description]) == 1
 
 
-def assert_namespaced_bag_equals_offline(bag, namespace: str, run, expected) -> None:
-    """The bag holds the rig's topics under `namespace` only, and its figures are the runner's."""
+def assert_namespaced_bag_equals_offline(bag, namespace: str, run, expected,
+                                         rigs_on_domain=()) -> None:
+    """The bag holds the rig's topics under `namespace` only, and its figures are the runner's
+    (`rigs_on_domain`: the namespaces of every rig on the domain, for the shared /tf)."""
     with open_bag(bag) as opened:
         names = set(opened.topics)
     want = {topics.resolve(t, namespace) for t in topics.RIG_TOPIC_TYPES}
     optional = {topics.resolve(t, namespace) for t in topics.OPTIONAL_TOPICS}
     assert want - optional <= names <= want, f"topics outside {namespace}: {sorted(names - want)}"
-    assert_frames_carry_the_prefix(bag, namespace)
+    assert_frames_carry_the_prefix(bag, namespace, rigs_on_domain)
     series, info = load_bag(bag)                 # the namespace is found in the bag
     assert info.status is not None and info.status.state == "completed", info.status
     for limb in topics.LIMBS:
@@ -67,4 +75,5 @@ def test_two_composed_rigs_in_namespaces_run_side_by_side(graph, tmp_path):
     for name in ("rig1", "rig2"):
         assert graph.wait(name, 180) == 0, graph.log(name)
     for ns in ("/rig1", "/rig2"):
-        assert_namespaced_bag_equals_offline(tmp_path / ns.strip("/"), ns, run, expected)
+        assert_namespaced_bag_equals_offline(tmp_path / ns.strip("/"), ns, run, expected,
+                                             rigs_on_domain=("/rig1", "/rig2"))
