@@ -138,8 +138,11 @@ def test_the_custom_keys_install_with_pip_what_requirements_pins():
 
 
 def test_the_readme_names_the_standard_keys_and_the_custom_source():
+    """The workspace section of the user docs (docs/ROS.md, linked from the README)."""
     readme = (REPO / "README.md").read_text()
-    workspace = readme[readme.index("## In a ROS 2 workspace"):]
+    assert "docs/ROS.md" in readme
+    doc = (REPO / "docs" / "ROS.md").read_text()
+    workspace = doc[doc.index("## In a ROS 2 workspace"):]
     assert all(f"`{key}`" in workspace for key in STANDARD_KEYS), sorted(
         k for k in STANDARD_KEYS if f"`{k}`" not in workspace)
     assert "rosdep.yaml" in workspace and "sources.list.d" in workspace
