@@ -93,7 +93,13 @@ class RunEnd:
             return
         seen = self.last_step()
         if seen < 0 or msg.step < seen:
-            return              # an earlier run's (latched), or older than this run's steps
+            # an earlier run's (latched), or older than this run's steps: said, since a user
+            # who expects the node to end on it can tell why it did not
+            self.node.get_logger().info(
+                f"/run/status {msg.state} at step {msg.step} is not this run's end (this node "
+                + ("has seen no step of its run yet" if seen < 0 else f"is at step {seen}")
+                + "): ignored")
+            return
         gid = publisher_gid(info)
         if self.beyond_the_run(msg):
             self.writers.ignore(msg, gid, self.writers.role(gid),

@@ -128,6 +128,20 @@ def start_separate(graph: Graph, controller: str | tuple, duration: float, bag: 
     graph.start("sim", "sim_node", *PARAM_FILES, *run, *wait, *sync, *extra_sim)
 
 
+def start_composed(graph: Graph, controller: str, duration: float, bag: Path | None,
+                   limbs: tuple = (1, 2, 3), extra: tuple = ()) -> None:
+    """The composed `rig` (one process, named "rig" in `graph`) running `controller` on the
+    composed `limbs` (the others wait for an outside controller), recording into `bag` when
+    given; `extra` ROS arguments go to every node of the rig (`sim:NAME:=V` to one of them).
+    For the tests whose point is not the process boundary: one process starts in a fraction of
+    the CPU time six do."""
+    args = ["-p", f"run.duration:={float(duration)}", "-p", f"controller_type:={controller}",
+            "-p", f"limbs:=[{', '.join(str(limb) for limb in limbs)}]", *extra]
+    if bag is not None:
+        args += ["-p", f"output:={bag}"]
+    graph.start("rig", "rig", *PARAM_FILES, *args)
+
+
 def wait_until(predicate, timeout: float, what: str, period: float = 0.02):
     """Poll `predicate` until true or fail after `timeout` seconds naming `what`."""
     end = time.monotonic() + timeout

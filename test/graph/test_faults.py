@@ -14,7 +14,7 @@ import rclpy
 from rosgraph_msgs.msg import Clock
 
 from maryland_sim.bags import analysis
-from processes import PARAM_FILES, start_separate, wait_until
+from processes import PARAM_FILES, start_composed, start_separate, wait_until
 from test_graph import Observer
 
 
@@ -64,11 +64,15 @@ def test_a_killed_simulator_is_latched_in_the_bag_and_the_trajectory_node_exits(
 
 
 def test_a_killed_recorder_is_said_and_noted_in_the_runs_status(graph, tmp_path, observer):
-    start_separate(graph, "pid", 4.0, tmp_path / "bag")
+    """A recorder of its own beside the composed rig, which waits for it (a third joint_states
+    reader) and keeps it in step (`sync_every`), as a recording rig does its own."""
+    graph.start("recorder", "recorder_node", "-p", f"output:={tmp_path / 'bag'}")
+    start_composed(graph, "pid", 4.0, None, extra=("-p", "sim:wait_for_subscribers:=3",
+                                                    "-p", "sim:sync_every:=250"))
     wait_until(lambda: observer.sim_time >= 0.3, 90, "the graph reaching t = 0.3 s")
     graph.kill("recorder")
-    assert graph.wait("sim", 120) == 0, graph.log("sim")[-2000:]
-    log = graph.log("sim")
+    assert graph.wait("rig", 120) == 0, graph.log("rig")[-2000:]
+    log = graph.log("rig")
     assert "recording stopped: /recorder no longer subscribes to the rig's topics at step" in log
     assert "run complete" in log
 
@@ -99,8 +103,7 @@ def test_a_lone_simulator_says_what_it_waits_for_and_how_to_start_it(graph):
 
 
 def test_a_negative_clock_from_a_peer_ends_no_node(graph, tmp_path, observer):
-    bag = tmp_path / "bag"
-    start_separate(graph, "pid", 3.0, bag)
+    start_separate(graph, "pid", 1.5, None)
     wait_until(lambda: observer.sim_time >= 0.3, 90, "the graph reaching t = 0.3 s")
     pub = observer.node.create_publisher(Clock, "/clock", 10)
     bad = Clock()
@@ -125,23 +128,13 @@ FAULTY = str(__import__("pathlib").Path(__file__).with_name("faulty_controller.p
 
 def start_with_faulty_limb_1(graph, bag, fault: str, step: int, duration: float,
                              extra_sim: tuple = ()):
-    """The graph with the faulty outside PID on limb 1 (test/graph/faulty_controller.py), the
-    rig's PID on limbs 2 and 3, and a recorder."""
+    """The faulty outside PID on limb 1 (test/graph/faulty_controller.py) beside the composed
+    rig: its PIDs on limbs 2 and 3, and its recorder (`extra_sim`: to the rig's nodes)."""
     import sys
 
-    run = ["-p", f"run.duration:={duration}"]
-    wait = ["-p", "wait_for_subscribers:=2"]
-    graph.start("recorder", "recorder_node", "-p", f"output:={bag}")
     graph.start_command("faulty", [sys.executable, FAULTY, fault, str(step), "--ros-args",
                                    "-p", "limb:=1", "-p", "use_sim_time:=true"])
-    for limb in (2, 3):
-        # one node per name: each controller named for its limb
-        graph.start(f"limb{limb}", "controller_node", *PARAM_FILES, *run, *wait,
-                    "-r", f"__node:=limb{limb}_controller", "-p", f"limb:={limb}",
-                    "-p", "controller_type:=pid")
-    graph.start("trajectory", "trajectory_node", *PARAM_FILES, *run, *wait)
-    graph.start("sim", "sim_node", *PARAM_FILES, *run, *wait, "-p", "sync_every:=250",
-                *extra_sim)
+    start_composed(graph, "pid", duration, bag, limbs=(2, 3), extra=extra_sim)
 
 
 def runner_pid(duration: float):
@@ -159,9 +152,8 @@ def test_mistaken_commands_are_rejected_and_the_run_equals_the_runners(graph, tm
     the bag and `analyze` say what was rejected."""
     bag = tmp_path / "bag"
     start_with_faulty_limb_1(graph, bag, "garbage", 100, 0.5)
-    assert graph.wait("sim", 120) == 0, graph.log("sim")[-3000:]
-    graph.stop("recorder")
-    log = graph.log("sim")
+    assert graph.wait("rig", 120) == 0, graph.log("rig")[-3000:]
+    log = graph.log("rig")
     assert "limb 1: rejected a command for step 100: its voltage is not finite (nan)" in log
     expected = runner_pid(0.5)
     series, info = analysis.load_bag(bag)
@@ -177,10 +169,9 @@ def test_mistaken_commands_are_rejected_and_the_run_equals_the_runners(graph, tm
 def test_a_1e9_volt_command_counts_as_the_applied_24_volts(graph, tmp_path):
     bag = tmp_path / "bag"
     start_with_faulty_limb_1(graph, bag, "overvoltage", 100, 0.3)
-    assert graph.wait("sim", 120) == 0, graph.log("sim")[-3000:]
-    graph.stop("recorder")
+    assert graph.wait("rig", 120) == 0, graph.log("rig")[-3000:]
     assert "limb 1: command 1e+09 V for step 100 is beyond +/- 24 V; the motor applies it " \
-           "clipped" in graph.log("sim")
+           "clipped" in graph.log("rig")
     entry = analysis.analyze(bag).bags[0]
     total = entry.limbs[1].total
     assert total.effort < 24.0 ** 2 * 300 and total.saturated_time == pytest.approx(0.001)
@@ -191,8 +182,8 @@ def test_a_1e9_volt_command_counts_as_the_applied_24_volts(graph, tmp_path):
 def test_a_controller_that_always_answers_step_0_is_told_so(graph, tmp_path):
     start_with_faulty_limb_1(graph, tmp_path / "bag", "step0", 0, 0.3,
                              extra_sim=("-p", "command_timeout:=1.0"))
-    assert graph.wait("sim", 120) == 1
-    log = graph.log("sim")
+    assert graph.wait("rig", 120) == 1
+    log = graph.log("rig")
     # its answer to step 1 says step 0, with another voltage than its answer to step 0
     assert ("two different commands for step 0 on /limb1/command (0 V, then" in log
             and "from /outside_pid: its commands must carry the step of the error they answer, "
@@ -202,8 +193,8 @@ def test_a_controller_that_always_answers_step_0_is_told_so(graph, tmp_path):
 def test_a_best_effort_controller_is_named_as_a_qos_mismatch(graph, tmp_path):
     start_with_faulty_limb_1(graph, tmp_path / "bag", "best_effort", 0, 0.3,
                              extra_sim=("-p", "startup_timeout:=6.0"))
-    assert graph.wait("sim", 120) == 1
-    log = graph.log("sim")
+    assert graph.wait("rig", 120) == 1
+    log = graph.log("rig")
     assert ("/limb1/command: /outside_pid offers BEST_EFFORT; the simulator subscribes RELIABLE "
             "VOLATILE: an incompatible QoS, its commands never arrive") in log, log[-2000:]
     assert "after 6 s (startup_timeout): limb 1: /limb1/command: /outside_pid offers " \
@@ -216,11 +207,10 @@ def test_a_second_command_publisher_stops_the_run_and_the_bag_says_why(graph, tm
     from maryland_sim.ros.qos import LOCKSTEP_QOS
 
     bag = tmp_path / "bag"
-    start_separate(graph, "llfc", 60.0, bag)
+    start_composed(graph, "llfc", 60.0, bag)
     wait_until(lambda: observer.sim_time >= 0.3, 90, "the graph reaching t = 0.3 s")
     observer.node.create_publisher(LimbCommand, "/limb1/command", LOCKSTEP_QOS)
-    assert graph.wait("sim", 30) == 1
-    assert graph.stop("recorder") == 0
+    assert graph.wait("rig", 30) == 1
     _, info = analysis.load_bag(bag)
     assert info.status.state == "failed" and info.status.limb == 1
     assert info.status.reason.startswith(
@@ -238,16 +228,15 @@ def test_a_peers_commands_on_a_command_topic_stop_the_run_and_the_bag_says_whose
     from maryland_sim.ros.qos import LOCKSTEP_QOS
 
     bag = tmp_path / "bag"
-    start_separate(graph, "llfc", 60.0, bag)
+    start_composed(graph, "llfc", 60.0, bag)
     wait_until(lambda: observer.sim_time >= 0.3, 90, "the graph reaching t = 0.3 s")
     pub = observer.node.create_publisher(LimbCommand, "/limb1/command", LOCKSTEP_QOS)
     end = time.monotonic() + 10.0
-    while graph.procs["sim"].poll() is None and time.monotonic() < end:
+    while graph.procs["rig"].poll() is None and time.monotonic() < end:
         k = int(round(observer.sim_time * 1000))
         pub.publish(LimbCommand(step=k, limb=1, voltage=10.0, controller_type="llfc"))
         time.sleep(0.0005)
-    assert graph.wait("sim", 30) == 1, graph.log("sim")[-2000:]
-    assert graph.stop("recorder") == 0
+    assert graph.wait("rig", 30) == 1, graph.log("rig")[-2000:]
     series, info = analysis.load_bag(bag)
     assert info.status.state == "failed" and info.status.limb == 1, info.status
     assert "/test_observer" in info.status.reason and "/limb1_controller" in \
@@ -274,19 +263,18 @@ def test_a_garbage_error_message_never_reaches_the_plant(graph, tmp_path, observ
     from maryland_sim.ros.qos import LOCKSTEP_QOS
 
     bag = tmp_path / "bag"
-    start_separate(graph, "pid", 1.0, bag)
+    start_composed(graph, "pid", 1.0, bag)
     pub = observer.node.create_publisher(LimbError, "/limb1/error", LOCKSTEP_QOS)
     wait_until(lambda: observer.sim_time >= 0.1, 90, "the graph reaching t = 0.1 s")
     sent = 0
-    while graph.procs["sim"].poll() is None and sent < 200:
+    while graph.procs["rig"].poll() is None and sent < 200:
         k = int(round(observer.sim_time * 1000))
         pub.publish(LimbError(step=k, limb=1, error=0.5, reference=0.0, position=0.0))
         sent += 1
         time.sleep(0.002)
-    assert graph.wait("sim", 120) == 0, graph.log("sim")[-2000:]
-    graph.stop("recorder")
+    assert graph.wait("rig", 120) == 0, graph.log("rig")[-2000:]
     assert "rejected an error message: its error 0.5 rad is not its reference minus its " \
-           "position" in graph.log("limb1")
+           "position" in graph.log("rig")
     expected = runner_pid(1.0)
     series, info = analysis.load_bag(bag)
     # the bag holds the garbage too: the analysis leaves it out as the controller did

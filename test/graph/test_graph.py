@@ -7,6 +7,7 @@ recorder_node, rig) as separate processes, record real rosbag2 bags and analyse 
 from __future__ import annotations
 
 import dataclasses
+import re
 import signal
 import sqlite3
 import threading
@@ -21,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 from maryland_sim.bags.analysis import load_bag
 from maryland_sim.base.config import load_controllers, load_rig, load_run
 from maryland_sim.loop.runner import Runner, Switch
-from processes import PARAM_FILES, start_separate, wait_until
+from processes import PARAM_FILES, start_composed, start_separate, wait_until
 
 NAMES = ("pid", "fopid", "fofp_fopid", "llfc")
 DURATION = 1.5
@@ -221,15 +222,25 @@ def test_live_swap_pid_to_llfc_applies_at_one_step(graph, tmp_path, observer):
 
 
 def test_a_killed_controller_stops_the_simulator_naming_the_limb(graph, tmp_path, observer):
+    """Limb 2's controller in a process of its own beside the composed rig, killed mid-run.
+    The command timeout (8 s) is beyond DDS's lease (4 s, config/fastdds_profile.xml): by
+    then DDS has taken the killed process off the graph, so the simulator says nothing
+    publishes limb 2's commands, and the live limbs, however slowed by a loaded machine, have
+    answered long before (with a 2 s timeout a 2 s stall of the trajectory node made the
+    simulator name all three limbs)."""
     bag = tmp_path / "bag"
-    start_separate(graph, "llfc", 60.0, bag, extra_sim=("-p", "command_timeout:=2.0"))
+    graph.start("limb2", "controller_node", *PARAM_FILES, "-p", "run.duration:=60.0", "-r",
+                "__node:=limb2_controller", "-p", "limb:=2", "-p", "controller_type:=llfc")
+    start_composed(graph, "llfc", 60.0, bag, limbs=(1, 3),
+                   extra=("-p", "sim:command_timeout:=8.0"))
     wait_until(lambda: observer.sim_time >= 0.3, 90, "the graph reaching t = 0.3 s")
     graph.kill("limb2")
-    code = graph.wait("sim", 60)
+    code = graph.wait("rig", 60)
     assert code != 0
-    log = graph.log("sim")
-    assert "limb 2" in log and "dead or silent" in log, log[-2000:]
-    assert graph.stop("recorder") == 0
+    log = graph.log("rig")
+    assert re.search(r"no command from limb 2 for step \d+ .* within 8 s: limb 2: the "
+                     r"controller of limb 2 is dead or silent: nothing publishes "
+                     r"/limb2/command any more", log), log[-2000:]
     series, info = load_bag(bag)
     assert len(series[2]) > 100 and np.all(np.isfinite(series[2].error))
     assert info.limbs[1].missing == 0

@@ -29,13 +29,31 @@ def offline():
     return Runner(load_rig(profile="lab"), run, load_controllers())
 
 
+#: The limbs' controllers of the two separate-process lab recordings: each kind runs on some limb.
+MIXES = (("pid", "fopid", "llfc"), ("fofp_fopid", "llfc", "pid"))
+
+
+@pytest.fixture(scope="module")
+def lab_recording(recorded_once):
+    """`lab_recording(controller)`: (bag, mix) of the first of MIXES that has `controller`, run
+    once as separate processes with a recorder on the lab profile."""
+    def recording(controller: str):
+        mix = next(m for m in MIXES if controller in m)
+
+        def record(g):
+            start_separate(g, mix, DURATION, g.workdir / "bag", extra=LAB)
+            assert g.wait("sim", 180) == 0, g.log("sim")
+            assert g.stop("recorder") == 0, g.log("recorder")
+        return recorded_once(f"lab-separate-{'-'.join(mix)}", record) / "bag", mix
+
+    return recording
+
+
 @pytest.mark.parametrize("controller", NAMES)
-def test_the_lab_graph_records_the_offline_runners_run(graph, tmp_path, offline, controller):
-    bag = tmp_path / "bag"
-    start_separate(graph, controller, DURATION, bag, extra=LAB)
-    assert graph.wait("sim", 180) == 0, graph.log("sim")
-    assert graph.stop("recorder") == 0, graph.log("recorder")
-    assert_lab_bag_equals_offline(bag, offline.run_one((controller,) * 3), offline)
+def test_the_lab_graph_records_the_offline_runners_run(lab_recording, offline, controller):
+    """Same machine, same run: separate processes against the runner, to 1e-9."""
+    bag, mix = lab_recording(controller)
+    assert_lab_bag_equals_offline(bag, offline.run_one(mix), offline)
 
 
 def test_the_composed_rig_takes_the_profile_as_a_params_file(graph, tmp_path, offline):

@@ -8,8 +8,6 @@ keeps running: that status is not its run's.
 
 from __future__ import annotations
 
-import time
-
 from processes import PARAM_FILES, start_separate, wait_until
 
 DURATION = 0.5
@@ -36,9 +34,11 @@ def test_a_final_status_of_an_earlier_run_ends_no_node(graph):
     graph.start("late_limb1", "controller_node", *PARAM_FILES, "-r",
                 "__node:=limb1_controller", "-p", "limb:=1")
     graph.start("late_trajectory", "trajectory_node", *PARAM_FILES)
-    wait_until(lambda: "limb 1: " in graph.log("late_limb1")
-               and "reference '" in graph.log("late_trajectory"), 60, "the late nodes up")
-    time.sleep(5.0)          # long past the latched status's delivery
+    # each late node takes the latched status and says it is not its run's end
+    ignored = "/run/status completed at step 500 is not this run's end (this node has seen no " \
+              "step of its run yet): ignored"
+    wait_until(lambda: ignored in graph.log("late_limb1") and ignored in
+               graph.log("late_trajectory"), 60, "the late nodes taking the latched status")
     for name in ("late_limb1", "late_trajectory"):
         assert graph.procs[name].poll() is None, graph.log(name)[-2000:]
         assert "the run ended" not in graph.log(name), graph.log(name)[-2000:]
