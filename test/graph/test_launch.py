@@ -2,10 +2,10 @@
 
 Runs where `ros2` (launch_ros) is on PATH and skips cleanly where it is not. The launch file
 is this checkout's (launch/rig.launch.py, given as a path: the ament index entry points at the
-checkout scripts/setup.sh ran in), and once by package name, as the installed one (one launch
-that two tests check); its nodes are the console scripts on PATH, running this checkout's code
-through PYTHONPATH as the other graph tests do. The run's length comes from a
-params file (`params_file:=`), the way a user shortens it.
+checkout scripts/setup.sh ran in), once by package name, as the installed one (one launch
+that two tests check), and once from a colcon workspace's install of a copy of the package.
+Its nodes run this checkout's code (the venv's editable install). The run's length comes from
+a params file (`params_file:=`), the way a user shortens it.
 """
 
 from __future__ import annotations
@@ -231,3 +231,54 @@ def test_ctrl_c_of_a_recorded_launch_interrupts_the_run_and_closes_the_bag(ros_e
     _series, info = load_bag(bag)
     assert info.status is not None and info.status.state == "interrupted", info.status
     assert info.status.step > 0
+
+
+#: What a colcon workspace's copy of the package holds (the rest of the checkout is not built).
+WORKSPACE_PARTS = ("package.xml", "setup.py", "setup.cfg", "resource", "maryland_sim",
+                   "maryland_control", "config", "launch", "README.md", "LICENSE")
+
+
+def colcon_workspace(env, ws) -> dict:
+    """Build this checkout's package in a colcon workspace `ws` as docs/ROS.md says (the
+    interfaces come from the venv's prefix, as a distribution's would) and return the
+    environment after `. install/setup.bash`."""
+    src = ws / "src" / "maryland"
+    src.mkdir(parents=True)
+    for part in WORKSPACE_PARTS:
+        source = REPO / part
+        if source.is_dir():
+            shutil.copytree(source, src / part,
+                            ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+        else:
+            shutil.copy2(source, src / part)
+    build = subprocess.run([shutil.which("colcon", path=env["PATH"]), "--log-base", "log",
+                            "build", "--base-paths", "src/maryland"], cwd=ws, env=env,
+                           capture_output=True, text=True, timeout=300)
+    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    sourced = subprocess.run(["bash", "-c", ". install/setup.bash && env -0"], cwd=ws, env=env,
+                             capture_output=True, timeout=60, check=True)
+    return dict(item.split("=", 1) for item in sourced.stdout.decode().split("\0") if "=" in item)
+
+
+def test_a_launch_from_a_colcon_workspace_runs_the_installed_package(ros_env, tmp_path):
+    """`colcon build` then `ros2 launch maryland_sim rig.launch.py` from the workspace's
+    install: the package resolves to the install (`ros2 pkg prefix`: its launch file, config
+    and executables; its run.yaml is given another duration, which the run takes; the nodes'
+    Python modules are the venv's editable install of the same files, which setuptools' import
+    hook puts before PYTHONPATH), and the recorded run equals the runner's."""
+    ws = tmp_path / "ws"
+    env = colcon_workspace(ros_env, ws)
+    installed = ws / "install" / "maryland_sim"
+    run_yaml = installed / "share" / "maryland_sim" / "config" / "run.yaml"
+    run_yaml.write_text(run_yaml.read_text().replace("duration: 30.0", "duration: 0.7"))
+    prefix = subprocess.run(["ros2", "pkg", "prefix", "maryland_sim"], env=env,
+                            capture_output=True, text=True, timeout=60, check=True)
+    assert prefix.stdout.strip() == str(installed), prefix.stdout
+    bag = tmp_path / "bag"
+    code, log = finish(start_launch(env, tmp_path, "launch", "controller_type:=pid",
+                                    "record:=true", f"output:={bag}",
+                                    launch_file=("maryland_sim", "rig.launch.py")))
+    assert code == 0, log[-3000:]
+    assert "run complete: 700 steps" in log, log[-3000:]
+    run, expected = offline_result("pid", 0.7)
+    assert_namespaced_bag_equals_offline(bag, "/", run, expected)
