@@ -29,8 +29,12 @@ def test_every_console_script_is_checked():
             "rig", "maryland"} <= set(EXECUTABLES)
 
 
-@pytest.mark.parametrize("exe", EXECUTABLES)
-@pytest.mark.parametrize("flag", ["--help", "-h"])
+#: Each executable with --help, and one with -h: which words ask for the usage is one function
+#: (`ros.process.asks_for_help`, tested with every flag in test/nodes/test_help_flags.py).
+HELP_CASES = [(exe, "--help") for exe in EXECUTABLES] + [("rig", "-h")]
+
+
+@pytest.mark.parametrize("exe, flag", HELP_CASES)
 def test_help_prints_the_usage_and_exits_0_without_ros(exe, flag, ros_env):
     env = dict(ros_env, ROS_DOMAIN_ID="not-a-domain")
     start = time.monotonic()
