@@ -65,6 +65,7 @@
     - robot_description
     qos_depth: 100000
     flush_period: 1.0
+    exit_when_done: true
 /**/markers:
   ros__parameters:
     publish_period: 0.03333333333333333

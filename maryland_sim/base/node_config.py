@@ -107,6 +107,9 @@ class RecorderOptions:
                                     "is lost", "messages", 1, 10000000)
     flush_period: float = number(1.0, "wall-clock seconds between flushes to disk (0: only at "
                                       "close)", "s", 0.0, 3600.0)
+    exit_when_done: bool = flag(True, "a recorder of its own process: close the bag and exit "
+                                      "once the simulator's final /run/status of the run it "
+                                      "recorded is in (false: record until SIGINT)")
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,12 @@ states, /clock and the applied commands from the simulator, /run/status from the
 nodes (the simulator, the trajectory node, a controller: `ros.status_writers`); another
 publisher's messages there are refused and named in a warning.
 
-The bag is closed cleanly (summary and metadata.yaml written) on SIGINT, on SIGTERM, and when the
-context is shut down from elsewhere (e.g. a composed `rig` process). Before closing on a signal
+The bag is closed cleanly (summary and metadata.yaml written) on SIGINT, on SIGTERM, when the
+context is shut down from elsewhere (e.g. a composed `rig` process), and, in a process of its
+own, when the run ends: once the simulator's final /run/status (completed, unstable, failed,
+interrupted) is recorded after a /joint_states of the run (a final status latched by an earlier
+run, which a late recorder gets before any step, ends nothing; `exit_when_done` false records
+on). Before closing on a signal
 it takes what is still queued. Every `flush_period` seconds of wall time it makes what it has
 written durable, so even a recorder killed with SIGKILL leaves a bag that `maryland analyze`
 recovers up to that point.
@@ -32,6 +36,7 @@ Parameters (read-only once the node runs):
                 the recorder's namespace, and the bag records the resolved ones)
   qos_depth     keep-last depth of every subscription (default: 100000)
   flush_period  wall-clock seconds between flushes to disk, 0 = only at close (default: 1.0)
+  exit_when_done  close the bag and exit 0 at the run's end (default: true)
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ import time
 from datetime import datetime
 from functools import partial
 from pathlib import Path
+from typing import Sequence
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor
@@ -59,7 +65,8 @@ from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.raw_input import PublisherNames, SoleSource
 from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid
-from maryland_sim.ros.spinning import StopSignal, create_steady_timer
+from maryland_sim.ros.run_end import FINAL_STATES
+from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer
 from maryland_sim.ros.status_writers import CONTROLLER, SIMULATOR, TRAJECTORY, StatusWriters
 
 DEFAULT_TOPICS = list(RIG_TOPIC_TYPES)
@@ -163,6 +170,9 @@ class RecorderNode(RigNode):
         self._bag: BagWriter | None = None
         self.closed = False
         self.received = 0
+        self.states_seen = False           # a /joint_states of the run recorded
+        self.run_ended = Latch()           # the simulator's final status of the run recorded
+        self.run_status: RunStatus | None = None
         self.dropped = 0
         try:
             adopt_schema(self, TABLE, read_only=TABLE)
@@ -220,6 +230,7 @@ class RecorderNode(RigNode):
         # how the run ended, as the rig's nodes said it: another node's status is not recorded
         # (refused and named), since a bag keeps no publisher gids to tell it by afterwards
         self.status_topic = self.resolve_topic_name(topics.RUN_STATUS)
+        self.states_topic = self.resolve_topic_name(topics.JOINT_STATES)
         self.status_writers = StatusWriters(self, (SIMULATOR, TRAJECTORY, CONTROLLER),
                                             names=names, look_every=STATUS_LOOK_PERIOD)
         self._flush_timer = None
@@ -276,9 +287,24 @@ class RecorderNode(RigNode):
         stamp = self.get_clock().now().nanoseconds
         if topic == self.status_topic:
             self.status_writers.sort(status_of(data), publisher_gid(info),
-                                     lambda _msg, _role: self._write(topic, stamp, data))
+                                     lambda msg, role: self._take_status(msg, role, stamp, data))
             return
         self._write(topic, stamp, data)
+        if topic == self.states_topic:
+            self.states_seen = True
+
+    def _take_status(self, msg: RunStatus, role: str, stamp: int, data: bytes) -> None:
+        """Record a status of the rig's nodes; the simulator's final one after a step of the run
+        ends the run (`run_ended`)."""
+        self._write(self.status_topic, stamp, data)
+        if role != SIMULATOR or msg.state not in FINAL_STATES or self.run_ended:
+            return
+        if not self.states_seen:
+            self.get_logger().info(f"/run/status {msg.state} at step {msg.step} came before any "
+                                   f"step was recorded: an earlier run's end; recording on")
+            return
+        self.run_status = msg
+        self.run_ended.set()
 
     def _write(self, topic: str, stamp: int, data: bytes) -> None:
         """Write one message of `topic` received at `stamp` [ns]."""
@@ -336,9 +362,17 @@ class RecorderNode(RigNode):
         except Exception:  # noqa: BLE001 - logging may be gone after shutdown
             pass
 
+    def end_latches(self) -> Sequence[Latch]:
+        """The run's end, in a process of its own when `exit_when_done` is true."""
+        return (self.run_ended,) if self.options.exit_when_done else ()
+
     def after_spin(self, executor: Executor, stop: StopSignal) -> int:
-        """Stopped by a signal: take what is still queued before the bag is closed."""
-        if stop:
+        """Stopped by a signal or at the run's end: take what is still queued (what the nodes
+        sent before the final status) before the bag is closed."""
+        if stop or self.run_ended:
+            if self.run_status is not None and not stop:
+                self.get_logger().info(f"the run ended: {self.run_status.state} at step "
+                                       f"{self.run_status.step}; closing the bag")
             self.drain(executor)
         return 0
 
