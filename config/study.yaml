@@ -5,7 +5,17 @@
   ros__parameters:
     study:
       controllers: ["pid", "fopid", "fofp_fopid", "llfc"]
-      seeds: [1, 2, 3, 4, 5]     # one NSGA-II search per controller and seed
+      # The rig profiles tuned on (config/profiles/NAME.yaml, or a file, laid over the rig file),
+      # the first the main one: `lab` (encoder, velocity filter, delay, PWM, Coulomb friction),
+      # the study's answer, and `ideal` (the paper's loop) beside it, so that the report shows
+      # what the ideal loop gave each controller's rank. `maryland study --profile NAME` studies
+      # that profile alone.
+      profiles: ["lab", "ideal"]
+      seeds: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]   # the main profile: one NSGA-II search per
+                                               # controller and seed
+      # The profiles after the first run the first this many seeds: the ideal profile 5
+      # (seeds 1-5; 0 = every seed).
+      other_profile_seeds: 5
       population: 50             # individuals per generation, the same for every controller
       generations: 50            # the same budget for every controller
       duration: 30.0             # s, length of each closed-loop run (the paper's run)
@@ -30,21 +40,38 @@
       hv_reference: [10.0, 10.0]
       # The SSE axis of the hypervolume is floored at n q^2 / 12 [rad^2], the SSE of an encoder's
       # quantisation error of width q [rad] over the n steps measured, so that SSE decades no
-      # sensor resolves count for nothing. q = 2 pi / (counts N): 2000 counts/rev (500 lines x 4)
-      # on the motor behind N = 20 give 1.5708e-4 rad at the joint. 0.0 = no floor.
-      encoder_resolution: 1.5708e-4
+      # sensor resolves count for nothing. q = 2 pi / (counts N) from the encoder of the profile
+      # `floor_profile` (its rig.sensing.encoder_counts and rig.motor.N), and that one q floors
+      # every profile's hypervolume (the ideal profile's too: decades the lab rig's sensor cannot
+      # see count for nothing there either). The lab profile's 2000 counts/rev (500 lines x 4) on
+      # the motor behind N = 20 give 1.5708e-4 rad at the joint.
+      floor_profile: "lab"
+      # floor_profile "" takes this q [rad] instead (a plain override; 0.0 = no floor).
+      encoder_resolution: 0.0
       # Robustness of the chosen gains (the paper's second claim)
       disturbance_amplitudes: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # N m
       disturbance_frequency: 0.5   # Hz
       disturbance_limb: 1
+      # Model-uncertainty Monte Carlo of the chosen gains on each profile's rig: the same draws
+      # on every profile, each draw one rig (its sensing and PWM the profile's) run by every
+      # gain set. Each factor is uniform in its range; the delay over the integers.
       monte_carlo:
-        draws: 100               # model draws, each run by every chosen gain set
-        seed: 2026               # fixed: the same draws every time
+        draws: 200               # model draws, each run by every chosen gain set
+        seed: 2026               # fixed: the same draws (and bootstrap resamples) every time
         payload: 0.30            # m_p uniform in (1 +/- 0.30) x nominal
         resistance: 0.20         # motor R uniform in (1 +/- 0.20) x nominal
         torque_constant: 0.10    # K_t (and K_b, the same constant in SI units) (1 +/- 0.10)
+        inductance: 0.20         # motor L (1 +/- 0.20) x nominal
+        rotor_inertia: 0.20      # rotor J_m (1 +/- 0.20) x nominal
         friction_max: 0.5        # N m s/rad: joint friction b_theta uniform in [0, this]
-        draws_per_task: 20       # draws per task (a task is the unit that resumes)
+        coulomb_max: 0.2         # N m: Coulomb friction F_c uniform in [0, this] (lab: 0.1)
+        delay_min: 0             # samples: the command delay d uniform in delay_min..delay_max
+        delay_max: 2
+        # percentile bootstrap 95 % intervals on each gain set's SSE median and 95th
+        # percentile over its stable draws (resamples drawn from `seed`)
+        bootstrap_resamples: 2000
+        draws_per_task: 20       # draws per task (a task is the unit that resumes); the tasks
+                                 # group the draws by delay (the runner's delay is per batch)
       # Held-out validation: the chosen gains (and the paper's) on runs they were not tuned on.
       validation:
         speed_factor: 2.0          # the paper's moves twice as fast (the run half as long)
@@ -107,6 +134,7 @@
     # `maryland study --quick`: these values replace the ones above (a short end-to-end study).
     quick:
       seeds: [1, 2]
+      other_profile_seeds: 1
       population: 8
       generations: 3
       duration: 2.0
@@ -115,3 +143,4 @@
       monte_carlo:
         draws: 6
         draws_per_task: 3
+        bootstrap_resamples: 200

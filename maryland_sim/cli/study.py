@@ -7,7 +7,14 @@ from pathlib import Path
 
 from maryland_sim.base.output_paths import output_dir
 from maryland_sim.cli.inputs import add_config_options, load_inputs, positive_int
-from maryland_sim.studies.study import DEFAULT_STUDY, load_study, run_study, write_report
+from maryland_sim.studies.study import (
+    DEFAULT_STUDY,
+    floor_resolution,
+    load_study,
+    profile_rigs,
+    run_profiles,
+    write_profiles_report,
+)
 
 
 def register(subparsers) -> None:
@@ -16,8 +23,10 @@ def register(subparsers) -> None:
         "study", help="the four controllers tuned alike over several seeds: fronts, "
                       "hypervolume, fair choices, robustness",
         description="Tune every controller by the same NSGA-II budget over several seeds, "
-                    "measure the fronts, choose fairly and test the chosen gains' robustness. "
-                    "Finished tasks stay on disk: run it again to resume.")
+                    "measure the fronts, choose fairly and test the chosen gains' robustness, "
+                    "on every profile of the study file's study.profiles (the first the main "
+                    "one; --profile: that profile alone). Finished tasks stay on disk: run it "
+                    "again to resume.")
     add_config_options(p)
     p.add_argument("--study", type=Path, default=DEFAULT_STUDY,
                    help="study settings (default: %(default)s)")
@@ -40,11 +49,15 @@ def cmd_study(args) -> int:
     if args.duration is not None:
         import dataclasses
         settings = dataclasses.replace(settings, duration=float(args.duration))
+    # --profile studies that profile alone; otherwise every profile of study.profiles
+    rigs = ({str(args.profile): rig} if args.profile is not None
+            else profile_rigs(args.rig, settings.profiles))
+    floor = floor_resolution(args.rig, settings)
     out = output_dir(args.out or Path("results/study-quick" if args.quick else "results/study"))
     t0 = time.perf_counter()
-    study = run_study(rig, run, gains, settings, out, workers=args.workers, dask=args.dask,
-                      printer=lambda line: print(line, flush=True))
-    paths = write_report(study, out, plots=not args.no_plots)
+    study = run_profiles(rigs, run, gains, settings, out, floor, workers=args.workers,
+                         dask=args.dask, printer=lambda line: print(line, flush=True))
+    paths = write_profiles_report(study, out, plots=not args.no_plots)
     print(f"\n{(out / 'study.md')}:\n")
     print((out / "study.md").read_text())
     print(f"wrote {', '.join(str(p) for p in paths)} ({time.perf_counter() - t0:.1f} s wall)")

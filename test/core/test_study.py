@@ -1,5 +1,6 @@
-"""`maryland study --quick` end to end: a real search (pymoo NSGA-II on the batched runner), real
-measures, resumable tasks; the chosen gains reproduce through `maryland simulate`."""
+"""`maryland study --quick` end to end on both profiles (lab the main one, ideal beside it): a real
+search (pymoo NSGA-II on the batched runner), real measures, resumable tasks; the chosen gains
+reproduce through `maryland simulate` on their profile."""
 
 import json
 import math
@@ -30,8 +31,12 @@ def _numbers(study: dict):
 
 
 def _study(out: Path, *extra) -> dict:
+    """The summary study.json with each profile's study.json under "studies"."""
     assert main(["study", "--quick", "--out", str(out), "--no-plots", *extra]) == 0
-    return json.loads((out / "study.json").read_text())
+    summary = json.loads((out / "study.json").read_text())
+    summary["studies"] = {name: json.loads((out / path).read_text())
+                          for name, path in summary["reports"].items()}
+    return summary
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +46,11 @@ def whole(tmp_path_factory):
 
 
 def test_quick_study_measures_real_fronts(whole):
-    out, study = whole
+    out, summary = whole
+    assert summary["profiles"] == ["lab", "ideal"] and summary["main"] == "lab"
+    assert summary["seeds"] == {"lab": [1, 2], "ideal": [1]}
+    study = summary["studies"]["lab"]
+    assert study["profile"] == "lab"
     assert study["seeds"] == [1, 2] and study["duration"] == 2.0
     for c in ("pid", "fopid", "fofp_fopid", "llfc"):
         hv = study["fronts"][c]["hypervolume"]["per_seed"]
@@ -57,7 +66,8 @@ def test_quick_study_measures_real_fronts(whole):
     # the SSE objective leaves out the quick preset's 0.5 s window; the floor is n q^2 / 12
     assert study["settling"] == {"window_s": 0.5, "steps": 500, "applies_to": "sse_rad2_limb1"}
     assert study["hv_floor"]["steps"] == 1500
-    assert study["hv_floor"]["sse"] == pytest.approx(1500 * 1.5708e-4 ** 2 / 12)
+    q = 2 * math.pi / (2000 * 20.0)       # the lab profile's encoder behind N = 20
+    assert study["hv_floor"]["sse"] == pytest.approx(1500 * q ** 2 / 12, rel=1e-12)
     for c, fr in study["fronts"].items():
         conv = fr["convergence"]
         assert [len(h) for h in conv["per_seed"]] == [3, 3] and len(conv["median"]) == 3
@@ -79,10 +89,29 @@ def test_quick_study_measures_real_fronts(whole):
                 study["effort_budget"]
     mc = study["monte_carlo"]
     assert len(mc) == 12 and all(m["draws"] == 6 for m in mc.values())
+    for m in mc.values():
+        if m["sse_median"] is not None:
+            lo, hi = m["sse_median_ci95"]
+            assert lo <= m["sse_median"] <= hi and m["sse_p95_ci95"][0] <= m["sse_p95"]
+    delays = {r["delay"] for r in study["monte_carlo_records"]}
+    assert delays <= {0, 1, 2} and len(delays) > 1
     assert {r["amplitude"] for r in study["sweep"]} == {0.0, 1.0}
+    assert [m["label"] for m in study["margins"]] == list(mc)
+    assert all(m["delay"] == 1 and m["closed_loop_stable"] in (True, False)
+               for m in study["margins"])
+    ideal = summary["studies"]["ideal"]
+    assert ideal["seeds"] == [1] and ideal["rank_tests"] == []
+    assert all(m["delay"] == 0 for m in ideal["margins"])
+    assert ideal["hv_floor"]["resolution_rad"] == study["hv_floor"]["resolution_rad"]
+    for c in ("pid", "fopid", "fofp_fopid", "llfc"):
+        assert set(summary["ranks"][c]) == {"lab", "ideal"}
+        assert summary["ranks"][c]["lab"]["hv_median"] == study["fronts"][c]["hypervolume"][
+            "median"]
+    for name in ("study.md", "ranks.csv", "lab/study.md", "ideal/study.md", "lab/margins.csv"):
+        assert (out / name).is_file(), name
     for name in ("study.md", "fronts.csv", "hypervolume.csv", "sweep.csv", "monte_carlo.csv",
                  "choices.csv", "held_out.csv", "gains/equal_effort.yaml", "gains/log_knee.yaml"):
-        assert (out / name).is_file(), name
+        assert (out / "lab" / name).is_file(), name
 
 
 def test_same_seeds_give_the_same_numbers(whole, tmp_path):
@@ -116,12 +145,13 @@ def test_a_killed_study_resumes_to_the_numbers_of_a_whole_one(whole, tmp_path):
 def test_chosen_gains_reproduce_their_objectives_through_maryland_simulate(whole, tmp_path):
     """The whole-run figures, and the SSE after the 0.5 s window as the 2 s run's SSE less the
     first 0.5 s run's (the window's definition)."""
-    out, study = whole
+    out, summary = whole
+    study = summary["studies"]["lab"]
 
     def limb1(choice, c, duration):
         sim = tmp_path / f"{choice}-{c}-{duration}"
-        assert main(["simulate", "--controller", c, "--gains",
-                     str(out / "gains" / f"{choice}.yaml"), "--duration", duration,
+        assert main(["simulate", "--profile", "lab", "--controller", c, "--gains",
+                     str(out / "lab" / "gains" / f"{choice}.yaml"), "--duration", duration,
                      "--out", str(sim)]) == 0
         return json.loads((sim / "simulate.json").read_text())["limbs"]["1"]
 

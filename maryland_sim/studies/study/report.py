@@ -14,9 +14,16 @@ import numpy as np
 
 from maryland_control.gains import GAINS_CLASSES, gains_yaml
 from maryland_sim.bags.plot_style import colour, label
+from maryland_sim.studies.study.work import DRAW_FACTORS
+
+MARGIN_COLUMNS = ["label", "controller", "delay", "closed_loop_stable", "closed_loop_radius",
+                  "gain_margin_db", "phase_crossover_hz", "gain_margin_low_db",
+                  "low_crossover_hz", "phase_margin_deg", "gain_crossover_hz",
+                  "plant_unstable_poles"]
 
 
-def _csv(path: Path, rows: list, columns: list) -> Path:
+def write_csv(path: Path, rows: list, columns: list) -> Path:
+    """`rows` (dicts) as a CSV of `columns` (other keys left out)."""
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
@@ -24,7 +31,8 @@ def _csv(path: Path, rows: list, columns: list) -> Path:
     return path
 
 
-def _g(v, fmt=".4g") -> str:
+def cell(v, fmt=".4g") -> str:
+    """A table cell of number v in format `fmt`: "-" for None or a non-finite float."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
     return f"{v:{fmt}}" if isinstance(v, (float, int)) else str(v)
@@ -63,25 +71,25 @@ def write_report(study: dict, out_dir: str | Path, plots: bool = True) -> list:
             for x, f in zip(fr["merged"]["X"], fr["merged"]["F"]):
                 rows.append({"controller": c, "seed": "merged", o_sse: f[0], o_eff: f[1],
                              "gains": json.dumps(dict(zip(fr["variables"], x)))})
-    paths.append(_csv(out / "fronts.csv", rows, ["controller", "seed", o_sse, o_eff, "gains"]))
+    paths.append(write_csv(out / "fronts.csv", rows, ["controller", "seed", o_sse, o_eff, "gains"]))
     hv_rows = [{"controller": c, "seed": seed, "hypervolume": hv}
                for c, fr in study["fronts"].items()
                for seed, hv in zip(fr["seeds"], fr["hypervolume"]["per_seed"])]
-    paths.append(_csv(out / "hypervolume.csv", hv_rows, ["controller", "seed", "hypervolume"]))
+    paths.append(write_csv(out / "hypervolume.csv", hv_rows, ["controller", "seed", "hypervolume"]))
     figs = [k for k in study["nominal"][0] if k not in ("label", "controller", "stable",
                                                          "failure")] if study["nominal"] else []
-    paths.append(_csv(out / "sweep.csv", study["sweep"],
+    paths.append(write_csv(out / "sweep.csv", study["sweep"],
                       ["label", "controller", "amplitude", "stable", *figs]))
-    paths.append(_csv(out / "monte_carlo.csv", study["monte_carlo_records"],
-                      ["label", "controller", "draw", "payload", "resistance", "torque_constant",
-                       "friction", "stable", *figs]))
+    paths.append(write_csv(out / "monte_carlo.csv", study["monte_carlo_records"],
+                      ["label", "controller", "draw", *DRAW_FACTORS, "stable", *figs]))
+    paths.append(write_csv(out / "margins.csv", study["margins"], MARGIN_COLUMNS))
     ch_rows = []
     for c, chs in study["choices"].items():
         for name, ch in chs.items():
             ch_rows.append({"controller": c, "choice": name, "gains": json.dumps(ch["gains"]),
                             **{f: ch["nominal"].get(f) for f in figs}})
-    paths.append(_csv(out / "choices.csv", ch_rows, ["controller", "choice", "gains", *figs]))
-    paths.append(_csv(out / "held_out.csv", study["held_out"],
+    paths.append(write_csv(out / "choices.csv", ch_rows, ["controller", "choice", "gains", *figs]))
+    paths.append(write_csv(out / "held_out.csv", study["held_out"],
                       ["run", "label", "controller", "stable", "sse_rad2", "sse_rad2_after",
                        "effort_above_hold"]))
     if study["choices"]:
@@ -105,7 +113,9 @@ def markdown(study: dict) -> str:
     """study.md: what was run, the tables, the figures, the warnings."""
     s = study["settings"]
     o_sse, o_eff = study["objectives"]
-    L = ["# maryland study: the four controllers tuned alike", "",
+    profile = study.get("profile")
+    L = ["# maryland study: the four controllers tuned alike"
+         + (f", profile `{profile}`" if profile else ""), "",
          f"Each controller: NSGA-II, population {s['population']} x {s['generations']} "
          f"generations, seeds {study['seeds']}, {study['duration']:g} s runs, objectives "
          f"`{o_sse}` and `{o_eff}`. Software: "
@@ -115,9 +125,9 @@ def markdown(study: dict) -> str:
          "| controller | SSE whole run [rad^2] | SSE after t_s [rad^2] | sum u1^2 [V^2] | "
          "above hold [V^2] | activity [V^2] |", "|---|---|---|---|---|---|"]
     for c, p in study["paper"].items():
-        L.append(f"| {c} | {_g(p.get('sse_rad2'))} | {_g(p.get('sse_rad2_after'))} | "
-                 f"{_g(p.get('effort'))} | {_g(p.get('effort_above_hold'))} | "
-                 f"{_g(p.get('activity'))} |")
+        L.append(f"| {c} | {cell(p.get('sse_rad2'))} | {cell(p.get('sse_rad2_after'))} | "
+                 f"{cell(p.get('effort'))} | {cell(p.get('effort_above_hold'))} | "
+                 f"{cell(p.get('activity'))} |")
     L += _md_hypervolume(study)
     L += ["", "![fronts](fronts.png)", "", "![hypervolume](hypervolume.png)", "",
           "![convergence](convergence.png)", "",
@@ -131,9 +141,9 @@ def markdown(study: dict) -> str:
         for name, ch in chs.items():
             n = ch["nominal"]
             g = ", ".join(f"{k} {v:.4g}" for k, v in ch["gains"].items())
-            L.append(f"| {c} | {name} | {g} | {_g(n.get('sse_rad2'))} | "
-                     f"{_g(n.get('sse_rad2_after'))} | {_g(n.get('effort'))} | "
-                     f"{_g(n.get('effort_above_hold'))} | {_g(n.get('activity'))} |")
+            L.append(f"| {c} | {name} | {g} | {cell(n.get('sse_rad2'))} | "
+                     f"{cell(n.get('sse_rad2_after'))} | {cell(n.get('effort'))} | "
+                     f"{cell(n.get('effort_above_hold'))} | {cell(n.get('activity'))} |")
     L += ["", "## Robustness (the paper's second claim)", "",
           f"Disturbance sweep on limb {s['disturbance_limb']} at {s['disturbance_frequency']:g} "
           "Hz: SSE of the disturbed limb [rad^2] (- = unstable).", ""]
@@ -143,20 +153,68 @@ def markdown(study: dict) -> str:
           "|---|" + "---|" * len(amps)]
     for lab in labels:
         vals = {r["amplitude"]: r["sse_rad2"] for r in study["sweep"] if r["label"] == lab}
-        L.append(f"| {lab} | " + " | ".join(_g(vals.get(a)) for a in amps) + " |")
-    mc = s["monte_carlo"]
-    L += ["", "![sweep](sweep.png)", "",
-          f"Model-uncertainty Monte Carlo: {mc['draws']} draws (seed {mc['seed']}), m_p "
-          f"+/-{100 * mc['payload']:.0f} %, R +/-{100 * mc['resistance']:.0f} %, K_t (and K_b) "
-          f"+/-{100 * mc['torque_constant']:.0f} %, b_theta in [0, {mc['friction_max']:g}] "
-          "N m s/rad, each uniform. Limb-1 SSE [rad^2] over the stable draws.", "",
-          "| gains | SSE median | SSE 95th pct | stable fraction |", "|---|---|---|---|"]
-    for lab, m in study["monte_carlo"].items():
-        L.append(f"| {lab} | {_g(m['sse_median'])} | {_g(m['sse_p95'])} | "
-                 f"{m['stable_fraction']:.2f} |")
-    L += ["", "![monte carlo](monte_carlo.png)", ""] + _md_held_out(study) + ["## Warnings", ""]
+        L.append(f"| {lab} | " + " | ".join(cell(vals.get(a)) for a in amps) + " |")
+    L += ["", "![sweep](sweep.png)", ""] + _md_monte_carlo(study)
+    L += ["", "![monte carlo](monte_carlo.png)", ""] + _md_held_out(study) + _md_margins(study)
+    L += ["## Warnings", ""]
     L += [f"- {w}" for w in study["warnings"]] or ["- none"]
     return "\n".join(L) + "\n"
+
+
+def _md_monte_carlo(study: dict) -> list:
+    """The Monte-Carlo table: per gain set the SSE median and 95th percentile with their
+    bootstrap intervals, the stable fraction overall and per drawn delay."""
+    mc = study["settings"]["monte_carlo"]
+    delays = sorted({int(d) for m in study["monte_carlo"].values()
+                     for d in m["stable_by_delay"]})
+    L = [f"Model-uncertainty Monte Carlo: {mc['draws']} draws (seed {mc['seed']}), each uniform: "
+         f"m_p +/-{100 * mc['payload']:.0f} %, R +/-{100 * mc['resistance']:.0f} %, K_t (and "
+         f"K_b) +/-{100 * mc['torque_constant']:.0f} %, L +/-{100 * mc['inductance']:.0f} %, "
+         f"J_m +/-{100 * mc['rotor_inertia']:.0f} %, b_theta in [0, {mc['friction_max']:g}] "
+         f"N m s/rad, F_c in [0, {mc['coulomb_max']:g}] N m, the command delay d in "
+         f"{mc['delay_min']}..{mc['delay_max']} samples (the profile's other sensing and "
+         "actuation as they are). Limb-1 SSE [rad^2] over the stable draws, with percentile "
+         f"bootstrap 95 % intervals ({mc['bootstrap_resamples']} resamples, seed {mc['seed']}).",
+         "", "| gains | SSE median [95 % CI] | SSE 95th pct [95 % CI] | stable | "
+         + " | ".join(f"stable, d = {d}" for d in delays) + " |",
+         "|---|---|---|---|" + "---|" * len(delays)]
+
+    def ci(v):
+        return f"[{cell(v[0])}, {cell(v[1])}]" if v else ""
+
+    for lab, m in study["monte_carlo"].items():
+        L.append(f"| {lab} | {cell(m['sse_median'])} {ci(m['sse_median_ci95'])} | "
+                 f"{cell(m['sse_p95'])} {ci(m['sse_p95_ci95'])} | {m['stable_fraction']:.2f} | "
+                 + " | ".join(cell(m["stable_by_delay"].get(str(d)), ".2f") for d in delays)
+                 + " |")
+    return L
+
+
+def _md_margins(study: dict) -> list:
+    """The margins table of the gain sets' sampled loops at the home pose."""
+    rows = study.get("margins") or []
+    if not rows:
+        return []
+    d = rows[0]["delay"]
+    L = ["## Stability margins at the home pose", "",
+         f"The sampled loop linearised at rest at the home pose (Coulomb friction left out), "
+         f"its command delay d = {d} sample(s) and the velocity the controller sees, broken at "
+         "limb 1's command with limbs 2 and 3 closed; the fuzzy controllers by their fuzzy "
+         "map's slopes at zero error. Closed loop: its largest |pole| (stable below 1; - = no "
+         "state-space form). Gain margins at the phase crossovers nearest 0 dB above it (how "
+         "far the loop gain may rise) and below it (how far it may fall: the linearised plant "
+         f"has {rows[0]['plant_unstable_poles']} pole(s) outside the unit circle, so too little "
+         "gain destabilises it too), phase margin at the gain crossover nearest 0 deg "
+         "(- = no crossing).", "",
+         "| gains | closed loop max abs(pole) | gain margin up [dB] | at [Hz] | down [dB] | "
+         "at [Hz] | phase margin [deg] | at [Hz] |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        L.append(f"| {r['label']} | {cell(r['closed_loop_radius'], '.6f')}"
+                 f"{'' if r['closed_loop_stable'] in (None, True) else ' (unstable)'} | "
+                 f"{cell(r['gain_margin_db'], '.3g')} | {cell(r['phase_crossover_hz'], '.4g')} | "
+                 f"{cell(r['gain_margin_low_db'], '.3g')} | {cell(r['low_crossover_hz'], '.4g')} | "
+                 f"{cell(r['phase_margin_deg'], '.3g')} | {cell(r['gain_crossover_hz'], '.4g')} |")
+    return L + [""]
 
 
 def _md_settling(study: dict) -> list:
@@ -176,7 +234,8 @@ def _md_hypervolume(study: dict) -> list:
     o_sse, o_eff = study["objectives"]
     u, fl = study["hv_unit"], study["hv_floor"]
     floor = (f"The SSE axis is floored at n q^2 / 12 = {fl['sse']:.4g} rad^2 (q = "
-             f"{fl['resolution_rad']:.6g} rad, n = {fl['steps']} steps measured): a front "
+             f"{fl['resolution_rad']:.6g} rad" + (f", {fl['source']}" if fl.get("source") else "")
+             + f"; n = {fl['steps']} steps measured): a front "
              "member below the floor counts as on it." if fl["sse"] > 0 else
              "The SSE axis has no resolution floor.")
     L = ["", "## How good each front is: hypervolume over the seeds", "",
@@ -186,8 +245,8 @@ def _md_hypervolume(study: dict) -> list:
          "| controller | HV median | HV min | HV max | merged-front HV |", "|---|---|---|---|---|"]
     for c, fr in study["fronts"].items():
         hv = fr["hypervolume"]
-        L.append(f"| {c} | {_g(hv['median'])} | {_g(hv['min'])} | {_g(hv['max'])} | "
-                 f"{_g(fr['merged']['hypervolume'] if fr['merged'] else None)} |")
+        L.append(f"| {c} | {cell(hv['median'])} | {cell(hv['min'])} | {cell(hv['max'])} | "
+                 f"{cell(fr['merged']['hypervolume'] if fr['merged'] else None)} |")
     if study["rank_tests"]:
         fam = study["rank_family"]
         L += ["", "Two-sided Mann-Whitney U test of the per-seed hypervolumes (scipy.stats), "
@@ -197,8 +256,8 @@ def _md_hypervolume(study: dict) -> list:
               "| a | b | U | p-value | Holm p | differ (Holm) | A12 | effect |",
               "|---|---|---|---|---|---|---|---|"]
         for t in study["rank_tests"]:
-            L.append(f"| {t['a']} | {t['b']} | {_g(t['U'])} | {_g(t['p_value'], '.3g')} | "
-                     f"{_g(t['p_holm'], '.3g')} | {'yes' if t['rejected_holm'] else 'no'} | "
+            L.append(f"| {t['a']} | {t['b']} | {cell(t['U'])} | {cell(t['p_value'], '.3g')} | "
+                     f"{cell(t['p_holm'], '.3g')} | {'yes' if t['rejected_holm'] else 'no'} | "
                      f"{t['A12']:.2f} | {t['magnitude']} |")
     return L
 
@@ -215,7 +274,7 @@ def _md_held_out(study: dict) -> list:
     for lab in dict.fromkeys(r["label"] for r in study["held_out"]):
         cells = [recs.get((lab, r["run"])) for r in runs]
         L.append(f"| {lab} | " + " | ".join(
-            f"{_g(c['sse_rad2'])} / {_g(c['sse_rad2_after'])}" if c else "-"
+            f"{cell(c['sse_rad2'])} / {cell(c['sse_rad2_after'])}" if c else "-"
             for c in cells) + " |")
     return L + [""]
 

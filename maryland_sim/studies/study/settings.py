@@ -1,6 +1,6 @@
-"""Settings of the fair study (`config/study.yaml`): budget, seeds, objectives and their
-settling window, bounds, the choices, the hypervolume reference and floor, the robustness tests
-and the held-out runs."""
+"""Settings of the fair study (`config/study.yaml`): the profiles, budget, seeds, objectives and
+their settling window, bounds, the choices, the hypervolume reference and floor, the robustness
+tests and the held-out runs."""
 
 from __future__ import annotations
 
@@ -10,7 +10,15 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from maryland_control.schema import names, vector
-from maryland_sim.base.config import CONFIG_DIR, ConfigError, build, read_yaml, spec
+from maryland_sim.base.config import (
+    CONFIG_DIR,
+    ConfigError,
+    build,
+    profile_names,
+    profile_path,
+    read_yaml,
+    spec,
+)
 from maryland_sim.studies.tuning.objectives import OBJECTIVE_FIELDS, Objective, parse_objectives
 from maryland_sim.studies.tuning.settings import (
     CONTROLLERS,
@@ -37,6 +45,19 @@ class MonteCarloSettings:
         "K_t and K_b uniform in (1 +/- this) x nominal", "", 0.0, 0.99))
     friction_max: float = field(default=0.5, metadata=spec(
         "joint friction b_theta uniform in [0, this]", "N*m*s/rad", 0.0, 1e3))
+    inductance: float = field(default=0.20, metadata=spec(
+        "motor L uniform in (1 +/- this) x nominal", "", 0.0, 0.99))
+    rotor_inertia: float = field(default=0.20, metadata=spec(
+        "rotor J_m uniform in (1 +/- this) x nominal", "", 0.0, 0.99))
+    coulomb_max: float = field(default=0.2, metadata=spec(
+        "Coulomb friction F_c at each joint uniform in [0, this]", "N*m", 0.0, 1e3))
+    delay_min: int = field(default=0, metadata=spec(
+        "command delay d uniform over the integers delay_min..delay_max", "samples", 0, 10))
+    delay_max: int = field(default=2, metadata=spec(
+        "command delay d uniform over the integers delay_min..delay_max", "samples", 0, 10))
+    bootstrap_resamples: int = field(default=2000, metadata=spec(
+        "bootstrap resamples of the 95 % intervals on the SSE median and 95th percentile", "",
+        100, 1000000))
     draws_per_task: int = field(default=20, metadata=spec(
         "draws per task, the unit that resumes", "", 1, 1000000))
 
@@ -85,7 +106,13 @@ class StudySettings:
     """Everything of a study but the rig, the run and the base gains (see config/study.yaml)."""
 
     controllers: tuple = names(CONTROLLERS, "controllers compared")
-    seeds: tuple = field(default=(1, 2, 3, 4, 5), metadata=spec("NSGA-II seeds, one search each"))
+    profiles: tuple = names(("lab", "ideal"), "rig profiles the study tunes on, the first the "
+                            "main one (config/profiles/NAME.yaml or a file, laid over the rig)")
+    seeds: tuple = field(default=tuple(range(1, 11)),
+                         metadata=spec("NSGA-II seeds of the main profile, one search each"))
+    other_profile_seeds: int = field(default=5, metadata=spec(
+        "the profiles after the first run the first this many seeds (0: every seed)", "", 0,
+        1000000))
     population: int = field(default=50, metadata=spec("individuals per generation", "", 2, 100000))
     generations: int = field(default=50, metadata=spec("generations per search", "", 1, 100000))
     duration: float = field(default=30.0, metadata=spec("length of each run", "s", 1e-3, 1e6))
@@ -99,9 +126,12 @@ class StudySettings:
     settling: float = field(default=1.0, metadata=spec(
         "settling window: the start of each run the tracking objective leaves out (0.0: the "
         "whole run, the paper's)", "s", 0.0, 1e6))
+    floor_profile: str = field(default="lab", metadata=spec(
+        "the profile whose encoder (rig.sensing.encoder_counts and the gear ratio N) gives the "
+        "resolution q = 2 pi / (counts N) of every profile's SSE floor; '': encoder_resolution"))
     encoder_resolution: float = field(default=0.0, metadata=spec(
-        "joint-angle resolution q of the SSE floor n q^2 / 12 of the hypervolume (0.0: none)",
-        "rad", 0.0, 1.0))
+        "with floor_profile '': the joint-angle resolution q of the SSE floor n q^2 / 12 of the "
+        "hypervolume (0.0: no floor)", "rad", 0.0, 1.0))
     hv_reference: tuple = vector((10.0, 10.0), "hypervolume reference: (SSE, effort) as "
                                  "multiples of the paper's-gains PID run", "", 1.0 + 1e-9, 1e9,
                                  length=2)
@@ -117,6 +147,13 @@ class StudySettings:
         "per controller: {gain: (lower, upper)}"))
     log_scale: Mapping = field(default_factory=dict, metadata=spec(
         "per controller: the gains searched uniformly in log10"))
+
+    def profile_seeds(self, index: int) -> tuple:
+        """The seeds of the `index`-th profile of `profiles`: every seed for the main one, the
+        first `other_profile_seeds` (0: all) for the others."""
+        if index == 0 or self.other_profile_seeds == 0:
+            return tuple(self.seeds)
+        return tuple(self.seeds[:self.other_profile_seeds])
 
     def tuning(self, seed: int) -> TuningSettings:
         """The search settings of one seed: the same budget and objectives for every controller."""
@@ -167,6 +204,22 @@ def build_study(doc: Mapping | None, prefix: str = "study") -> StudySettings:
         if c not in s.bounds:
             raise ConfigError(f"{prefix}.bounds.{c}: no bounds given for the {c} controller")
     check_validation(s.validation, f"{prefix}.validation")
+    if len(set(s.profiles)) != len(s.profiles):
+        raise ConfigError(f"{prefix}.profiles: expected distinct profiles, got {list(s.profiles)}")
+    for key, name in [("profiles", p) for p in s.profiles] + [("floor_profile", s.floor_profile)]:
+        if key == "floor_profile" and name == "":
+            continue
+        try:
+            profile_path(name)
+        except ConfigError:
+            raise ConfigError(f"{prefix}.{key}: {name!r} is no profile; expected one of "
+                              f"{', '.join(profile_names())} or a parameter file's path"
+                              + (" ('' for encoder_resolution)" if key == "floor_profile"
+                                 else "")) from None
+    mc = s.monte_carlo
+    if mc.delay_min > mc.delay_max:
+        raise ConfigError(f"{prefix}.monte_carlo.delay_min: {mc.delay_min} is above delay_max "
+                          f"{mc.delay_max}; expected delay_min <= delay_max")
     if s.settling >= s.duration:
         raise ConfigError(f"{prefix}.settling: {s.settling:g} s leaves nothing of the "
                           f"{s.duration:g} s runs to measure; expected below {s.duration:g}")

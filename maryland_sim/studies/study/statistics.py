@@ -6,7 +6,9 @@
 - `a12_magnitude`: Vargha and Delaney's (2000) words for it (negligible, small, medium, large
   at |A12 - 0.5| of 0.06, 0.14, 0.21);
 - `holm`: Holm's (1979) step-down adjustment of a family of p-values, which keeps the
-  family-wise error rate at most alpha for any dependence between the tests.
+  family-wise error rate at most alpha for any dependence between the tests;
+- `bootstrap_interval`: the percentile bootstrap interval of a quantile of a sample (Efron and
+  Tibshirani 1993, ch. 13), from a seeded generator: the same interval every time.
 """
 
 from __future__ import annotations
@@ -58,3 +60,24 @@ def holm(p_values: ArrayLike, alpha: float = 0.05) -> tuple[np.ndarray, np.ndarr
     adjusted = np.empty(m)
     adjusted[order] = np.maximum.accumulate(scaled) if m else scaled
     return adjusted, adjusted <= alpha
+
+
+def bootstrap_interval(sample: ArrayLike, q: float, level: float = 0.95, resamples: int = 2000,
+                       seed: int = 0) -> tuple[float, float]:
+    """(low, high): the percentile bootstrap interval at confidence `level` of the q-th
+    percentile (0..100: 50 the median) of `sample`. `resamples` resamples of the sample's size,
+    drawn with replacement by numpy's Generator seeded with `seed`; the interval's ends are the
+    (1 - level)/2 and (1 + level)/2 quantiles of the resamples' percentiles."""
+    x = np.asarray(sample, float).ravel()
+    if x.size == 0 or not np.all(np.isfinite(x)):
+        raise ValueError(f"bootstrap_interval: expected a non-empty finite sample, got {x.size} "
+                         "values" + ("" if x.size == 0 else " with a non-finite one"))
+    if not 0.0 <= q <= 100.0 or not 0.0 < level < 1.0 or resamples < 1:
+        raise ValueError(f"bootstrap_interval: expected q in [0, 100], level in (0, 1) and "
+                         f"resamples >= 1, got {q}, {level}, {resamples}")
+    rng = np.random.default_rng(seed)
+    rows = rng.integers(0, x.size, size=(int(resamples), x.size))
+    stats = np.percentile(x[rows], q, axis=1)
+    tail = 100.0 * (1.0 - level) / 2.0
+    low, high = np.percentile(stats, [tail, 100.0 - tail])
+    return float(low), float(high)

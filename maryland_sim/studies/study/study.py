@@ -10,8 +10,10 @@ Stages, each a list of independent tasks (`tasks.run_tasks`, resumable):
    resolution floor) and per generation (the convergence), the equal-effort and log-knee
    choices, the bound warnings (`measures`);
 3. the chosen gains and the paper's: nominal run and disturbance sweep (`work.sweep`, one task
-   per controller), the model-uncertainty Monte Carlo (`work.monte_carlo`, chunks of draws),
-   the held-out runs (`validation.run_held_out`, one task per run).
+   per controller), the model-uncertainty Monte Carlo (`work.monte_carlo`, chunks of draws of
+   one command delay each), the held-out runs (`validation.run_held_out`, one task per run);
+4. the gain and phase margins of every gain set's sampled loop at the home pose (`margins`, in
+   this process).
 
 The tracking objective leaves the settling window out (`tuning.window`); the tables keep the
 whole-run SSE, the paper's figure, beside it.
@@ -30,7 +32,7 @@ import numpy as np
 from maryland_control.gains import GAINS_CLASSES, ControllersConfig
 from maryland_sim.base.config import Rig, Run
 from maryland_sim.loop.runner import Case, Runner
-from maryland_sim.studies.study import measures, validation, work
+from maryland_sim.studies.study import margins, measures, statistics, validation, work
 from maryland_sim.studies.study.settings import StudySettings
 from maryland_sim.studies.study.tasks import Task, TaskStore, run_tasks
 from maryland_sim.studies.tuning.evaluation import candidate_config
@@ -91,20 +93,24 @@ def _summary(values) -> dict:
 
 def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: StudySettings,
               out_dir: str | Path, workers: int = 1, dask=None,
-              printer: Callable[[str], None] | None = print) -> dict:
-    """Run (or resume) the study; returns every number as a JSON-ready dict (`study.json`)."""
+              printer: Callable[[str], None] | None = print,
+              resolution: float | None = None, store: TaskStore | None = None) -> dict:
+    """Run (or resume) the study of one rig, its tasks kept in `store` (None: a store under
+    `out_dir`/tasks); returns every number as a JSON-ready dict (`study.json`). `resolution`
+    [rad]: the q of the hypervolume's SSE floor (None: settings.encoder_resolution)."""
     t_start = time.perf_counter()
     base = ControllersConfig() if base is None else base
     run = dataclasses.replace(run, duration=float(settings.duration))
     out = Path(out_dir)
-    store = TaskStore(out / "tasks")
+    store = TaskStore(out / "tasks") if store is None else store
     s = settings
     obj_sse, obj_eff = s.objectives
     check_window(s.settling, run, s.objectives, "study")
     paper = paper_figures(rig, run, base, s)
     unit = ((paper["pid"]["objectives"][obj_sse.name], paper["pid"]["objectives"][obj_eff.name])
             if "pid" in paper else (1.0, 1.0))
-    floor = measures.sse_floor(run.steps - window_steps(run, s.settling), s.encoder_resolution)
+    q = s.encoder_resolution if resolution is None else float(resolution)
+    floor = measures.sse_floor(run.steps - window_steps(run, s.settling), q)
     budget = s.effort_budget or unit[1]
     say = printer or (lambda _: None)
     with open_workers(workers, dask) as pool:
@@ -139,9 +145,11 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
     nominal = [r for d in robust[:len(sweep_tasks)] for r in d["nominal"]]
     sweep = [r for d in robust[:len(sweep_tasks)] for r in d["sweep"]]
     n_robust = len(sweep_tasks) + len(mc_tasks)
-    mc = [r for chunk in robust[len(sweep_tasks):n_robust] for r in chunk]
+    # in draw order (the tasks group the draws by delay), each draw's gain sets in set order
+    mc = sorted((r for chunk in robust[len(sweep_tasks):n_robust] for r in chunk),
+                key=lambda r: r["draw"])
     held_out = [r for chunk in robust[n_robust:] for r in chunk]
-    mc_summary = _monte_carlo_summary(sets, mc)
+    mc_summary = _monte_carlo_summary(sets, mc, s)
     for c in choices:
         for name in choices[c]:
             rec = next(r for r in nominal if r["label"] == f"{c} {name}")
@@ -153,7 +161,7 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
         "software": software_versions(), "effort_budget": budget,
         "hv_unit": {obj_sse.name: unit[0], obj_eff.name: unit[1]},
         "hv_reference_point": measures.hv_reference_point(s.hv_reference).tolist(),
-        **_method(rig, run, s, floor),
+        **_method(rig, run, s, floor, q),
         "objectives": [o.name for o in s.objectives],
         "objective_figures": [o.figure for o in s.objectives],
         "base_gains": {c: dataclasses.asdict(getattr(base, c)) for c in s.controllers},
@@ -162,16 +170,17 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
         "choices": choices, "warnings": warnings, "nominal": nominal, "sweep": sweep,
         "monte_carlo": mc_summary, "monte_carlo_records": mc,
         "held_out": held_out,
+        "margins": margins.gain_set_margins(rig, run, sets),
         "wall_time_s": time.perf_counter() - t_start,
     }
 
 
-def _method(rig: Rig, run: Run, s: StudySettings, floor: float) -> dict:
+def _method(rig: Rig, run: Run, s: StudySettings, floor: float, q: float) -> dict:
     """What the report states about its method: the hypervolume's floor, the settling window,
     the family of the rank tests and the held-out runs."""
     n = len(s.controllers)
     return {
-        "hv_floor": {"sse": floor, "resolution_rad": s.encoder_resolution,
+        "hv_floor": {"sse": floor, "resolution_rad": q,
                      "steps": run.steps - window_steps(run, s.settling)},
         "settling": {"window_s": s.settling, "steps": window_steps(run, s.settling),
                      "applies_to": s.objectives[0].name},
@@ -271,12 +280,12 @@ def _robustness_tasks(rig: Rig, run: Run, sets: list[tuple], s: StudySettings,
                          s.disturbance_limb, figs, threads, s.settling),
                         len(per_ctrl_sets[c]) * (len(amps) + 1) * run.duration)
                    for c in s.controllers]
-    draws = work.model_draws(s.monte_carlo)
-    k = s.monte_carlo.draws_per_task
-    mc_tasks = [Task(f"monte-carlo draws {j}-{min(j + k, len(draws)) - 1}", work.monte_carlo,
-                     (rig, run, tuple(sets), tuple(draws[j:j + k]), figs, threads),
-                     len(sets) * len(draws[j:j + k]) * run.duration)
-                for j in range(0, len(draws), k)]
+    chunks = work.delay_groups(work.model_draws(s.monte_carlo), s.monte_carlo.draws_per_task)
+    mc_tasks = [Task(f"monte-carlo delay {dict(chunk[0][1])['delay']} draws "
+                     f"{chunk[0][0]}-{chunk[-1][0]}", work.monte_carlo,
+                     (rig, run, tuple(sets), chunk, figs, threads),
+                     len(sets) * len(chunk) * run.duration)
+                for chunk in chunks]
     return sweep_tasks, mc_tasks
 
 
@@ -288,17 +297,26 @@ def _held_out_tasks(rig: Rig, run: Run, sets: list[tuple], s: StudySettings,
             for name, _, r, u in validation.held_out_runs(rig, run, s.validation)]
 
 
-def _monte_carlo_summary(sets: list[tuple], mc: list[dict]) -> dict:
-    """Per gain set: its draws, the fraction stable, and the median and 95th percentile SSE
-    [rad^2] of the stable ones (None when none was)."""
+def _monte_carlo_summary(sets: list[tuple], mc: list[dict], s: StudySettings) -> dict:
+    """Per gain set: its draws, the fraction stable (overall and per drawn delay), and the median
+    and 95th percentile SSE [rad^2] of the stable ones with their seeded bootstrap 95 %
+    intervals (None when none was stable)."""
     summary = {}
+    m = s.monte_carlo
     for label, c, _ in sets:
-        recs = [r for r in mc if r["label"] == label]
+        recs = sorted((r for r in mc if r["label"] == label), key=lambda r: r["draw"])
         sse = np.array([r["sse_rad2"] for r in recs if r["stable"]], float)
-        summary[label] = {
-            "controller": c, "draws": len(recs), "stable_fraction": len(sse) / max(1, len(recs)),
-            "sse_median": float(np.median(sse)) if sse.size else None,
-            "sse_p95": float(np.percentile(sse, 95)) if sse.size else None}
+        delays = sorted({int(r["delay"]) for r in recs})
+        entry = {"controller": c, "draws": len(recs),
+                 "stable_fraction": len(sse) / max(1, len(recs)),
+                 "stable_by_delay": {str(d): float(np.mean([r["stable"] for r in recs
+                                                            if int(r["delay"]) == d]))
+                                     for d in delays}}
+        for key, q in (("sse_median", 50.0), ("sse_p95", 95.0)):
+            entry[key] = float(np.percentile(sse, q)) if sse.size else None
+            entry[f"{key}_ci95"] = (list(statistics.bootstrap_interval(
+                sse, q, 0.95, m.bootstrap_resamples, m.seed)) if sse.size else None)
+        summary[label] = entry
     return summary
 
 

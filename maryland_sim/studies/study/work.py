@@ -95,20 +95,27 @@ def sweep(rig: Rig, run: Run, sets: Sequence[GainSet], amplitudes: Sequence[floa
 
 
 def drawn_rig(rig: Rig, factors: dict) -> Rig:
-    """`rig` with m_p, R, K_t (and K_b) scaled by `factors` and joint friction b_theta set."""
+    """`rig` with m_p, R, K_t (and K_b), L and J_m scaled by `factors`, the joint friction
+    b_theta [N m s/rad] and the Coulomb friction F_c [N m] set, and the command delay d
+    [samples] set (the rig's other sensing and actuation as they are)."""
     m, mo = rig.masses, rig.motor
     return dataclasses.replace(
         rig, masses=dataclasses.replace(m, m_p=m.m_p * factors["payload"]),
         motor=dataclasses.replace(mo, R=mo.R * factors["resistance"],
                                   Kt=mo.Kt * factors["torque_constant"],
-                                  Kb=mo.Kb * factors["torque_constant"]),
-        joint_friction=float(factors["friction"]))
+                                  Kb=mo.Kb * factors["torque_constant"],
+                                  L=mo.L * factors["inductance"],
+                                  Jm=mo.Jm * factors["rotor_inertia"]),
+        joint_friction=float(factors["friction"]),
+        friction=dataclasses.replace(rig.friction, coulomb=float(factors["coulomb"])),
+        actuation=dataclasses.replace(rig.actuation, delay=int(factors["delay"])))
 
 
 def monte_carlo(rig: Rig, run: Run, sets: Sequence[GainSet], draws: Sequence[tuple],
                 figures: Sequence[str], threads: int) -> list:
     """Every gain set on every drawn rig ((index, factors) pairs): records of limb 1's figures
-    with the draw's index and factors (None where unstable)."""
+    with the draw's index and factors (None where unstable). A draw is one batch of the runner
+    (its plant, and its delay, are the batch's), every gain set a case in it."""
     out = []
     for index, factors in draws:
         set_threads(threads)                # per draw: idle cores at the tail are lent
@@ -121,16 +128,39 @@ def monte_carlo(rig: Rig, run: Run, sets: Sequence[GainSet], draws: Sequence[tup
     return out
 
 
+#: The factors of a draw, in the order `model_draws` writes them (the CSV's columns).
+DRAW_FACTORS = ("payload", "resistance", "torque_constant", "inductance", "rotor_inertia",
+                "friction", "coulomb", "delay")
+
+
 def model_draws(mc) -> list:
     """The Monte-Carlo draws of settings `mc` (a MonteCarloSettings): (index, factors) pairs,
-    each factor uniform in its range, from the fixed seed (the same draws every time)."""
+    each factor uniform in its range (the delay over the integers delay_min..delay_max), from
+    the fixed seed (the same draws every time)."""
     rng = np.random.default_rng(mc.seed)
     out = []
     for k in range(mc.draws):
-        u = rng.uniform(-1.0, 1.0, 3)
+        u = rng.uniform(-1.0, 1.0, 5)
         factors = (("payload", float(1.0 + mc.payload * u[0])),
                    ("resistance", float(1.0 + mc.resistance * u[1])),
                    ("torque_constant", float(1.0 + mc.torque_constant * u[2])),
-                   ("friction", float(rng.uniform(0.0, mc.friction_max))))
+                   ("inductance", float(1.0 + mc.inductance * u[3])),
+                   ("rotor_inertia", float(1.0 + mc.rotor_inertia * u[4])),
+                   ("friction", float(rng.uniform(0.0, mc.friction_max))),
+                   ("coulomb", float(rng.uniform(0.0, mc.coulomb_max))),
+                   ("delay", int(rng.integers(mc.delay_min, mc.delay_max + 1))))
         out.append((k, factors))
     return out
+
+
+def delay_groups(draws: Sequence[tuple], size: int) -> list[tuple]:
+    """The draws ((index, factors) pairs) grouped by their delay: chunks of at most `size`
+    draws of one delay each, the delays ascending, each chunk's draws in their order. The
+    runner takes the delay per batch; the chunks are the study's Monte-Carlo tasks."""
+    if size < 1:
+        raise ValueError(f"delay_groups: expected a chunk size >= 1, got {size}")
+    by_delay: dict[int, list] = {}
+    for draw in draws:
+        by_delay.setdefault(int(dict(draw[1])["delay"]), []).append(draw)
+    return [tuple(group[j:j + size]) for d in sorted(by_delay)
+            for group in [by_delay[d]] for j in range(0, len(group), size)]
