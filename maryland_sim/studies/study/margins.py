@@ -206,10 +206,10 @@ def controller_ss(controller: str, cfg: ControllersConfig, run: Run) -> tuple | 
         f1, f2 = fuzzy_slopes(opts.fuzzy.inference, opts.fuzzy.grid_points)
         return (*_static(-R2D * g.ku * g.k1 * f1), -R2D * g.ku * g.k2 * f2)
     vec = gains_vector(g, opts, run.period, run.steps)
-    ops = [_operator_ss(vec, slot) for slot in (G_OP_INT, G_OP_DER)]
-    if any(op is None for op in ops):
+    op_int, op_der = _operator_ss(vec, G_OP_INT), _operator_ss(vec, G_OP_DER)
+    if op_int is None or op_der is None:
         return None
-    S = _parallel(_static(g.kp), _scaled(ops[0], g.ki), _scaled(ops[1], g.kd))
+    S = _parallel(_static(g.kp), _scaled(op_int, g.ki), _scaled(op_der, g.kd))
     if controller == "fofp_fopid":
         sigma = _operator_ss(vec, G_OP_SIG)
         if sigma is None:
@@ -309,18 +309,18 @@ def margins(loop: Callable[[np.ndarray], np.ndarray], period: float,
     for j, s in _crossings(omega, np.abs(L) - 1.0):
         value = L[j] + s * (L[j + 1] - L[j])
         w = omega[j] + s * (omega[j + 1] - omega[j])
-        pm = 180.0 + math.degrees(np.angle(value))
-        gain_x.append({"hz": w / (2 * math.pi), "pm_deg": (pm + 180.0) % 360.0 - 180.0})
+        margin = 180.0 + math.degrees(np.angle(value))
+        gain_x.append({"hz": w / (2 * math.pi), "pm_deg": (margin + 180.0) % 360.0 - 180.0})
     up = min((c for c in phase_x if c["gm_db"] > 0.0), key=lambda c: c["gm_db"], default=None)
     down = max((c for c in phase_x if c["gm_db"] <= 0.0), key=lambda c: c["gm_db"],
                default=None)
-    pm = min(gain_x, key=lambda c: abs(c["pm_deg"]), default=None)
+    nearest = min(gain_x, key=lambda c: abs(c["pm_deg"]), default=None)
     return {"gain_margin_db": up["gm_db"] if up else None,
             "phase_crossover_hz": up["hz"] if up else None,
             "gain_margin_low_db": down["gm_db"] if down else None,
             "low_crossover_hz": down["hz"] if down else None,
-            "phase_margin_deg": pm["pm_deg"] if pm else None,
-            "gain_crossover_hz": pm["hz"] if pm else None,
+            "phase_margin_deg": nearest["pm_deg"] if nearest else None,
+            "gain_crossover_hz": nearest["hz"] if nearest else None,
             "phase_crossovers": phase_x, "gain_crossovers": gain_x}
 
 
