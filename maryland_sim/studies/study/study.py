@@ -145,9 +145,7 @@ def run_study(rig: Rig, run: Run, base: ControllersConfig | None, settings: Stud
     nominal = [r for d in robust[:len(sweep_tasks)] for r in d["nominal"]]
     sweep = [r for d in robust[:len(sweep_tasks)] for r in d["sweep"]]
     n_robust = len(sweep_tasks) + len(mc_tasks)
-    # in draw order (the tasks group the draws by delay), each draw's gain sets in set order
-    mc = sorted((r for chunk in robust[len(sweep_tasks):n_robust] for r in chunk),
-                key=lambda r: r["draw"])
+    mc = _in_draw_order(robust[len(sweep_tasks):n_robust])
     held_out = [r for chunk in robust[n_robust:] for r in chunk]
     mc_summary = _monte_carlo_summary(sets, mc, s)
     for c in choices:
@@ -295,6 +293,12 @@ def _held_out_tasks(rig: Rig, run: Run, sets: list[tuple], s: StudySettings,
     return [Task(f"held-out {name}", validation.run_held_out,
                  (name, r, u, tuple(sets), s.settling, threads), len(sets) * u.duration)
             for name, _, r, u in validation.held_out_runs(rig, run, s.validation)]
+
+
+def _in_draw_order(chunks: list) -> list:
+    """The Monte-Carlo tasks' records in draw order (the tasks group the draws by delay), each
+    draw's gain sets in set order."""
+    return sorted((r for chunk in chunks for r in chunk), key=lambda r: r["draw"])
 
 
 def _monte_carlo_summary(sets: list[tuple], mc: list[dict], s: StudySettings) -> dict:
