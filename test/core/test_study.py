@@ -114,6 +114,19 @@ def test_quick_study_measures_real_fronts(whole):
         assert (out / "lab" / name).is_file(), name
 
 
+def test_one_profile_alone_finds_the_fronts_it_finds_beside_the_main_one(whole, tmp_path):
+    """`--profile ideal` studies that profile alone, on every seed; its seed-1 searches are the
+    ones the two-profile study ran beside lab (the same tasks, the same floor)."""
+    alone = _study(tmp_path / "alone", "--profile", "ideal")
+    assert alone["profiles"] == ["ideal"] and alone["seeds"] == {"ideal": [1, 2]}
+    one, beside = alone["studies"]["ideal"], whole[1]["studies"]["ideal"]
+    assert one["hv_floor"] == beside["hv_floor"]
+    for c in ("pid", "fopid", "fofp_fopid", "llfc"):
+        assert one["fronts"][c]["seed_fronts"][0] == beside["fronts"][c]["seed_fronts"][0]
+        assert one["fronts"][c]["hypervolume"]["per_seed"][0] == \
+            beside["fronts"][c]["hypervolume"]["per_seed"][0]
+
+
 def test_same_seeds_give_the_same_numbers(whole, tmp_path):
     _, study = whole
     assert _numbers(_study(tmp_path / "again")) == _numbers(study)
