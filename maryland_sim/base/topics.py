@@ -39,6 +39,10 @@ APPLIED_COMMANDS = "run/applied_commands"
 #: The `state` of a maryland_msgs/RunStatus: how a run ended.
 RUN_COMPLETED, RUN_UNSTABLE, RUN_FAILED, RUN_INTERRUPTED = ("completed", "unstable", "failed",
                                                             "interrupted")
+#: The `state` the simulator latches when step 0 goes out: the run goes on (it has not ended).
+RUN_RUNNING = "running"
+#: The states that end a run (every state but RUN_RUNNING).
+FINAL_STATES = (RUN_COMPLETED, RUN_UNSTABLE, RUN_FAILED, RUN_INTERRUPTED)
 LIMBS = (1, 2, 3)
 JOINT_NAMES = ("theta11", "theta12", "theta13")
 BASE_FRAME = "base"

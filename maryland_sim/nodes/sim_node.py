@@ -14,8 +14,9 @@ Free-running, precisely: `nodes/sim/free_running.py`; its counts are the steppin
 `nodes/sim/free_running.py`) and the `GraphMonitor` (`nodes/sim/monitor.py`); this node wires
 them to rclpy.
 
-How the run ended is latched on /run/status (maryland_msgs/RunStatus: completed, unstable, failed
-or interrupted, the step, the reason), so the bag of the run says it. An unstable run is stopped
+How the run goes and how it ended is latched on /run/status (maryland_msgs/RunStatus: running
+from step 0 on, then completed, unstable, failed or interrupted, the step, the reason), so the
+bag of the run says it. An unstable run is stopped
 by the trajectory node, which computes the errors: it answers step k with the verdict "unstable"
 on /run/status instead of errors (the offline runner's error-bound rule and failure text); the
 simulator takes it for the step it is at, stops there, publishes the verdict as the run's status
@@ -56,7 +57,7 @@ from __future__ import annotations
 import sys
 import time
 from functools import partial
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
@@ -126,6 +127,9 @@ class SimNode(RigNode):
         self.exit_code = 0
         self.failure: str | None = None
         self.status: RunStatus | None = None      # how the run ended, once it has
+        self.announced = False                    # "running" latched (step 0 went out)
+        #: called with (k, the true state x at t_k) before step k is integrated (`integrate`)
+        self.step_hooks: list[Callable[[int, np.ndarray], None]] = []
         self._create_endpoints()
         self.monitor = GraphMonitor(self, self.joint_pub, self.command_subs, self.options,
                                     self.run.period)
@@ -284,6 +288,10 @@ class SimNode(RigNode):
         except PlantFailure as exc:  # not raised out of a callback: that would end the spin
             self._plant_failed(exc)
             return
+        if not self.announced:
+            self.announced = True
+            self.status_pub.publish(self._status(
+                topics.RUN_RUNNING, self.k, 0, f"{self.steps} steps at T = {self.run.period:g} s"))
         sec, nsec = topics.stamp_of_step(self.k, self.period_ns)
         self.clock_pub.publish(self.clock_codec.encode(sec, nsec))
         x = self.plant.state
@@ -301,6 +309,8 @@ class SimNode(RigNode):
     def integrate(self, u: np.ndarray) -> bool:
         """Integrate [t_k, t_k+1] with the commands `u` [V] through the drives (`RigIO`: the
         commands d steps old at the PWM's resolution) held; record what was applied."""
+        for hook in self.step_hooks:
+            hook(self.k, self.plant.state)
         driven = self.rig_io.actuate(u)
         try:
             applied = self.plant.step(driven)
@@ -382,14 +392,18 @@ class SimNode(RigNode):
     def _end(self, state: str, reason: str, limb: int = 0, step: int | None = None) -> None:
         """End the run at `step` (default: the current one): latch its status on /run/status
         and stop stepping."""
-        step = self.k if step is None else step
-        self.status = RunStatus(state=state, step=step, limb=limb, reason=reason)
-        sec, nsec = topics.stamp_of_step(step, self.period_ns)
-        self.status.header.stamp.sec, self.status.header.stamp.nanosec = sec, nsec
-        self.status.header.frame_id = topics.BASE_FRAME
+        self.status = self._status(state, self.k if step is None else step, limb, reason)
         self.run_over.set()
         if self.context.ok():
             self.status_pub.publish(self.status)
+
+    def _status(self, state: str, step: int, limb: int, reason: str) -> RunStatus:
+        """A /run/status message stamped with step `step`'s sim time."""
+        status = RunStatus(state=state, step=step, limb=limb, reason=reason)
+        status.header.stamp.sec, status.header.stamp.nanosec = topics.stamp_of_step(
+            step, self.period_ns)
+        status.header.frame_id = topics.BASE_FRAME
+        return status
 
     def _fault_summary(self) -> str:
         """What went wrong without ending the run, for the final status reason ('' if nothing)."""

@@ -37,9 +37,8 @@ from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid
 from maryland_sim.ros.spinning import Latch
 from maryland_sim.ros.status_writers import SIMULATOR, StatusWriters
 
-#: The states of a final /run/status.
-FINAL_STATES = (topics.RUN_COMPLETED, topics.RUN_UNSTABLE, topics.RUN_FAILED,
-                topics.RUN_INTERRUPTED)
+#: The states of a final /run/status ("running" is none: the run goes on).
+FINAL_STATES = topics.FINAL_STATES
 #: Wall seconds between two looks at the graph for the simulator's /run/status writers.
 SIMULATOR_LOOK_PERIOD = 0.25
 #: Wall seconds a node ending with its run waits, in all, for its readers to acknowledge what

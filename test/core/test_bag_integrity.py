@@ -197,3 +197,30 @@ def test_malformed_messages_are_left_out_with_a_warning_naming_topic_and_index(t
     assert entry.status.step == n
     for i in (1, 2, 3):
         assert entry.limbs[i].total.sse_rad2 == _sse({1: series[i]})
+
+
+@pytest.mark.parametrize("final", [True, False], ids=["running-then-completed", "running-only"])
+def test_the_running_status_is_no_verdict(tmp_path, final):
+    """The simulator latches `running` at step 0 and its final status at the end: the analysis
+    reports the final one, also when the run ended at step 0 (both stamped t = 0); a bag that
+    holds only `running` is of a run cut before its end: no status."""
+    from maryland_sim.bags.analysis.messages import STATUS_TYPE
+    from maryland_sim.bags.analysis.reconcile import run_status
+    from maryland_sim.bags.typestore import message
+
+    stamp = message("builtin_interfaces/msg/Time", sec=0, nanosec=0)
+    header = message("std_msgs/msg/Header", stamp=stamp, frame_id="base")
+    path = tmp_path / "bag"
+    with bagio.BagWriter(path, "mcap") as bag:
+        bag.add_topic("/run/status", STATUS_TYPE)
+        for state, reason in [("running", "1000 steps at T = 0.001 s")] + (
+                [("interrupted", "interrupted at t = 0.000 s")] if final else []):
+            bag.write("/run/status", 0, bagio.serialize(message(
+                STATUS_TYPE, header=header, state=state, step=0, limb=0, reason=reason),
+                STATUS_TYPE))
+    with bagio.open_bag(path) as bag:
+        status = run_status(bag, "/run/status", last_step=0)
+    if final:
+        assert (status.state, status.step) == ("interrupted", 0), status
+    else:
+        assert status is None

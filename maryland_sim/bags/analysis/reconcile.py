@@ -17,6 +17,7 @@ from maryland_sim.bags.analysis.messages import (
     STATUS_TYPE,
     stamp_ns,
 )
+from maryland_sim.base import topics as rig_topics
 from maryland_sim.base.config import Rig
 from maryland_sim.loop.metrics import LimbSeries
 from maryland_sim.loop.step import command_fault, error_fault
@@ -130,10 +131,12 @@ def status_warnings(bag, status: RunStatus | None, topic: str, warnings: list) -
 def run_status(bag, topic: str, last_step: int | None = None,
                warnings: list | None = None) -> RunStatus | None:
     """The run's last verdict on `topic` (run/status), or None when the bag holds none (the
-    trajectory node's and the simulator's agree). A status for a step beyond `last_step` + 1
-    (the newest step recorded; a run ends at most one step after its last answered step) is
-    not believed: left out, and said in `warnings`. (The recorder records only the rig's own
-    nodes' statuses: a bag holds no publisher gids, so the writer is checked as it records.)"""
+    trajectory node's and the simulator's agree; "running", latched at step 0, is no verdict:
+    a bag holding only it is of a run cut before its end). A status for a step beyond
+    `last_step` + 1 (the newest step recorded; a run ends at most one step after its last
+    answered step) is not believed: left out, and said in `warnings`. (The recorder records
+    only the rig's own nodes' statuses: a bag holds no publisher gids, so the writer is checked
+    as it records.)"""
     meta = bag.topics.get(topic)
     if meta is None or meta.msgtype != STATUS_TYPE or not meta.count:
         return None
@@ -142,17 +145,20 @@ def run_status(bag, topic: str, last_step: int | None = None,
         return None
     ns = stamp_ns(sc)
     steps = sc["step"].astype(np.int64)
-    believed = np.ones(steps.size, dtype=bool)
+    final = np.array([str(state) != rig_topics.RUN_RUNNING for state in sc["state"]],
+                     dtype=bool)
+    believed = final.copy()
     if last_step is not None:
-        believed = steps <= last_step + 1
-        if not np.all(believed) and warnings is not None:
-            j = int(np.argmax(~believed))
-            warnings.append(f"{topic}: {int(np.count_nonzero(~believed))} status(es) for a step "
+        beyond = final & (steps > last_step + 1)
+        believed &= ~beyond
+        if np.any(beyond) and warnings is not None:
+            j = int(np.argmax(beyond))
+            warnings.append(f"{topic}: {int(np.count_nonzero(beyond))} status(es) for a step "
                             f"beyond the last one recorded ({last_step}) not believed (the "
                             f"first: '{sc['state'][j]}' at step {int(steps[j])}, "
                             f"{str(sc['reason'][j])[:80]!r})")
-        if not np.any(believed):
-            return None
+    if not np.any(believed):
+        return None
     last = int(np.flatnonzero(believed)[np.argmax(ns[believed])])
     return RunStatus(state=str(sc["state"][last]), step=int(sc["step"][last]),
                      limb=int(sc["limb"][last]), reason=str(sc["reason"][last]),
