@@ -82,3 +82,4 @@
     - 1
     - 2
     - 3
+    serve: false

@@ -4,13 +4,16 @@ project(maryland_msgs)
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LimbError.msg"
   "msg/LimbCommand.msg"
   "msg/RunStatus.msg"
   "msg/AppliedCommands.msg"
-  DEPENDENCIES std_msgs
+  "action/RunExperiment.action"
+  DEPENDENCIES std_msgs builtin_interfaces action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

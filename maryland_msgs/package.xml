@@ -3,7 +3,7 @@
 <package format="3">
   <name>maryland_msgs</name>
   <version>0.1.0</version>
-  <description>Messages of the Maryland manipulator rig: per-limb tracking error and per-limb motor command, stamped in sim time with the control step index.</description>
+  <description>Messages of the Maryland manipulator rig: per-limb tracking error and per-limb motor command, stamped in sim time with the control step index; how a run ended; the RunExperiment action of a serving rig.</description>
   <maintainer email="maintainers@maryland-rig.org">maryland maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,6 +11,8 @@
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 
   <depend>std_msgs</depend>
+  <depend>builtin_interfaces</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

@@ -435,17 +435,17 @@ def profile_names() -> list[str]:
     return sorted(f.stem for f in PROFILES_DIR.glob("*.yaml"))
 
 
-def profile_path(profile: str | Path) -> Path:
+def profile_path(profile: str | Path, key: str = "--profile") -> Path:
     """The file of a profile: a shipped one by name ('ideal', 'lab') or a parameter file's path.
-    A profile is a parameter file of rig values laid over the rig file."""
+    A profile is a parameter file of rig values laid over the rig file. Errors name `key`."""
     text = str(profile)
     if text in profile_names():
         return PROFILES_DIR / f"{text}.yaml"
     if text.endswith((".yaml", ".yml")) or "/" in text:
         if not Path(text).is_file():
-            raise ConfigError(f"--profile {text}: no such file")
+            raise ConfigError(f"{key} {text}: no such file")
         return Path(text)
-    raise ConfigError(f"--profile {text}: no such profile; expected one of "
+    raise ConfigError(f"{key} {text}: no such profile; expected one of "
                       f"{', '.join(profile_names())} or a parameter file's path")
 
 

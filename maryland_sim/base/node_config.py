@@ -138,6 +138,9 @@ class RigOptions:
     limbs: tuple = integers((1, 2, 3), "the limbs whose controller the rig composes; a limb "
                                        "left out is driven by an outside controller on "
                                        "limb<i>/command (e.g. [2, 3])", 1, 3)
+    serve: bool = flag(False, "serve maryland_msgs/action/RunExperiment goals on "
+                              "run_experiment, one run at a time, until Ctrl-C, instead of "
+                              "one run")
 
 
 #: Node name -> its options class, as the nodes are named in config/nodes.yaml.

@@ -72,6 +72,23 @@ def parse_value(text: str):
     return value
 
 
+def read_mapping_text(text: str, what: str, prefix: str = "") -> dict:
+    """{dotted name: value} of a YAML mapping given as text (a goal's field, e.g.
+    "{kind: hold, offset: [0.01, 0.0, 0.0]}"), typed and checked as a parameter file's
+    `ros__parameters` are, its names under `prefix` (e.g. "run.reference"); errors name `what`
+    and the dotted key."""
+    try:
+        doc = yaml.load(text, Loader=_RclLoader)
+    except yaml.YAMLError as exc:
+        raise _yaml_error(what, exc) from None
+    if not isinstance(doc, dict) or not doc:
+        raise ConfigError(f"{what}: expected a YAML mapping of parameters (e.g. '{{name: "
+                          f"value}}'), got {show(doc)}")
+    out: dict = {}
+    _flatten_values(what, doc, prefix, out)
+    return out
+
+
 def _yaml_error(path, exc: yaml.YAMLError) -> ConfigError:
     problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
     mark = getattr(exc, "problem_mark", None)

@@ -1,4 +1,6 @@
-"""`maryland`: the rig's offline command line (simulate, compare, analyze, tune, demo).
+"""`maryland`: the rig's command line: offline runs and studies, a running rig's parameters.
+
+`param` and `experiment` talk to a running rig; the others work offline.
 
 Every subcommand reads the same `config/*.yaml` files as the nodes. Bad input ends with a message
 naming what is wrong and a non-zero exit, never a traceback.
@@ -224,8 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID of the demo's graph (default: one of its own, 60..99)")
     p.set_defaults(func=cmd_demo)
 
-    from maryland_sim.cli import analyze, param, study, tune
-    for module in (analyze, tune, param, study):
+    from maryland_sim.cli import analyze, experiment, param, study, tune
+    for module in (analyze, tune, param, study, experiment):
         module.register(sub)
     return parser
 

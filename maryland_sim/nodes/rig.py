@@ -19,6 +19,10 @@ gives still wins.
 
 Namespaceable like any node: `rig --ros-args -r __ns:=/rig1` puts every topic under /rig1,
 the clock too (/rig1/clock, see `base.topics`).
+
+With `-p serve:=true` it runs no run of its own: it serves maryland_msgs/action/RunExperiment on
+`run_experiment` until Ctrl-C, building the run's nodes for each goal in this process (the
+compiled kernels stay warm) and one run at a time (`nodes/experiment_server.py`).
 """
 
 from __future__ import annotations
@@ -40,9 +44,10 @@ from maryland_sim.base.node_config import (
 )
 from maryland_sim.base.topics import RIG_TOPIC_TYPES
 from maryland_sim.model.kinematics import WorkspaceError
+from maryland_sim.nodes.rig_nodes import build_nodes
 from maryland_sim.ros.parameters import NODE_KWARGS, adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
-from maryland_sim.ros.spinning import Latch, StopSignal, share_clock_subscription
+from maryland_sim.ros.spinning import Latch, StopSignal
 
 #: With a recorder, the simulator lets it catch up every this many steps (its QoS depth is 1000).
 SYNC_EVERY = RECORDING_DEFAULTS["sync_every"]
@@ -56,50 +61,13 @@ def rig_options(context=None) -> tuple[Node, RigOptions]:
     return node, build(RigOptions, read_table(node, table), "")
 
 
-def sim_defaults(record: bool, markers: bool = True) -> dict:
-    """The simulator's defaults in a rig: it waits for every joint_states subscriber of the
-    rig (the trajectory, the recorder, the marker node) so none misses the first step."""
-    defaults = dict(RECORDING_DEFAULTS) if record else {}
-    defaults["wait_for_subscribers"] = 1 + int(record) + int(markers)
-    return defaults
-
-
-def build_nodes(record: bool | None = None, context=None, limbs: Sequence[int] = (1, 2, 3)):
-    """Create the rig's nodes (sim first) in `context` (default: the global one). `record`
-    None: record when the recorder's `output` is set (`main` passes True when /rig's `record`
-    is). `limbs`: the limbs whose controller is composed (the others wait for an outside one)."""
-    from maryland_sim.nodes.controller_node import ControllerNode
-    from maryland_sim.nodes.marker_node import MarkerNode
-    from maryland_sim.nodes.recorder_node import RecorderNode
-    from maryland_sim.nodes.sim_node import SimNode
-    from maryland_sim.nodes.trajectory_node import TrajectoryNode
-
-    recorder = None
-    if record is not False:
-        recorder = RecorderNode(context=context, start=False)
-        if record is None and not recorder.options.output:
-            recorder.destroy_node()
-            recorder = None
-    defaults = RECORDING_DEFAULTS if recorder is not None else None
-    nodes = ([SimNode(context=context, defaults=sim_defaults(recorder is not None)),
-              TrajectoryNode(context=context, defaults=defaults)]
-             + [ControllerNode(limb, context=context, defaults=defaults)
-                for limb in sorted(limbs)])
-    if recorder is not None:
-        recorder.start()
-        nodes.append(recorder)
-    nodes.append(MarkerNode(context=context))
-    share_clock_subscription(nodes)
-    return nodes
-
-
 class ComposedRig:
     """The rig's nodes and its `/rig` parameter node as one process (a `process.NodeProcess`):
     the run's end ends the spin; a signal interrupts the run; the recorder takes what is still
     queued before its bag is closed."""
 
-    def __init__(self):
-        self.rig_node, options = rig_options()
+    def __init__(self, rig_node: Node, options: RigOptions):
+        self.rig_node = rig_node
         self.nodes: list[RigNode] = build_nodes(record=True if options.record else None,
                                                 limbs=options.limbs)
         self.sim = self.nodes[0]
@@ -127,9 +95,19 @@ class ComposedRig:
             node.close()
 
 
+def composed_rig():
+    """The process `rig` runs: one run (`ComposedRig`) or, with /rig's `serve`, goal after
+    goal (`experiment_server.ServingRig`)."""
+    rig_node, options = rig_options()
+    if options.serve:
+        from maryland_sim.nodes.experiment_server import ServingRig
+        return ServingRig(rig_node, options)
+    return ComposedRig(rig_node, options)
+
+
 def main(args=None) -> int:
     """`ros2 run maryland_sim rig --ros-args --params-file ... -p output:=run.mcap`."""
-    return run_node("rig", ComposedRig, args, bad_input=(ConfigError, WorkspaceError),
+    return run_node("rig", composed_rig, args, bad_input=(ConfigError, WorkspaceError),
                     usage=NodeUsage(__doc__, rig_parameters, subscribes=list(RIG_TOPIC_TYPES),
                                     publishes=list(RIG_TOPIC_TYPES)))
 

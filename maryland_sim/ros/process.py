@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Protocol, Sequence
+from typing import Any, Callable, Mapping, Protocol, Sequence, TypeVar
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import Executor, ExternalShutdownException
@@ -35,6 +35,7 @@ from maryland_sim.ros.parameters import (
 )
 from maryland_sim.ros.spinning import Latch, StopSignal, guard_clock, make_executor, spin_until
 
+T = TypeVar("T")
 #: The exit status of a node given bad input (a params file, a -p value).
 EXIT_BAD_INPUT = 2
 #: rclpy's parameter that puts a node's clock on /clock.
@@ -165,6 +166,23 @@ As a `NodeProcess` it is a process of one node."""
 
     def close(self) -> None:
         """Nothing to release by default."""
+
+
+def build_node(cls: type[T], *args, **kwargs) -> T:
+    """`cls(*args, **kwargs)`, a node class of the rig's; a node that raises in its constructor
+    (bad input, after its rclpy node exists) is destroyed before the error goes on, so that no
+    half-made node stays in the graph under its name (a process that goes on building nodes:
+    the serving rig)."""
+    node: Any = object.__new__(cls)
+    try:
+        cls.__init__(node, *args, **kwargs)
+    except BaseException:
+        try:
+            node.destroy_node()
+        except AttributeError:
+            pass                 # raised before its rclpy node existed: nothing to destroy
+        raise
+    return node
 
 
 def run_node(program: str, build: Callable[[], NodeProcess], args: list[str] | None = None, *,

@@ -28,6 +28,16 @@ from maryland_sim.loop.runner import Runner, Switch
      "maryland compare: --only: 'foo' is not a controller; allowed: pid, fopid, fofp_fopid, llfc"),
     (["simulate", "--rig", "/nonexistent/rig.yaml"],
      "maryland simulate: config file not found: /nonexistent/rig.yaml"),
+    # a goal for a serving rig, checked before anything is sent (no rig needed)
+    (["experiment", "--reference", "{kind: circle}"],
+     "maryland experiment: reference: run.reference.kind: expected one of 'paper', 'hold', "
+     "'sinusoid', 'waypoints', got 'circle'"),
+    (["experiment", "--controller", "pid", "lqr"],
+     "maryland experiment: controllers: expected none, one for every limb or three (limb 1, 2, "
+     "3), got 2"),
+    (["experiment", "--gains", "{pid: {kp: 1}}"],
+     "maryland experiment: gains (every limb): pid.kp: expected a float in [0.0, 1000000.0] "
+     "(V/deg), got 1 (write 1.0, not 1)"),
 ])
 def test_bad_input_is_one_line_naming_it(capsys, argv, message):
     assert main(argv) == 2
