@@ -22,7 +22,8 @@ The bag is closed cleanly (summary and metadata.yaml written) on SIGINT, on SIGT
 context is shut down from elsewhere (e.g. a composed `rig` process). Before closing on a signal
 it takes what is still queued. Every `flush_period` seconds of wall time it makes what it has
 written durable, so even a recorder killed with SIGKILL leaves a bag that `maryland analyze`
-recovers up to that point.
+recovers up to that point. Once a second of wall time it reports its health on /diagnostics
+(`nodes/node_health.py`: messages recorded, topics seen, what it could not record).
 
 Parameters (read-only once the node runs):
   output        bag folder to create (default: results/bags/rig_<date>_<time>)
@@ -55,6 +56,8 @@ from maryland_sim.bags.bagio import RIG_TOPIC_TYPES, BagError, BagWriter, known_
 from maryland_sim.base import topics
 from maryland_sim.base.config import ConfigError, build, flatten
 from maryland_sim.base.node_config import RecorderOptions
+from maryland_sim.nodes.node_health import RecorderHealth
+from maryland_sim.ros.diagnostics import DIAGNOSTICS, DiagnosticsPublisher
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.raw_input import PublisherNames, SoleSource
@@ -164,6 +167,7 @@ class RecorderNode(RigNode):
         self.closed = False
         self.received = 0
         self.dropped = 0
+        self.incompatible_qos = 0          # publishers offering a QoS it cannot match
         try:
             adopt_schema(self, TABLE, read_only=TABLE)
         except ConfigError as exc:
@@ -226,10 +230,15 @@ class RecorderNode(RigNode):
         if flush_period > 0:
             self._flush_timer = create_steady_timer(self, flush_period, self.flush)
         self.context.on_shutdown(self.close)
+        self.health = RecorderHealth(self)
+        self.diagnostics = DiagnosticsPublisher(
+            self, self.health.reports,
+            lambda: divmod(max(self.get_clock().now().nanoseconds, 0), 1_000_000_000))
         self.get_logger().info(f"recording {len(self.topic_types)} topics to {self.output} "
                                f"({storage})")
 
     def _incompatible_qos(self, topic: str, info) -> None:
+        self.incompatible_qos += 1
         self.get_logger().warning(
             f"{topic}: a publisher offers an incompatible QoS (the recorder subscribes "
             f"reliable); its messages are not recorded")
@@ -348,7 +357,8 @@ def main(args=None) -> int:
     SIGTERM, take what is still queued, close the bag. Bad input: one line, exit 2."""
     return run_node("recorder_node", RecorderNode, args, bad_input_label="error",
                     usage=NodeUsage(__doc__, lambda: TABLE,
-                                    subscribes=["the `topics` parameter's (every rig topic)"]))
+                                    subscribes=["the `topics` parameter's (every rig topic)"],
+                                    publishes=[DIAGNOSTICS]))
 
 
 if __name__ == "__main__":

@@ -24,7 +24,9 @@ exits 1; a final status from another node than the simulator does not hide that.
 process of its own, it exits 0 on the simulator's final /run/status of its run
 (`ros.run_end`). A /clock going back to a negative time (another publisher's mistake)
 is dropped with a warning. The kernels are compiled before any endpoint exists, so a node
-compiling from a cold cache is one that is not there yet, never one that is silent.
+compiling from a cold cache is one that is not there yet, never one that is silent. Once a
+second of wall time it reports its health on /diagnostics (`nodes/node_health.py`: the step
+rate, references taken and refused, the verdict).
 """
 
 from __future__ import annotations
@@ -48,7 +50,9 @@ from maryland_sim.loop.step import FAIL_NONE, failure_message, first_violation, 
 from maryland_sim.model.joint_path import JointPath, followed_reference, moved_along
 from maryland_sim.model.kinematics import WorkspaceError
 from maryland_sim.model.references import check_workspace, joint_reference_run
+from maryland_sim.nodes.node_health import TrajectoryHealth
 from maryland_sim.ros.cdr import MessageCodec
+from maryland_sim.ros.diagnostics import DIAGNOSTICS, DiagnosticsPublisher
 from maryland_sim.ros.follow_joint_trajectory import FollowJointTrajectoryServer
 from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
@@ -140,6 +144,10 @@ class TrajectoryNode(RigNode):
         self.wait_for_subscribers = self.get_parameter("wait_for_subscribers").value
         self.ready = self.wait_for_subscribers == 0
         self.samples = 0
+        self.health = TrajectoryHealth(self)
+        self.diagnostics = DiagnosticsPublisher(
+            self, self.health.reports,
+            lambda: topics.stamp_of_step(max(self.last_step, 0), self.period_ns))
         self.get_logger().info(f"reference '{self.run.reference.kind}' over "
                                f"{self.run.duration:g} s ({len(self.theta_ref)} samples)")
 
@@ -286,7 +294,7 @@ def main(args=None) -> int:
                     topics.REFERENCE_JOINT_TRAJECTORY, topics.REFERENCE_PLATFORM_TARGET,
                     topics.REFERENCE_PLATFORM_PATH],
         publishes=[*(topics.limb_error(i) for i in topics.LIMBS), topics.PLATFORM_REFERENCE,
-                   topics.RUN_STATUS]))
+                   topics.RUN_STATUS, DIAGNOSTICS]))
 
 
 if __name__ == "__main__":

@@ -252,7 +252,8 @@ def test_sigkilled_recorder_leaves_a_bag_the_analysis_recovers(tmp_path, ros_env
 
 def test_another_publishers_joint_states_are_left_out_of_the_bag(tmp_path, context):
     """The states come from one publisher (the simulator's): a second one's are not recorded,
-    and the recorder names it; other topics are recorded from any publisher."""
+    and the recorder names it; other topics are recorded from any publisher. Its /diagnostics
+    count what was recorded and warn of what was not (refused, after the close)."""
     from sensor_msgs.msg import JointState
 
     out = tmp_path / "bag"
@@ -269,6 +270,9 @@ def test_another_publishers_joint_states_are_left_out_of_the_bag(tmp_path, conte
     for _ in range(3):
         ps.publish(state)
     _wait(lambda: rec.received == 3, 10.0, spin, "the simulator's states recorded")
+    ok = rec.health.reports()[0]                   # its /diagnostics (nodes/node_health.py)
+    assert (ok.name, ok.level, ok.message) == ("bag", 0, f"3 messages recorded to {out}")
+    assert ok.values["recorded"] == "3" and ok.values["topics_with_messages"] == "1 of 1"
     pp = peer.create_publisher(JointState, "/joint_states", QOS)
     _wait(lambda: pp.get_subscription_count() >= 1, 10.0, spin, "the peer to match")
     for _ in range(5):
@@ -277,7 +281,15 @@ def test_another_publishers_joint_states_are_left_out_of_the_bag(tmp_path, conte
     _wait(lambda: rec.received == 4, 10.0, spin, "the simulator's fourth state recorded")
     _wait(lambda: rec.sources["/joint_states"].refused == 5, 10.0, spin, "the peer refused")
     assert rec.counts["/joint_states"] == 4
+    warned = rec.health.reports()[0]
+    assert (warned.level, warned.message) == (
+        1, "5 message(s) of a publisher it does not record since the last report")
     rec.close()
+    ps.publish(state)
+    _wait(lambda: rec.dropped == 1, 10.0, spin, "a state after the close")
+    closed = rec.health.reports()[0]
+    assert (closed.level, closed.message) == (
+        1, "1 message(s) after the bag was closed since the last report")
 
 
 def test_only_the_rig_nodes_statuses_are_recorded(tmp_path, context, foreign_context):

@@ -250,3 +250,39 @@ def test_a_crash_after_a_foreign_completed_is_still_the_simulator_gone(context, 
     assert (statuses[-1].state, statuses[-1].step) == ("failed", 3)
     assert statuses[-1].reason.startswith("the simulator is gone")
     assert sum(h.node.run_end.writers.foreign.values()) == 1
+
+
+def test_diagnostics_warn_of_a_refused_reference_and_say_the_verdict(context):
+    """The trajectory node's /diagnostics: OK with the step while all is well; WARN naming a
+    reference refused since the last report (and OK again after); ERROR with the runner's
+    verdict once the error bound is broken; the array goes out on /diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped as Target
+
+    h = Harness(context, **{"run.error_bound_deg": 1.0})
+    ref = joint_reference_run(Rig(), Run(duration=DURATION))
+    for k in range(3):
+        h.publish(k, ref["theta_ref"][k], ref["thetadot_ref"][k])
+    h.wait_for(3)
+    first = h.node.health.reports()[0]
+    assert (first.name, first.level) == ("reference", 0), first
+    assert first.message == "reference 'paper', step 2" and first.values["step"] == "2"
+    far = Target()
+    far.header.frame_id = topics.BASE_FRAME
+    far.point.z = 5.0                                       # far out of the workspace
+    pub = h.peer.create_publisher(Target, topics.REFERENCE_PLATFORM_TARGET, 10)
+    wait_until(lambda: pub.get_subscription_count() >= 1, h.spin, 10.0, "the target topic")
+    pub.publish(far)
+    wait_until(lambda: h.node.reference_input.refused == 1, h.spin, 10.0, "the refusal")
+    warned = h.node.health.reports()[0]
+    assert warned.level == 1 and warned.message == "1 reference(s) refused since the last report"
+    assert warned.values["references_refused"] == "1"
+    assert h.node.health.reports()[0].level == 0              # counted since the last report
+    h.publish(3, ref["theta_ref"][3] + 0.05, ref["thetadot_ref"][3])    # 2.9 deg off
+    wait_until(lambda: h.node.verdict is not None, h.spin, 10.0, "the verdict")
+    broken = h.node.health.reports()[0]
+    assert broken.level == 2 and broken.message == h.node.verdict.reason
+    arrays: list = []
+    h.peer.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, 10)
+    wait_until(lambda: any(s.name == "/trajectory: reference" for a in arrays
+                           for s in a.status), h.spin, 10.0, "the node's diagnostics")
