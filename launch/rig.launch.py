@@ -29,7 +29,10 @@ code); launch then stops the recorder and the marker node with SIGINT, and stops
 run is still up `RUN_END_GRACE` s after the simulator ended. A node
 that exits non-zero (the simulator on a failed run, a controller on bad input) ends the launch
 with a non-zero exit and the line `rig.launch.py: <node> failed (exit N): <its last error
-line>`.
+line>` (the last line it wrote that is not an INFO or DEBUG log line). A node of the run killed
+by a signal (`kill -9` of a controller) does not end the launch itself: the simulator stops the
+run as `failed`, naming the limb, the bag records it, and the simulator's exit ends the launch
+quoting that line.
 """
 
 import os
@@ -74,19 +77,27 @@ class NodeFailure(RuntimeError):
     """A node of the rig exited non-zero; launch reports it and exits 1."""
 
 
-def _failure_check(last_lines: dict):
+def _failure_check(last_lines: dict, ending: "RunEnding"):
     """OnProcessExit action: a node that exited non-zero fails the launch, naming itself and
-    the last line it wrote on stderr."""
+    the last error line it wrote on stderr. A node of the run (trajectory, a controller) killed
+    by a signal while the simulator runs is left to the simulator, which stops the run as
+    `failed` naming the limb or the node gone, and whose exit then fails the launch quoting
+    that line (failing at once would stop the simulator first: its bag would say
+    `interrupted`)."""
     def on_exit(event, context):
         if event.returncode == 0:
             return None
         name = getattr(event.action, "node_name", None) or event.action.process_details["name"]
+        log = launch.logging.get_logger("rig.launch.py")
         if event.returncode < 0 and context.is_shutdown:
             # stopped by the launch's own SIGTERM/SIGKILL after the run ended: not the run's
             # verdict (that was the simulator's exit), but worth a line
-            launch.logging.get_logger("rig.launch.py").warning(
-                f"{name} did not stop within {STOP_TIMEOUT} s of SIGINT and was killed "
-                f"(signal {-event.returncode})")
+            log.warning(f"{name} did not stop within {STOP_TIMEOUT} s of SIGINT and was killed "
+                        f"(signal {-event.returncode})")
+            return None
+        if event.returncode < 0 and ending.is_run_node(event.action) and not ending.sim_ended:
+            log.error(f"{name} was killed (signal {-event.returncode}); the simulator ends the "
+                      f"run")
             return None
         why = last_lines.get(event.pid, "no error line")
         raise NodeFailure(f"rig.launch.py: {name} failed "
@@ -94,11 +105,16 @@ def _failure_check(last_lines: dict):
     return on_exit
 
 
+#: The start of a log line below a warning (rcutils' console format): not an error line.
+CHATTER = ("[INFO]", "[DEBUG]")
+
+
 def _keep_last_line(last_lines: dict):
-    """OnProcessIO action: remember each process's last non-empty stderr line."""
+    """OnProcessIO action: remember each process's last non-empty stderr line that is not an
+    INFO or DEBUG log line (an error, a warning, a traceback's last line)."""
     def on_stderr(event):
         lines = [ln.strip() for ln in event.text.decode(errors="replace").splitlines()
-                 if ln.strip()]
+                 if ln.strip() and not ln.strip().startswith(CHATTER)]
         if lines:
             last_lines[event.pid] = lines[-1]
     return on_stderr
@@ -110,11 +126,17 @@ class RunEnding:
     node of the run still up after RUN_END_GRACE s is stopped with the launch."""
 
     def __init__(self, run_nodes, viewers):
-        self.running = {id(node) for node in run_nodes}
+        self.run_nodes = {id(node) for node in run_nodes}
+        self.running = set(self.run_nodes)
         self.viewers = viewers
         self.fallback: TimerAction | None = None
+        self.sim_ended = False
+
+    def is_run_node(self, action) -> bool:
+        return id(action) in self.run_nodes
 
     def on_sim_exit(self, event, context):
+        self.sim_ended = True
         actions = [EmitEvent(event=SignalProcess(signal_number=signal.SIGINT,
                                                  process_matcher=matches_action(viewer)))
                    for viewer in self.viewers]
@@ -202,7 +224,7 @@ def _rig(context):
     return nodes + [
         RegisterEventHandler(OnProcessIO(on_stderr=_keep_last_line(last_lines))),
         # any node that fails ends the launch, non-zero, saying which and why
-        RegisterEventHandler(OnProcessExit(on_exit=_failure_check(last_lines))),
+        RegisterEventHandler(OnProcessExit(on_exit=_failure_check(last_lines, ending))),
         # the run ends with the simulator; the launch once every node has stopped
         RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=ending.on_sim_exit)),
     ] + [RegisterEventHandler(OnProcessExit(target_action=node, on_exit=ending.on_run_node_exit))

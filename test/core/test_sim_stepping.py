@@ -204,7 +204,19 @@ def test_lockstep_resends_a_waiting_step_then_stops_naming_the_silent_limb():
     assert s.stats["resends"] == 1 and port.published == [0, 1, 1]
     clock.now += 0.8
     s.on_timer(clock.now)
-    assert port.failures == [("no command from limb 2 for step 1 within 1 s", 0)]
+    # one silent limb: the run's status names it in its `limb` field too
+    assert port.failures == [("no command from limb 2 for step 1 within 1 s", 2)]
+
+
+def test_lockstep_stopping_for_two_silent_limbs_names_them_in_the_reason_only():
+    s, port, graph, logger, clock = make(LockstepStepping, command_timeout=1.0,
+                                         startup_timeout=1.0)
+    s.on_timer(clock.now)
+    answer(s, 0)
+    answer(s, 1, limbs=(3,))
+    clock.now += 1.1
+    s.on_timer(clock.now)
+    assert port.failures == [("no command from limb 1, 2 for step 1 within 1 s", 0)]
 
 
 def test_lockstep_gives_a_limb_that_never_answered_the_startup_timeout():
@@ -217,7 +229,7 @@ def test_lockstep_gives_a_limb_that_never_answered_the_startup_timeout():
     assert port.failures == []
     clock.now += 3.5
     s.on_timer(clock.now)
-    assert port.failures == [("no command from limb 2 for step 0 within 5 s", 0)]
+    assert port.failures == [("no command from limb 2 for step 0 within 5 s", 2)]
 
 
 def test_lockstep_waits_for_the_readers_every_sync_every_steps():

@@ -231,3 +231,44 @@ def test_ctrl_c_of_a_recorded_launch_interrupts_the_run_and_closes_the_bag(ros_e
     _series, info = load_bag(bag)
     assert info.status is not None and info.status.state == "interrupted", info.status
     assert info.status.step > 0
+
+
+def processes_of_group(pgid: int) -> dict[int, str]:
+    """{pid: command line} of the processes in process group `pgid` (this machine's /proc)."""
+    out = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = open(f"/proc/{entry}/stat").read()
+            cmdline = open(f"/proc/{entry}/cmdline", "rb").read().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[2]) == pgid:
+            out[int(entry)] = cmdline
+    return out
+
+
+def test_a_killed_controller_fails_the_recorded_launch_naming_the_limb(ros_env, tmp_path):
+    """kill -9 of limb 2's controller mid-run: the simulator stops the run as `failed` naming
+    limb 2, the bag records that status, and the launch exits non-zero with the simulator's
+    error line quoted (not an INFO line)."""
+    bag = tmp_path / "bag"
+    launch = start_launch(ros_env, tmp_path, "launch", "controller_type:=pid", "record:=true",
+                          "markers:=false", f"output:={bag}",
+                          f"params_file:={short_run(tmp_path, 600.0)}")
+    wait_until(lambda: bag.exists() and sum(f.stat().st_size for f in bag.glob("*.mcap"))
+               > 100_000, 180.0, "the recorded launch stepping")
+    (victim,) = [pid for pid, cmd in processes_of_group(launch.pid).items()
+                 if "controller_node" in cmd and "limb2_controller" in cmd]
+    os.kill(victim, signal.SIGKILL)
+    code, log = finish(launch, timeout=120.0)
+    assert code != 0, log[-3000:]
+    summary = [line for line in log.splitlines()
+               if "rig.launch.py: " in line and " failed (" in line]
+    assert summary and "/sim failed (exit 1): " in summary[-1], log[-3000:]
+    quoted = summary[-1].split("failed (exit 1): ", 1)[1]
+    assert "[INFO]" not in quoted and "no command from limb 2" in quoted, quoted
+    _series, info = load_bag(bag)
+    assert info.status is not None and info.status.state == "failed", info.status
+    assert info.status.limb == 2 and "limb 2" in info.status.reason, info.status

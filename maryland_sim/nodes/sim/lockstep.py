@@ -71,7 +71,9 @@ class LockstepStepping(Stepping):
         timeout = (opts.command_timeout if all(b.answered for b in self.inboxes)
                    else max(opts.command_timeout, opts.startup_timeout))
         if now - self.step_wall > timeout:
-            self.port.fail(self.graph.silence(self.k, self.inboxes, timeout))
+            silent = [i + 1 for i, inbox in enumerate(self.inboxes) if not inbox.have]
+            self.port.fail(self.graph.silence(self.k, self.inboxes, timeout),
+                           limb=silent[0] if len(silent) == 1 else 0)
         elif now - self.last_publish_wall > opts.resend_period:
             self.stats["resends"] += 1
             self.publish()
