@@ -116,7 +116,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "experiment", help="run one experiment on a serving rig (rig -p serve:=true) through "
                            "its RunExperiment action",
-        description=__doc__.split("\n\n")[0].replace("\n", " "),
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controller", nargs="+", default=[], metavar="NAME",
                    help="the controller of every limb, or of limb 1, 2, 3 (pid, fopid, "
@@ -135,8 +135,10 @@ def register(subparsers) -> None:
     p.add_argument("--profile", default="", help="ideal, lab or a parameter file's path, laid "
                                                  "over the rig's values (default: none)")
     p.add_argument("--record", action="store_true", help="record the run into a bag")
-    p.add_argument("--output", default="", help="the bag's folder, new (implies --record; "
-                                                "default: results/bags/rig_<date>_<time>)")
+    p.add_argument("--output", default="",
+                   help="the bag's folder, new, written by the rig (relative: to the rig's "
+                        "working directory; implies --record; default: "
+                        "results/bags/rig_<date>_<time>)")
     p.add_argument("--action", default="/run_experiment",
                    help="the action's name (default /run_experiment; /rig1/run_experiment for "
                         "a rig in namespace /rig1)")
