@@ -83,3 +83,4 @@
     - 1
     - 2
     - 3
+    serve: false
