@@ -19,7 +19,9 @@ _ROOT = Path(__file__).resolve().parents[1]
 KERNEL_FILES = tuple(_ROOT / f for f in (
     "maryland_sim/base/config.py", "maryland_sim/model/kinematics.py",
     "maryland_sim/model/dynamics.py", "maryland_sim/model/plant.py",
-    "maryland_sim/model/references.py", "maryland_sim/loop/step.py",
+    "maryland_sim/model/references.py", "maryland_sim/model/motor.py",
+    "maryland_sim/loop/step.py", "maryland_sim/loop/lab.py", "maryland_sim/loop/lanes.py",
+    "maryland_sim/loop/lane_step.py",
     "maryland_sim/loop/runner.py",
     "maryland_control/fractional.py", "maryland_control/fuzzy.py",
     "maryland_control/controllers.py", "maryland_control/limb.py"))
