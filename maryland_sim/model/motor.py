@@ -34,13 +34,26 @@ def joint_torque(N, Kt, Bm, current, rate, friction, tau_d):
     return N * Kt * current - N * N * Bm * rate - friction + tau_d
 
 
+#: |x| from which tanh(x) is +/- 1.0 exactly: 1 - tanh(22) = 1.6e-19 is far below half the
+#: spacing of the doubles below 1 (1.1e-16), and libm's tanh returns +/- 1 there by a branch of
+#: its own (fdlibm's, which glibc's and musl's follow).
+TANH_SATURATED = 22.0
+
+
 @njit(**_INLINE)
 def coulomb_torque(F_c, v_s, rate):
     """tau_f = F_c tanh(thetadot / v_s) [N m] of one joint at speed `rate` [rad/s] (0 when F_c
-    is 0)."""
+    is 0). Where tanh is +/- 1 (|thetadot / v_s| >= TANH_SATURATED: most of a move, v_s being
+    small) it is +/- F_c without the libm call: the same bits, and most of the lab plant's
+    libm calls saved."""
     if F_c == 0.0:
         return 0.0
-    return F_c * math.tanh(rate / v_s)
+    x = rate / v_s
+    if x >= TANH_SATURATED:
+        return F_c
+    if x <= -TANH_SATURATED:
+        return -F_c
+    return F_c * math.tanh(x)
 
 
 @njit(**_INLINE)

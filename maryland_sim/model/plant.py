@@ -98,8 +98,10 @@ def derivative_lanes(p, X, UA, TD, XD, OK, CS, live):
         return
     for j in range(3):
         for c in range(live):
-            CS[j, c] = math.cos(X[j, c])
-            CS[3 + j, c] = math.sin(X[j, c])
+            # (the compiler makes the pair one call of libm's sincos: sin's and cos's bits)
+            angle = X[j, c]
+            CS[j, c] = math.cos(angle)
+            CS[3 + j, c] = math.sin(angle)
             CS[6 + j, c] = coulomb_torque(F_c, v_s, X[3 + j, c])
     for c in range(live):
         td0, td1, td2 = X[3, c], X[4, c], X[5, c]
@@ -184,8 +186,9 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
     v_max = p[P_VMAX]
     for c in range(live):
         status[c] = STEP_OK
-    for c in range(live):
-        for j in range(STATE_SIZE):
+    # (loops over the lanes innermost: rows of (9, L) arrays, which the compiler vectorises)
+    for j in range(STATE_SIZE):
+        for c in range(live):
             x0[j, c] = X[j, c]
             xc[j, c] = X[j, c]
     for j in range(3):
@@ -206,8 +209,8 @@ def step_lanes(p, X, U, t, T, substeps, dist_amp, dist_freq, dist_limb, X_out, U
         _offset(xs, xc, h, k3, live)
         _disturbance_lanes(t, s, h, 2, dist_amp, dist_freq, dist_limb, TD, live)
         _stage(p, xs, UA, TD, k4, OK, CS, status, live)
-        for c in range(live):
-            for j in range(STATE_SIZE):
+        for j in range(STATE_SIZE):
+            for c in range(live):
                 xc[j, c] += h / 6.0 * (k1[j, c] + 2.0 * (k2[j, c] + k3[j, c]) + k4[j, c])
         for c in range(live):
             if status[c] == STEP_OK:
@@ -238,8 +241,8 @@ def _stage(p, X, UA, TD, K, OK, CS, status, live):
 @njit(**HOT_KERNEL_OPTIONS, inline='always')
 def _offset(XS, XC, a, K, live):
     """The next stage's state XS = XC + a K, lane by lane (a = h/2 or h [s])."""
-    for c in range(live):
-        for j in range(STATE_SIZE):
+    for j in range(STATE_SIZE):
+        for c in range(live):
             XS[j, c] = XC[j, c] + a * K[j, c]
 
 

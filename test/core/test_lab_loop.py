@@ -104,6 +104,25 @@ def test_coulomb_friction_opposes_the_joint_speed_with_f_c_tanh_of_speed_over_v_
     np.testing.assert_array_equal(xd, xd_free)
 
 
+def test_the_coulomb_torque_is_f_c_times_libms_tanh_to_the_bit_where_it_saturates_too():
+    """Same machine: `coulomb_torque` leaves out the libm call where tanh is +/- 1 exactly
+    (|thetadot / v_s| >= TANH_SATURATED); on both sides of that edge, and on it, it is
+    F_c * math.tanh(thetadot / v_s) bit for bit, as are 0, infinities and NaN."""
+    from maryland_sim.model.motor import TANH_SATURATED, coulomb_torque
+
+    v_s, f_c = 1e-3, 0.1
+    edge = TANH_SATURATED * v_s
+    rates = np.concatenate([np.linspace(-2 * edge, 2 * edge, 2001), [edge, -edge],
+                            np.nextafter(edge, 0.0) * np.array([1.0, -1.0]),
+                            [0.0, -0.0, 1e-300, 5.0, -5.0, math.inf, -math.inf]])
+    assert math.tanh(TANH_SATURATED) == 1.0 and math.tanh(np.nextafter(TANH_SATURATED, 0)) <= 1.0
+    for rate in rates:
+        want = f_c * math.tanh(rate / v_s)
+        assert np.float64(coulomb_torque(f_c, v_s, rate)).tobytes() == np.float64(want).tobytes()
+    assert math.isnan(coulomb_torque(f_c, v_s, math.nan))
+    assert coulomb_torque(0.0, v_s, 1.0) == 0.0
+
+
 def test_coulomb_friction_off_is_the_friction_free_plants_bits():
     rig0 = load_rig()
     off = with_lab(rig0, velocity_scale=0.37)               # F_c = 0: the scale plays no part
