@@ -243,6 +243,15 @@ def controller_update(kind, gains, state, e_rad, edot_rad, T, v_max):
 
     Updates `state` in place. T must be the period the gains vector was built for.
     """
+    return controller_update_shared(kind, gains, state, e_rad, edot_rad, T, v_max, gains,
+                                    int(gains[G_FUZZY]))
+
+
+@njit(**KERNEL_OPTIONS)
+def controller_update_shared(kind, gains, state, e_rad, edot_rad, T, v_max, fuzzy, f):
+    """`controller_update` reading the fuzzy block at fuzzy[f] instead of the gains' own: an
+    equal copy (the same options) that many controllers share, so that the lanes of a batch
+    keep one copy of the tables in the cache instead of one per lane and limb."""
     _check(kind, gains, state)
     if abs(T - gains[G_PERIOD]) > 1e-9 * gains[G_PERIOD]:
         raise ValueError("controller kernel: T differs from the period the gains were built for")
@@ -273,8 +282,8 @@ def controller_update(kind, gains, state, e_rad, edot_rad, T, v_max):
         x = e
         if kind == FOFP_FOPID:
             ds = fr.op_step(gains, int(gains[G_OP_SIG]), state, e, False)
-            f = -fz.llfc_eval(gains, int(gains[G_FUZZY]), gains[G_K1] * e, gains[G_K2] * ds)
-            x = e + gains[G_KU] * f
+            fe = -fz.llfc_eval(fuzzy, f, gains[G_K1] * e, gains[G_K2] * ds)
+            x = e + gains[G_KU] * fe
             state[S_ESTAR] = x
         yi = fr.op_step(gains, oi, state, x, True)
         yd = fr.op_step(gains, od, state, x, False)
@@ -285,8 +294,7 @@ def controller_update(kind, gains, state, e_rad, edot_rad, T, v_max):
             u_law = kp * x + ki * yi + kd * yd
             u_raw = last if pending else u_law + b
     elif kind == LLFC:
-        u_law = gains[G_KU] * fz.llfc_eval(gains, int(gains[G_FUZZY]), -gains[G_K1] * e,
-                                           -gains[G_K2] * ed)
+        u_law = gains[G_KU] * fz.llfc_eval(fuzzy, f, -gains[G_K1] * e, -gains[G_K2] * ed)
         u_raw = last if pending else u_law + b
     else:
         raise ValueError("controller kernel: unknown controller kind")
@@ -317,8 +325,6 @@ def controller_run(kind, gains, state, e_rad, edot_rad, T, v_max, out):
     """controller_update over sequences of errors and rates (for tests and benchmarks)."""
     for k in range(e_rad.size):
         out[k] = controller_update(kind, gains, state, e_rad[k], edot_rad[k], T, v_max)
-
-
 
 
 # --------------------------------------------------------------------------------------------

@@ -14,11 +14,12 @@ import numpy as np
 from numba import njit
 
 from maryland_control.controllers import (
+    G_FUZZY,
     G_STATE_SIZE,
     KIND_NAMES,
     controller_activate,
     controller_retune,
-    controller_update,
+    controller_update_shared,
     kind_code,
     output_clipped,
 )
@@ -70,7 +71,14 @@ def apply_switch(kind, gains, state, scratch, new_kind, new_gains, same_options,
 def limb_step(kind, gains, state, e, edot, T, v_max):
     """One controller update: (applied voltage in [-v_max, v_max] [V], saturated: it was
     clipped)."""
-    u = controller_update(kind, gains, state, e, edot, T, v_max)
+    return limb_step_shared(kind, gains, state, e, edot, T, v_max, gains, int(gains[G_FUZZY]))
+
+
+@njit(**KERNEL_OPTIONS)
+def limb_step_shared(kind, gains, state, e, edot, T, v_max, fuzzy, f):
+    """`limb_step` with the fuzzy block read at fuzzy[f], an equal copy shared by many limbs
+    (`controller_update_shared`)."""
+    u = controller_update_shared(kind, gains, state, e, edot, T, v_max, fuzzy, f)
     return u, output_clipped(state, v_max)
 
 

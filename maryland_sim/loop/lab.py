@@ -16,6 +16,9 @@ through unchanged.
   [t_k+d, t_k+d+1]; until then the motor holds the command before it. d = 0: none.
 - voltage resolution: a sign-magnitude PWM (or DAC) of b bits over +/- V_max applies the nearest
   multiple of V_max / (2^b - 1) within the rails. b = 0: the real-valued voltage.
+
+The kernels allocate nothing and run per limb and step: compiled without reference counting
+(`plant.HOT_KERNEL_OPTIONS`).
 """
 
 from __future__ import annotations
@@ -25,8 +28,10 @@ import math
 import numpy as np
 from numba import njit
 
+from maryland_sim.model.plant import HOT_KERNEL_OPTIONS
 
-@njit(cache=True, error_model='numpy')
+
+@njit(**HOT_KERNEL_OPTIONS)
 def encoder_resolution(counts: float, gear_ratio: float) -> float:
     """Joint-angle resolution q [rad] of `counts` per motor revolution behind `gear_ratio`
     (0 when counts is 0: no quantisation)."""
@@ -35,7 +40,7 @@ def encoder_resolution(counts: float, gear_ratio: float) -> float:
     return 2.0 * math.pi / (counts * gear_ratio)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def quantise(value: float, step: float) -> float:
     """The nearest multiple of `step` (half up); `value` itself when step is 0."""
     if step <= 0.0:
@@ -43,14 +48,14 @@ def quantise(value: float, step: float) -> float:
     return step * math.floor(value / step + 0.5)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def measured_angle(theta: float, noise: float, resolution: float) -> float:
     """The angle [rad] the controller reads: theta plus `noise` (one draw, [rad]) read by an
     encoder of `resolution` [rad] (0: exact)."""
     return quantise(theta + noise, resolution)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def lowpass_gain(cutoff_hz: float, period: float) -> float:
     """a = 1 - exp(-2 pi f_c T) of the first-order low-pass (0 when f_c is 0)."""
     if cutoff_hz <= 0.0:
@@ -58,7 +63,7 @@ def lowpass_gain(cutoff_hz: float, period: float) -> float:
     return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * period)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def estimated_velocity(previous_estimate: float, angle: float, previous_angle: float,
                        period: float, gain: float) -> float:
     """The next velocity estimate [rad/s]: the backward difference of the measured angles
@@ -67,7 +72,7 @@ def estimated_velocity(previous_estimate: float, angle: float, previous_angle: f
     return previous_estimate + gain * (difference - previous_estimate)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def delay_command(line: np.ndarray, head: int, command: float) -> tuple[float, int]:
     """Push `command` [V] into the delay line `line` (length d, the commands not yet applied,
     oldest at `head`) and pop the one to apply now: (applied [V], new head). An empty line (d
@@ -77,10 +82,11 @@ def delay_command(line: np.ndarray, head: int, command: float) -> tuple[float, i
         return command, head
     applied = line[head]
     line[head] = command
-    return applied, (head + 1) % d
+    head += 1
+    return applied, head if head < d else 0     # (head + 1) mod d, without an integer division
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def pwm_step(bits: int, v_max: float) -> float:
     """The voltage resolution [V] of a sign-magnitude PWM of `bits` over +/- v_max (0: none)."""
     if bits <= 0:
@@ -88,7 +94,7 @@ def pwm_step(bits: int, v_max: float) -> float:
     return v_max / (2.0 ** bits - 1.0)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def applied_voltage(u: float, v_max: float, step: float) -> float:
     """The voltage [V] the motor gets for a command u already within +/- v_max: the nearest
     level of the PWM (`pwm_step`), never beyond the rails."""
@@ -128,7 +134,7 @@ def angle_noise(rig, run, limb: int, steps: int) -> np.ndarray:
     return sigma * draws
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def sense_joint(theta: float, thetadot: float, noise: float, lab: np.ndarray,
                 period: float, previous_angle: float, previous_estimate: float,
                 first: bool) -> tuple[float, float]:
@@ -148,7 +154,7 @@ def sense_joint(theta: float, thetadot: float, noise: float, lab: np.ndarray,
     return angle, estimated_velocity(previous_estimate, angle, previous_angle, period, gain)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def actuate_motor(line: np.ndarray, head: int, command: float, v_max: float,
                   lab: np.ndarray) -> tuple[float, int]:
     """What one motor gets over this step for the controller's `command` [V] (within +/- v_max):

@@ -3,10 +3,13 @@ controllers and lab-rig memories, and the bookkeeping of lanes whose case ends (
 the group's next case, or closed up so that the cases in hand fill the first lanes).
 
 The lane tuple (`new_lanes`) holds the plant state X (9, L), the voltage applied U (3, L) [V],
-the disturbance, the case index and step, its controllers' kinds, gains, switch epochs and next
-switches. The lab tuple (`new_lab_lanes`) holds what the sensing and actuation remember
-(`loop.lab`): the measured angle and the velocity estimate of the step before, the delay lines
-of the commands with their heads, and the controller's last output.
+the disturbance, the case index and step, its controllers' kinds, gains, switch epochs, next
+switches and shared fuzzy tables. The batch tuple (`runner._closed_loop`'s `batch`) holds what
+a case starts with: (kinds (B, 3), gains (B, 3, G), table_of (B, 3): the row of the shared
+fuzzy tables each gains vector reads, -1 for none; dist_amp, dist_freq, dist_limb (B,)). The
+lab tuple (`new_lab_lanes`) holds what the sensing and actuation remember (`loop.lab`): the
+measured angle and the velocity estimate of the step before, the delay lines of the commands
+with their heads, and the controller's last output.
 """
 
 from __future__ import annotations
@@ -48,8 +51,8 @@ def move_lab_lane(lab_lane, c, last):
 
 
 @njit(cache=True, error_model='numpy')
-def settle_lanes(lane, lab_lane, live, upcoming, status, XN, groups, x0, kinds, gains, dist_amp,
-                 dist_freq, dist_limb, fail_step, fail_limb, fail_code, n):
+def settle_lanes(lane, lab_lane, live, upcoming, status, XN, groups, x0, batch, fail_step,
+                 fail_limb, fail_code, n):
     """After a plant step of the `live` lanes: each lane's outcome (its new state XN, a failure
     recorded, or its run done), then the ended lanes refilled or closed up. Returns
     (live, upcoming)."""
@@ -74,8 +77,8 @@ def settle_lanes(lane, lab_lane, live, upcoming, status, XN, groups, x0, kinds, 
     while ended > 0 and c < live:
         if case[c] < 0:
             ended -= 1
-            live, upcoming = refill(lane, lab_lane, c, live, upcoming, groups, x0, kinds, gains,
-                                    dist_amp, dist_freq, dist_limb, fail_step, n)
+            live, upcoming = refill(lane, lab_lane, c, live, upcoming, groups, x0, batch,
+                                    fail_step, n)
             # lane c holds a new case, or the last lane (already settled), or nothing
         else:
             c += 1
@@ -86,7 +89,8 @@ def settle_lanes(lane, lab_lane, live, upcoming, status, XN, groups, x0, kinds, 
 def new_lanes(lanes, gains_size, x0):
     """What the closed loop keeps per lane, as a tuple: the plant state X (9, L) and the command
     U (3, L) [V], the disturbance (amplitude [N m], frequency [Hz], limb), and the case index
-    (-1: none), its step k, its controllers' kinds, gains, switch epochs and next switches."""
+    (-1: none), its step k, its controllers' kinds, gains, switch epochs, next switches and the
+    rows of their shared fuzzy tables."""
     X = np.empty((9, lanes))
     for c in range(lanes):
         X[:, c] = x0
@@ -94,20 +98,21 @@ def new_lanes(lanes, gains_size, x0):
             np.zeros(lanes, dtype=np.int64), np.full(lanes, -1, dtype=np.int64),
             np.zeros(lanes, dtype=np.int64), np.zeros((lanes, 3), dtype=np.int64),
             np.zeros((lanes, 3, gains_size)), np.zeros((lanes, 3), dtype=np.int64),
-            np.zeros((lanes, 3), dtype=np.int64))
+            np.zeros((lanes, 3), dtype=np.int64), np.full((lanes, 3), -1, dtype=np.int64))
 
 
 @njit(cache=True, error_model='numpy')
-def start_case(lane, lab_lane, c, b, x0, kinds, gains, dist_amp, dist_freq, dist_limb,
-               fail_step, n):
+def start_case(lane, lab_lane, c, b, x0, batch, fail_step, n):
     """Lane c takes case b at its first step: at rest at x0, no command yet, its controllers."""
-    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt = lane
+    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt, tab = lane
+    kinds, gains, table_of, dist_amp, dist_freq, dist_limb = batch
     case[c] = b
     k[c] = 0
     X[:, c] = x0
     U[:, c] = 0.0
     kind[c] = kinds[b]
     g[c] = gains[b]
+    tab[c] = table_of[b]
     epoch[c] = 0
     nxt[c] = 0
     amp[c], freq[c], dlimb[c] = dist_amp[b], dist_freq[b], dist_limb[b]
@@ -116,16 +121,14 @@ def start_case(lane, lab_lane, c, b, x0, kinds, gains, dist_amp, dist_freq, dist
 
 
 @njit(cache=True, error_model='numpy')
-def refill(lane, lab_lane, c, live, upcoming, groups, x0, kinds, gains, dist_amp, dist_freq,
-           dist_limb, fail_step, n):
+def refill(lane, lab_lane, c, live, upcoming, groups, x0, batch, fail_step, n):
     """Lane c's case has ended: it takes the group's next case (`upcoming`), or, none being
     left, the last live lane moves into it. Returns (live, upcoming)."""
-    if upcoming < kinds.shape[0]:
-        start_case(lane, lab_lane, c, upcoming, x0, kinds, gains, dist_amp, dist_freq,
-                   dist_limb, fail_step, n)
+    if upcoming < batch[0].shape[0]:
+        start_case(lane, lab_lane, c, upcoming, x0, batch, fail_step, n)
         return live, upcoming + groups
     last = live - 1
-    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt = lane
+    X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt, tab = lane
     if c != last:
         X[:, c] = X[:, last]
         U[:, c] = U[:, last]
@@ -133,6 +136,7 @@ def refill(lane, lab_lane, c, live, upcoming, groups, x0, kinds, gains, dist_amp
         case[c], k[c] = case[last], k[last]
         kind[c] = kind[last]
         g[c] = g[last]
+        tab[c] = tab[last]
         epoch[c] = epoch[last]
         nxt[c] = nxt[last]
         move_lab_lane(lab_lane, c, last)

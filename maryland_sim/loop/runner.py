@@ -16,6 +16,7 @@ machine's cores.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -25,27 +26,21 @@ import numpy as np
 from numba import njit, prange
 
 from maryland_control.controllers import (
+    G_FUZZY,
     G_STATE_SIZE,
     KIND_NAMES,
     controller_activate,
     gains_vector,
     kind_code,
 )
+from maryland_control.fuzzy import FZ_LEN
 from maryland_control.gains import ControllersConfig
 from maryland_sim.base.config import P_KT, P_N, P_R, P_VMAX, Rig, Run, check_sampling
-from maryland_sim.loop.lab import LAB_DELAY, actuate_motor, angle_noise, lab_vector, sense_joint
-from maryland_sim.loop.lanes import new_lab_lanes, new_lanes, refill, settle_lanes, start_case
+from maryland_sim.loop.lab import LAB_DELAY, angle_noise, lab_vector
+from maryland_sim.loop.lane_step import check_lanes, control_lanes, new_seen, sense_lane
+from maryland_sim.loop.lanes import new_lab_lanes, new_lanes, settle_lanes, start_case
 from maryland_sim.loop.metrics import Figures, LimbSeries, figures_from_accumulator, limb_report
-from maryland_sim.loop.step import (
-    ACC_SIZE,
-    FAIL_NONE,
-    accumulate_figures,
-    apply_switch,
-    failure_message,
-    first_violation,
-    limb_step,
-    tracking_error,
-)
+from maryland_sim.loop.step import ACC_SIZE, FAIL_NONE, failure_message
 from maryland_sim.model.dynamics import static_torques_rows
 from maryland_sim.model.joint_path import (
     JointPath,
@@ -102,17 +97,23 @@ class CaseResult:
     series: dict[int, LimbSeries] = field(default_factory=dict)
     platform: np.ndarray | None = None      # (n, 3) FK of the state at t_k, recorded only
     platform_reference: np.ndarray | None = None
+    # per limb, the figures of the run's first `head_steps` steps (`simulate`), None when the
+    # run stopped before
+    head_totals: dict[int, Figures] | None = None
 
 
 @njit(cache=True, error_model='numpy', parallel=True)
 def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v_max,
-                 kinds, gains, state, sw_step, sw_kind, sw_gains,
+                 kinds, gains, table_of, tables, state, sw_step, sw_kind, sw_gains, sw_table,
                  dist_amp, dist_freq, dist_limb, lab, noise, record,
                  out_e, out_edot, out_u, out_sat, out_theta, out_kind, out_epoch,
-                 acc, fail_step, fail_limb, fail_code, groups, lanes):
+                 acc, head_steps, acc_head, fail_step, fail_limb, fail_code, groups, lanes):
     """Advance every case of the batch through all steps of the run: the step of `loop.step`,
     with the lab rig's sensing and actuation (`loop.lab`: `lab` its settings, noise (3, n) the
-    angle noise [rad] per limb and step, or (3, 0) for none).
+    angle noise [rad] per limb and step, or (3, 0) for none), in the phases of `loop.lane_step`.
+    `tables` holds one copy of each fuzzy block of the batch; table_of (B, 3) and sw_table
+    (B, 3, W) name the row each case's and switch's gains read (-1: no fuzzy block). acc_head
+    gets each case's figures sums as they stand after its first `head_steps` steps.
 
     The cases are dealt to `groups` groups (g, g + groups, ...), which run on numba's threads.
     A group steps up to `lanes` cases side by side through `plant.step_lanes`, each lane at its
@@ -122,111 +123,60 @@ def _closed_loop(p, T, substeps, theta_ref, thetadot_ref, u_hold, x0, e_bound, v
     numbers are those it has on its own.
     """
     n = theta_ref.shape[0]
+    batch = (kinds, gains, table_of, dist_amp, dist_freq, dist_limb)
     for grp in prange(groups):
         lane = new_lanes(lanes, gains.shape[2], x0)
         lab_lane = new_lab_lanes(lanes, int(lab[LAB_DELAY]))
-        X, U, amp, freq, dlimb, case, k_lane, kind, g, epoch, nxt = lane
+        X, U, amp, freq, dlimb, case, k_lane = lane[:7]
         XN = np.empty((9, lanes))
         UA = np.empty((3, lanes))
         t_lane = np.zeros(lanes)
         status = np.zeros(lanes, dtype=np.int64)
         scratch = np.empty(state.shape[2])
-        e, ed, e_true, ed_true = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+        seen = new_seen(lanes)
+        e, ed = np.empty(3), np.empty(3)
         work = lane_scratch(lanes)
         upcoming = np.int64(grp)      # (a prange index is unsigned: int64 + uint64 is a float)
         live = 0
         while live < lanes and upcoming < kinds.shape[0]:
-            start_case(lane, lab_lane, live, upcoming, x0, kinds, gains, dist_amp, dist_freq,
-                       dist_limb, fail_step, n)
+            start_case(lane, lab_lane, live, upcoming, x0, batch, fail_step, n)
             upcoming += groups
             live += 1
         while live > 0:
-            # each lane's controllers at its step
-            c = 0
-            while c < live:
-                b = case[c]
-                k = k_lane[c]
-                _sense_lane(lab_lane, c, k, X, theta_ref, thetadot_ref, lab, noise, T, e, ed,
-                            e_true, ed_true)
-                code, limb = first_violation(e, ed, e_bound)
-                if code != FAIL_NONE:
-                    fail_step[b] = k
-                    fail_limb[b] = limb
-                    fail_code[b] = code
-                    live, upcoming = refill(lane, lab_lane, c, live, upcoming, groups, x0,
-                                            kinds, gains, dist_amp, dist_freq, dist_limb,
-                                            fail_step, n)
-                    continue                  # lane c holds another case now (or none is left)
-                _control_lane(lane, lab_lane, c, e, ed, e_true, ed_true, T, v_max, lab, u_hold,
-                              state, scratch, sw_step, sw_kind, sw_gains, acc, record, out_e,
-                              out_edot, out_u, out_sat, out_theta, out_kind, out_epoch)
-                t_lane[c] = k * T
-                c += 1
+            for c in range(live):
+                sense_lane(lab_lane, c, k_lane[c], X, theta_ref, thetadot_ref, lab, noise, T,
+                           seen)
+            live, upcoming = check_lanes(lane, lab_lane, live, upcoming, groups, x0, batch,
+                                         fail_step, fail_limb, fail_code, n, e_bound, theta_ref,
+                                         thetadot_ref, lab, noise, T, seen, e, ed)
             if live == 0:
                 break
+            control_lanes(lane, lab_lane, live, seen, T, v_max, lab, u_hold, state, scratch,
+                          sw_step, sw_kind, sw_gains, sw_table, tables, acc, head_steps,
+                          acc_head, record, out_e, out_edot, out_u, out_sat, out_theta,
+                          out_kind, out_epoch, t_lane)
             step_lanes(p, X, U, t_lane, T, substeps, amp, freq, dlimb, XN, UA, status, work,
                        live)
             live, upcoming = settle_lanes(lane, lab_lane, live, upcoming, status, XN, groups, x0,
-                                          kinds, gains, dist_amp, dist_freq, dist_limb,
-                                          fail_step, fail_limb, fail_code, n)
+                                          batch, fail_step, fail_limb, fail_code, n)
 
 
-@njit(cache=True, error_model='numpy')
-def _sense_lane(lab_lane, c, k, X, theta_ref, thetadot_ref, lab, noise, T, e, ed, e_true,
-                ed_true):
-    """Lane c's joints at step k as their drivers report them (`lab.sense_joint`, the measured
-    angle and velocity kept for the next step): the errors e, ed the controllers see and the
-    true errors e_true, ed_true (rad, rad/s)."""
-    angle, rate = lab_lane[0], lab_lane[1]
-    for i in range(3):
-        draw = noise[i, k] if noise.shape[1] > 0 else 0.0
-        angle[i, c], rate[i, c] = sense_joint(X[i, c], X[3 + i, c], draw, lab, T, angle[i, c],
-                                              rate[i, c], k == 0)
-        e[i], ed[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], angle[i, c],
-                                     rate[i, c])
-        e_true[i], ed_true[i] = tracking_error(theta_ref[k, i], thetadot_ref[k, i], X[i, c],
-                                               X[3 + i, c])
+def _fuzzy_row(shared: dict, v: np.ndarray) -> int:
+    """The row of the shared fuzzy tables holding gains vector v's fuzzy block, added to
+    `shared` (block bytes -> row) when new; -1 when v has no fuzzy block."""
+    f = int(v[G_FUZZY])
+    if f == 0:
+        return -1
+    return shared.setdefault(v[f:f + int(v[f + FZ_LEN])].tobytes(), len(shared))
 
 
-@njit(cache=True, error_model='numpy')
-def _control_lane(lane, lab_lane, c, e, ed, e_true, ed_true, T, v_max, lab, u_hold, state,
-                  scratch, sw_step, sw_kind, sw_gains, acc, record, out_e, out_edot, out_u,
-                  out_sat, out_theta, out_kind, out_epoch):
-    """Lane c's controllers at its step k, given the errors e, ed (rad, rad/s) they see: for each
-    limb the switches due at k, then the command through the delay and the PWM
-    (`lab.actuate_motor`), the voltage applied into U, the figures accumulated on the true
-    errors e_true with the applied voltage and the controller's own saturation flag of step k
-    (its output clipped at +/- V_max), and (`record`) the step written to the out_* series of
-    its case (the true errors, the applied voltage, the flag)."""
-    X, U, case, k_lane = lane[0], lane[1], lane[5], lane[6]
-    kind, g, epoch, nxt = lane[7], lane[8], lane[9], lane[10]
-    line, head, u_out = lab_lane[2], lab_lane[3], lab_lane[4]
-    W = sw_step.shape[2]
-    b = case[c]
-    k = k_lane[c]
-    t = k * T
-    for i in range(3):
-        while nxt[c, i] < W and sw_step[b, i, nxt[c, i]] == k:
-            j = nxt[c, i]
-            kind[c, i] = apply_switch(kind[c, i], g[c, i], state[b, i], scratch,
-                                      sw_kind[b, i, j], sw_gains[b, i, j], True,
-                                      e[i], ed[i], T, v_max, u_out[i, c])
-            g[c, i, :] = sw_gains[b, i, j, :]
-            epoch[c, i] += 1
-            nxt[c, i] += 1
-        command, sat = limb_step(kind[c, i], g[c, i], state[b, i], e[i], ed[i], T, v_max)
-        ui, head[c, i] = actuate_motor(line[c, i], head[c, i], command, v_max, lab)
-        accumulate_figures(acc[b, i], t, e_true[i], ui, sat, u_hold[k, i], U[i, c])
-        U[i, c] = ui
-        u_out[i, c] = command
-        if record:
-            out_e[b, k, i] = e_true[i]
-            out_edot[b, k, i] = ed_true[i]
-            out_u[b, k, i] = ui
-            out_sat[b, k, i] = sat
-            out_theta[b, k, i] = X[i, c]
-            out_kind[b, k, i] = kind[c, i]
-            out_epoch[b, k, i] = epoch[c, i]
+def _fuzzy_tables(shared: dict) -> np.ndarray:
+    """The shared fuzzy tables (rows, length) of `shared` (`_fuzzy_row`), one row at least."""
+    blocks = [np.frombuffer(k) for k in shared]
+    tables = np.zeros((max(1, len(blocks)), max([1] + [t.size for t in blocks])))
+    for row, t in enumerate(blocks):
+        tables[row, :t.size] = t
+    return tables
 
 
 def lane_layout(cases: int, threads: int) -> tuple[int, int]:
@@ -309,6 +259,8 @@ class Runner:
             for s in c.switches:
                 if s.gains is not None:
                     vector(s.gains, c)
+        shared: dict[bytes, int] = {}          # each fuzzy block once: its row of `tables`
+        table = functools.partial(_fuzzy_row, shared)
         G = max(v.size for v in vectors.values())
         S = max(int(v[G_STATE_SIZE]) for v in vectors.values())
         kinds = np.zeros((B, 3), np.int64)
@@ -317,6 +269,8 @@ class Runner:
         sw_step = np.full((B, 3, W), -1, np.int64)
         sw_kind = np.zeros((B, 3, W), np.int64)
         sw_gains = np.zeros((B, 3, W, G))
+        table_of = np.full((B, 3), -1, np.int64)
+        sw_table = np.full((B, 3, W), -1, np.int64)
         for b, c in enumerate(cases):
             if len(c.controllers) != 3:
                 raise ValueError(f"case {b}: expected one controller per limb (3), "
@@ -325,6 +279,7 @@ class Runner:
                 kinds[b, i] = kind_code(name)
                 v = vector(self._gains_of(c, name), c)
                 gains[b, i, :v.size] = v
+                table_of[b, i] = table(v)
                 controller_activate(kinds[b, i], gains[b, i], state[b, i], False, 0.0)
             per_limb: dict[int, list[Switch]] = {1: [], 2: [], 3: []}
             for s in sorted(c.switches, key=lambda s: s.step):
@@ -341,6 +296,7 @@ class Runner:
                     src = s.gains if s.gains is not None else self._gains_of(c, s.controller)
                     v = vector(src, c)
                     sw_gains[b, limb - 1, j, :v.size] = v
+                    sw_table[b, limb - 1, j] = table(v)
         d = self.run.disturbance
         dist_amp = np.array([d.amplitude if c.disturbance_amplitude is None
                              else c.disturbance_amplitude for c in cases], float)
@@ -348,15 +304,21 @@ class Runner:
                               else c.disturbance_frequency for c in cases], float)
         dist_limb = np.array([d.limb if c.disturbance_limb is None else c.disturbance_limb
                               for c in cases], np.int64)
-        return kinds, gains, state, sw_step, sw_kind, sw_gains, dist_amp, dist_freq, dist_limb
+        return (kinds, gains, table_of, _fuzzy_tables(shared), state, sw_step, sw_kind,
+                sw_gains, sw_table, dist_amp, dist_freq, dist_limb)
 
     def _gains_of(self, case: Case, name: str):
         cfg = case.gains if case.gains is not None else self.controllers
         return cfg.gains(name)
 
     # ------------------------------------------------------------------------------------
-    def simulate(self, cases: Sequence[Case], record: bool = True) -> list[CaseResult]:
-        """Run every case; with `record`, keep the per-step series and per-segment reports."""
+    def simulate(self, cases: Sequence[Case], record: bool = True,
+                 head_steps: int = 0) -> list[CaseResult]:
+        """Run every case; with `record`, keep the per-step series and per-segment reports;
+        with `head_steps` (in 1..steps - 1), the `head_totals` of each result that ran past
+        them too: the figures of its first head_steps steps, those of the run cut there."""
+        if not 0 <= head_steps < self.run.steps:
+            raise ValueError(f"head_steps must be in 0..{self.run.steps - 1}, got {head_steps}")
         cases = list(cases)
         packed = self._pack(cases)
         B, n = len(cases), self.run.steps
@@ -366,22 +328,27 @@ class Runner:
         out_kind = np.zeros(shape, np.int64)
         out_epoch = np.zeros(shape, np.int64)
         acc = np.zeros((B, 3, ACC_SIZE))
+        acc_head = np.zeros((B, 3, ACC_SIZE))
         fail_step = np.zeros(B, np.int64)
         fail_limb = np.zeros(B, np.int64)
         fail_code = np.zeros(B, np.int64)
         run = self.run
         e_bound = math.radians(run.error_bound_deg)
-        kinds, gains, state, sw_step, sw_kind, sw_gains, dist_amp, dist_freq, dist_limb = packed
         _closed_loop(self.p, run.period, run.substeps, self.theta_ref, self.thetadot_ref,
                      self.u_hold, self.x0,
-                     e_bound, self.v_max, kinds, gains, state, sw_step, sw_kind, sw_gains,
-                     dist_amp, dist_freq, dist_limb, self.lab, self.noise, record, out_e,
+                     e_bound, self.v_max, *packed, self.lab, self.noise, record, out_e,
                      out_edot, out_u, out_sat,
-                     out_theta, out_kind, out_epoch, acc, fail_step, fail_limb, fail_code,
+                     out_theta, out_kind, out_epoch, acc, head_steps if head_steps else -1,
+                     acc_head, fail_step, fail_limb, fail_code,
                      *lane_layout(B, numba.get_num_threads()))
-        return [self._result(b, c, record, out_e, out_edot, out_u, out_sat, out_theta, out_kind,
-                             out_epoch, acc, fail_step, fail_limb, fail_code)
-                for b, c in enumerate(cases)]
+        results = [self._result(b, c, record, out_e, out_edot, out_u, out_sat, out_theta,
+                                out_kind, out_epoch, acc, fail_step, fail_limb, fail_code)
+                   for b, c in enumerate(cases)]
+        for b, r in enumerate(results):
+            if head_steps and int(fail_step[b]) > head_steps:
+                r.head_totals = {i + 1: figures_from_accumulator(acc_head[b, i], run.period)
+                                 for i in range(3)}
+        return results
 
     def _result(self, b, case, record, out_e, out_edot, out_u, out_sat, out_theta, out_kind,
                 out_epoch, acc, fail_step, fail_limb, fail_code) -> CaseResult:

@@ -32,6 +32,7 @@ from maryland_control.limb import (  # noqa: F401
     apply_switch,
     error_fault,  # (part of the step)
     limb_step,
+    limb_step_shared,
 )
 
 # Why a run stopped early (a failure code).
