@@ -17,9 +17,9 @@ Inference:
   y > 0 the output sets are ordered (n.l < zero and
   n.l < p.l everywhere, zero > p.l for y < 2.5 and p.l >= zero beyond), so the clipped aggregate
   is, piece by piece, either a plateau at a rule strength or one raw set; the pieces' ends follow
-  from ``|y - c| <= sqrt(-ln w)`` (then checked against the stored values) and their sums from
-  prefix sums of the stored sets.  y < 0 is the mirror image with the strengths of n.l and p.l
-  swapped.
+  from ``|y - c| <= sqrt(-ln w)`` (estimated, then found exactly on the stored values) and
+  their sums from prefix sums of the stored sets.  y < 0 is the mirror image with the
+  strengths of n.l and p.l swapped.
 * ``product``: AND = product, weighted average of the rule consequents' peaks (-5, 0, 0, 5);
   closed form ``F_LL = -2.5 (tanh(X1/2) + tanh(X2/2))``.
 
@@ -171,11 +171,34 @@ def llfc_mamdani_direct(g, f, x1, x2):
 
 
 @njit(**KERNEL_OPTIONS)
-def _radius(w):
-    """|y - c| below which exp(-(y - c)^2) >= w."""
-    if w > 0.0:
-        return math.sqrt(-math.log(w))
-    return np.inf
+def _log1p_exp_abs(E, x):
+    """log(1 + exp(-|x|)) to 3e-5 from E = exp(-x) (Pade [3/3] of log1p): an estimate."""
+    t = E if x >= 0.0 else 1.0 / E
+    return t * (60.0 + t * (60.0 + 11.0 * t)) / (60.0 + t * (90.0 + t * (36.0 + 3.0 * t)))
+
+
+@njit(**KERNEL_OPTIONS)
+def _strengths_radii(x1, x2):
+    """`_strengths` (the same bits) and estimates of the radii sqrt(-ln w) of each strength w
+    (|y - c| below which exp(-(y - c)^2) >= w), to about 1e-4 of a grid step or better away
+    from w = 1: where the aggregate's pieces end (`_half_sums`), which the splits then find
+    exactly from wherever they start. -ln mu_p(x) = max(-x, 0) + log(1 + exp(-|x|)) and
+    -ln mu_n(x) = max(x, 0) + the same, from the exp the memberships are made of: no log."""
+    E1 = math.exp(-x1)
+    E2 = math.exp(-x2)
+    p1 = 1.0 / (1.0 + E1)                  # sigmoid(x1), sigmoid(x2)
+    p2 = 1.0 / (1.0 + E2)
+    n1 = 1.0 - p1
+    n2 = 1.0 - p2
+    w1 = min(p1, p2)
+    w4 = min(n1, n2)
+    wz = max(min(p1, n2), min(n1, p2))
+    s1 = _log1p_exp_abs(E1, x1)
+    s2 = _log1p_exp_abs(E2, x2)
+    lp1, ln1 = max(-x1, 0.0) + s1, max(x1, 0.0) + s1
+    lp2, ln2 = max(-x2, 0.0) + s2, max(x2, 0.0) + s2
+    return (w1, wz, w4, math.sqrt(max(lp1, lp2)), math.sqrt(min(max(lp1, ln2), max(ln1, lp2))),
+            math.sqrt(max(ln1, ln2)))
 
 
 @njit(**KERNEL_OPTIONS)
@@ -294,8 +317,7 @@ def llfc_mamdani(g, f, x1, x2):
     """Mamdani F_LL(X1, X2): the grid centroid of the fuzzy block at g[f], in O(1)."""
     if x1 != x1 or x2 != x2:
         return np.nan
-    w1, wz, w4 = _strengths(x1, x2)
-    r1, rz, r4 = _radius(w1), _radius(wz), _radius(w4)
+    w1, wz, w4, r1, rz, r4 = _strengths_radii(x1, x2)
     s0p, s1p = _half_sums(g, f, w1, wz, w4, r1, rz, r4)   # y > 0
     s0m, s1m = _half_sums(g, f, w4, wz, w1, r4, rz, r1)   # y < 0, mirrored
     den = s0p + s0m

@@ -32,6 +32,36 @@ def test_fast_mamdani_equals_direct_grid_sum(grid_points):
         np.testing.assert_allclose(fast, direct, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("grid_points", [11, 1001])
+def test_the_pieces_ends_do_not_depend_on_their_estimates(grid_points):
+    """The kernel estimates where the aggregate's pieces end from radii sqrt(-ln w) that it
+    approximates (no log); the splits find the ends exactly on the stored sets from wherever
+    they start, so the half sums with the exact radii, with the estimates and with radii far
+    off are the same to the bit. The estimates are within a quarter of a grid step (5e-3)
+    of the exact radii, so that the splits start next to the ends."""
+    g = fz.fuzzy_block("mamdani", grid_points)
+    rng = np.random.default_rng(5)
+    xs = np.concatenate([rng.uniform(-s, s, (2, 400)) for s in (0.3, 3.0, 30.0)], axis=1)
+    xs = np.concatenate([xs, np.array(np.meshgrid(EXTREMES[:-2], EXTREMES[:-2])).reshape(2, -1)],
+                        axis=1)
+    worst = 0.0
+    for x1, x2 in xs.T:
+        w1, wz, w4 = fz._strengths(x1, x2)
+        v1, vz, v4, r1, rz, r4 = fz._strengths_radii(x1, x2)
+        assert (v1, vz, v4) == (w1, wz, w4)
+        exact = [np.sqrt(-np.log(w)) if w > 0.0 else np.inf for w in (w1, wz, w4)]
+        for est, ex in zip((r1, rz, r4), exact):
+            if np.isfinite(ex) and ex < 20.0:
+                worst = max(worst, abs(est - ex))
+        for order in ((w1, wz, w4), (w4, wz, w1)):
+            radii = [exact[(w1, wz, w4).index(w)] for w in order]
+            want = fz._half_sums(g, 0, *order, *radii)
+            for trial in ((r1, rz, r4) if order[0] == w1 else (r4, rz, r1), (0.0, 0.0, 0.0),
+                          (9.0, 0.3, 14.0)):
+                assert fz._half_sums(g, 0, *order, *trial) == want
+    assert worst < 5e-3            # a quarter of the default grid step (0.02)
+
+
 @pytest.mark.parametrize("inference", ["mamdani", "product"])
 def test_surface_odd_zero_at_origin_bounded(inference):
     f = llfc_surface(X1, X2, inference)
