@@ -10,8 +10,11 @@ the whole run.
 How: the runner accumulates a run's figures over all its steps, and a run of the first n_s
 steps alone is the same run up to n_s (the reference depends on time only, the loop on the
 steps before), so the figures after the window are the whole run's sums less that head run's
-(`after_window`). The head costs t_s / duration of a run more; the difference is exact up to
-the rounding of the whole run's sums (a relative 1e-16 of the whole SSE).
+(`after_window`). The head run's sums are those the whole run has after its first n_s steps,
+so the runner hands them over from the one run (`Runner.simulate`'s `head_steps`) wherever the
+head run is the whole run's start (`is_head_of`); a head run of another reference costs t_s /
+duration of a run more. The difference is exact up to the rounding of the whole run's sums (a
+relative 1e-16 of the whole SSE).
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from typing import Mapping, Sequence
+
+import numpy as np
 
 from maryland_sim.base.config import ConfigError, Run
 from maryland_sim.loop.metrics import Figures
@@ -83,10 +88,31 @@ def objective_value(objective, whole: Mapping[int, Figures],
 
 def simulate_with_window(runner, head_runner, cases: Sequence) -> list[tuple]:
     """(CaseResult, settled figures per limb or None) of each case, run unrecorded on `runner`
-    and, with a window (`head_runner` of `head_run`, None: no window), on the head run too."""
-    results = runner.simulate(cases, record=False)
+    and, with a window (`head_runner` of `head_run`, None: no window), the head run's figures.
+    Where the head run is the whole run's start (`is_head_of`), they are the whole run's own
+    sums after the window's steps (`Runner.simulate`'s `head_steps`: the same numbers, one run
+    instead of two); otherwise the head run runs too."""
     if head_runner is None:
-        return [(r, None) for r in results]
+        return [(r, None) for r in runner.simulate(cases, record=False)]
+    if is_head_of(head_runner, runner):
+        results = runner.simulate(cases, record=False, head_steps=head_runner.run.steps)
+        return [(r, settled_totals(r.totals, r.head_totals) if r.stable else None)
+                for r in results]
+    results = runner.simulate(cases, record=False)
     heads = head_runner.simulate(cases, record=False)
     return [(r, settled_totals(r.totals, h.totals) if r.stable else None)
             for r, h in zip(results, heads)]
+
+
+def is_head_of(head_runner, runner) -> bool:
+    """Whether `head_runner`'s run is the first steps of `runner`'s, input for input: the same
+    rig, controllers and run description but its length, and a reference, holding voltages
+    and angle noise that are the start of the whole run's (a reference that depends on the
+    run's length, as a path through points at fractions of the run, is not)."""
+    n = head_runner.run.steps
+    same = (head_runner.rig == runner.rig and head_runner.controllers == runner.controllers
+            and dataclasses.replace(head_runner.run, duration=runner.run.duration) == runner.run
+            and 0 < n < runner.run.steps)
+    return bool(same and all(np.array_equal(getattr(head_runner, a), getattr(runner, a)[:n])
+                             for a in ("theta_ref", "thetadot_ref", "u_hold"))
+                and np.array_equal(head_runner.noise, runner.noise[:, :n]))
