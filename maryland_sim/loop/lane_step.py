@@ -10,9 +10,8 @@ between lanes, never within one.
 `seen` (4, 3, L) holds what `sense_lane` found for each limb and lane: the errors the
 controllers see (e [rad], de/dt [rad/s]) and the true ones (`SEEN_*`).
 
-The phases that run per lane and limb allocate nothing: they are compiled without reference
-counting of the array views they take (`plant.HOT_KERNEL_OPTIONS`), which would cost atomic
-operations per lane and limb (`check_lanes`, which refills lanes, is compiled with it).
+The phases allocate nothing: they are compiled without reference counting of the array views
+they take (`plant.HOT_KERNEL_OPTIONS`), which would cost atomic operations per lane and limb.
 """
 
 from __future__ import annotations
@@ -58,7 +57,7 @@ def sense_lane(lab_lane, c, k, X, theta_ref, thetadot_ref, lab, noise, T, seen):
             theta_ref[k, i], thetadot_ref[k, i], X[i, c], X[3 + i, c])
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def check_lanes(lane, lab_lane, live, upcoming, groups, x0, batch, fail_step, fail_limb,
                 fail_code, n, e_bound, theta_ref, thetadot_ref, lab, noise, T, seen, e, ed):
     """Stop each of the `live` lanes' cases whose sensed error breaks the run at its step

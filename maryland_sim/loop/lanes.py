@@ -10,6 +10,9 @@ fuzzy tables each gains vector reads, -1 for none; dist_amp, dist_freq, dist_lim
 lab tuple (`new_lab_lanes`) holds what the sensing and actuation remember (`loop.lab`): the
 measured angle and the velocity estimate of the step before, the delay lines of the commands
 with their heads, and the controller's last output.
+
+The bookkeeping allocates nothing (explicit loops, no slice copies): it is compiled without
+reference counting (`plant.HOT_KERNEL_OPTIONS`), as it runs every step.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from maryland_sim.loop.step import FAIL_NOT_FINITE
-from maryland_sim.model.plant import STEP_OK
+from maryland_sim.model.plant import HOT_KERNEL_OPTIONS, STEP_OK
 
 
 @njit(cache=True, error_model='numpy')
@@ -28,29 +31,33 @@ def new_lab_lanes(lanes, delay):
             np.zeros((lanes, 3), dtype=np.int64), np.zeros((3, lanes)))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def start_lab_lane(lab_lane, c):
     """Lane c's lab memories at a case's start: no command yet (the motor unpowered)."""
     angle, rate, line, head, u_out = lab_lane
-    angle[:, c] = 0.0
-    rate[:, c] = 0.0
-    line[c] = 0.0
-    head[c] = 0
-    u_out[:, c] = 0.0
+    for i in range(3):
+        angle[i, c] = 0.0
+        rate[i, c] = 0.0
+        head[c, i] = 0
+        u_out[i, c] = 0.0
+        for j in range(line.shape[2]):
+            line[c, i, j] = 0.0
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def move_lab_lane(lab_lane, c, last):
     """Lane `last`'s lab memories into lane c."""
     angle, rate, line, head, u_out = lab_lane
-    angle[:, c] = angle[:, last]
-    rate[:, c] = rate[:, last]
-    line[c] = line[last]
-    head[c] = head[last]
-    u_out[:, c] = u_out[:, last]
+    for i in range(3):
+        angle[i, c] = angle[i, last]
+        rate[i, c] = rate[i, last]
+        head[c, i] = head[last, i]
+        u_out[i, c] = u_out[i, last]
+        for j in range(line.shape[2]):
+            line[c, i, j] = line[last, i, j]
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def settle_lanes(lane, lab_lane, live, upcoming, status, XN, groups, x0, batch, fail_step,
                  fail_limb, fail_code, n):
     """After a plant step of the `live` lanes: each lane's outcome (its new state XN, a failure
@@ -101,26 +108,29 @@ def new_lanes(lanes, gains_size, x0):
             np.zeros((lanes, 3), dtype=np.int64), np.full((lanes, 3), -1, dtype=np.int64))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def start_case(lane, lab_lane, c, b, x0, batch, fail_step, n):
     """Lane c takes case b at its first step: at rest at x0, no command yet, its controllers."""
     X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt, tab = lane
     kinds, gains, table_of, dist_amp, dist_freq, dist_limb = batch
     case[c] = b
     k[c] = 0
-    X[:, c] = x0
-    U[:, c] = 0.0
-    kind[c] = kinds[b]
-    g[c] = gains[b]
-    tab[c] = table_of[b]
-    epoch[c] = 0
-    nxt[c] = 0
+    for j in range(X.shape[0]):
+        X[j, c] = x0[j]
+    for i in range(3):
+        U[i, c] = 0.0
+        kind[c, i] = kinds[b, i]
+        tab[c, i] = table_of[b, i]
+        epoch[c, i] = 0
+        nxt[c, i] = 0
+        for q in range(g.shape[2]):
+            g[c, i, q] = gains[b, i, q]
     amp[c], freq[c], dlimb[c] = dist_amp[b], dist_freq[b], dist_limb[b]
     fail_step[b] = n
     start_lab_lane(lab_lane, c)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(**HOT_KERNEL_OPTIONS)
 def refill(lane, lab_lane, c, live, upcoming, groups, x0, batch, fail_step, n):
     """Lane c's case has ended: it takes the group's next case (`upcoming`), or, none being
     left, the last live lane moves into it. Returns (live, upcoming)."""
@@ -130,15 +140,18 @@ def refill(lane, lab_lane, c, live, upcoming, groups, x0, batch, fail_step, n):
     last = live - 1
     X, U, amp, freq, dlimb, case, k, kind, g, epoch, nxt, tab = lane
     if c != last:
-        X[:, c] = X[:, last]
-        U[:, c] = U[:, last]
+        for j in range(X.shape[0]):
+            X[j, c] = X[j, last]
         amp[c], freq[c], dlimb[c] = amp[last], freq[last], dlimb[last]
         case[c], k[c] = case[last], k[last]
-        kind[c] = kind[last]
-        g[c] = g[last]
-        tab[c] = tab[last]
-        epoch[c] = epoch[last]
-        nxt[c] = nxt[last]
+        for i in range(3):
+            U[i, c] = U[i, last]
+            kind[c, i] = kind[last, i]
+            tab[c, i] = tab[last, i]
+            epoch[c, i] = epoch[last, i]
+            nxt[c, i] = nxt[last, i]
+            for q in range(g.shape[2]):
+                g[c, i, q] = g[last, i, q]
         move_lab_lane(lab_lane, c, last)
     case[last] = -1
     return last, upcoming
