@@ -4,7 +4,9 @@ name culprits, so a node watches that no other node on the domain has its name (
 
 At start-up (before the node has taken part in a run, and within `STARTUP_WINDOW` s of its
 first look, made once it spins: a node may compile its kernels for seconds after its creation)
-a second node of its name makes it refuse to run: one error line naming the name, and its
+a second node of its name, seen at two looks in a row (a node that lives for a moment, as the
+probe a `rig` makes to read a recorder's parameters when it records nothing, is gone by the
+next), makes it refuse to run: one error line naming the name, and its
 `refused` latch ends the process (`process.run_node`, exit 1). Later, a node that takes its
 name is warned about (once per count of nodes of that name): the node in the run goes on. Two
 nodes that start together may both refuse; so may a node restarted under the name of one that
@@ -53,6 +55,7 @@ class NameGuard:
         self.refused = Latch()
         self.reason = ""
         self.said = 1                        # nodes of the name last warned about
+        self.taken_at_last_look = False      # a second node of the name at the last look
         self._period = STARTUP_PERIOD
         self._timer = create_steady_timer(node, STARTUP_PERIOD, self._tick)
 
@@ -69,10 +72,13 @@ class NameGuard:
         if self.refused:
             return False
         n = nodes_named(self.node, self.name)
+        taken_before, self.taken_at_last_look = self.taken_at_last_look, n > 1
         if n <= 1:
             self.said = 1
             return True
         if self.at_startup():
+            if not taken_before:
+                return True                  # look again: a node of a moment is gone by then
             self.reason = (f"{n - 1} other node(s) on ROS_DOMAIN_ID {domain()} are named "
                            f"{self.name} already: this one refuses to run (stop the other, or "
                            f"give this one another name with --ros-args -r __node:=NAME)")
