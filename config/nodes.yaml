@@ -76,6 +76,7 @@
     - 0.0
     - 0.0
     frame_prefix: ''
+    exit_when_done: true
 /**/rig:
   ros__parameters:
     record: false

@@ -25,8 +25,8 @@ matched (`wait_for_viewers`), so the bag has them from the run's first period.
 The launch ends with the run, with the simulator's verdict: 0 when the run completed. The
 simulator exits at the run's end and the trajectory node and the controllers on its final
 /run/status (each by itself: launch signalling a process that is exiting can lose its exit
-code); launch then stops the recorder and the marker node with SIGINT, and stops whatever of the
-run is still up `RUN_END_GRACE` s after the simulator ended. A node
+code), and so do the recorder (its bag closed) and the marker node; launch stops whatever of
+the run is still up `RUN_END_GRACE` s after the simulator ended. A node
 that exits non-zero (the simulator on a failed run, a controller on bad input) ends the launch
 with a non-zero exit and the line `rig.launch.py: <node> failed (exit N): <its last error
 line>` (the last line it wrote that is not an INFO or DEBUG log line). A node of the run killed
@@ -36,7 +36,6 @@ quoting that line.
 """
 
 import os
-import signal
 import time
 
 import launch.logging
@@ -49,8 +48,7 @@ from launch.actions import (
 )
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit, OnProcessIO
-from launch.events import Shutdown, matches_action
-from launch.events.process import SignalProcess
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
@@ -122,13 +120,14 @@ def _keep_last_line(last_lines: dict):
 
 class RunEnding:
     """The end of the launch after the simulator's: the nodes of the run (trajectory,
-    controllers) end by themselves; the viewers (recorder, marker node) are sent SIGINT; a
-    node of the run still up after RUN_END_GRACE s is stopped with the launch."""
+    controllers, and the recorder and the marker node when launched) end by themselves on its
+    final /run/status (none is signalled then: a signal that reaches a process while its
+    interpreter finalises kills it, exit -2); a node still up after RUN_END_GRACE s is stopped
+    with the launch."""
 
-    def __init__(self, run_nodes, viewers):
+    def __init__(self, run_nodes):
         self.run_nodes = {id(node) for node in run_nodes}
         self.running = set(self.run_nodes)
-        self.viewers = viewers
         self.fallback: TimerAction | None = None
         self.sim_ended = False
 
@@ -137,9 +136,7 @@ class RunEnding:
 
     def on_sim_exit(self, event, context):
         self.sim_ended = True
-        actions = [EmitEvent(event=SignalProcess(signal_number=signal.SIGINT,
-                                                 process_matcher=matches_action(viewer)))
-                   for viewer in self.viewers]
+        actions = []
         if self.running:
             self.fallback = TimerAction(period=float(RUN_END_GRACE), actions=[
                 EmitEvent(event=Shutdown(reason="the run ended; stopping what is still up"))])
@@ -208,8 +205,7 @@ def _rig(context):
                                               f"limb{i}_controller_type")}] + mine, **common)
         for i in chosen_limbs(LaunchConfiguration("limbs").perform(context))
     ]
-    run_nodes = nodes[1:]
-    nodes += [
+    watchers = [
         Node(package="maryland_sim", executable="recorder_node", name="recorder",
              parameters=[os.path.join(config, "nodes.yaml"),
                          {"output": LaunchConfiguration("output"),
@@ -219,8 +215,11 @@ def _rig(context):
              parameters=rig_files + [params[-1], {"wait_for_viewers": viewers}] + mine,
              condition=IfCondition(markers), **common),
     ]
+    nodes += watchers
+    # every launched node but the simulator ends by itself with the run
+    run_nodes = [n for n in nodes[1:] if n.condition is None or n.condition.evaluate(context)]
     last_lines: dict = {}
-    ending = RunEnding(run_nodes=run_nodes, viewers=nodes[len(run_nodes) + 1:])
+    ending = RunEnding(run_nodes=run_nodes)
     return nodes + [
         RegisterEventHandler(OnProcessIO(on_stderr=_keep_last_line(last_lines))),
         # any node that fails ends the launch, non-zero, saying which and why

@@ -130,6 +130,9 @@ class MarkerOptions:
     frame_prefix: str = field(default="", metadata=spec(
         "prefix of every frame the node publishes, as robot_state_publisher's (e.g. rig1/); "
         "empty: the node's namespace (rig1/ in /rig1, none in the root namespace)"))
+    exit_when_done: bool = flag(True, "a marker node of its own process: exit once the "
+                                      "simulator's final /run/status follows its 'running' "
+                                      "(false: keep the last picture and the latched frames up)")
 
 
 @dataclass(frozen=True)

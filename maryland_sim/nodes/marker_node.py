@@ -11,7 +11,9 @@ links from the same joint state (`model.rig_frames`), as robot_state_publisher d
 states; at start it latches /tf_static (`parent_frame` -> base, at `base_translation`) and
 `robot_description`, the URDF of the links TF places. Every frame it publishes carries
 `frame_prefix` (default: the node's namespace, `rig1/` in /rig1), so rigs sharing a domain keep
-their frames apart. While nothing subscribes to `rig/markers` or /tf it draws nothing. With
+their frames apart. While nothing subscribes to `rig/markers` or /tf it draws nothing. In a
+process of its own it exits 0 when the run it saw start ends (the simulator's final /run/status
+after its `running`; `exit_when_done` false keeps it up). With
 `wait_for_viewers` N > 0 (1 with a recorder) it holds its /joint_states subscription only while
 N subscriptions of `rig/markers` have matched its publisher and a /joint_states publisher is
 known: a lockstep
@@ -24,6 +26,7 @@ and the bag gets the pictures from the run's first period.
 from __future__ import annotations
 
 import sys
+from typing import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Duration as DurationMsg
@@ -65,7 +68,8 @@ from maryland_sim.ros.qos import (
 )
 from maryland_sim.ros.raw_input import PublisherNames, RawInput
 from maryland_sim.ros.rclpy_compat import WithMessageInfo
-from maryland_sim.ros.spinning import create_steady_timer
+from maryland_sim.ros.run_end import RunEnd
+from maryland_sim.ros.spinning import Latch, create_steady_timer
 
 #: Wall seconds between two looks at the matched viewers (with `wait_for_viewers`).
 VIEWER_CHECK_PERIOD = 0.05
@@ -158,6 +162,10 @@ class MarkerNode(RigNode):
                                         drops=drops, names=names)
         self.joint_sub: Subscription | None = None
         self.reference_sub: Subscription | None = None
+        # the run's end, for a marker node of its own process (`end_latches`): it may take no
+        # state (nothing viewing), so it goes by the simulator's 'running' and final statuses
+        self.exit_when_done = self.get_parameter("exit_when_done").value
+        self.run_end = RunEnd(self, lambda: 0, after_running=True)
         self.wait_for_viewers = self.get_parameter("wait_for_viewers").value
         if self.wait_for_viewers:
             self.viewer_timer = create_steady_timer(self, VIEWER_CHECK_PERIOD,
@@ -187,6 +195,10 @@ class MarkerNode(RigNode):
 
     def in_run(self) -> bool:
         return self.samples > 0
+
+    def end_latches(self) -> Sequence[Latch]:
+        """The run's end, when `exit_when_done` is true."""
+        return (self.run_end.ended,) if self.exit_when_done else ()
 
     def warm_up(self) -> None:
         """Compile the kinematics kernels now, at the home pose, so the first picture of a run
@@ -260,7 +272,8 @@ def main(args=None) -> int:
     """`ros2 run maryland_sim marker_node` beside a running rig; bad input is one line, exit 2."""
     return run_node("marker_node", MarkerNode, args, usage=NodeUsage(
         __doc__, lambda: {**flatten(Rig(), "rig"), **flatten(MarkerOptions(), "")},
-        subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.PLATFORM_REFERENCE],
+        subscribes=[topics.CLOCK, topics.JOINT_STATES, topics.PLATFORM_REFERENCE,
+                    topics.RUN_STATUS],
         publishes=[topics.RIG_MARKERS, topics.TF, topics.TF_STATIC, topics.ROBOT_DESCRIPTION]))
 
 

@@ -16,8 +16,11 @@ by another node, ends nothing:
   status is named in a warning and ignored.
 
 A status latched before the node saw a step (an earlier run's) is thus never taken: it is not
-delivered again. Before the node goes, what it published must reach every reader (a recorder
-that is behind): `wait_for_readers`.
+delivered again. A node that only watches the run and may see no step (the marker node, which
+takes states only while something views it) goes by the simulator's own `running` status
+instead (`after_running`): the final status it takes is one that follows the `running` of its
+run, from the same writer. Before the node goes, what it published must reach every reader
+(a recorder that is behind): `wait_for_readers`.
 """
 
 from __future__ import annotations
@@ -56,9 +59,12 @@ class RunEnd:
 
     def __init__(self, node: Node, last_step: Callable[[], int],
                  newest_step: Callable[[], int] | None = None,
-                 on_end: Callable[[RunStatus], None] | None = None):
+                 on_end: Callable[[RunStatus], None] | None = None,
+                 after_running: bool = False):
         self.node = node
         self.on_end = on_end
+        self.after_running = after_running
+        self.running_seen = False          # the simulator's `running` of this run (after_running)
         self.last_step = last_step
         self.newest_step = newest_step or (lambda: last_step() + MAX_STEP_LEAD)
         self.ended = Latch()
@@ -88,7 +94,12 @@ class RunEnd:
                     return
 
     def _on_status(self, msg: RunStatus, info) -> None:
-        if self.ended or msg.state not in FINAL_STATES:
+        if self.ended:
+            return
+        if self.after_running:
+            self._after_running(msg, publisher_gid(info))
+            return
+        if msg.state not in FINAL_STATES:
             return
         seen = self.last_step()
         if seen < 0 or msg.step < seen:
@@ -106,6 +117,21 @@ class RunEnd:
                                 f"reached ({max(self.newest_step(), seen)}): not believed")
             return
         self.writers.sort(msg, gid, self._take)
+
+    def _after_running(self, msg: RunStatus, gid: bytes) -> None:
+        """`after_running`: the simulator's `running`, then its final status, end the run."""
+        if msg.state == topics.RUN_RUNNING:
+            self.writers.sort(msg, gid, self._take_running)
+        elif msg.state in FINAL_STATES:
+            if self.running_seen:
+                self.writers.sort(msg, gid, self._take)
+            else:
+                self.node.get_logger().info(
+                    f"/run/status {msg.state} at step {msg.step} came before this run's "
+                    f"'running': an earlier run's end, ignored")
+
+    def _take_running(self, _msg: RunStatus, _role: str) -> None:
+        self.running_seen = True
 
     def _take(self, msg: RunStatus, role: str) -> None:
         if self.ended:

@@ -18,11 +18,13 @@ GRAPH = ("limb1", "limb2", "limb3", "trajectory")
 
 
 def test_a_separate_process_graph_ends_by_itself(graph, tmp_path):
-    """The recorder too: it closes the bag at the simulator's final status, whole."""
+    """The recorder and the marker node too: the recorder closes the bag at the simulator's
+    final status, whole."""
     bag = tmp_path / "bag"
+    graph.start("markers", "marker_node")
     start_separate(graph, "pid", DURATION, bag)
     assert graph.wait("sim", 180) == 0, graph.log("sim")
-    for name in (*GRAPH, "recorder"):
+    for name in (*GRAPH, "recorder", "markers"):
         assert graph.wait(name, EXIT_BOUND) == 0, graph.log(name)[-3000:]
         assert "the run ended: completed at step 500" in graph.log(name), graph.log(name)[-2000:]
     series, info = load_bag(bag)
@@ -32,8 +34,8 @@ def test_a_separate_process_graph_ends_by_itself(graph, tmp_path):
 
 def test_a_final_status_of_an_earlier_run_ends_no_node(graph, tmp_path):
     """The simulator stays up after its run (exit_when_done false), its status latched: the
-    run's own nodes end, a controller, a trajectory node and a recorder started after it keep
-    running."""
+    run's own nodes end; a controller, a trajectory node, a recorder and a marker node started
+    after it keep running."""
     start_separate(graph, "pid", DURATION, None, extra_sim=("-p", "exit_when_done:=false"))
     for name in GRAPH:
         assert graph.wait(name, 180) == 0, graph.log(name)[-3000:]
@@ -42,15 +44,19 @@ def test_a_final_status_of_an_earlier_run_ends_no_node(graph, tmp_path):
                 "__node:=limb1_controller", "-p", "limb:=1")
     graph.start("late_trajectory", "trajectory_node", *PARAM_FILES)
     graph.start("late_recorder", "recorder_node", "-p", f"output:={tmp_path / 'late_bag'}")
+    graph.start("late_markers", "marker_node")
     # each late node takes the latched status and says it is not its run's end
     ignored = "/run/status completed at step 500 is not this run's end (this node has seen no " \
               "step of its run yet): ignored"
     recording_on = ("/run/status completed at step 500 came before any step was recorded: an "
                     "earlier run's end; recording on")
+    not_its_run = ("/run/status completed at step 500 came before this run's 'running': an "
+                   "earlier run's end, ignored")
     wait_until(lambda: ignored in graph.log("late_limb1") and ignored in
-               graph.log("late_trajectory") and recording_on in graph.log("late_recorder"), 60,
+               graph.log("late_trajectory") and recording_on in graph.log("late_recorder")
+               and not_its_run in graph.log("late_markers"), 60,
                "the late nodes taking the latched status")
-    for name in ("late_limb1", "late_trajectory", "late_recorder"):
+    for name in ("late_limb1", "late_trajectory", "late_recorder", "late_markers"):
         assert graph.procs[name].poll() is None, graph.log(name)[-2000:]
         assert "the run ended" not in graph.log(name), graph.log(name)[-2000:]
         assert graph.stop(name) == 0, graph.log(name)[-2000:]
