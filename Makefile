@@ -22,13 +22,12 @@ demo: setup
 test: setup lint
 	@$(ENV) && python -m maryland_sim.loop.precompile && $(PYTEST) --durations=15 test
 
-# OPENBLAS_CORETYPE is left alone where the machine sets it (older OpenBLAS builds need it)
+# the other kernel is chosen against the one OpenBLAS runs, a machine's own OPENBLAS_CORETYPE
+# included (an image may set Haswell on a CPU with AVX-512), among those the CPU's flags allow
 test-portable: setup
-	@$(ENV) && if [ -n "$${OPENBLAS_CORETYPE:-}" ]; then \
-	  echo "[test-portable] OPENBLAS_CORETYPE=$$OPENBLAS_CORETYPE is set by this machine: no other kernel"; \
-	else kernel=$$(python scripts/other_openblas_kernel.py) && \
-	  echo "[test-portable] the core tests under OPENBLAS_CORETYPE=$$kernel" && \
-	  OPENBLAS_CORETYPE=$$kernel $(PYTEST) test/core; fi
+	@$(ENV) && kernel=$$(python scripts/other_openblas_kernel.py) && \
+	  echo "[test-portable] the core tests under OPENBLAS_CORETYPE=$$kernel (OpenBLAS runs $${OPENBLAS_CORETYPE:-its own pick} here)" && \
+	  OPENBLAS_CORETYPE=$$kernel $(PYTEST) test/core
 	@$(ENV) && echo "[test-portable] the core tests under NUMBA_CPU_NAME=generic" && \
 	  export NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(VENV)/.numba-cache-generic && \
 	  python -m maryland_sim.loop.precompile && $(PYTEST) test/core
