@@ -68,7 +68,6 @@ from maryland_sim.ros.parameters import adopt_schema, read_table
 from maryland_sim.ros.process import NodeUsage, RigNode, run_node
 from maryland_sim.ros.raw_input import PublisherNames, SoleSource
 from maryland_sim.ros.rclpy_compat import WithMessageInfo, publisher_gid
-from maryland_sim.ros.run_end import FINAL_STATES
 from maryland_sim.ros.spinning import Latch, StopSignal, create_steady_timer
 from maryland_sim.ros.status_writers import CONTROLLER, SIMULATOR, TRAJECTORY, StatusWriters
 
@@ -306,7 +305,7 @@ class RecorderNode(RigNode):
         """Record a status of the rig's nodes; the simulator's final one after a step of the run
         ends the run (`run_ended`)."""
         self._write(self.status_topic, stamp, data)
-        if role != SIMULATOR or msg.state not in FINAL_STATES or self.run_ended:
+        if role != SIMULATOR or msg.state not in topics.FINAL_STATES or self.run_ended:
             return
         if not self.states_seen:
             self.get_logger().info(f"/run/status {msg.state} at step {msg.step} came before any "
