@@ -106,6 +106,14 @@ def make(strategy, graph=None, steps=4, **options):
     return s, port, graph, logger, clock
 
 
+def wait(s, clock, seconds, tick=0.05):
+    """`seconds` of wall time with the node's timer ticking every `tick` s."""
+    end = clock.now + seconds
+    while clock.now < end - 1e-12:
+        clock.now = min(clock.now + tick, end)
+        s.on_timer(clock.now)
+
+
 def answer(s, step, voltages=(1.0, 2.0, 3.0), limbs=(1, 2, 3)):
     for limb in limbs:
         s.on_command(limb, limb, step, voltages[limb - 1], GIDS[limb - 1])
@@ -124,12 +132,10 @@ def test_lockstep_publishes_step_0_once_the_graph_is_ready():
 def test_lockstep_gives_up_after_startup_timeout_naming_what_is_missing():
     s, port, graph, logger, clock = make(LockstepStepping, Graph(ready=False),
                                          startup_timeout=2.0)
-    clock.now += 1.0
-    s.on_timer(clock.now)
+    wait(s, clock, 1.0)
     assert port.failures == []
-    clock.now += 1.5
-    s.on_timer(clock.now)
-    assert port.failures == [("after 2 s (startup_timeout): no controller for limb 2", 0)]
+    wait(s, clock, 1.5)
+    assert port.failures[:1] == [("after 2 s (startup_timeout): no controller for limb 2", 0)]
 
 
 def test_lockstep_integrates_a_step_once_its_three_commands_are_in():
@@ -154,7 +160,7 @@ def test_lockstep_completes_after_the_last_step():
         answer(s, k)
     assert port.completed and s.k == 3 and port.published == [0, 1, 2]
     assert s.wall_time == pytest.approx(1.5)
-    assert s.log_summary() == "{'resends': 0, 'duplicates': 0}" and s.reason_summary() == ""
+    assert s.log_summary() == "{'resends': 0, 'duplicates': 0, 'stalls': 0}" and s.reason_summary() == ""
 
 
 def test_lockstep_counts_a_repeat_and_stops_at_a_different_command_for_the_step():
@@ -199,11 +205,11 @@ def test_lockstep_resends_a_waiting_step_then_stops_naming_the_silent_limb():
     s.on_timer(clock.now)
     answer(s, 0)
     answer(s, 1, limbs=(1, 3))
-    clock.now += 0.3
-    s.on_timer(clock.now)
+    wait(s, clock, 0.3, tick=0.15)
     assert s.stats["resends"] == 1 and port.published == [0, 1, 1]
-    clock.now += 0.8
-    s.on_timer(clock.now)
+    wait(s, clock, 0.6, tick=0.15)
+    assert port.failures == []
+    wait(s, clock, 0.15, tick=0.15)
     # one silent limb: the run's status names it in its `limb` field too
     assert port.failures == [("no command from limb 2 for step 1 within 1 s", 2)]
 
@@ -214,9 +220,8 @@ def test_lockstep_stopping_for_two_silent_limbs_names_them_in_the_reason_only():
     s.on_timer(clock.now)
     answer(s, 0)
     answer(s, 1, limbs=(3,))
-    clock.now += 1.1
-    s.on_timer(clock.now)
-    assert port.failures == [("no command from limb 1, 2 for step 1 within 1 s", 0)]
+    wait(s, clock, 1.05)
+    assert port.failures[:1] == [("no command from limb 1, 2 for step 1 within 1 s", 0)]
 
 
 def test_lockstep_gives_a_limb_that_never_answered_the_startup_timeout():
@@ -224,12 +229,27 @@ def test_lockstep_gives_a_limb_that_never_answered_the_startup_timeout():
                                          startup_timeout=5.0)
     s.on_timer(clock.now)
     answer(s, 0, limbs=(1, 3))
-    clock.now += 2.0
-    s.on_timer(clock.now)
+    wait(s, clock, 2.0)
     assert port.failures == []
-    clock.now += 3.5
+    wait(s, clock, 3.05)
+    assert port.failures[:1] == [("no command from limb 2 for step 0 within 5 s", 2)]
+
+
+def test_lockstep_leaves_its_own_stall_out_of_the_timeout():
+    """The simulator's process not scheduled for 2 s (a gap between ticks beyond STALL_GAP)
+    with a 1 s command_timeout: the command queued meanwhile is taken, the run goes on; the
+    limbs' own silence, ticked through, still times out."""
+    s, port, graph, logger, clock = make(LockstepStepping, command_timeout=1.0,
+                                         startup_timeout=1.0)
     s.on_timer(clock.now)
-    assert port.failures == [("no command from limb 2 for step 0 within 5 s", 2)]
+    answer(s, 0)
+    clock.now += 2.0
+    s.on_timer(clock.now)                          # the tick after the stall
+    assert port.failures == [] and s.stats["stalls"] == 1
+    answer(s, 1)                                   # what came in during the stall
+    assert s.k == 2
+    wait(s, clock, 1.05)
+    assert port.failures[:1] == [("no command from limb 1, 2, 3 for step 2 within 1 s", 0)]
 
 
 def test_lockstep_waits_for_the_readers_every_sync_every_steps():

@@ -2,12 +2,22 @@
 stamped k are in; while they are not, step k is re-published every `resend_period`, and after
 `command_timeout` (`startup_timeout` for a limb that never answered) the run stops naming the
 silent limbs. A repeated command is counted; a second, different one for a step stops the run.
+
+The timeouts count the time the simulator was there to take a command: a gap between two ticks
+beyond `STALL_GAP` is the simulator's own stall (its process not scheduled, on a loaded
+machine), not the limbs' silence, and is left out, so the commands that came in meanwhile are
+taken before a timeout is judged.
 """
 
 from __future__ import annotations
 
 from maryland_sim.nodes.sim.inbox import SOURCE_COMMAND
 from maryland_sim.nodes.sim.stepping import WAIT_NOTE_PERIOD, Stepping
+
+
+#: A gap [s] between two timer ticks beyond which the simulator itself stalled (its node ticks
+#: every min(resend_period, 0.05 s)).
+STALL_GAP = 0.2
 
 
 class LockstepStepping(Stepping):
@@ -17,7 +27,8 @@ class LockstepStepping(Stepping):
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self.stats = {"resends": 0, "duplicates": 0}
+        self.stats = {"resends": 0, "duplicates": 0, "stalls": 0}
+        self.last_tick = self.clock()
 
     def reject(self, i: int, step: int, why: str) -> None:
         if step == self.k:
@@ -62,7 +73,12 @@ class LockstepStepping(Stepping):
 
     def on_timer(self, now: float) -> None:
         """Start once the graph is there (or give up after startup_timeout); then re-publish
-        a step still waiting, and stop one that waited beyond its timeout."""
+        a step still waiting, and stop one that waited beyond its timeout (the simulator's own
+        stalls left out)."""
+        gap, self.last_tick = now - self.last_tick, now
+        if gap > STALL_GAP:
+            self.stats["stalls"] += 1
+            self.step_wall += gap          # the limbs' commands may be queued: take them first
         if not self.started:
             self._start(now)
             return
