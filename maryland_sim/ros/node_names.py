@@ -1,16 +1,16 @@
-"""One node per name: a node of the rig and a node of another process that share a fully
-qualified name cannot be told apart by `ros2 param`, `maryland param` or the graph checks that
-name culprits, so a node watches that no other node on the domain has its name (`NameGuard`).
+"""One node per name: a node of the rig and a node of another process that share a fully qualified
+name cannot be told apart by `ros2 param`, `maryland param` or the graph checks that name
+culprits, so a node watches that no other node on the domain has its name (`NameGuard`).
 
-At start-up (before the node has taken part in a run, and within `STARTUP_WINDOW` s of its
-first look, made once it spins: a node may compile its kernels for seconds after its creation)
-a second node of its name, seen at two looks in a row (a node that lives for a moment, as the
-probe a `rig` makes to read a recorder's parameters when it records nothing, is gone by the
-next), makes it refuse to run: one error line naming the name, and its
-`refused` latch ends the process (`process.run_node`, exit 1). Later, a node that takes its
-name is warned about (once per count of nodes of that name): the node in the run goes on. Two
-nodes that start together may both refuse; so may a node restarted under the name of one that
-was killed, until DDS drops the dead one (the profile's lease: seconds).
+At start-up (before the node has taken part in a run, and within `STARTUP_WINDOW` s of its first
+look, made once it spins: a node may compile its kernels for seconds after its creation) a
+second node of its name, seen at every look for `DUPLICATE_PERSISTENCE` s (a node that lives for
+a moment, as the probe a `rig` makes to read a recorder's parameters when it records nothing, is
+gone by then, even from the graph of a loaded machine), makes it refuse to run: one error line
+naming the name, and its `refused` latch ends the process (`process.run_node`, exit 1). Later, a
+node that takes its name is warned about (once per count of nodes of that name): the node in the
+run goes on. Two nodes that start together may both refuse; so may a node restarted under the
+name of one that was killed, until DDS drops the dead one (the profile's lease: seconds).
 """
 
 from __future__ import annotations
@@ -29,6 +29,9 @@ from maryland_sim.ros.spinning import Latch, create_steady_timer
 STARTUP_WINDOW = 3.0
 #: Wall seconds between two looks at the node names, at start-up and afterwards.
 STARTUP_PERIOD, RUN_PERIOD = 0.2, 1.0
+#: Wall seconds for which a second node of the name must be seen at every look before a
+#: starting node refuses to run.
+DUPLICATE_PERSISTENCE = 1.0
 
 
 def nodes_named(node: Node, fully_qualified: str) -> int:
@@ -55,7 +58,7 @@ class NameGuard:
         self.refused = Latch()
         self.reason = ""
         self.said = 1                        # nodes of the name last warned about
-        self.taken_at_last_look = False      # a second node of the name at the last look
+        self.taken_since: float | None = None   # first of the looks in a row that saw another
         self._period = STARTUP_PERIOD
         self._timer = create_steady_timer(node, STARTUP_PERIOD, self._tick)
 
@@ -72,12 +75,15 @@ class NameGuard:
         if self.refused:
             return False
         n = nodes_named(self.node, self.name)
-        taken_before, self.taken_at_last_look = self.taken_at_last_look, n > 1
         if n <= 1:
             self.said = 1
+            self.taken_since = None
             return True
+        now = self.clock()
+        if self.taken_since is None:
+            self.taken_since = now
         if self.at_startup():
-            if not taken_before:
+            if now - self.taken_since < DUPLICATE_PERSISTENCE:
                 return True                  # look again: a node of a moment is gone by then
             self.reason = (f"{n - 1} other node(s) on ROS_DOMAIN_ID {domain()} are named "
                            f"{self.name} already: this one refuses to run (stop the other, or "

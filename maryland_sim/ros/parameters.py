@@ -49,7 +49,7 @@ from maryland_sim.base.config import (
 )
 from maryland_sim.base.schema import node_pattern_matches, read_parameter_file
 from maryland_sim.ros.dds import PROFILE_VARIABLE, loopback_warnings, use_rig_profile
-from maryland_sim.ros.rclpy_compat import RCLError, node_params_files
+from maryland_sim.ros.rclpy_compat import RCLError, UnknownROSArgsError, node_params_files
 
 
 class NodeKwargs(TypedDict):
@@ -233,6 +233,12 @@ def ros_init(argv):
     except RCLError as exc:
         text = str(exc).split(", at /")[0].replace("failed to initialize rcl: ", "")
         raise ConfigError(f"the ROS arguments were rejected: {text}") from None
+    except UnknownROSArgsError as exc:
+        words = str(exc).strip("[]").replace("'", "")       # rcl gives "['--help', ...]"
+        raise ConfigError(
+            f"unknown ROS argument(s) after --ros-args: {words}; allowed there: -p NAME:=VALUE, "
+            f"--params-file FILE, -r FROM:=TO, --log-level LEVEL, -e FILE (the executable's "
+            f"own -h goes before --ros-args)") from None
     with manager:
         yield
 

@@ -9,11 +9,15 @@ drains, the simulator waits for its readers) and closes it. Bad input ends with 
 stderr and exit 2; a second signal or an external shutdown ends it quietly. `-h`/`--help`
 before `--ros-args` prints the executable's usage (`NodeUsage`) and exits 0 before rclpy is
 initialised, so no DDS participant is created. A node that finds its name taken at start-up
-(`node_names`) ends the process with exit 1.
+(`node_names`) ends the process with exit 1. Once its work is done, a process run with its own
+command line ignores SIGINT for the rest of its exit: a Ctrl-C or a test's SIGINT that comes
+while the interpreter finalises (after it has reset its own handlers) would otherwise kill a
+process that has ended its run cleanly (exit -2).
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Protocol, Sequence, TypeVar
@@ -193,7 +197,17 @@ def run_node(program: str, build: Callable[[], NodeProcess], args: list[str] | N
     `args` (default sys.argv); returns its exit status. `bad_input`: the exceptions that mean
     bad input, said as `program: bad_input_label: message`, exit 2. `usage`: what --help prints
     (exit 0, nothing started)."""
-    argv = sys.argv if args is None else args
+    status = _run_process(program, build, sys.argv if args is None else args, bad_input,
+                          bad_input_label, usage)
+    if args is None:
+        # the process's own command line: nothing is left to stop (see the module)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return status
+
+
+def _run_process(program: str, build: Callable[[], NodeProcess], argv: Sequence[str],
+                 bad_input: tuple[type[Exception], ...], bad_input_label: str,
+                 usage: NodeUsage | None) -> int:
     if asks_for_help(argv):
         print(usage.text(program) if usage is not None else
               f"usage: {program} [-h] [--ros-args [-p NAME:=VALUE]... [--params-file FILE]...]")

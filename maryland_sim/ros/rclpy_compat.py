@@ -24,6 +24,9 @@ from rclpy.time import Time
 #: The exception rcl's C layer raises (a rejected --ros-args, ...). rclpy 9.1.2 exports it
 #: only from its private implementation module.
 RCLError: type[Exception] = _rclpy.RCLError
+#: What rcl raises for words after --ros-args it does not know (their list its first
+#: argument); rclpy 9.1.2: private too.
+UnknownROSArgsError: type[Exception] = _rclpy.UnknownROSArgsError
 
 
 def events_executor(context=None) -> Executor:

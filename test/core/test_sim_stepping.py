@@ -160,7 +160,8 @@ def test_lockstep_completes_after_the_last_step():
         answer(s, k)
     assert port.completed and s.k == 3 and port.published == [0, 1, 2]
     assert s.wall_time == pytest.approx(1.5)
-    assert s.log_summary() == "{'resends': 0, 'duplicates': 0, 'stalls': 0}" and s.reason_summary() == ""
+    assert s.log_summary() == "{'resends': 0, 'duplicates': 0, 'stalls': 0}"
+    assert s.reason_summary() == ""
 
 
 def test_lockstep_counts_a_repeat_and_stops_at_a_different_command_for_the_step():

@@ -3,6 +3,7 @@
 import fcntl
 import os
 import shutil
+import sys
 from pathlib import Path
 from typing import Callable
 
@@ -14,11 +15,30 @@ from processes import Graph
 DONE = "recorded"
 
 
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    """Keep each phase's report on the test item, for the `graph` fixture's teardown."""
+    report = yield
+    setattr(item, f"report_{report.when}", report)
+    return report
+
+
+#: Characters of each process's log that a failed test prints.
+LOG_TAIL = 3000
+
+
 @pytest.fixture
-def graph(ros_env, tmp_path):
+def graph(ros_env, tmp_path, request):
+    """The test's processes (`processes.Graph`), all stopped after it; when the test failed,
+    the end of each one's log goes to the teardown's captured stderr."""
     g = Graph(ros_env, tmp_path)
     yield g
     g.stop_all()
+    call = getattr(request.node, "report_call", None)
+    if call is not None and call.failed:
+        for name in g.procs:
+            print(f"----- {name} (exit {g.procs[name].returncode}): the end of its log\n"
+                  f"{g.log(name)[-LOG_TAIL:]}", file=sys.stderr)
 
 
 @pytest.fixture(scope="session")

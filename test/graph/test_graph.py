@@ -83,7 +83,8 @@ def record_mix(graph, layout: str, mix: tuple) -> None:
     if layout == "separate":
         start_separate(graph, mix, DURATION, bag)
         assert graph.wait("sim", 180) == 0, graph.log("sim")
-        assert graph.stop("recorder") == 0, graph.log("recorder")
+        # the recorder ends by itself with the run (`exit_when_done`)
+        assert graph.wait("recorder", 60) == 0, graph.log("recorder")
     else:
         limbs = [a for limb, name in zip((1, 2, 3), mix)
                  for a in ("-p", f"limb{limb}_controller:controller_type:={name}")]

@@ -50,6 +50,32 @@ def test_a_node_whose_name_is_taken_refuses_to_run_and_one_in_a_run_warns(contex
         "give this one another name with --ros-args -r __node:=NAME)")
 
 
+def test_a_node_of_a_moment_named_like_a_starting_node_does_not_make_it_refuse(
+        context, foreign_context):
+    """A node of the same name that lives 0.5 s (as the probe a `rig` makes to read a
+    recorder's parameters), seen by the starting node, is gone before DUPLICATE_PERSISTENCE:
+    the starting node runs on."""
+    import time
+
+    from maryland_sim.ros.node_names import DUPLICATE_PERSISTENCE
+
+    starting = ControllerNode(1, context=context)
+    spin = spinner(context, starting)
+    probe = Node("limb1_controller", context=foreign_context)
+    wait_until(lambda: starting.name_guard.taken_since is not None, spin, 10.0,
+               "the starting node to see the probe")
+    seen = time.monotonic()
+    while time.monotonic() - seen < 0.5:
+        spin()
+    probe.destroy_node()
+    wait_until(lambda: nodes_named(starting, "/limb1_controller") == 1, spin, 10.0,
+               "the probe gone from the graph")
+    end = time.monotonic() + DUPLICATE_PERSISTENCE
+    while time.monotonic() < end:
+        spin()
+    assert not starting.name_guard.refused and starting.name_guard.taken_since is None
+
+
 def test_a_controller_process_whose_name_is_taken_exits_1_naming_it(context, ros_env):
     holder = Node("limb2_controller", context=context)
     spin = spinner(context, holder)

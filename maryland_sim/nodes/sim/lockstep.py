@@ -14,7 +14,6 @@ from __future__ import annotations
 from maryland_sim.nodes.sim.inbox import SOURCE_COMMAND
 from maryland_sim.nodes.sim.stepping import WAIT_NOTE_PERIOD, Stepping
 
-
 #: A gap [s] between two timer ticks beyond which the simulator itself stalled (its node ticks
 #: every min(resend_period, 0.05 s)).
 STALL_GAP = 0.2
