@@ -171,24 +171,12 @@ def test_a_missing_params_file_fails_the_launch(ros_env, tmp_path):
     assert code != 0 and "params_file:=" in log and "no such file" in log, log[-3000:]
 
 
-def test_a_namespaced_launch_beside_a_namespaced_rig_on_one_domain(ros_env, tmp_path, graph):
-    """rig1 from the launch file (separate processes), rig2 the composed `rig`, one domain."""
-    run, expected = offline_result("pid")
-    launch = start_launch(ros_env, tmp_path, "launch", "namespace:=rig1", "controller_type:=pid",
-                          "record:=true", f"output:={tmp_path / 'rig1'}",
-                          f"params_file:={short_run(tmp_path)}")
-    graph.start("rig2", "rig", "-r", "__ns:=/rig2", "-p", f"run.duration:={DURATION}",
-                "-p", "controller_type:=pid", "-p", f"output:={tmp_path / 'rig2'}")
-    code, log = finish(launch)
-    assert code == 0, log[-3000:]
-    assert graph.wait("rig2", 180) == 0, graph.log("rig2")
-    for ns in ("/rig1", "/rig2"):
-        assert_namespaced_bag_equals_offline(tmp_path / ns.strip("/"), ns, run, expected,
-                                             rigs_on_domain=("/rig1", "/rig2"))
-
-
-def test_an_include_under_push_ros_namespace_puts_the_rig_in_it(ros_env, tmp_path):
-    """A user's launch file that includes the rig's inside a PushRosNamespace group."""
+def test_an_include_under_push_ros_namespace_with_a_namespace_runs_beside_a_composed_rig(
+        ros_env, tmp_path, graph):
+    """A user's launch file that includes the rig's with `namespace:=rig1` inside a
+    PushRosNamespace("lab") group: the rig runs in /lab/rig1 (the pushed namespace above the
+    launch's own), beside the composed `rig` in /rig2 on one domain; both bags hold their own
+    rig's topics only and give the offline runner's figures."""
     run, expected = offline_result("pid")
     outer = tmp_path / "outer.launch.py"
     outer.write_text(f"""
@@ -201,14 +189,20 @@ from launch_ros.actions import PushRosNamespace
 def generate_launch_description():
     rig = IncludeLaunchDescription(
         PythonLaunchDescriptionSource({str(LAUNCH_FILE)!r}),
-        launch_arguments={{"controller_type": "pid", "record": "true",
-                           "output": {str(tmp_path / 'bag')!r},
+        launch_arguments={{"namespace": "rig1", "controller_type": "pid", "record": "true",
+                           "output": {str(tmp_path / 'rig1')!r},
                            "params_file": {str(short_run(tmp_path))!r}}}.items())
-    return LaunchDescription([GroupAction([PushRosNamespace("lab/rig3"), rig])])
+    return LaunchDescription([GroupAction([PushRosNamespace("lab"), rig])])
 """)
-    code, log = finish(start_launch(ros_env, tmp_path, "launch", launch_file=outer))
+    launch = start_launch(ros_env, tmp_path, "launch", launch_file=outer)
+    graph.start("rig2", "rig", "-r", "__ns:=/rig2", "-p", f"run.duration:={DURATION}",
+                "-p", "controller_type:=pid", "-p", f"output:={tmp_path / 'rig2'}")
+    code, log = finish(launch)
     assert code == 0, log[-3000:]
-    assert_namespaced_bag_equals_offline(tmp_path / "bag", "/lab/rig3", run, expected)
+    assert graph.wait("rig2", 180) == 0, graph.log("rig2")
+    for folder, ns in (("rig1", "/lab/rig1"), ("rig2", "/rig2")):
+        assert_namespaced_bag_equals_offline(tmp_path / folder, ns, run, expected,
+                                             rigs_on_domain=("/lab/rig1", "/rig2"))
 
 
 def test_ctrl_c_of_a_recorded_launch_interrupts_the_run_and_closes_the_bag(ros_env, tmp_path):
