@@ -200,9 +200,30 @@ def run_node(program: str, build: Callable[[], NodeProcess], args: list[str] | N
     status = _run_process(program, build, sys.argv if args is None else args, bad_input,
                           bad_input_label, usage)
     if args is None:
-        # the process's own command line: nothing is left to stop (see the module)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        ignore_sigint()              # the process's own command line: nothing is left to stop
     return status
+
+
+def ignore_sigint() -> None:
+    """Ignore SIGINT from now on (see the module). A SIGINT that comes as the handler changes is
+    dropped, as the change means: one taken by the rig's handler on the way (a late second
+    signal: KeyboardInterrupt) is followed by the change again, and one that CPython finds
+    tripped after the change ("Signal 2 ignored due to race condition", reported through
+    sys.unraisablehook) is not printed as a traceback."""
+    previous = sys.unraisablehook
+
+    def drop_race_report(unraisable) -> None:
+        if not (isinstance(unraisable.exc_value, OSError)
+                and "ignored due to race condition" in str(unraisable.exc_value)):
+            previous(unraisable)
+
+    sys.unraisablehook = drop_race_report
+    for _ in range(3):
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            return
+        except KeyboardInterrupt:
+            continue
 
 
 def _run_process(program: str, build: Callable[[], NodeProcess], argv: Sequence[str],
