@@ -242,7 +242,9 @@ def test_lockstep_leaves_its_own_stall_out_of_the_timeout():
     limbs' own silence, ticked through, still times out."""
     s, port, graph, logger, clock = make(LockstepStepping, command_timeout=1.0,
                                          startup_timeout=1.0)
+    clock.now += 0.5                               # the node's start-up before its first tick
     s.on_timer(clock.now)
+    assert s.stats["stalls"] == 0
     answer(s, 0)
     clock.now += 2.0
     s.on_timer(clock.now)                          # the tick after the stall

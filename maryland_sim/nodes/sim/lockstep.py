@@ -27,7 +27,9 @@ class LockstepStepping(Stepping):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.stats = {"resends": 0, "duplicates": 0, "stalls": 0}
-        self.last_tick = self.clock()
+        # when the timer last ticked; None before its first tick, whose gap (the node's
+        # start-up: kernels compiled, the other nodes built) is no stall
+        self.last_tick: float | None = None
 
     def reject(self, i: int, step: int, why: str) -> None:
         if step == self.k:
@@ -74,7 +76,8 @@ class LockstepStepping(Stepping):
         """Start once the graph is there (or give up after startup_timeout); then re-publish
         a step still waiting, and stop one that waited beyond its timeout (the simulator's own
         stalls left out)."""
-        gap, self.last_tick = now - self.last_tick, now
+        gap = 0.0 if self.last_tick is None else now - self.last_tick
+        self.last_tick = now
         if gap > STALL_GAP:
             self.stats["stalls"] += 1
             self.step_wall += gap          # the limbs' commands may be queued: take them first
