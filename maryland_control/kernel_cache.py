@@ -6,6 +6,13 @@ the fractional operators and the fuzzy inference). So the cache folder is keyed 
 every kernel source of both packages: an edit anywhere gets fresh machine code, never a stale
 mix. It lives at the bottom of both (imported by `maryland_control` and so by `maryland_sim`)
 before any kernel is compiled; a kernel file moved or added must be listed in KERNEL_FILES.
+
+numba would also key each kernel's entry on the absolute path of its source's folder, so a copy
+of the same sources elsewhere (the package installed into a colcon workspace, beside the
+checkout it was built from) would compile every kernel again, in every process that loads one.
+`PackageCacheLocator` keys the entry on the folder's path inside the package instead
+(`maryland_sim/model`): the same sources load the same machine code wherever they are installed.
+numba still checks each source file's contents (a hash of its bytes) before it loads an entry.
 """
 
 from __future__ import annotations
@@ -36,13 +43,68 @@ def kernel_digest() -> str:
     return h.hexdigest()[:16]
 
 
+def package_subpath(py_file: str) -> str | None:
+    """The folder of `py_file` inside its top package, as a cache subfolder name
+    (`maryland_sim_model` for .../maryland_sim/model/plant.py), or None for a file outside the
+    rig's packages. The top package is the highest folder of the chain of `__init__.py`s."""
+    folder = Path(py_file).resolve().parent
+    parts: list[str] = []
+    while (folder / "__init__.py").is_file():
+        parts.insert(0, folder.name)
+        folder = folder.parent
+    if not parts or parts[0] not in PACKAGES:
+        return None
+    return "_".join(parts)
+
+
+#: The packages whose kernels `PackageCacheLocator` places.
+PACKAGES = ("maryland_sim", "maryland_control")
+
+
+def _locator_class():
+    """`PackageCacheLocator`, built on numba's locator of a user-given cache folder (numba is
+    imported only when the cache is configured)."""
+    from numba.core.caching import UserProvidedCacheLocator
+
+    class PackageCacheLocator(UserProvidedCacheLocator):
+        """numba's cache locator for the rig's kernels: the entry of a kernel lives under
+        CACHE_DIR in the folder named by its source's place inside the package
+        (`package_subpath`), not by the absolute path; other files are left to numba's own
+        locators."""
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if package_subpath(py_file) is None:
+                return None
+            return super().from_function(py_func, py_file)
+
+        @classmethod
+        def get_suitable_cache_subpath(cls, py_file):
+            return package_subpath(py_file)
+
+    return PackageCacheLocator
+
+
+#: numba's own locators, tried after ours (the names its caching module resolves).
+_NUMBA_LOCATORS = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator",
+                   "IPythonCacheLocator", "ZipCacheLocator")
+PackageCacheLocator = None
+
+
 def configure() -> Path:
-    """Point numba's cache at <base>/<digest>; base is $NUMBA_CACHE_DIR or ~/.cache/maryland_sim."""
+    """Point numba's cache at <base>/<digest> (base is $NUMBA_CACHE_DIR or
+    ~/.cache/maryland_sim) and place the rig's kernels in it by `PackageCacheLocator`."""
+    global PackageCacheLocator
     import numba
 
     base = Path(os.environ.get("NUMBA_CACHE_DIR") or Path.home() / ".cache" / "maryland_sim")
     folder = base / kernel_digest()
     numba.config.CACHE_DIR = str(folder)
+    PackageCacheLocator = _locator_class()
+    ours = f"{__name__}.PackageCacheLocator"
+    given = [c.strip() for c in (numba.config.CACHE_LOCATOR_CLASSES or "").split(",")
+             if c.strip() and c.strip() != ours]
+    numba.config.CACHE_LOCATOR_CLASSES = ",".join([ours, *(given or _NUMBA_LOCATORS)])
     return folder
 
 

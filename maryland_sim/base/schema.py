@@ -13,6 +13,7 @@ the offline tools reject the same files with the same words.
 
 from __future__ import annotations
 
+import copy
 import re
 from pathlib import Path
 from typing import Iterable, Mapping
@@ -25,21 +26,21 @@ from maryland_control.schema import INT64_MAX, INT64_MIN, ConfigError, deep_merg
 # --------------------------------------------------------------------------------------------
 # ROS 2 parameter files, read as rcl reads them
 # --------------------------------------------------------------------------------------------
-class _RclLoader(yaml.SafeLoader):
+class _RclTyping:
     """YAML as rcl types it: a repeated key merges (mappings) or the later value wins, and a
-    number with a point or an exponent is a double."""
+    number with a point or an exponent is a double (the loaders below add the resolver)."""
 
     def construct_mapping(self, node, deep=False):
         if not isinstance(node, yaml.MappingNode):
-            return super().construct_mapping(node, deep)
-        self.flatten_mapping(node)
+            return super().construct_mapping(node, deep)  # type: ignore[misc]
+        self.flatten_mapping(node)  # type: ignore[attr-defined]
         out: dict = {}
         for key_node, value_node in node.value:
-            key = self.construct_object(key_node, deep=True)
+            key = self.construct_object(key_node, deep=True)  # type: ignore[attr-defined]
             if not isinstance(key, (str, int, float, bool)):
                 raise yaml.constructor.ConstructorError(
                     None, None, "a key must be a name", key_node.start_mark)
-            value = self.construct_object(value_node, deep=True)
+            value = self.construct_object(value_node, deep=True)  # type: ignore[attr-defined]
             if isinstance(value, dict) and isinstance(out.get(key), dict):
                 deep_merge(out[key], value)
             else:
@@ -47,10 +48,31 @@ class _RclLoader(yaml.SafeLoader):
         return out
 
 
+class _RclLoader(_RclTyping, getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """The rcl typing over libyaml's parser where PyYAML has it (about 9 times faster than
+    PyYAML's own: every node reads its files at start-up)."""
+
+
+class _RclPythonLoader(_RclTyping, yaml.SafeLoader):
+    """The rcl typing over PyYAML's own parser, whose errors say more than libyaml's (which
+    character cannot start a token): a file libyaml rejects is read again with it."""
+
+
 _FLOAT = re.compile(r"^[-+]?(\d+\.\d*|\.\d+|\d+)([eE][-+]?\d+)?$|^[-+]?\.(inf|Inf|INF)$|"
                     r"^\.(nan|NaN|NAN)$")
-_RclLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
-_RclLoader.add_constructor("tag:yaml.org,2002:map", _RclLoader.construct_mapping)
+for _loader in (_RclLoader, _RclPythonLoader):
+    _loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
+    _loader.add_constructor("tag:yaml.org,2002:map",  # type: ignore[type-var]
+                            _loader.construct_mapping)
+
+
+def _load_yaml(text: str):
+    """The YAML document of `text`, typed as rcl types it; a YAMLError is PyYAML's own."""
+    try:
+        return yaml.load(text, Loader=_RclLoader)
+    except yaml.YAMLError:
+        pass
+    return yaml.load(text, Loader=_RclPythonLoader)      # the error in PyYAML's words
 
 
 def _yaml_scalar_fix(value):
@@ -64,7 +86,7 @@ def _yaml_scalar_fix(value):
 def parse_value(text: str):
     """A command-line parameter value as rcl types YAML (``1.0e9`` a double, ``-.inf`` too)."""
     try:
-        value = yaml.load(text, Loader=_RclLoader)
+        value = _load_yaml(text)
     except yaml.YAMLError:
         return text
     if value is None:
@@ -78,7 +100,7 @@ def read_mapping_text(text: str, what: str, prefix: str = "") -> dict:
     `ros__parameters` are, its names under `prefix` (e.g. "run.reference"); errors name `what`
     and the dotted key."""
     try:
-        doc = yaml.load(text, Loader=_RclLoader)
+        doc = _load_yaml(text)
     except yaml.YAMLError as exc:
         raise _yaml_error(what, exc) from None
     if not isinstance(doc, dict) or not doc:
@@ -106,11 +128,20 @@ def read_document(path: str | Path):
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
     try:
-        return yaml.load(path.read_text(), Loader=_RclLoader)
+        stat = path.stat()
+        key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+        if key not in _DOCUMENTS:
+            _DOCUMENTS[key] = _load_yaml(path.read_text())
     except yaml.YAMLError as exc:
         raise _yaml_error(path, exc) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read the file: {exc}") from None
+    return copy.deepcopy(_DOCUMENTS[key])
+
+
+#: The documents read so far, by (file, modification time [ns], size): a process reads each of
+#: its parameter files once (a composed rig's nodes all read the same three).
+_DOCUMENTS: dict[tuple[str, int, int], object] = {}
 
 
 def read_parameter_file(path: str | Path) -> list[tuple[str, dict]]:

@@ -29,3 +29,39 @@ def test_the_digest_changes_with_a_kernel_source(tmp_path, monkeypatch):
     before = kernel_digest()
     files[1].write_text("x = 2\n")
     assert kernel_digest() != before
+
+
+def _package_copy(root: Path) -> Path:
+    """An empty copy of maryland_sim/model's package chain under `root`; its plant.py path."""
+    model = root / "maryland_sim" / "model"
+    model.mkdir(parents=True)
+    for folder in (root / "maryland_sim", model):
+        (folder / "__init__.py").write_text("")
+    (model / "plant.py").write_text("")
+    return model / "plant.py"
+
+
+def test_a_kernels_cache_entry_is_named_by_its_place_in_the_package_not_by_the_install(tmp_path):
+    """The same sources installed elsewhere (a colcon workspace's copy) share the checkout's
+    compiled kernels: the cache subfolder is the source's folder inside the package."""
+    from maryland_control.kernel_cache import package_subpath
+
+    one, other = _package_copy(tmp_path / "a"), _package_copy(tmp_path / "b" / "install")
+    assert package_subpath(str(one)) == package_subpath(str(other)) == "maryland_sim_model"
+    assert package_subpath(str(ROOT / "maryland_control" / "fuzzy.py")) == "maryland_control"
+    loose = tmp_path / "loose.py"                     # not in a package of the rig: numba's own
+    loose.write_text("")
+    assert package_subpath(str(loose)) is None
+
+
+def test_the_rigs_kernels_are_placed_by_the_package_locator():
+    import numba
+
+    from maryland_control import kernel_cache
+    from maryland_sim.model.plant import step_lanes
+
+    assert numba.config.CACHE_LOCATOR_CLASSES.split(",")[0] == \
+        "maryland_control.kernel_cache.PackageCacheLocator"
+    locator = step_lanes._cache._impl.locator
+    assert type(locator) is kernel_cache.PackageCacheLocator
+    assert Path(locator.get_cache_path()) == kernel_cache.CACHE_DIR / "maryland_sim_model"

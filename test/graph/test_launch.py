@@ -257,9 +257,10 @@ def colcon_workspace(env, ws) -> dict:
 def test_a_launch_from_a_colcon_workspace_runs_the_installed_package(ros_env, tmp_path):
     """`colcon build` then `ros2 launch maryland_sim rig.launch.py` from the workspace's
     install: the package resolves to the install (`ros2 pkg prefix`: its launch file, config
-    and executables; its run.yaml is given another duration, which the run takes; the nodes'
-    Python modules are the venv's editable install of the same files, which setuptools' import
-    hook puts before PYTHONPATH), and the recorded run equals the runner's."""
+    and executables; its run.yaml is given another duration, which the run takes; the nodes run
+    the workspace's installed copy of the modules, which loads the kernels the checkout compiled:
+    numba's cache is keyed on a kernel's place in the package, not on the install's path), and
+    the recorded run equals the runner's."""
     ws = tmp_path / "ws"
     env = colcon_workspace(ros_env, ws)
     installed = ws / "install" / "maryland_sim"
