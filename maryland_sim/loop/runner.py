@@ -52,7 +52,7 @@ from maryland_sim.model.kinematics import (  # noqa: F401  (platform_positions: 
     inverse_kinematics,
     platform_positions,
 )
-from maryland_sim.model.plant import LANES, lane_scratch, step_lanes
+from maryland_sim.model.plant import lane_scratch, step_lanes
 from maryland_sim.model.references import check_workspace, joint_reference_run
 
 
@@ -179,11 +179,20 @@ def _fuzzy_tables(shared: dict) -> np.ndarray:
     return tables
 
 
+#: The most lanes a group steps side by side. A group takes all its cases at once up to this:
+#: the step's fixed costs (the phases' calls and loops, the bookkeeping) are shared by more
+#: lanes, and no tail of a few live lanes runs a batch's last cases nearly alone. A tuner's
+#: batch of 50 on one thread costs 10-19 % less per case-step in 50 lanes than in 16, and 200
+#: cases less again in 200 (`bench/bench_study.py` prints the cost per controller).
+CLOSED_LOOP_LANES = 256
+
+
 def lane_layout(cases: int, threads: int) -> tuple[int, int]:
     """(groups, lanes) of a batch of `cases` on `threads` threads: a group per thread (at most
-    one per case), up to LANES lanes per group, no more lanes than a group has cases."""
+    one per case), up to CLOSED_LOOP_LANES lanes per group, no more lanes than a group has
+    cases."""
     groups = max(1, min(threads, cases))
-    return groups, max(1, min(LANES, -(-cases // groups)))
+    return groups, max(1, min(CLOSED_LOOP_LANES, -(-cases // groups)))
 
 
 class Runner:

@@ -84,8 +84,10 @@ def test_lane_layout_fills_groups_without_idle_lanes():
     assert lane_layout(1, 2) == (1, 1)
     assert lane_layout(2, 2) == (2, 1)
     assert lane_layout(6, 2) == (2, 3)
-    assert lane_layout(50, 1) == (1, runner_module.LANES)
-    assert lane_layout(50, 2) == (2, runner_module.LANES)
+    assert lane_layout(50, 1) == (1, 50)                 # a tuner's batch: all at once
+    assert lane_layout(50, 2) == (2, 25)
+    most = runner_module.CLOSED_LOOP_LANES
+    assert lane_layout(4 * most + 1, 2) == (2, most)
     assert lane_layout(3, 8) == (3, 1)
 
 
