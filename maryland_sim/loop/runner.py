@@ -182,8 +182,9 @@ def _fuzzy_tables(shared: dict) -> np.ndarray:
 #: The most lanes a group steps side by side. A group takes all its cases at once up to this:
 #: the step's fixed costs (the phases' calls and loops, the bookkeeping) are shared by more
 #: lanes, and no tail of a few live lanes runs a batch's last cases nearly alone. A tuner's
-#: batch of 50 on one thread costs 10-19 % less per case-step in 50 lanes than in 16, and 200
-#: cases less again in 200 (`bench/bench_study.py` prints the cost per controller).
+#: batch of 50 on one thread, the other core idle, costs 10-19 % less per case-step in 50 lanes
+#: than in 16, and 200 cases less again in 200; with both cores running a batch each (the
+#: study's two workers) the difference was within this machine's noise (4 % or less).
 CLOSED_LOOP_LANES = 256
 
 
