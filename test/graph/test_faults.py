@@ -258,23 +258,32 @@ def test_a_peers_commands_on_a_command_topic_stop_the_run_and_the_bag_says_whose
 
 def test_a_garbage_error_message_never_reaches_the_plant(graph, tmp_path, observer):
     """A peer publishes LimbErrors whose error is 0.5 rad off their reference minus position on
-    /limb1/error: the controller rejects every one; the run equals the runner's."""
+    /limb1/error, stamped with the run's first step: the controller rejects every one; the run
+    equals the runner's. The simulator waits for one more /joint_states subscription than the
+    rig's own, and the peer makes it only once the controller has said it rejected the
+    garbage: the garbage meets a controller still waiting for step 0, however late the peer
+    runs (stamped with a step already answered, it would be ignored unsaid)."""
+    from sensor_msgs.msg import JointState
+
     from maryland_msgs.msg import LimbError
     from maryland_sim.ros.qos import LOCKSTEP_QOS
 
     bag = tmp_path / "bag"
-    start_composed(graph, "pid", 1.0, bag)
+    start_composed(graph, "pid", 1.0, bag, extra=("-p", "sim:wait_for_subscribers:=3"))
     pub = observer.node.create_publisher(LimbError, "/limb1/error", LOCKSTEP_QOS)
-    wait_until(lambda: observer.sim_time >= 0.1, 90, "the graph reaching t = 0.1 s")
-    sent = 0
-    while graph.procs["rig"].poll() is None and sent < 200:
-        k = int(round(observer.sim_time * 1000))
-        pub.publish(LimbError(step=k, limb=1, error=0.5, reference=0.0, position=0.0))
-        sent += 1
-        time.sleep(0.002)
+    wait_until(lambda: pub.get_subscription_count() >= 2, 90,
+               "the controller's and the recorder's subscriptions of /limb1/error")
+    said = ("rejected an error message: its error 0.5 rad is not its reference minus its "
+            "position")
+
+    def garbage_rejected() -> bool:
+        pub.publish(LimbError(step=0, limb=1, error=0.5, reference=0.0, position=0.0))
+        return said in graph.log("rig")
+
+    wait_until(garbage_rejected, 90, "the controller rejecting the garbage", period=0.05)
+    assert graph.procs["rig"].poll() is None, graph.log("rig")[-2000:]
+    observer.node.create_subscription(JointState, "/joint_states", lambda _: None, LOCKSTEP_QOS)
     assert graph.wait("rig", 120) == 0, graph.log("rig")[-2000:]
-    assert "rejected an error message: its error 0.5 rad is not its reference minus its " \
-           "position" in graph.log("rig")
     expected = runner_pid(1.0)
     series, info = analysis.load_bag(bag)
     # the bag holds the garbage too: the analysis leaves it out as the controller did
