@@ -107,7 +107,7 @@ def recorded_pictures(bag: str | Path, topic: str | None = None) -> list[Picture
                 continue
             stamp = msg.markers[0].header.stamp
             shapes = {m.ns: s for m in msg.markers if (s := _shape(m)) is not None}
-            pictures.append(Picture(stamp.sec + stamp.nanosec * 1e-9, shapes))
+            pictures.append(Picture(topics.seconds_of(stamp.sec, stamp.nanosec), shapes))
     if not pictures:
         raise AnalysisError(f"{bag}: {topic} holds no picture of the rig")
     pictures.sort(key=lambda p: p.t)

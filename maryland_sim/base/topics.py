@@ -109,3 +109,12 @@ def stamp_of_step(step: int, period_ns: int) -> tuple[int, int]:
     """(sec, nanosec) of the sim time of step k."""
     ns = step * period_ns
     return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def seconds_of(sec: int, nanosec: int) -> float:
+    """The time [s] of a (sec, nanosec) stamp or duration: the double nearest to it, one
+    rounding of the whole count of nanoseconds (exact up to 2^53 ns, 104 days). A stamp of
+    (0, 600000000) reads 0.6, as a path given from 0.6 s counts; sec + 1e-9 * nanosec would
+    read 0.6000000000000001, and a reference computed from it differs from the same reference
+    computed offline in the last bit at some steps."""
+    return (int(sec) * 1_000_000_000 + int(nanosec)) / 1e9

@@ -73,7 +73,8 @@ class _Goal:
         self.end = path.start + float(path.times[-1])
         self.path_tol = tolerances(goal.path_tolerance, "path_tolerance")
         self.goal_tol = tolerances(goal.goal_tolerance, "goal_tolerance")
-        self.grace = goal.goal_time_tolerance.sec + 1e-9 * goal.goal_time_tolerance.nanosec
+        self.grace = topics.seconds_of(goal.goal_time_tolerance.sec,
+                                        goal.goal_time_tolerance.nanosec)
         self.result: FollowJointTrajectory.Result | None = None
         self.outcome = ""                      # succeed | abort | canceled
         self.steps = 0

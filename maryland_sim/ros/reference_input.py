@@ -56,7 +56,7 @@ def joint_path_of(msg: JointTrajectory, earliest: float) -> JointPath:
     with_rates = [len(p.velocities) for p in points]
     if set(with_rates) not in ({0}, {3}):
         raise JointPathRejected("give 3 velocities on every point or on none")
-    times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+    times = np.array([topics.seconds_of(p.time_from_start.sec, p.time_from_start.nanosec)
                       for p in points])
     angles = np.array([[p.positions[j] for j in order] for p in points], dtype=float)
     rates = (np.array([[p.velocities[j] for j in order] for p in points], dtype=float)
@@ -67,7 +67,7 @@ def joint_path_of(msg: JointTrajectory, earliest: float) -> JointPath:
 def start_time(stamp, earliest: float) -> float:
     """The sim time [s] a reference stamped `stamp` starts at: the stamp, or `earliest` (the
     next step the node answers) for a zero stamp or one before it."""
-    t = stamp.sec + 1e-9 * stamp.nanosec
+    t = topics.seconds_of(stamp.sec, stamp.nanosec)
     return t if t >= earliest and t > 0.0 else earliest
 
 
@@ -98,7 +98,7 @@ def platform_path_of(msg: MultiDOFJointTrajectory) -> tuple[np.ndarray, np.ndarr
                                 "least one point")
     points = np.array([[p.transforms[0].translation.x, p.transforms[0].translation.y,
                         p.transforms[0].translation.z] for p in msg.points])
-    times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+    times = np.array([topics.seconds_of(p.time_from_start.sec, p.time_from_start.nanosec)
                       for p in msg.points])
     return points, times
 

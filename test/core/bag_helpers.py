@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import queue
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -256,24 +259,32 @@ def run_killed_writer(path: Path, storage: str, n_flushed: int, n_more: int,
     p = subprocess.Popen([sys.executable, "-c", script, str(path), storage, str(n_flushed),
                           str(n_more)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, start_new_session=True)
+    # the lines are read by a thread of their own: a readline after select() can take both
+    # lines from the pipe into its buffer, and select() then waits on an empty pipe for "more"
+    got: queue.Queue[str | None] = queue.Queue()
+
+    def read_lines() -> None:
+        for text in p.stdout:
+            got.put(text.strip())
+        got.put(None)
+
+    reader = threading.Thread(target=read_lines, daemon=True)
+    reader.start()
     try:
-        import selectors
-        sel = selectors.DefaultSelector()
-        sel.register(p.stdout, selectors.EVENT_READ)
-        lines = []
-        import time
+        lines: list[str] = []
         deadline = time.monotonic() + timeout
         while "more" not in lines:
-            left = deadline - time.monotonic()
-            if left <= 0 or not sel.select(timeout=left):
-                raise AssertionError(f"killed-writer script did not get going: {lines}")
-            line = p.stdout.readline()
-            if not line:
+            try:
+                line = got.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(f"killed-writer script did not get going: {lines}") from None
+            if line is None:
                 raise AssertionError(f"killed-writer script ended early: {p.stderr.read()}")
-            lines.append(line.strip())
+            lines.append(line)
     finally:
         os.killpg(p.pid, signal.SIGKILL)
         p.wait(timeout=10)
+        reader.join(timeout=10)
         p.stdout.close()
         p.stderr.close()
     assert p.returncode == -signal.SIGKILL

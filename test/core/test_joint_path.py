@@ -150,3 +150,19 @@ def test_a_platform_path_passes_its_points_at_their_times_at_rest():
     assert np.all(runner.M_ref[1300:] == points[2])
     with pytest.raises(JointPathRejected, match="strictly increasing"):
         runner.move_along(points, np.array([0.2, 0.2, 0.9]), 0.4)
+
+
+def test_a_stamp_reads_as_the_double_nearest_its_time():
+    """A path stamped (0, 600000000) starts at 0.6 s, the same double as a path given from 0.6 s
+    offline (sec + 1e-9 * nanosec would read 0.6000000000000001, and the followed references
+    would differ in the last bit at some steps)."""
+    from fractions import Fraction
+
+    from maryland_sim.base.topics import seconds_of
+
+    assert seconds_of(0, 600_000_000) == 0.6
+    assert seconds_of(1, 200_000_000) == 1.2
+    rng = np.random.default_rng(3)
+    for sec, ns in zip(rng.integers(0, 10**6, 500), rng.integers(0, 10**9, 500)):
+        exact = Fraction(int(sec) * 10**9 + int(ns), 10**9)
+        assert seconds_of(int(sec), int(ns)) == float(exact)       # correctly rounded
