@@ -21,6 +21,9 @@ import hashlib
 import os
 from pathlib import Path
 
+import numba
+from numba.core.caching import CacheImpl, UserProvidedCacheLocator
+
 #: The folder holding both packages (the source tree, or site-packages when installed).
 _ROOT = Path(__file__).resolve().parents[1]
 KERNEL_FILES = tuple(_ROOT / f for f in (
@@ -43,6 +46,10 @@ def kernel_digest() -> str:
     return h.hexdigest()[:16]
 
 
+#: The packages whose kernels `PackageCacheLocator` places.
+PACKAGES = ("maryland_sim", "maryland_control")
+
+
 def package_subpath(py_file: str) -> str | None:
     """The folder of `py_file` inside its top package, as a cache subfolder name
     (`maryland_sim_model` for .../maryland_sim/model/plant.py), or None for a file outside the
@@ -57,54 +64,34 @@ def package_subpath(py_file: str) -> str | None:
     return "_".join(parts)
 
 
-#: The packages whose kernels `PackageCacheLocator` places.
-PACKAGES = ("maryland_sim", "maryland_control")
+class PackageCacheLocator(UserProvidedCacheLocator):
+    """numba's cache locator for the rig's kernels: the entry of a kernel lives under CACHE_DIR
+    in the folder named by its source's place inside the package (`package_subpath`), not by
+    the absolute path; other files are left to numba's own locators."""
 
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if package_subpath(py_file) is None:
+            return None
+        return super().from_function(py_func, py_file)
 
-def _locator_class():
-    """`PackageCacheLocator`, built on numba's locator of a user-given cache folder (numba is
-    imported only when the cache is configured)."""
-    from numba.core.caching import UserProvidedCacheLocator
-
-    class PackageCacheLocator(UserProvidedCacheLocator):
-        """numba's cache locator for the rig's kernels: the entry of a kernel lives under
-        CACHE_DIR in the folder named by its source's place inside the package
-        (`package_subpath`), not by the absolute path; other files are left to numba's own
-        locators."""
-
-        @classmethod
-        def from_function(cls, py_func, py_file):
-            if package_subpath(py_file) is None:
-                return None
-            return super().from_function(py_func, py_file)
-
-        @classmethod
-        def get_suitable_cache_subpath(cls, py_file):
-            return package_subpath(py_file)
-
-    return PackageCacheLocator
-
-
-#: numba's own locators, tried after ours (the names its caching module resolves).
-_NUMBA_LOCATORS = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator",
-                   "IPythonCacheLocator", "ZipCacheLocator")
-PackageCacheLocator = None
+    @classmethod
+    def get_suitable_cache_subpath(cls, py_file):
+        return package_subpath(py_file)
 
 
 def configure() -> Path:
     """Point numba's cache at <base>/<digest> (base is $NUMBA_CACHE_DIR or
-    ~/.cache/maryland_sim) and place the rig's kernels in it by `PackageCacheLocator`."""
-    global PackageCacheLocator
-    import numba
-
+    ~/.cache/maryland_sim) and place the rig's kernels in it by `PackageCacheLocator`, before
+    the locators numba would try (its own, or those $NUMBA_CACHE_LOCATOR_CLASSES names)."""
     base = Path(os.environ.get("NUMBA_CACHE_DIR") or Path.home() / ".cache" / "maryland_sim")
     folder = base / kernel_digest()
     numba.config.CACHE_DIR = str(folder)
-    PackageCacheLocator = _locator_class()
-    ours = f"{__name__}.PackageCacheLocator"
+    ours = f"{__name__}.{PackageCacheLocator.__name__}"
     given = [c.strip() for c in (numba.config.CACHE_LOCATOR_CLASSES or "").split(",")
              if c.strip() and c.strip() != ours]
-    numba.config.CACHE_LOCATOR_CLASSES = ",".join([ours, *(given or _NUMBA_LOCATORS)])
+    others = given or [c.__name__ for c in CacheImpl._locator_classes]
+    numba.config.CACHE_LOCATOR_CLASSES = ",".join([ours, *others])
     return folder
 
 
