@@ -26,21 +26,21 @@ from maryland_control.schema import INT64_MAX, INT64_MIN, ConfigError, deep_merg
 # --------------------------------------------------------------------------------------------
 # ROS 2 parameter files, read as rcl reads them
 # --------------------------------------------------------------------------------------------
-class _RclTyping:
+class _RclTyping(yaml.constructor.SafeConstructor):
     """YAML as rcl types it: a repeated key merges (mappings) or the later value wins, and a
     number with a point or an exponent is a double (the loaders below add the resolver)."""
 
     def construct_mapping(self, node, deep=False):
         if not isinstance(node, yaml.MappingNode):
-            return super().construct_mapping(node, deep)  # type: ignore[misc]
-        self.flatten_mapping(node)  # type: ignore[attr-defined]
+            return super().construct_mapping(node, deep)
+        self.flatten_mapping(node)
         out: dict = {}
         for key_node, value_node in node.value:
-            key = self.construct_object(key_node, deep=True)  # type: ignore[attr-defined]
+            key = self.construct_object(key_node, deep=True)
             if not isinstance(key, (str, int, float, bool)):
                 raise yaml.constructor.ConstructorError(
                     None, None, "a key must be a name", key_node.start_mark)
-            value = self.construct_object(value_node, deep=True)  # type: ignore[attr-defined]
+            value = self.construct_object(value_node, deep=True)
             if isinstance(value, dict) and isinstance(out.get(key), dict):
                 deep_merge(out[key], value)
             else:
